@@ -1,0 +1,29 @@
+# Two entry points for a fresh machine: `make demo` (the main job) and `make test`.
+# Each creates the virtual environment on first use.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+OUT    ?= out
+
+.PHONY: demo test test-all bench clean
+
+$(BIN)/activate: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[test]'
+	touch $(BIN)/activate
+
+demo: $(BIN)/activate
+	$(BIN)/cellgrip demo --out $(OUT)
+
+test: $(BIN)/activate
+	$(BIN)/python -m pytest -q -n 2 -m "not slow"
+
+test-all: $(BIN)/activate
+	$(BIN)/python -m pytest -q -n 2
+
+bench: $(BIN)/activate
+	for b in benchmarks/bench_*.py; do $(BIN)/python $$b; done
+
+clean:
+	rm -rf $(VENV) $(OUT) .pytest_cache

@@ -1,0 +1,65 @@
+"""Global planners behind the one interface of :mod:`cellgrip.planning`.
+
+``planners.plan(scenario, formation, planner="astar", **options)`` is the short way in;
+:data:`REGISTRY` finds planners by name (built-ins below, plus the ``cellgrip.planners``
+entry-point group for plug-ins). Imports cellgrip only.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from cellgrip.formations import Formation
+from cellgrip.planning import Plan, Planner, PlanningProblem
+from cellgrip.registry import Registry
+from cellgrip.scenario import Scenario
+
+REGISTRY = Registry("planner", "cellgrip.planners")
+REGISTRY.register("astar", "planners.astar:AStarPlanner")
+
+_PROBLEM_FIELDS = ("clearance_um", "rotation_cost", "footprint_override")
+
+
+def available() -> list[str]:
+    """Names of the registered planners."""
+    return REGISTRY.names()
+
+
+def get_planner(name: str) -> Planner:
+    """A fresh planner instance by registry name."""
+    return REGISTRY.create(name)
+
+
+def solve(problem: PlanningProblem, planner: str = "astar") -> Plan:
+    """Solve a :class:`PlanningProblem` with the named planner."""
+    return get_planner(planner).plan(problem)
+
+
+def plan(scenario: Scenario, formation: Formation | str, planner: str = "astar", **options: Any) -> Plan:
+    """Plan a transport path.
+
+    Parameters
+    ----------
+    scenario
+        The scenario.
+    formation
+        A :class:`Formation` or its kind (``"G3"``).
+    planner
+        Registry name (see :func:`available`).
+    **options
+        ``clearance_um``, ``rotation_cost`` and ``footprint_override`` go to the
+        :class:`PlanningProblem`; everything else to the planner, which rejects unknown keys.
+
+    Raises
+    ------
+    NoPathError
+        When no path exists or none was found, with the reason.
+    """
+    if isinstance(formation, str):
+        formation = Formation(formation)
+    problem_kw = {k: options.pop(k) for k in _PROBLEM_FIELDS if k in options}
+    problem = PlanningProblem(scenario, formation, options=options, **problem_kw)
+    return solve(problem, planner)
+
+
+__all__ = ["REGISTRY", "available", "get_planner", "plan", "solve"]
