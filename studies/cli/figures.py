@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from cellgrip.errors import OptionError
 from studies import figures
 
 
@@ -12,7 +13,7 @@ def add_parser(sub):
     for name in figures.FIGURES:
         try:
             module = figures.load(name)
-        except Exception:  # not implemented yet: leave it out of the CLI
+        except OptionError:  # not implemented yet: leave it out of the CLI
             continue
         fp = names.add_parser(name, help=module.DESCRIPTION, description=module.DESCRIPTION)
         figures.add_figure_parser(fp, name)
