@@ -116,7 +116,10 @@ class PlanningProblem:
         for which, state in (("start", sc.start), ("goal", sc.goal)):
             hits = colliding_discs(self.footprint, state, sc.obstacles, sc.workspace, self.clearance_um)
             if hits:
-                raise NoPathError(f"{which}_in_collision", f"{self.formation.kind} at {which} {tuple(round(v, 3) for v in state)}: " + "; ".join(hits[:3]))
+                # a formation that only pokes through the walls does not fit in the workspace there
+                where = "outside_workspace" if all("wall" in h for h in hits) else "in_collision"
+                pose = tuple(round(v, 3) for v in state)
+                raise NoPathError(f"{which}_{where}", f"{self.formation.kind} at {which} {pose}: " + "; ".join(hits[:3]))
 
 
 @dataclass(frozen=True)

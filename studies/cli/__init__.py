@@ -3,7 +3,8 @@
 Each sub-command lives in its own module of this package with two functions,
 ``add_parser(subparsers)`` and ``run(args) -> int``; list new ones in :data:`SUBCOMMANDS`.
 Any :class:`cellgrip.CellgripError` (or ``ValueError`` from input checks) becomes one line on
-stderr and exit code 2, with no traceback.
+stderr and exit code 2, with no traceback; a :class:`cellgrip.NoPathError` (valid input, but no
+path exists) becomes one line and exit code 1.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import argparse
 import importlib
 import sys
 
-from cellgrip.errors import CellgripError
+from cellgrip.errors import CellgripError, NoPathError
 
 SUBCOMMANDS = ["plan", "figures", "demo"]
 """Modules of :mod:`studies.cli` that provide a sub-command, in ``--help`` order."""
@@ -36,6 +37,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args._run(args) or 0)
+    except NoPathError as exc:
+        print(f"cellgrip {args.command}: {exc}", file=sys.stderr)
+        return 1
     except (CellgripError, ValueError, FileNotFoundError, PermissionError) as exc:
         print(f"cellgrip {args.command}: error: {exc}", file=sys.stderr)
         return 2
