@@ -1,0 +1,24 @@
+"""Shared fixtures: the repository root and a runner for the installed ``cellgrip`` command."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture
+def run_cli(tmp_path):
+    """Run ``cellgrip ARGS`` in a subprocess inside ``tmp_path``; return the CompletedProcess."""
+
+    def _run(*args, timeout=300):
+        env = {**os.environ, "MPLBACKEND": "Agg"}
+        return subprocess.run([sys.executable, "-m", "studies", *map(str, args)], cwd=tmp_path, env=env,
+                              capture_output=True, text=True, timeout=timeout)
+
+    return _run
