@@ -18,7 +18,9 @@ def run_cli(tmp_path):
 
     def _run(*args, timeout=300):
         env = {**os.environ, "MPLBACKEND": "Agg"}
-        return subprocess.run([sys.executable, "-m", "studies", *map(str, args)], cwd=tmp_path, env=env,
+        script = Path(sys.executable).parent / "cellgrip"  # the installed console script
+        cmd = [str(script)] if script.exists() else [sys.executable, "-m", "studies"]
+        return subprocess.run([*cmd, *map(str, args)], cwd=tmp_path, env=env,
                               capture_output=True, text=True, timeout=timeout)
 
     return _run
