@@ -1,0 +1,339 @@
+"""The formation control algorithm of Section V (the ``rules`` controller).
+
+Each SLM tick the controller chooses one of the paper's three maneuvers and returns trap
+positions from the formation generator (Table I, :meth:`cellgrip.formations.Formation.beads`):
+
+(i)   at the first tick, select the first waypoint ``W_1`` of the waypoint library (the plan);
+(ii)  while the cell is within ``w_th`` of ``W_p`` (and, for G2/G3, the heading within half a
+      rotation increment of ``W_p``'s), advance ``p``;
+(iii) measure the beads; if every bead lies within ``l_th`` of where the generator puts it
+      around the previous cell estimate, go to (v);
+(iv)  **retain**: traps at the generator's beads for the formation state ``x = (X_c, θ)``;
+(v)   otherwise compute the action towards ``W_p``; G2/G3 **rotate** first when the action needs
+      both (in place, by at most ``ω/f`` per tick), then **translate** (by at most ``v/f`` per tick);
+      G4/G6 only translate. ``f`` is the rig's update rate.
+
+Readings where the paper is terse (stated here, used consistently):
+
+* The bead test of step (iii), printed ``‖X_c^{t−1} − Z_{B,i}‖ ≤ l_th``, is read as the
+  *deviation* of bead i from its place in the formation around the previous cell estimate:
+  ``‖Z_{B,i} − g_i(X_c^{t−1}, θ)‖ ≤ l_th`` (a distance from the cell centre could never be
+  below a bead-cell contact distance, so the literal form cannot be meant).
+* Retain re-centres the formation state on the cell estimate (``X_c`` is "identical to the
+  position of the manipulated cell"), clipped to the rig's largest safe step per tick: for a
+  caged cell the traps stay put; a cell that slipped is re-gripped where it is.
+* The controller holds the commanded state ``x`` between ticks and advances it by the per-tick
+  increments; the direction of a translation is taken from the *estimated* cell towards ``W_p``
+  (feedback), so lateral drift is corrected. For G2/G3 a rotation is needed when that bearing
+  differs from the heading by more than ``heading_tol_rad`` and the waypoint is farther than
+  ``approach_um``; once started, a rotation is completed to the bearing. Within ``approach_um``
+  small corrections translate directly (G2, whose beads can only push, rotates instead when the
+  waypoint lies behind it).
+* After the last waypoint the controller **holds** (traps still, retaining when a bead deviates).
+
+Consecutive waypoints on one straight line at one heading, and consecutive rotations in place
+in one sense, are merged (:func:`compress_waypoints`): the library describes the same path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import OptionError
+from ..formations import Formation
+from ..units import wrap_angle
+from . import TrapCommand
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class RulesConfig:
+    """Settings of :class:`RulesController`.
+
+    Parameters
+    ----------
+    speed_um_s
+        Linear speed v of the trap ensemble, µm/s (Eq. 6's v).
+    omega_rad_s
+        Angular speed ω of the ensemble, rad/s (Eq. 6's ω).
+    update_rate_hz
+        Rig update rate f (SLM ticks per second); per-tick increments are ``v/f`` and ``ω/f``.
+    l_th_um
+        Bead deviation threshold of step (iii), µm.
+    w_th_um
+        Waypoint-reached threshold of step (ii), µm.
+    heading_tol_rad
+        Heading tolerance, rad: a G2/G3 translation needs a rotation first when its bearing is
+        farther than this from the heading. (A G2/G3 waypoint is reached when the heading is
+        within half a rotation increment of the waypoint's.)
+    approach_um
+        Within this distance of the waypoint G2/G3 correct by translating without re-aiming, µm
+        (≥ ``w_th_um``).
+    max_step_um
+        Largest move of any trap per tick, µm (the rig's safe step); ``None``: no cap.
+    power_w
+        Power of every trap, W, passed through to the rig.
+    """
+
+    speed_um_s: float = 1.0
+    omega_rad_s: float = 0.25
+    update_rate_hz: float = 15.0
+    l_th_um: float = 0.75
+    w_th_um: float = 0.5
+    heading_tol_rad: float = 0.1
+    approach_um: float = 1.5
+    max_step_um: float | None = None
+    power_w: float = 0.1
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if v is None and f.name == "max_step_um":
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise OptionError(f"{f.name} must be a finite number > 0; got {v!r}")
+            object.__setattr__(self, f.name, float(v))
+        if self.approach_um < self.w_th_um:
+            raise OptionError(f"approach_um must be >= w_th_um ({self.w_th_um:g} µm); got {self.approach_um:g}")
+
+    @property
+    def step_um(self) -> float:
+        """Translation per tick ``v/f``, µm."""
+        return self.speed_um_s / self.update_rate_hz
+
+    @property
+    def step_rad(self) -> float:
+        """Rotation per tick ``ω/f``, rad."""
+        return self.omega_rad_s / self.update_rate_hz
+
+
+def compress_waypoints(waypoints, needs_rotation: bool, tol: float = 1e-9) -> np.ndarray:
+    """Merge collinear translations and same-sense in-place rotations of a waypoint path.
+
+    Parameters
+    ----------
+    waypoints
+        ``(m, 3)`` ``[x, y, θ]`` (µm, rad).
+    needs_rotation
+        True for G2/G3 (headings matter); for G4/G6 only positions are compared.
+    tol
+        Tolerance on positions (µm) and angles (rad).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(k, 3)`` with the first and last waypoint kept, ``k ≤ m``.
+    """
+    w = np.asarray(waypoints, float).reshape(-1, 3)
+    if len(w) == 0:
+        return w.copy()
+    keep = [w[0]]
+    for q in w[1:]:
+        if np.hypot(*(q[:2] - keep[-1][:2])) <= tol and (not needs_rotation or abs(_wrap(q[2] - keep[-1][2])) <= tol):
+            continue  # duplicate
+        keep.append(q)
+    out = [keep[0]]
+    for i in range(1, len(keep) - 1):
+        a, b, c = out[-1], keep[i], keep[i + 1]
+        ab, bc = b[:2] - a[:2], c[:2] - b[:2]
+        lab, lbc = float(np.hypot(*ab)), float(np.hypot(*bc))
+        rab, rbc = _wrap(b[2] - a[2]), _wrap(c[2] - b[2])
+        if needs_rotation:
+            both_translate = lab > tol and lbc > tol and abs(rab) <= tol and abs(rbc) <= tol
+            both_rotate = lab <= tol and lbc <= tol and rab * rbc > 0
+        else:
+            both_translate, both_rotate = lab > tol and lbc > tol, False
+        if both_translate:
+            cross = ab[0] * bc[1] - ab[1] * bc[0]
+            if abs(cross) <= tol * max(lab, lbc) and float(ab @ bc) > 0:
+                continue
+        if both_rotate:
+            continue
+        out.append(b)
+    if len(keep) > 1:
+        out.append(keep[-1])
+    return np.array(out)
+
+
+class RulesController:
+    """Section V's formation control algorithm (see the module docstring).
+
+    Parameters
+    ----------
+    formation
+        The gripper formation (its generator is the inverse kinematics).
+    config
+        :class:`RulesConfig`; or give its fields as keyword ``options``.
+
+    Raises
+    ------
+    OptionError
+        For an unknown option or an invalid value.
+    """
+
+    name = "rules"
+
+    def __init__(self, formation: Formation, config: RulesConfig | None = None, **options):
+        if not isinstance(formation, Formation):
+            raise OptionError(f"formation must be a cellgrip Formation; got {type(formation).__name__}")
+        if config is None:
+            valid = [f.name for f in dataclasses.fields(RulesConfig)]
+            unknown = sorted(set(options) - set(valid))
+            if unknown:
+                raise OptionError(f"unknown option {unknown[0]!r} of the rules controller; valid: {', '.join(valid)}")
+            config = RulesConfig(**options)
+        elif options:
+            raise OptionError("give either config or keyword options to RulesController, not both")
+        self.formation = formation
+        self.config = config
+        self._turns = formation.needs_rotation
+        self._can_back = formation.kind != "G2"  # G2's beads only push
+        offsets = formation.body_offsets()
+        self._reach = float(np.hypot(offsets[:, 0], offsets[:, 1]).max())
+        self._powers = np.full(formation.n, config.power_w)
+        self._waypoints = np.zeros((0, 3))
+        self._x = np.zeros(3)
+        self._p = 0
+        self._t = 0
+        self._prev_cell: np.ndarray | None = None
+        self._rotating_to: float | None = None
+
+    # -- path -----------------------------------------------------------------------------
+    @property
+    def waypoints(self) -> np.ndarray:
+        """The waypoint library in use ``(m, 3)`` (compressed)."""
+        return self._waypoints.copy()
+
+    @property
+    def waypoint_index(self) -> int:
+        """Index p of the waypoint being approached."""
+        return self._p
+
+    @property
+    def state(self) -> np.ndarray:
+        """The commanded formation state ``(x, y, θ)``."""
+        return self._x.copy()
+
+    @property
+    def finished(self) -> bool:
+        """True once every waypoint has been reached."""
+        return self._p >= len(self._waypoints)
+
+    def reset(self, waypoints, state) -> None:
+        """Start the path ``waypoints`` ``(m, 3)`` with the formation at ``state`` ``(x, y, θ)``."""
+        self._x = np.asarray(state, float).reshape(3).copy()
+        self._t = 0
+        self._prev_cell = None
+        self.set_waypoints(waypoints)
+
+    def set_waypoints(self, waypoints) -> None:
+        """Replace the waypoint library (a replan from the current state); step (i) again."""
+        w = compress_waypoints(waypoints, self._turns)
+        if w.ndim != 2 or w.shape[1] != 3 or len(w) == 0:
+            raise OptionError(f"waypoints must be an (m, 3) array with m >= 1; got shape {np.shape(waypoints)}")
+        self._waypoints = w
+        self._p = 1 if len(w) > 1 else len(w)  # (i): W_1; W_0 is where the path starts
+        self._rotating_to = None
+
+    # -- the verb ---------------------------------------------------------------------------
+    def _reached(self, cell: np.ndarray, wp: np.ndarray) -> bool:
+        cfg = self.config
+        if math.hypot(cell[0] - wp[0], cell[1] - wp[1]) > cfg.w_th_um:
+            return False
+        # rotations land exactly on their target, so the heading test can be tight
+        return not self._turns or abs(_wrap(self._x[2] - wp[2])) <= 0.5 * cfg.step_rad
+
+    def bead_deviation(self, estimate, cell_xy=None) -> np.ndarray:
+        """Deviation (µm) of each estimated bead from the generator's place around ``cell_xy``."""
+        c = estimate.cell if cell_xy is None else cell_xy
+        desired = self.formation.beads(c[0], c[1], self._x[2])
+        d = np.asarray(estimate.beads) - desired
+        return np.hypot(d[:, 0], d[:, 1])
+
+    def step(self, estimate, t_s: float) -> TrapCommand:
+        """One tick of the algorithm: the next trap positions for the estimate at ``t_s``."""
+        cfg = self.config
+        cell = np.asarray(estimate.cell, float)
+        prev = cell if self._prev_cell is None else self._prev_cell
+        w = self._waypoints
+        # (ii) waypoint reached
+        while self._p < len(w) and self._reached(cell, w[self._p]):
+            self._p += 1
+            self._rotating_to = None
+        # (iii) bead deviation against the formation around the previous cell estimate
+        dev = self.bead_deviation(estimate, prev)
+        if dev.size and float(dev.max()) > cfg.l_th_um:
+            maneuver = self._retain(cell)
+        elif self._p >= len(w):
+            maneuver = "hold"
+        else:
+            maneuver = self._act(cell, w[self._p])  # (v)
+        self._t += 1
+        self._prev_cell = cell.copy()
+        traps = self.formation.beads(self._x[0], self._x[1], self._x[2])
+        return TrapCommand(traps, self._powers.copy(), maneuver, self._x.copy(), self._p, self._p >= len(w), dev)
+
+    # -- maneuvers --------------------------------------------------------------------------
+    def _retain(self, cell: np.ndarray) -> str:
+        """(iv) formation state re-centred on the cell (at most one safe step per tick)."""
+        d = cell - self._x[:2]
+        dist = float(math.hypot(d[0], d[1]))
+        cap = self.config.max_step_um
+        if cap is not None and dist > cap:
+            d *= cap / dist
+        self._x[:2] += d
+        self._rotating_to = None
+        return "retain"
+
+    def _rotate_towards(self, target: float) -> str:
+        cfg = self.config
+        step = cfg.step_rad
+        if cfg.max_step_um is not None and self._reach > 0:
+            step = min(step, cfg.max_step_um / self._reach)
+        err = _wrap(target - self._x[2])
+        self._x[2] = float(wrap_angle(self._x[2] + max(-step, min(step, err))))
+        return "rotate"
+
+    def _translate_towards(self, cell: np.ndarray, wp: np.ndarray) -> str:
+        cfg = self.config
+        d = wp[:2] - cell
+        dist = float(math.hypot(d[0], d[1]))
+        if dist <= 0:
+            return "translate"
+        step = min(cfg.step_um, dist)
+        if cfg.max_step_um is not None:
+            step = min(step, cfg.max_step_um)
+        self._x[:2] += d * (step / dist)
+        return "translate"
+
+    def _act(self, cell: np.ndarray, wp: np.ndarray) -> str:
+        """(v) the action towards ``W_p``: rotate first when both are needed (G2/G3)."""
+        cfg = self.config
+        if not self._turns:
+            return self._translate_towards(cell, wp)
+        if self._rotating_to is not None:
+            if abs(_wrap(self._rotating_to - self._x[2])) > 1e-12:
+                return self._rotate_towards(self._rotating_to)
+            self._rotating_to = None
+        d = wp[:2] - cell
+        dist = float(math.hypot(d[0], d[1]))
+        if dist <= cfg.w_th_um:
+            # at the waypoint's position: only its heading is missing
+            self._rotating_to = float(wp[2])
+            return self._rotate_towards(self._rotating_to)
+        err = _wrap(math.atan2(d[1], d[0]) - self._x[2])
+        behind = abs(err) > 0.5 * math.pi
+        if (abs(err) > cfg.heading_tol_rad and dist > cfg.approach_um) or (behind and not self._can_back):
+            self._rotating_to = float(math.atan2(d[1], d[0]))
+            return self._rotate_towards(self._rotating_to)
+        return self._translate_towards(cell, wp)
+
+
+__all__ = ["RulesConfig", "RulesController", "compress_waypoints"]

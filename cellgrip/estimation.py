@@ -1,0 +1,548 @@
+"""State estimation for closed-loop transport: Kalman filters over camera detections.
+
+Holds :class:`EstimatorConfig` (noise models, gates, track management), :class:`Estimate` (what
+the controller and the replanning check read: positions and covariances of the gripped cell,
+the gripper beads and every obstacle), the :class:`Estimator` protocol (one verb,
+``update(measurement) -> Estimate``) and :class:`KalmanEstimator`, its implementation. It does
+not know the simulator: it reads :class:`cellgrip.measurement.Measurement` and, optionally, the
+trap commands (:meth:`KalmanEstimator.apply`) that drive the gripper.
+
+Models (position-only states, µm; every covariance here is isotropic because every noise is)
+
+* **Gripped cell** — a random walk driven by the formation: between frames the cell moves by the
+  displacement of the commanded formation centre (control input) plus free diffusion,
+  ``Q = 2·D_cell·Δt + (drive_noise·|Δ|)²``. A :class:`filterpy.kalman.KalmanFilter`.
+* **Gripper beads** — with a trap model (``trap_relaxation_s`` τ = γ/k and
+  ``trap_variance_um2`` kT/k given) an Ornstein–Uhlenbeck process towards the trap in force:
+  ``x ← a·x + (1 − a)·T``, ``a = exp(−Δt/τ)``, ``Q = (kT/k)(1 − a²)``; without one a random
+  walk with ``2·D_bead·Δt``. One filterpy filter per bead.
+* **Obstacles** — free random walks (``2·D_obstacle·Δt``, optionally advected by a known flow),
+  batched in arrays: a scalar variance per track makes the filter exact and fully vectorised, so
+  hundreds of obstacles cost one numpy pass.
+* **Measurement** — ``z = x + ν``, ``ν ~ N(0, σ²·I)`` with σ = ``measurement_noise_um`` (the
+  rig's camera noise).
+
+Unlabelled detections are associated to tracks by a global nearest-neighbour assignment
+(:func:`scipy.optimize.linear_sum_assignment`) on the cost ``d²/S + ln S`` inside a gate
+(distance ≤ max(``gate_sigmas``·√S, ``gate_min_um``) and apparent radius within
+``radius_gate_um``). Labelled detections (``Measurement.ids``) are associated by id. Unassigned
+detections start obstacle tracks; a track that has missed ``max_missed_frames`` frames in a row,
+or whose estimate has left ``field_of_view_um``, ends. The cell and the gripper beads never end
+(the episode decides when they are lost, from ``cell_missed``/``bead_missed``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+from scipy.optimize import linear_sum_assignment
+
+from .errors import OptionError
+from .measurement import Measurement
+
+_BIG = 1e12
+
+
+def _check_positive(name: str, value, allow_zero: bool = False, allow_none: bool = False) -> None:
+    if value is None and allow_none:
+        return
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    ok = ok and (value >= 0 if allow_zero else value > 0)
+    if not ok:
+        bound = ">= 0" if allow_zero else "> 0"
+        raise OptionError(f"{name} must be a finite number {bound}{' or None' if allow_none else ''}; got {value!r}")
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Noise models, gates and track management of :class:`KalmanEstimator`.
+
+    Parameters
+    ----------
+    measurement_noise_um
+        Standard deviation of a detected centre per axis, µm (the rig's camera noise).
+    cell_diffusion_um2_s, bead_diffusion_um2_s, obstacle_diffusion_um2_s
+        Diffusion coefficients D (µm²/s) of the gripped cell, the gripper beads (used only
+        without a trap model) and the obstacles; ``kT/γ`` with the wall-corrected drag.
+    trap_relaxation_s
+        Trap relaxation time τ = γ/k of a gripper bead, s; ``None`` models beads as random walks.
+    trap_variance_um2
+        Equilibrium variance kT/k of a bead in its trap per axis, µm²; needed with
+        ``trap_relaxation_s``.
+    drive_noise
+        Relative uncertainty (dimensionless, ≥ 0) of how far the cell follows the commanded
+        displacement of the formation between two frames.
+    flow_um_s
+        Known uniform flow ``(vx, vy)`` advecting the obstacles, µm/s.
+    gate_sigmas
+        Gate half-width in innovation standard deviations.
+    gate_min_um
+        Smallest gate radius, µm (objects are discs microns apart, so a micron is unambiguous).
+    radius_gate_um
+        Largest difference between a detection's apparent radius and a track's radius, µm.
+    max_missed_frames
+        An obstacle track ends after this many consecutive frames without a detection.
+    confirm_hits
+        Detections a new obstacle track needs before it is reported.
+    field_of_view_um
+        ``(xmin, ymin, xmax, ymax)`` of the camera; obstacle tracks whose estimate leaves it end
+        at once. ``None``: no field-of-view test.
+    initial_sigma_um
+        Standard deviation of a new track (and of :meth:`KalmanEstimator.reset` priors), µm.
+
+    Raises
+    ------
+    OptionError
+        Naming the field and its valid range.
+    """
+
+    measurement_noise_um: float = 0.03
+    cell_diffusion_um2_s: float = 0.08
+    bead_diffusion_um2_s: float = 0.08
+    obstacle_diffusion_um2_s: float = 0.08
+    trap_relaxation_s: float | None = None
+    trap_variance_um2: float | None = None
+    drive_noise: float = 0.5
+    flow_um_s: tuple[float, float] = (0.0, 0.0)
+    gate_sigmas: float = 5.0
+    gate_min_um: float = 1.0
+    radius_gate_um: float = 1.0
+    max_missed_frames: int = 5
+    confirm_hits: int = 1
+    field_of_view_um: tuple[float, float, float, float] | None = None
+    initial_sigma_um: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("measurement_noise_um", "gate_sigmas", "gate_min_um", "radius_gate_um", "initial_sigma_um"):
+            _check_positive(name, getattr(self, name))
+        for name in ("cell_diffusion_um2_s", "bead_diffusion_um2_s", "obstacle_diffusion_um2_s", "drive_noise"):
+            _check_positive(name, getattr(self, name), allow_zero=True)
+        _check_positive("trap_relaxation_s", self.trap_relaxation_s, allow_none=True)
+        _check_positive("trap_variance_um2", self.trap_variance_um2, allow_none=True)
+        if (self.trap_relaxation_s is None) != (self.trap_variance_um2 is None):
+            raise OptionError("trap_relaxation_s and trap_variance_um2 must be given together (or both None)")
+        for name in ("max_missed_frames", "confirm_hits"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise OptionError(f"{name} must be an integer >= 1; got {v!r}")
+        flow = tuple(float(v) for v in self.flow_um_s)
+        if len(flow) != 2 or not all(math.isfinite(v) for v in flow):
+            raise OptionError(f"flow_um_s must be two finite numbers (vx, vy) in µm/s; got {self.flow_um_s!r}")
+        object.__setattr__(self, "flow_um_s", flow)
+        if self.field_of_view_um is not None:
+            fov = tuple(float(v) for v in self.field_of_view_um)
+            if len(fov) != 4 or not (fov[0] < fov[2] and fov[1] < fov[3]):
+                raise OptionError(f"field_of_view_um must be (xmin, ymin, xmax, ymax) with xmin < xmax, ymin < ymax; got {self.field_of_view_um!r}")
+            object.__setattr__(self, "field_of_view_um", fov)
+
+    @property
+    def measurement_variance_um2(self) -> float:
+        """σ² of one detected coordinate, µm²."""
+        return self.measurement_noise_um**2
+
+
+@dataclass(frozen=True, eq=False)
+class Estimate:
+    """The estimated state of the workspace at one camera frame.
+
+    Attributes
+    ----------
+    t_s
+        Time of the frame the estimate is for, s (rig clock).
+    received_s
+        When that frame was delivered, s.
+    cell, cell_cov
+        Gripped cell centre ``(2,)`` µm and its covariance ``(2, 2)`` µm².
+    cell_missed
+        Consecutive frames without a detection of the cell (0: seen in this frame).
+    beads, bead_covs
+        Gripper bead centres ``(n, 2)`` µm and covariances ``(n, 2, 2)`` µm², in formation order.
+    bead_missed
+        ``(n,)`` consecutive missed frames per bead.
+    obstacles
+        ``(m, 3)`` ``[x, y, radius]`` µm of the confirmed obstacle tracks.
+    obstacle_vars
+        ``(m,)`` per-axis position variance of each obstacle, µm².
+    obstacle_ids
+        ``(m,)`` track ids (stable while a track lives).
+    births, deaths
+        Number of obstacle tracks started and ended by this update.
+    """
+
+    t_s: float
+    received_s: float
+    cell: np.ndarray
+    cell_cov: np.ndarray
+    cell_missed: int
+    beads: np.ndarray
+    bead_covs: np.ndarray
+    bead_missed: np.ndarray
+    obstacles: np.ndarray
+    obstacle_vars: np.ndarray
+    obstacle_ids: np.ndarray
+    births: int = 0
+    deaths: int = 0
+
+    @property
+    def obstacle_covs(self) -> np.ndarray:
+        """``(m, 2, 2)`` obstacle covariances, µm²."""
+        return self.obstacle_vars[:, None, None] * np.eye(2)
+
+    @property
+    def cell_sigma_um(self) -> float:
+        """RMS per-axis standard deviation of the cell estimate, µm."""
+        return float(math.sqrt(0.5 * np.trace(self.cell_cov)))
+
+
+@runtime_checkable
+class Estimator(Protocol):
+    """An estimator: one verb, ``update(measurement) -> Estimate``."""
+
+    def update(self, measurement: Measurement) -> Estimate: ...
+
+
+def _make_kf(xy, var: float, r2: float) -> KalmanFilter:
+    kf = KalmanFilter(dim_x=2, dim_z=2)
+    kf.x = np.asarray(xy, float).reshape(2).copy()
+    kf.P = np.eye(2) * var
+    kf.F = np.eye(2)
+    kf.H = np.eye(2)
+    kf.Q = np.zeros((2, 2))
+    kf.B = np.eye(2)
+    kf.R = np.eye(2) * r2
+    return kf
+
+
+@dataclass
+class _Command:
+    applied_at_s: float
+    traps: np.ndarray
+    centre: np.ndarray | None
+
+
+class _Bank:
+    """A bank of independent 2-D Kalman filters with isotropic covariances, as arrays.
+
+    Row ``i`` holds the state ``x[i]`` (µm) and per-axis variance ``var[i]`` (µm²) of one
+    track. With isotropic process and measurement noise the covariance stays ``var·I``, so the
+    Kalman equations reduce to elementwise array operations (identical to a filterpy
+    ``KalmanFilter`` with ``F = a·I``, ``B = b·I``, ``H = I``: see ``tests/test_estimation.py``).
+    """
+
+    _FIELDS = ("ids", "x", "var", "radius", "hits", "missed", "ext")
+
+    def __init__(self) -> None:
+        self.ids = np.zeros(0, int)
+        self.x = np.zeros((0, 2))
+        self.var = np.zeros(0)
+        self.radius = np.zeros(0)
+        self.hits = np.zeros(0, int)
+        self.missed = np.zeros(0, int)
+        self.ext = np.zeros(0, int)  # external ids (-1: none)
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def keep(self, mask: np.ndarray) -> None:
+        for name in self._FIELDS:
+            setattr(self, name, getattr(self, name)[mask])
+
+    def add(self, ids, x, var, radius, ext) -> None:
+        k = len(ids)
+        self.ids = np.concatenate([self.ids, ids])
+        self.x = np.vstack([self.x, np.asarray(x, float).reshape(-1, 2)])
+        self.var = np.concatenate([self.var, np.broadcast_to(np.asarray(var, float), (k,))])
+        self.radius = np.concatenate([self.radius, np.broadcast_to(np.asarray(radius, float), (k,))])
+        self.hits = np.concatenate([self.hits, np.ones(k, int)])
+        self.missed = np.concatenate([self.missed, np.zeros(k, int)])
+        self.ext = np.concatenate([self.ext, np.broadcast_to(np.asarray(ext, int), (k,))])
+
+    def predict(self, rows, a, bu, q) -> None:
+        """``x ← a·x + bu``, ``var ← a²·var + q`` on ``rows`` (a slice or index array)."""
+        self.x[rows] = np.asarray(a)[..., None] * self.x[rows] + bu if np.ndim(a) else a * self.x[rows] + bu
+        self.var[rows] = np.square(a) * self.var[rows] + q
+
+    def correct(self, rows: np.ndarray, z: np.ndarray, r2: float) -> None:
+        """Kalman update of ``rows`` with detections ``z`` ``(k, 2)`` of variance ``r2``."""
+        k = self.var[rows] / (self.var[rows] + r2)
+        self.x[rows] += k[:, None] * (z - self.x[rows])
+        self.var[rows] *= 1.0 - k
+        self.hits[rows] += 1
+        self.missed[rows] = 0
+
+
+class KalmanEstimator:
+    """Kalman tracking of the gripped cell, the gripper beads and the obstacles.
+
+    Parameters
+    ----------
+    config
+        :class:`EstimatorConfig`.
+    n_beads
+        Number of gripper beads (2, 3, 4 or 6 for the paper's formations).
+    cell_radius, bead_radius
+        Radii in µm of the gripped cell and the beads (for the radius gate).
+
+    Notes
+    -----
+    Call :meth:`reset` with the known initial cell and bead positions (the formation was built
+    there), then per frame :meth:`apply` after each trap command and :meth:`update` with each
+    measurement. :meth:`update` before :meth:`reset` raises: which detection is the gripped
+    cell cannot be guessed.
+
+    The cell has a :class:`filterpy.kalman.KalmanFilter` of its own. The gripper beads and the
+    obstacles share one array bank (:class:`_Bank`; beads in rows ``0..n-1``, which never end):
+    a filterpy object costs about 0.1 ms per predict/update, which for a G6 and 40 obstacles
+    would exceed the 66 ms SLM period budget of a study by far.
+    """
+
+    def __init__(self, config: EstimatorConfig | None = None, n_beads: int = 3, cell_radius: float = 2.5, bead_radius: float = 2.5):
+        self.config = config or EstimatorConfig()
+        if isinstance(n_beads, bool) or not isinstance(n_beads, int) or n_beads < 0:
+            raise OptionError(f"n_beads must be an integer >= 0; got {n_beads!r}")
+        _check_positive("cell_radius", cell_radius)
+        _check_positive("bead_radius", bead_radius)
+        self.n_beads = n_beads
+        self.cell_radius = float(cell_radius)
+        self.bead_radius = float(bead_radius)
+        self._commands: deque[_Command] = deque(maxlen=64)
+        self._ready = False
+
+    # -- set-up ------------------------------------------------------------------------------
+    def reset(self, cell_xy, bead_xy, t_s: float = 0.0, sigma_um: float | None = None) -> None:
+        """Start tracking: the cell at ``cell_xy`` and beads at ``bead_xy`` ``(n, 2)`` µm.
+
+        ``sigma_um`` (default ``config.initial_sigma_um``) is the prior standard deviation.
+        Obstacle tracks are born from the first measurement's unassigned detections.
+        """
+        bead_xy = np.asarray(bead_xy, float).reshape(-1, 2)
+        if len(bead_xy) != self.n_beads:
+            raise OptionError(f"bead_xy must have {self.n_beads} rows (n_beads); got {len(bead_xy)}")
+        cfg = self.config
+        var = (cfg.initial_sigma_um if sigma_um is None else sigma_um) ** 2
+        self._r2 = cfg.measurement_variance_um2
+        self._cell = _make_kf(cell_xy, var, self._r2)
+        self._cell_missed = 0
+        self._cell_ext = -1
+        self._bank = _Bank()
+        self._bank.add(np.arange(-self.n_beads, 0), bead_xy, var, self.bead_radius, -1)
+        self._next_id = 0
+        self._t = float(t_s)
+        self._commands.clear()
+        self._eye2 = np.eye(2)
+        self._ready = True
+
+    def apply(self, traps_um, applied_at_s: float, centre_um=None) -> None:
+        """Tell the estimator a trap command takes effect at ``applied_at_s``.
+
+        Parameters
+        ----------
+        traps_um
+            ``(n, 2)`` trap positions in formation order, µm.
+        applied_at_s
+            Rig time at which the traps move, s.
+        centre_um
+            Commanded cell position (the formation state's centre), µm; drives the cell model.
+        """
+        traps = np.asarray(traps_um, float).reshape(-1, 2)
+        centre = None if centre_um is None else np.asarray(centre_um, float).reshape(2)
+        if self._commands and self._commands[-1].applied_at_s >= applied_at_s:
+            # a later command for the same tick replaces the earlier one
+            while self._commands and self._commands[-1].applied_at_s >= applied_at_s:
+                self._commands.pop()
+        self._commands.append(_Command(float(applied_at_s), traps, centre))
+
+    def _command_at(self, t_s: float) -> _Command | None:
+        found = None
+        for c in reversed(self._commands):
+            if c.applied_at_s <= t_s + 1e-12:
+                found = c
+                break
+        return found
+
+    # -- the verb -------------------------------------------------------------------------------
+    def update(self, measurement: Measurement) -> Estimate:
+        """Predict every track to the frame time, associate the detections, correct, manage tracks."""
+        if not self._ready:
+            raise OptionError("KalmanEstimator.update called before reset(cell_xy, bead_xy): the gripper's identity is unknown")
+        cfg = self.config
+        t = float(measurement.t_s)
+        dt = max(t - self._t, 0.0)
+        self._predict(t, dt)
+        self._t = t
+
+        z, zr = measurement.positions, measurement.radii
+        ids = measurement.ids
+        nb = self.n_beads
+        bank = self._bank
+        if ids is not None:
+            tracks, dets = self._associate_ids(ids, z, zr)
+        else:
+            tracks, dets = self._associate(z, zr)
+
+        assigned = np.zeros(len(z), bool)
+        assigned[dets] = True
+        cell_hit = tracks == 0
+        if cell_hit.any():
+            j = int(dets[cell_hit][0])
+            self._cell.update(z[j])
+            self._cell_missed = 0
+            if ids is not None:
+                self._cell_ext = int(ids[j])
+        else:
+            self._cell_missed += 1
+        bank.missed += 1
+        rows = tracks[~cell_hit] - 1
+        if len(rows):
+            d = dets[~cell_hit]
+            bank.correct(rows, z[d], self._r2)
+            is_obs = rows >= nb
+            if is_obs.any():
+                r_obs = rows[is_obs]
+                bank.radius[r_obs] += 0.2 * (zr[d[is_obs]] - bank.radius[r_obs])
+            if ids is not None:
+                bank.ext[rows] = ids[d]
+
+        # track management (obstacle rows only)
+        before = len(bank)
+        alive = bank.missed < cfg.max_missed_frames
+        if cfg.field_of_view_um is not None and before:
+            x0, y0, x1, y1 = cfg.field_of_view_um
+            x = bank.x
+            alive &= (x[:, 0] >= x0) & (x[:, 0] <= x1) & (x[:, 1] >= y0) & (x[:, 1] <= y1)
+        alive[:nb] = True
+        deaths = int(before - alive.sum())
+        if deaths:
+            bank.keep(alive)
+        new = np.flatnonzero(~assigned)
+        if len(new):
+            new_ids = np.arange(self._next_id, self._next_id + len(new))
+            self._next_id += len(new)
+            ext = ids[new] if ids is not None else -1
+            bank.add(new_ids, z[new], self._r2, zr[new], ext)
+        return self._estimate(measurement, births=len(new), deaths=deaths)
+
+    # -- internals ------------------------------------------------------------------------------
+    def _predict(self, t: float, dt: float) -> None:
+        cfg = self.config
+        if dt <= 0:
+            return
+        nb = self.n_beads
+        bank = self._bank
+        cmd_now = self._command_at(t)
+        cmd_then = self._command_at(self._t)
+        # cell: random walk driven by the commanded centre's displacement
+        u = np.zeros(2)
+        if cmd_now is not None and cmd_now.centre is not None and cmd_then is not None and cmd_then.centre is not None:
+            u = cmd_now.centre - cmd_then.centre
+        q = 2.0 * cfg.cell_diffusion_um2_s * dt + (cfg.drive_noise * float(np.hypot(u[0], u[1]))) ** 2
+        self._cell.predict(u=u, Q=self._eye2 * q)
+        # beads: OU towards the trap in force, or a random walk driven by the trap displacement
+        if nb:
+            traps = cmd_now.traps if cmd_now is not None and len(cmd_now.traps) == nb else None
+            beads = slice(0, nb)
+            if traps is not None and cfg.trap_relaxation_s is not None:
+                a = math.exp(-dt / cfg.trap_relaxation_s)
+                bank.predict(beads, a, (1.0 - a) * traps, cfg.trap_variance_um2 * (1.0 - a * a))
+            else:
+                if traps is not None and cmd_then is not None and len(cmd_then.traps) == nb:
+                    du = traps - cmd_then.traps
+                else:
+                    du = np.zeros((nb, 2))
+                q = 2.0 * cfg.bead_diffusion_um2_s * dt + (cfg.drive_noise**2) * (du**2).sum(axis=1)
+                bank.predict(beads, 1.0, du, q)
+        # obstacles: vectorised random walk with a known flow
+        if len(bank) > nb:
+            obs = slice(nb, None)
+            bu = np.asarray(cfg.flow_um_s) * dt
+            bank.predict(obs, 1.0, bu, 2.0 * cfg.obstacle_diffusion_um2_s * dt)
+
+    def _associate(self, z: np.ndarray, zr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Gated global nearest-neighbour assignment; ``(tracks, detections)`` index arrays.
+
+        Track 0 is the cell, tracks ``1..n`` the beads, then the obstacles.
+        """
+        cfg = self.config
+        empty = np.zeros(0, int)
+        if len(z) == 0:
+            return empty, empty
+        bank = self._bank
+        pos = np.vstack([self._cell.x[None, :], bank.x])
+        var = np.concatenate([[0.5 * (self._cell.P[0, 0] + self._cell.P[1, 1])], bank.var])
+        rad = np.concatenate([[self.cell_radius], bank.radius])
+        s = var + self._r2
+        d2 = (pos[:, None, 0] - z[None, :, 0]) ** 2 + (pos[:, None, 1] - z[None, :, 1]) ** 2
+        gate = np.maximum(cfg.gate_sigmas**2 * s, cfg.gate_min_um**2)
+        ok = (d2 <= gate[:, None]) & (np.abs(rad[:, None] - zr[None, :]) <= cfg.radius_gate_um)
+        rows = np.flatnonzero(ok.any(axis=1))
+        if len(rows) == 0:
+            return empty, empty
+        cols = np.flatnonzero(ok.any(axis=0))
+        sub_ok = ok[rows][:, cols]
+        # one candidate per row and column: no assignment problem to solve
+        if sub_ok.sum() == len(rows) == len(cols):
+            r, c = np.nonzero(sub_ok)
+            return rows[r], cols[c]
+        cost = np.where(sub_ok, d2[rows][:, cols] / s[rows, None] + np.log(s[rows, None]), _BIG)
+        r, c = linear_sum_assignment(cost)
+        good = sub_ok[r, c]
+        return rows[r[good]], cols[c[good]]
+
+    def _associate_ids(self, ids: np.ndarray, z: np.ndarray, zr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Association by detection id; the gripper's ids are learnt from the first labelled frame."""
+        nb = self.n_beads
+        bank = self._bank
+        index = {int(v): j for j, v in enumerate(ids)}
+        tracks, dets = [], []
+        if self._cell_ext < 0:
+            t_geo, d_geo = self._associate(z, zr)
+            keep = t_geo <= nb
+            tracks, dets = t_geo[keep].tolist(), d_geo[keep].tolist()
+            known = [(0, self._cell_ext)]
+        else:
+            known = [(0, self._cell_ext)]
+        known += [(1 + row, int(e)) for row, e in enumerate(bank.ext.tolist())]
+        taken = set(dets)
+        done = set(tracks)
+        for track, ext in known:
+            if ext < 0 or track in done:
+                continue
+            j = index.get(ext)
+            if j is not None and j not in taken:
+                tracks.append(track)
+                dets.append(j)
+                taken.add(j)
+        return np.asarray(tracks, int), np.asarray(dets, int)
+
+    def _estimate(self, measurement: Measurement, births: int, deaths: int) -> Estimate:
+        bank = self._bank
+        nb = self.n_beads
+        eye = self._eye2
+        obs_rows = slice(nb, None)
+        confirmed = bank.hits[obs_rows] >= self.config.confirm_hits
+        ox, orad, ovar, oid = bank.x[obs_rows], bank.radius[obs_rows], bank.var[obs_rows], bank.ids[obs_rows]
+        if not confirmed.all():
+            ox, orad, ovar, oid = ox[confirmed], orad[confirmed], ovar[confirmed], oid[confirmed]
+        return Estimate(
+            t_s=float(measurement.t_s),
+            received_s=float(measurement.received_s),
+            cell=self._cell.x.copy(),
+            cell_cov=self._cell.P.copy(),
+            cell_missed=int(self._cell_missed),
+            beads=bank.x[:nb].copy(),
+            bead_covs=bank.var[:nb, None, None] * eye,
+            bead_missed=bank.missed[:nb].copy(),
+            obstacles=np.column_stack([ox, orad]),
+            obstacle_vars=ovar.copy(),
+            obstacle_ids=oid.copy(),
+            births=births,
+            deaths=deaths,
+        )
+
+
+__all__ = ["Estimate", "Estimator", "EstimatorConfig", "KalmanEstimator"]

@@ -1,0 +1,177 @@
+"""Kalman estimation on synthetic measurements: accuracy, filterpy equivalence, association, tracks."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from filterpy.kalman import KalmanFilter
+
+from cellgrip.errors import OptionError
+from cellgrip.estimation import Estimate, Estimator, EstimatorConfig, KalmanEstimator
+from cellgrip.estimation import _Bank
+from cellgrip.measurement import Measurement
+
+DT = 1.0 / 15.0
+
+
+def _scene(rng, n_obs=20):
+    cell = np.array([50.0, 50.0])
+    beads = cell + np.array([[-5.0, 0.0], [5.0, 0.0], [0.0, 5.0]])
+    obs = rng.uniform(0, 100, (n_obs, 2))
+    # keep obstacles off the gripper
+    obs = obs[np.hypot(*(obs - cell).T) > 12.0]
+    return cell, beads, obs
+
+
+def test_protocol_and_validation():
+    est = KalmanEstimator(EstimatorConfig(), n_beads=2)
+    assert isinstance(est, Estimator)
+    with pytest.raises(OptionError, match="measurement_noise_um"):
+        EstimatorConfig(measurement_noise_um=0)
+    with pytest.raises(OptionError, match="max_missed_frames"):
+        EstimatorConfig(max_missed_frames=0)
+    with pytest.raises(OptionError, match="trap_variance_um2"):
+        EstimatorConfig(trap_relaxation_s=0.01)
+    with pytest.raises(OptionError, match="reset"):
+        est.update(Measurement(0.0, np.zeros((1, 2)), [2.5]))
+    with pytest.raises(OptionError, match="bead_xy"):
+        est.reset([0, 0], np.zeros((3, 2)))
+
+
+def test_bank_matches_filterpy():
+    """The vectorised isotropic bank gives filterpy's KalmanFilter result to 1e-12."""
+    rng = np.random.default_rng(3)
+    bank = _Bank()
+    bank.add(np.arange(5), rng.normal(size=(5, 2)), 0.3, 2.5, -1)
+    kfs = []
+    for x in bank.x:
+        kf = KalmanFilter(dim_x=2, dim_z=2)
+        kf.x, kf.P, kf.H, kf.R = x.copy(), np.eye(2) * 0.3, np.eye(2), np.eye(2) * 0.01
+        kfs.append(kf)
+    for _ in range(20):
+        a = math.exp(-DT / 0.05)
+        trap = rng.normal(size=(5, 2))
+        q = 0.002 * (1 - a * a)
+        bank.predict(slice(None), a, (1 - a) * trap, q)
+        z = rng.normal(size=(5, 2))
+        bank.correct(np.arange(5), z, 0.01)
+        for kf, t, zz in zip(kfs, trap, z):
+            kf.predict(u=t, B=np.eye(2) * (1 - a), F=np.eye(2) * a, Q=np.eye(2) * q)
+            kf.update(zz)
+    np.testing.assert_allclose(bank.x, np.array([kf.x for kf in kfs]), atol=1e-12)
+    np.testing.assert_allclose(bank.var, np.array([kf.P[0, 0] for kf in kfs]), atol=1e-12)
+
+
+def test_filter_error_below_measurement_error_free_diffusion():
+    """Diffusing cell and obstacles, 1 px noise, shuffled detections with 3 % misses."""
+    rng = np.random.default_rng(0)
+    D, sig = 0.08, 0.1
+    cfg = EstimatorConfig(measurement_noise_um=sig, cell_diffusion_um2_s=D, bead_diffusion_um2_s=D,
+                          obstacle_diffusion_um2_s=D)
+    est = KalmanEstimator(cfg, n_beads=3)
+    cell, beads, obs = _scene(rng)
+    est.reset(cell, beads)
+    err_f, err_z = [], []
+    obs_f, obs_z = [], []
+    for k in range(1, 1500):
+        step = lambda a: a + rng.normal(0, math.sqrt(2 * D * DT), a.shape)
+        cell, beads, obs = step(cell), step(beads), step(obs)
+        truth = np.vstack([cell, beads, obs])
+        z = truth + rng.normal(0, sig, truth.shape)
+        keep = rng.permutation(len(z))[: int(0.97 * len(z))]
+        e = est.update(Measurement(k * DT, z[keep], np.full(len(keep), 2.5)))
+        if k > 30:
+            err_f.append(np.sum((e.cell - cell) ** 2))
+            err_z.append(np.sum((z[0] - cell) ** 2))
+            # obstacles: match estimates to truth by nearest neighbour
+            d = np.hypot(e.obstacles[:, None, 0] - obs[None, :, 0], e.obstacles[:, None, 1] - obs[None, :, 1])
+            obs_f.extend(d.min(axis=1) ** 2)
+            obs_z.extend(np.sum((z[1 + 3:] - obs) ** 2, axis=1))
+    rms_f, rms_z = math.sqrt(np.mean(err_f)), math.sqrt(np.mean(err_z))
+    assert rms_f < 0.9 * rms_z, (rms_f, rms_z)
+    assert math.sqrt(np.mean(obs_f)) < 0.9 * math.sqrt(np.mean(obs_z))
+    assert len(e.obstacles) == len(obs)  # no spurious or lost tracks
+
+
+def test_trapped_beads_ou_model_beats_measurements():
+    """Beads in known traps (OU model): the filter error is well below the camera noise."""
+    rng = np.random.default_rng(1)
+    tau, var_trap, sig = 0.02, 0.0008, 0.03
+    cfg = EstimatorConfig(measurement_noise_um=sig, trap_relaxation_s=tau, trap_variance_um2=var_trap)
+    est = KalmanEstimator(cfg, n_beads=2)
+    traps = np.array([[0.0, 0.0], [5.0, 0.0]])
+    cell = np.array([2.5, 4.33])
+    est.reset(cell, traps)
+    err_f, err_z = [], []
+    for k in range(1, 800):
+        traps = traps + np.array([0.05, 0.0])
+        est.apply(traps, (k - 0.5) * DT, centre_um=cell + np.array([0.05, 0.0]))
+        cell = cell + np.array([0.05, 0.0])
+        beads = traps + rng.normal(0, math.sqrt(var_trap), traps.shape)  # dt >> tau: equilibrium
+        z = np.vstack([cell, beads]) + rng.normal(0, sig, (3, 2))
+        e = est.update(Measurement(k * DT, z, np.full(3, 2.5)))
+        if k > 20:
+            err_f.append(np.sum((e.beads - beads) ** 2, axis=1))
+            err_z.append(np.sum((z[1:] - beads) ** 2, axis=1))
+    assert math.sqrt(np.mean(err_f)) < 0.85 * math.sqrt(np.mean(err_z))
+
+
+def test_birth_and_death_at_the_field_of_view():
+    cfg = EstimatorConfig(field_of_view_um=(0.0, 0.0, 100.0, 100.0), max_missed_frames=3, confirm_hits=2)
+    est = KalmanEstimator(cfg, n_beads=0)
+    est.reset([50.0, 50.0], np.zeros((0, 2)))
+    x = 95.0
+    seen_ids = set()
+    counts = []
+    for k in range(1, 40):
+        x += 0.5  # an obstacle drifting out through the right edge
+        pts = [[50.0, 50.0]] + ([[x, 20.0]] if x <= 100.0 else [])
+        if k >= 10:
+            pts.append([5.0, 80.0])  # one entering later
+        e = est.update(Measurement(k * DT, np.array(pts), np.full(len(pts), 2.5)))
+        counts.append(len(e.obstacles))
+        seen_ids.update(e.obstacle_ids.tolist())
+    assert counts[0] == 0  # confirm_hits=2: not yet reported
+    assert counts[2] == 1
+    assert counts[-1] == 1  # the drifter ended, the newcomer lives
+    assert len(seen_ids) == 2
+
+
+def test_missed_frames_coast_then_end():
+    est = KalmanEstimator(EstimatorConfig(max_missed_frames=4), n_beads=0)
+    est.reset([10.0, 10.0], np.zeros((0, 2)))
+    e = est.update(Measurement(DT, np.array([[10.0, 10.0], [40.0, 40.0]]), [2.5, 2.5]))
+    assert len(e.obstacles) == 1
+    v0 = e.obstacle_vars[0]
+    for k in range(2, 5):  # three misses: coasting, variance grows
+        e = est.update(Measurement(k * DT, np.array([[10.0, 10.0]]), [2.5]))
+        assert len(e.obstacles) == 1 and e.obstacle_vars[0] > v0
+    e = est.update(Measurement(5 * DT, np.array([[10.0, 10.0]]), [2.5]))
+    assert len(e.obstacles) == 0 and e.deaths == 1
+    assert e.cell_missed == 0
+
+
+def test_labelled_detections_keep_identity_through_a_swap_of_order():
+    est = KalmanEstimator(EstimatorConfig(), n_beads=1)
+    est.reset([0.0, 0.0], [[-5.0, 0.0]])
+    pts = np.array([[0.0, 0.0], [-5.0, 0.0], [20.0, 0.0]])
+    ids = np.array([7, 3, 11])
+    e1 = est.update(Measurement(DT, pts, [2.5] * 3, ids=ids))
+    e2 = est.update(Measurement(2 * DT, pts[::-1] + 0.01, [2.5] * 3, ids=ids[::-1]))
+    assert np.allclose(e2.cell, [0.0, 0.0], atol=0.05)
+    assert np.allclose(e2.beads[0], [-5.0, 0.0], atol=0.05)
+    assert e1.obstacle_ids.tolist() == e2.obstacle_ids.tolist()
+
+
+def test_estimate_shapes():
+    est = KalmanEstimator(EstimatorConfig(), n_beads=3)
+    cell, beads = np.array([0.0, 0.0]), np.array([[-5.0, 0.0], [5.0, 0.0], [0.0, 5.0]])
+    est.reset(cell, beads)
+    e = est.update(Measurement(DT, np.vstack([cell, beads, [[30.0, 30.0]]]), np.full(5, 2.5)))
+    assert isinstance(e, Estimate)
+    assert e.cell.shape == (2,) and e.cell_cov.shape == (2, 2)
+    assert e.beads.shape == (3, 2) and e.bead_covs.shape == (3, 2, 2)
+    assert e.obstacles.shape == (1, 3) and e.obstacle_covs.shape == (1, 2, 2)
+    assert e.cell_sigma_um > 0
