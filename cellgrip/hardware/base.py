@@ -1,0 +1,286 @@
+"""The one door to a holographic tweezers: :class:`TweezersRig` and its :class:`RigLimits`.
+
+Template pattern (as slmsuite's hardware classes): the public methods of :class:`TweezersRig`
+validate every command against the rig's limits, quantise it and keep the books; a backend
+(a real rig, or :class:`~cellgrip.hardware.SimulatedRig`) only fills in the private hooks
+
+* ``_now_hw() -> float`` — the rig clock, s;
+* ``_set_traps_hw(positions_um, powers_w, apply_at_s)`` — load a hologram to be shown at the
+  SLM tick ``apply_at_s``;
+* ``_read_hw() -> Measurement`` — block until the next camera frame is delivered;
+* ``_close_hw()`` — release the hardware (optional).
+
+Powers given to :meth:`TweezersRig.set_traps` are *laser* powers assigned to each trap, W; their
+sum is the total laser power drawn (what Table II reports), capped by
+``RigLimits.max_total_power_w``. What reaches the sample is smaller by the hologram and sample
+efficiencies (:meth:`cellgrip.physics.PhysicalParams.sample_power_w`).
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import RigLimitError
+from ..measurement import Measurement
+
+
+@dataclass(frozen=True)
+class RigLimits:
+    """Limits of a holographic tweezers rig (defaults: the BioRyx 200 of the paper).
+
+    Attributes
+    ----------
+    update_rate_hz
+        SLM hologram update rate, Hz. 15 (the paper). Commands take effect at the next tick
+        ``k / update_rate_hz``.
+    min_step_um
+        Smallest trap displacement the SLM resolves, µm. 0.15 (the paper); trap positions are
+        quantised to this grid.
+    max_step_um
+        Largest safe jump of one trap between two SLM ticks, µm. 1.0 (an assumption: 0.4 bead
+        radii, well inside the range where the trap force still rises, so a bead is recaptured;
+        it caps open-loop speed at 15 µm/s).
+    field_of_view_um
+        ``(xmin, ymin, xmax, ymax)`` region the SLM can steer traps into and the camera sees,
+        µm. (0, 0, 150, 120): about 1400 × 1120 px at 0.107 µm/px with the 60x objective; the
+        paper does not state it.
+    max_total_power_w
+        Cap on the total laser power, W. 2.0 (the largest power of Table II; a 2 W class
+        532 nm laser).
+    max_traps
+        Most traps one hologram may hold. 200 (the BioRyx 200's name).
+    """
+
+    update_rate_hz: float = 15.0
+    min_step_um: float = 0.15
+    max_step_um: float = 1.0
+    field_of_view_um: tuple[float, float, float, float] = (0.0, 0.0, 150.0, 120.0)
+    max_total_power_w: float = 2.0
+    max_traps: int = 200
+
+    def __post_init__(self) -> None:
+        for name in ("update_rate_hz", "min_step_um", "max_step_um", "max_total_power_w"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"RigLimits.{name} must be a positive finite number; got {v!r}")
+        if self.max_step_um < self.min_step_um:
+            raise ValueError(
+                f"RigLimits.max_step_um must be ≥ min_step_um={self.min_step_um:g} µm; got {self.max_step_um!r}"
+            )
+        fov = tuple(float(v) for v in np.asarray(self.field_of_view_um, float).reshape(-1))
+        if len(fov) != 4 or not all(math.isfinite(v) for v in fov) or fov[2] <= fov[0] or fov[3] <= fov[1]:
+            raise ValueError(
+                f"RigLimits.field_of_view_um must be (xmin, ymin, xmax, ymax) µm with xmax > xmin and "
+                f"ymax > ymin; got {self.field_of_view_um!r}"
+            )
+        object.__setattr__(self, "field_of_view_um", fov)
+        if not (isinstance(self.max_traps, int) and self.max_traps >= 1):
+            raise ValueError(f"RigLimits.max_traps must be an integer ≥ 1; got {self.max_traps!r}")
+
+    @property
+    def tick_period_s(self) -> float:
+        """Time between SLM updates, s."""
+        return 1.0 / self.update_rate_hz
+
+    @property
+    def max_speed_um_s(self) -> float:
+        """Fastest open-loop trap speed the step limit allows, µm/s."""
+        return self.max_step_um * self.update_rate_hz
+
+    def quantise(self, positions_um) -> np.ndarray:
+        """Round positions to the SLM's ``min_step_um`` grid (origin at 0), µm."""
+        return np.round(np.asarray(positions_um, float) / self.min_step_um) * self.min_step_um
+
+    def next_tick_s(self, t_s: float) -> float:
+        """The first SLM tick strictly after ``t_s``, s."""
+        k = math.floor(t_s * self.update_rate_hz + 1e-9) + 1
+        return k / self.update_rate_hz
+
+
+class TweezersRig(ABC):
+    """Abstract holographic tweezers: validated commands in, timestamped detections out.
+
+    Subclasses fill in ``_now_hw``, ``_set_traps_hw`` and ``_read_hw`` (and optionally
+    ``_close_hw``); they never re-check limits. See :mod:`cellgrip.hardware.template`.
+
+    Parameters
+    ----------
+    limits
+        The rig's :class:`RigLimits`.
+    """
+
+    def __init__(self, limits: RigLimits | None = None):
+        self._limits = limits if limits is not None else RigLimits()
+        if not isinstance(self._limits, RigLimits):
+            raise TypeError(f"limits must be a RigLimits; got {type(self._limits).__name__}")
+        self._applied = (np.zeros((0, 2)), np.zeros(0))  # shown by the SLM now
+        self._applied_since_s = 0.0
+        self._pending: tuple[float, np.ndarray, np.ndarray] | None = None
+        self._energy_j = 0.0
+        self._last_read_t_s = -math.inf
+        self._closed = False
+
+    # -- public API ----------------------------------------------------------------------------
+    @property
+    def limits(self) -> RigLimits:
+        """The rig's limits."""
+        return self._limits
+
+    @property
+    def time_s(self) -> float:
+        """The rig clock, s."""
+        return float(self._now_hw())
+
+    def set_traps(self, positions_um, powers_w) -> float:
+        """Command every trap; returns the time the command takes effect (next SLM tick), s.
+
+        A later command before that tick replaces this one. Positions are quantised to
+        ``limits.min_step_um``.
+
+        Parameters
+        ----------
+        positions_um
+            ``(k, 2)`` trap positions in the workspace frame, µm (``k = 0`` turns every trap off).
+        powers_w
+            ``(k,)`` laser power assigned to each trap, W (≥ 0; their sum is the total laser
+            power).
+
+        Returns
+        -------
+        float
+            ``applied_at_s``, the SLM tick at which the traps move.
+
+        Raises
+        ------
+        RigLimitError
+            With the limit's name: ``max_traps``, ``field_of_view_um``, ``max_total_power_w`` or
+            ``max_step_um`` (a trap would jump further than the safe step in one tick; with an
+            unchanged number of traps, trap i is compared with trap i as shown now).
+        ValueError
+            For malformed input (shapes, non-finite values, negative powers).
+        """
+        self._check_open()
+        pos = np.asarray(positions_um, float)
+        pos = pos.reshape(-1, 2) if pos.size else np.zeros((0, 2))
+        pw = np.asarray(powers_w, float).reshape(-1)
+        lim = self._limits
+        if len(pw) != len(pos):
+            raise ValueError(f"powers_w must have one entry per trap ({len(pos)}); got {len(pw)}")
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(pw))):
+            raise ValueError("positions_um and powers_w must be finite")
+        if np.any(pw < 0):
+            raise ValueError(f"powers_w must be ≥ 0 W; got {pw.min():g} W")
+        if len(pos) > lim.max_traps:
+            raise RigLimitError(f"max_traps: {len(pos)} traps requested; the rig holds at most {lim.max_traps}")
+        x0, y0, x1, y1 = lim.field_of_view_um
+        outside = (pos[:, 0] < x0) | (pos[:, 0] > x1) | (pos[:, 1] < y0) | (pos[:, 1] > y1)
+        if outside.any():
+            i = int(np.flatnonzero(outside)[0])
+            raise RigLimitError(
+                f"field_of_view_um: trap {i} at ({pos[i, 0]:.3f}, {pos[i, 1]:.3f}) µm is outside the field of view "
+                f"x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}] µm"
+            )
+        total = float(pw.sum())
+        if total > lim.max_total_power_w * (1 + 1e-12):
+            raise RigLimitError(
+                f"max_total_power_w: total laser power {total:.4g} W exceeds the cap of {lim.max_total_power_w:g} W"
+            )
+        q = lim.quantise(pos)
+        now = self.time_s
+        self._settle(now)
+        ref = self._applied[0]
+        if len(ref) == len(q) and len(q):
+            jump = np.hypot(*(q - ref).T)
+            i = int(np.argmax(jump))
+            if jump[i] > lim.max_step_um + 1e-9:
+                raise RigLimitError(
+                    f"max_step_um: trap {i} would jump {jump[i]:.3f} µm in one SLM tick; the safe step is at most "
+                    f"{lim.max_step_um:g} µm per tick ({lim.max_speed_um_s:g} µm/s at {lim.update_rate_hz:g} Hz)"
+                )
+        apply_at = lim.next_tick_s(now)
+        self._set_traps_hw(q.copy(), pw.copy(), apply_at)
+        self._pending = (apply_at, q, pw)
+        return apply_at
+
+    def read(self) -> Measurement:
+        """Block until the next camera frame is delivered; return its detections."""
+        self._check_open()
+        m = self._read_hw()
+        if not isinstance(m, Measurement):
+            raise TypeError(f"{type(self).__name__}._read_hw must return a Measurement; got {type(m).__name__}")
+        if m.t_s < self._last_read_t_s:
+            raise RuntimeError(f"rig frames went back in time: {m.t_s} s after {self._last_read_t_s} s")
+        self._last_read_t_s = m.t_s
+        self._settle(self.time_s)
+        return m
+
+    @property
+    def traps(self) -> tuple[np.ndarray, np.ndarray]:
+        """Traps the SLM shows now: positions ``(k, 2)`` µm (quantised), laser powers ``(k,)`` W."""
+        self._settle(self.time_s)
+        return self._applied[0].copy(), self._applied[1].copy()
+
+    @property
+    def commanded_traps(self) -> tuple[np.ndarray, np.ndarray]:
+        """The latest accepted command (pending or shown): positions ``(k, 2)`` µm, powers ``(k,)`` W."""
+        if self._pending is not None:
+            return self._pending[1].copy(), self._pending[2].copy()
+        return self.traps
+
+    @property
+    def total_power_w(self) -> float:
+        """Total laser power drawn now, W."""
+        return float(self.traps[1].sum())
+
+    @property
+    def laser_energy_j(self) -> float:
+        """Laser energy drawn since the start, J (∫ total laser power dt, from the commands)."""
+        now = self.time_s
+        self._settle(now)
+        return self._energy_j + float(self._applied[1].sum()) * (now - self._applied_since_s)
+
+    def close(self) -> None:
+        """Release the rig (turns no trap off by itself; a backend may)."""
+        if not self._closed:
+            self._close_hw()
+            self._closed = True
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- bookkeeping ---------------------------------------------------------------------------
+    def _settle(self, now: float) -> None:
+        """Move a pending command whose tick has passed into the shown state."""
+        if self._pending is not None and self._pending[0] <= now + 1e-12:
+            t_apply, q, pw = self._pending
+            self._energy_j += float(self._applied[1].sum()) * (t_apply - self._applied_since_s)
+            self._applied = (q, pw)
+            self._applied_since_s = t_apply
+            self._pending = None
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError(f"{type(self).__name__} is closed")
+
+    # -- hooks for a backend -------------------------------------------------------------------
+    @abstractmethod
+    def _now_hw(self) -> float:
+        """The rig clock, s."""
+
+    @abstractmethod
+    def _set_traps_hw(self, positions_um: np.ndarray, powers_w: np.ndarray, apply_at_s: float) -> None:
+        """Show these (validated, quantised) traps from the SLM tick ``apply_at_s`` on."""
+
+    @abstractmethod
+    def _read_hw(self) -> Measurement:
+        """Block until the next camera frame is delivered and return its detections."""
+
+    def _close_hw(self) -> None:
+        """Release the hardware (default: nothing to do)."""

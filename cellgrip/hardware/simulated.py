@@ -1,0 +1,164 @@
+"""A simulated holographic tweezers: the rig's limits in front of a :class:`~cellgrip.sim.Simulator`.
+
+:class:`SimulatedRig` is a :class:`~cellgrip.hardware.TweezersRig` backend. Trap commands take
+effect at SLM ticks; :meth:`read` advances the simulator to the next camera frame's delivery and
+returns its detections. It keeps the laser books: laser power per trap → power at the sample
+(``η_sample · η_hologram(n) · P_i``), laser energy, and the exposure dose of every particle from the
+Gaussian-beam model of :meth:`cellgrip.physics.PhysicalParams.mean_intensity_per_w`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..measurement import Measurement
+from ..sim import Camera, Simulator
+from .base import RigLimits, TweezersRig
+
+
+class SimulatedRig(TweezersRig):
+    """The rig of the paper, simulated.
+
+    Parameters
+    ----------
+    simulator
+        The world to drive (its particles are what the camera sees).
+    limits
+        Rig limits (default: BioRyx 200).
+    camera
+        Detection model (default :class:`~cellgrip.sim.Camera`).
+    seed
+        Seed of the camera's noise; default the simulator's seed.
+    dose_interval_s
+        Sampling interval of the exposure-dose integral, s (0.005).
+
+    Notes
+    -----
+    The rig clock only moves inside :meth:`read` (and :meth:`advance_to`): a controller that
+    reads a frame, computes and commands sees no time pass, as if it were infinitely fast;
+    latency is the camera's. Trap updates land on the first simulator step at or after the tick
+    (within one ``dt``).
+
+    Exposure dose: the dose rate of a particle is ``Σ_j P_sample,j · Ī(|x − T_j|)``, the
+    volume-averaged intensity of every trap's Gaussian beam inside the particle (W/µm²),
+    integrated over time (left Riemann sum every ``dose_interval_s``), J/µm². A directly trapped
+    cell sits in the focus; a gripped one only sees the flanks of the bead traps' beams.
+    """
+
+    def __init__(self, simulator: Simulator, limits: RigLimits | None = None, camera: Camera | None = None,
+                 seed: int | None = None, dose_interval_s: float = 0.005):
+        super().__init__(limits)
+        if not isinstance(simulator, Simulator):
+            raise TypeError(f"simulator must be a Simulator; got {type(simulator).__name__}")
+        self.simulator = simulator
+        self.camera = camera if camera is not None else Camera()
+        if not isinstance(self.camera, Camera):
+            raise TypeError(f"camera must be a Camera; got {type(self.camera).__name__}")
+        if not (math.isfinite(dose_interval_s) and dose_interval_s > 0):
+            raise ValueError(f"dose_interval_s must be > 0 s; got {dose_interval_s!r}")
+        self.dose_interval_s = float(dose_interval_s)
+        self._rng = np.random.default_rng(np.random.SeedSequence([simulator.seed if seed is None else int(seed), 0xCA3]))
+        self._clock = simulator.t
+        self._schedule: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self._next_frame = int(math.floor(self._clock * self.camera.frame_rate_hz + 1e-9)) + 1
+        self._snapshots: dict[int, np.ndarray] = {}
+        self._dose = np.zeros(simulator.n_particles)
+        self._next_dose_t = self._clock
+        self._laser_powers = np.zeros(0)
+        self.trap_log: list[tuple[float, np.ndarray, np.ndarray]] = []
+        """Every hologram shown: ``(t_s it took effect in the simulator, positions, laser powers)``."""
+
+    # -- hooks ---------------------------------------------------------------------------------
+    def _now_hw(self) -> float:
+        return self._clock
+
+    def _set_traps_hw(self, positions_um, powers_w, apply_at_s) -> None:
+        self._schedule = [s for s in self._schedule if s[0] < apply_at_s - 1e-12]
+        self._schedule.append((apply_at_s, positions_um, powers_w))
+
+    def _read_hw(self) -> Measurement:
+        idx = self._next_frame
+        t_f = idx / self.camera.frame_rate_hz
+        deliver = t_f + self.camera.latency_s
+        self._advance(max(deliver, self._clock))
+        pos = self._snapshots.pop(idx)
+        self._next_frame = idx + 1
+        return self.camera.observe(pos, self.simulator.radii, t_f, self._rng, self.limits.field_of_view_um)
+
+    # -- simulated time ------------------------------------------------------------------------
+    def advance_to(self, t_s: float) -> None:
+        """Let the simulated world run until ``t_s`` (s) without reading a frame."""
+        if t_s < self._clock:
+            raise ValueError(f"t_s must not be before the rig clock {self._clock:g} s; got {t_s!r}")
+        self._advance(t_s)
+
+    def _advance(self, t_target: float) -> None:
+        sim = self.simulator
+        if len(self._dose) < sim.n_particles:
+            self._dose = np.append(self._dose, np.zeros(sim.n_particles - len(self._dose)))
+        period = 1.0 / self.camera.frame_rate_hz
+        while True:
+            t_frame = self._next_unsnapped_frame() * period
+            t_trap = self._schedule[0][0] if self._schedule else math.inf
+            t_next = min(t_frame, t_trap, self._next_dose_t, t_target)
+            if t_next > t_target:
+                break
+            sim.advance_to(t_next)
+            if self._schedule and self._schedule[0][0] <= t_next + 1e-12:
+                t_apply, q, pw = self._schedule.pop(0)
+                sim.set_traps(q, sim.params.sample_power_w(pw))
+                self._laser_powers = pw
+                self.trap_log.append((sim.t, q, pw))
+            if self._next_dose_t <= t_next + 1e-12:
+                self._accumulate_dose()
+                self._next_dose_t += self.dose_interval_s
+            k = self._next_unsnapped_frame()
+            if k * period <= t_next + 1e-12:
+                self._snapshots[k] = sim.positions
+            if t_next >= t_target:
+                break
+        self._clock = t_target
+
+    def _next_unsnapped_frame(self) -> int:
+        k = self._next_frame
+        while k in self._snapshots:
+            k += 1
+        return k
+
+    def _accumulate_dose(self) -> None:
+        sim = self.simulator
+        traps, sample_w = sim.traps
+        if len(traps) == 0 or sim.n_particles == 0:
+            return
+        pos, radii, kinds = sim.positions, sim.radii, sim.kinds
+        d = np.hypot(pos[:, None, 0] - traps[None, :, 0], pos[:, None, 1] - traps[None, :, 1])
+        rate = np.zeros(len(pos))
+        for r in np.unique(radii):
+            sel = radii == r
+            intensity = sim.params.mean_intensity_per_w(d[sel], kind="cell", radius_um=float(r))
+            rate[sel] = intensity @ sample_w
+        self._dose[: len(rate)] += rate * self.dose_interval_s
+
+    # -- laser books ---------------------------------------------------------------------------
+    @property
+    def sample_powers_w(self) -> np.ndarray:
+        """Power of each trap at the sample now, W."""
+        return self.simulator.traps[1]
+
+    def exposure_dose_j_um2(self, index: int | None = None):
+        """Exposure dose of particle ``index`` (or of all, ``(N,)``), J/µm².
+
+        The time integral of the volume-averaged beam intensity inside the particle (see the
+        class notes).
+        """
+        if index is None:
+            return self._dose.copy()
+        return float(self._dose[index])
+
+    @property
+    def cell_dose_j_um2(self) -> float:
+        """Largest exposure dose of any particle of kind ``"cell"``, J/µm² (0 if none)."""
+        cells = [i for i, k in enumerate(self.simulator.kinds) if k == "cell"]
+        return float(self._dose[cells].max()) if cells else 0.0

@@ -1,0 +1,59 @@
+"""Template of a real rig backend: copy this file and fill in the four hooks.
+
+:class:`~cellgrip.hardware.TweezersRig` already validates and quantises every command
+(field of view, power cap, safe step, number of traps), schedules it on the SLM tick and keeps
+the laser-energy books. A backend only talks to the hardware. Nothing here is imported by
+cellgrip; the class below raises until it is filled in.
+
+Example of use once filled in::
+
+    rig = MyRig(limits=RigLimits(field_of_view_um=(0, 0, 137, 110)))
+    with rig:
+        m = rig.read()                              # Measurement of the next frame
+        t = rig.set_traps(traps_um, powers_w)       # laser power per trap, W
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..measurement import Measurement
+from .base import RigLimits, TweezersRig
+
+
+class TemplateRig(TweezersRig):
+    """Skeleton of a vendor backend (e.g. a BioRyx 200 driven over its SDK).
+
+    Parameters
+    ----------
+    limits
+        The rig's limits; measure them on your rig (field of view, laser cap).
+    slm, camera, tracker
+        Whatever driver objects the vendor SDK gives you (placeholders here).
+    """
+
+    def __init__(self, limits: RigLimits | None = None, slm=None, camera=None, tracker=None):
+        super().__init__(limits)
+        self._slm, self._camera, self._tracker = slm, camera, tracker
+        self._t0 = time.monotonic()
+
+    def _now_hw(self) -> float:
+        # one clock for SLM ticks and camera timestamps; here the host's monotonic clock
+        return time.monotonic() - self._t0
+
+    def _set_traps_hw(self, positions_um: np.ndarray, powers_w: np.ndarray, apply_at_s: float) -> None:
+        # positions are already in the field of view, on the min-step grid, and safe to jump to;
+        # powers sum to at most limits.max_total_power_w. Compute the hologram (vendor phase-mask
+        # software, or e.g. slmsuite's weighted Gerchberg–Saxton) and queue it for the next tick.
+        raise NotImplementedError("compute a phase mask for positions_um/powers_w and queue it on the SLM")
+
+    def _read_hw(self) -> Measurement:
+        # block on the next frame, run the tracker (e.g. trackpy.locate), convert px → µm in the
+        # workspace frame, and stamp the exposure time on the rig clock
+        raise NotImplementedError("grab a frame, locate particles, return Measurement(t_s, positions, radii, ids)")
+
+    def _close_hw(self) -> None:
+        # turn the traps off and release the SLM and camera
+        pass

@@ -1,0 +1,580 @@
+"""Physical parameters and models of the trapped-bead world (see ``shared/PHYSICS.md``).
+
+This module holds :class:`PhysicalParams` — every physical value the simulator uses, each a
+documented default with its source — and the models built on them:
+
+* drag with the wall correction (Faxén far from the wall, Goldman–Cox–Brenner near contact);
+* the lateral trap force profile of one focused beam on a sphere, from ray optics (Ashkin 1992)
+  or a Gaussian-derivative approximation; it is linear near the focus, peaks near ``x ≈ a`` and
+  falls off, and it acts on every dielectric sphere under the beam (weaker on a cell, whose index
+  contrast is smaller);
+* the power split of a holographic tweezers: per-trap power at the sample
+  ``η_sample · η_hologram(n) · P / n``;
+* the Gaussian-beam intensity model behind the exposure dose at a cell;
+* :func:`min_power_w`, a smooth quasi-static laser-power law ``P(v, n)`` for planners.
+
+It holds no dynamics (that is :mod:`cellgrip.sim`) and no rig limits (:mod:`cellgrip.hardware`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from functools import lru_cache
+
+import numpy as np
+
+from .units import kt_pn_um
+
+SPEED_OF_LIGHT_UM_S = 2.99792458e14
+"""Speed of light in vacuum, µm/s."""
+
+W_TO_PN_UM_S = 1e18
+"""1 W = 1 J/s = 1e18 pN·µm/s."""
+
+# -------------------------------------------------------------------------------------------
+# wall correction
+# -------------------------------------------------------------------------------------------
+
+
+def faxen_factor(radius_um: float, gap_um: float) -> float:
+    """Faxén factor γ∥/γ for motion parallel to a plane wall.
+
+    ``1 / [1 − (9/16)(a/h) + (1/8)(a/h)³ − (45/256)(a/h)⁴ − (1/16)(a/h)⁵]`` with ``h = a + gap``
+    the centre height (Faucheux & Libchaber 1994 form). Valid to about one radius from the wall;
+    1.71 / 1.39 / 1.23 at surface gaps 1 / 2.5 / 5 µm for ``a = 2.5 µm``.
+
+    Parameters
+    ----------
+    radius_um
+        Sphere radius ``a``, µm (> 0).
+    gap_um
+        Surface gap between sphere and wall, µm (≥ 0).
+    """
+    s = radius_um / (radius_um + gap_um)
+    return 1.0 / (1.0 - 9.0 / 16.0 * s + s**3 / 8.0 - 45.0 / 256.0 * s**4 - s**5 / 16.0)
+
+
+def wall_drag_factor(radius_um: float, gap_um: float) -> float:
+    """γ∥/γ for any gap: the larger of Faxén and the Goldman–Cox–Brenner lubrication limit.
+
+    Near contact (gap δ ≪ a) the parallel drag grows like ``−(8/15)·ln(δ/a) + 0.9588``
+    (Goldman, Cox & Brenner 1967). The two expressions cross at δ ≈ 0.035·a, so their maximum is
+    continuous: Faxén above about 0.1 µm for a 2.5 µm sphere, lubrication below it (2.95 at the
+    60 nm gap of a sedimented yeast cell).
+
+    Parameters
+    ----------
+    radius_um
+        Sphere radius, µm (> 0).
+    gap_um
+        Surface gap, µm (> 0).
+    """
+    if gap_um <= 0:
+        raise ValueError(f"gap_um must be > 0 µm (the lubrication drag diverges at contact); got {gap_um!r}")
+    gcb = -8.0 / 15.0 * math.log(gap_um / radius_um) + 0.9588
+    return max(faxen_factor(radius_um, gap_um), gcb)
+
+
+# -------------------------------------------------------------------------------------------
+# ray optics (Ashkin, Biophys. J. 61, 569 (1992))
+# -------------------------------------------------------------------------------------------
+
+RAY_TABLE_MAX_U = 3.5
+"""The lateral trap-force table covers offsets ``0 ≤ x/a ≤ RAY_TABLE_MAX_U`` (zero beyond)."""
+
+RAY_TABLE_POINTS = 351
+"""Points of the tabulated force profile (uniform in ``x/a``)."""
+
+
+def _fresnel(cos_i, cos_t, m):
+    rs = (cos_i - m * cos_t) / (cos_i + m * cos_t)
+    rp = (m * cos_i - cos_t) / (m * cos_i + cos_t)
+    return rs * rs, rp * rp
+
+
+@lru_cache(maxsize=16)
+def _ray_optics_table(relative_index: float, sin_alpha_max: float, n_alpha: int = 120, n_phi: int = 96):
+    """Dimensionless lateral force Q(u), u = x/a, of a focused beam on a sphere (ray optics).
+
+    The beam is a cone of rays converging on the focus in the sphere's equatorial plane, the
+    focus displaced laterally by ``x`` from the centre. The pupil is filled uniformly (aplanatic
+    objective: ray weight ∝ sin α cos α). Each ray gives Ashkin's scattering and gradient
+    efficiencies, averaged over s and p polarisation (circular light), summed over all internal
+    reflections. Q is the restoring lateral force in units of ``n_medium · P / c`` (positive
+    pulls the sphere back to the focus); P is the whole beam, including rays that miss.
+    """
+    m = relative_index
+    alpha_max = math.asin(sin_alpha_max)
+    # midpoint rule in alpha and phi
+    alpha = (np.arange(n_alpha) + 0.5) * alpha_max / n_alpha
+    phi = (np.arange(n_phi) + 0.5) * 2.0 * math.pi / n_phi
+    al, ph = np.meshgrid(alpha, phi, indexing="ij")
+    w = np.sin(al) * np.cos(al)
+    w = w / w.sum()
+    dx, dy, dz = np.sin(al) * np.cos(ph), np.sin(al) * np.sin(ph), np.cos(al)
+    u = np.linspace(0.0, RAY_TABLE_MAX_U, RAY_TABLE_POINTS)
+    q = np.zeros_like(u)
+    for k, uk in enumerate(u):
+        # sphere of unit radius at the origin; focus at (-uk, 0, 0): the sphere sits at +uk
+        fx = -uk
+        fd = fx * dx  # f·d
+        qx, qy, qz = fx - fd * dx, -fd * dy, -fd * dz  # perpendicular from centre to the ray
+        b = np.sqrt(qx * qx + qy * qy + qz * qz)
+        hit = b < 1.0
+        if not hit.any():
+            continue
+        sin_i = b[hit]
+        cos_i = np.sqrt(1.0 - sin_i**2)
+        sin_t = sin_i / m
+        cos_t = np.sqrt(1.0 - sin_t**2)
+        th, r = np.arcsin(sin_i), np.arcsin(sin_t)
+        qs_tot = np.zeros_like(sin_i)
+        qg_tot = np.zeros_like(sin_i)
+        for R in _fresnel(cos_i, cos_t, m):
+            T = 1.0 - R
+            den = 1.0 + R * R + 2.0 * R * np.cos(2.0 * r)
+            qs = 1.0 + R * np.cos(2.0 * th) - T * T * (np.cos(2.0 * th - 2.0 * r) + R * np.cos(2.0 * th)) / den
+            qg = R * np.sin(2.0 * th) - T * T * (np.sin(2.0 * th - 2.0 * r) + R * np.sin(2.0 * th)) / den
+            qs_tot += 0.5 * qs
+            qg_tot += 0.5 * qg
+        # force = Qs d̂ − Qg q̂  (Ashkin's Qg < 0 pulls the sphere towards the ray)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            qhat_x = np.where(b[hit] > 0, qx[hit] / b[hit], 0.0)
+        fx_ray = qs_tot * dx[hit] - qg_tot * qhat_x
+        # the sphere is at +x from the focus; restoring force is −x, report it positive
+        q[k] = -np.sum(w[hit] * fx_ray)
+    q[0] = 0.0
+    return u, q
+
+
+def _gaussian_table(peak_q: float, sigma_over_radius: float):
+    u = np.linspace(0.0, RAY_TABLE_MAX_U, RAY_TABLE_POINTS)
+    s = sigma_over_radius
+    return u, peak_q * (u / s) * np.exp(0.5 - u * u / (2.0 * s * s))
+
+
+# -------------------------------------------------------------------------------------------
+# parameters
+# -------------------------------------------------------------------------------------------
+
+TRAP_PROFILES = ("ray_optics", "gaussian")
+
+
+@dataclass(frozen=True)
+class PhysicalParams:
+    """Every physical value of the simulator, with its source (``shared/PHYSICS.md``).
+
+    Units: µm, s, pN, W unless a name says otherwise. Edit with :func:`dataclasses.replace`.
+
+    Attributes
+    ----------
+    temperature_k
+        Temperature, K. 293.15 (20 °C, the viscosity below).
+    viscosity_pa_s
+        Water viscosity, Pa·s. 1.002e-3 at 20 °C (standard tables; 0.8949e-3 at 25 °C).
+    bead_radius_um
+        Silica gripper/obstacle bead radius, µm. 2.5 (5.0 µm diameter, the paper).
+    cell_radius_um
+        Cell radius, µm. 2.5 (the paper takes the cell as a 5 µm sphere; yeast is 2–3 µm).
+    bead_index, cell_index, medium_index
+        Refractive indices: silica 1.46 (the paper), yeast ≈ 1.38 (bionumbers), water 1.33.
+    bead_density_kg_m3, cell_density_kg_m3, medium_density_kg_m3
+        2000 (the paper), 1100 (yeast, bionumbers), 998 (water). Only used for the buoyant
+        weight and gravitational height (:meth:`gravitational_height_um`).
+    bead_gap_um
+        Surface gap between a bead and the coverslip, µm. 1.0: the traps hold the beads just
+        clear of the glass (Faxén factor 1.71). Obstacle beads use the same gap (simplification:
+        one focal plane).
+    cell_gap_um
+        Surface gap of a cell, µm. 0.06: a yeast cell is denser than water and rests on the
+        glass at its gravitational height (≈ 60 nm, PHYSICS.md); drag factor 2.95
+        (Goldman–Cox–Brenner).
+    numerical_aperture
+        Effective NA of the trapping beam in water. 1.25 (PHYSICS.md; a 1.4 NA oil objective
+        focusing into water).
+    wavelength_um
+        Trapping laser vacuum wavelength, µm. 0.532 (Nd:YAG, the paper). Used by the beam model
+        of the exposure dose.
+    trap_profile
+        ``"ray_optics"`` (default: tabulated Ashkin ray-optics lateral force, scaled by power)
+        or ``"gaussian"`` (``F = −A·x·exp(−x²/2σ²)``, a rough fit).
+    gaussian_sigma_over_radius
+        σ/a of the Gaussian-derivative profile. 0.8 (PHYSICS.md).
+    gaussian_peak_q
+        Peak lateral efficiency Q of the Gaussian-derivative profile on a bead. 0.22 (ray-optics
+        range 0.21–0.27, PHYSICS.md). On a cell it is scaled by the ray-optics ratio of the two
+        index contrasts.
+    sample_efficiency
+        η_sample: fraction of the laser power that reaches the sample (SLM, relay optics,
+        objective transmission and overfilling). Not found in any source (PHYSICS.md): a
+        calibrated constant, fitted to Table II (see ``studies/figures/table2.py``).
+    hologram_efficiency_1
+        Diffraction efficiency of a one-spot hologram into its spot. 1.0 (losses of the first
+        order are lumped into ``sample_efficiency``).
+    hologram_loss_per_spot
+        β of ``η_hologram(n) = hologram_efficiency_1 / (1 + β·(n − 1))``: the share of light the
+        phase-only hologram sends into ghost orders grows with the number of spots. 0.0 by
+        default (an ideal hologram), so only ``sample_efficiency`` is calibrated.
+    contact_stiffness_pn_um
+        Harmonic overlap stiffness of the soft contact between discs and with walls, pN/µm.
+        100 (the low end of 100–500, PHYSICS.md): overlap 0.02 µm at a 2 pN push.
+    max_trap_power_w
+        Largest per-trap power at the sample the default time step must resolve, W. 0.05
+        (k ≈ 10 pN/µm on a bead; Table II needs less than 10 mW).
+    dt_s
+        Time step, s. ``None``: by the rules of PHYSICS.md (:meth:`default_dt_s`).
+    camera_noise_um
+        Default rms position noise of a detection, µm. 0.02 (10–50 nm with sub-pixel
+        tracking at ≈ 107 nm/px; PHYSICS.md).
+    """
+
+    temperature_k: float = 293.15
+    viscosity_pa_s: float = 1.002e-3
+    bead_radius_um: float = 2.5
+    cell_radius_um: float = 2.5
+    bead_index: float = 1.46
+    cell_index: float = 1.38
+    medium_index: float = 1.33
+    bead_density_kg_m3: float = 2000.0
+    cell_density_kg_m3: float = 1100.0
+    medium_density_kg_m3: float = 998.0
+    bead_gap_um: float = 1.0
+    cell_gap_um: float = 0.06
+    numerical_aperture: float = 1.25
+    wavelength_um: float = 0.532
+    trap_profile: str = "ray_optics"
+    gaussian_sigma_over_radius: float = 0.8
+    gaussian_peak_q: float = 0.22
+    sample_efficiency: float = 0.01
+    hologram_efficiency_1: float = 1.0
+    hologram_loss_per_spot: float = 0.0
+    contact_stiffness_pn_um: float = 100.0
+    max_trap_power_w: float = 0.05
+    dt_s: float | None = None
+    camera_noise_um: float = 0.02
+
+    _POSITIVE = (
+        "temperature_k", "viscosity_pa_s", "bead_radius_um", "cell_radius_um", "bead_index",
+        "cell_index", "medium_index", "bead_density_kg_m3", "cell_density_kg_m3",
+        "medium_density_kg_m3", "bead_gap_um", "cell_gap_um", "wavelength_um",
+        "gaussian_sigma_over_radius", "gaussian_peak_q", "contact_stiffness_pn_um",
+        "max_trap_power_w",
+    )
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in ("trap_profile", "dt_s"):
+                continue
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
+                raise ValueError(f"PhysicalParams.{f.name} must be a finite number; got {v!r}")
+        for name in self._POSITIVE:
+            if getattr(self, name) <= 0:
+                raise ValueError(f"PhysicalParams.{name} must be > 0; got {getattr(self, name)!r}")
+        if self.trap_profile not in TRAP_PROFILES:
+            raise ValueError(f"PhysicalParams.trap_profile must be one of {TRAP_PROFILES}; got {self.trap_profile!r}")
+        if not (0 < self.numerical_aperture < self.medium_index):
+            raise ValueError(
+                f"PhysicalParams.numerical_aperture must be in (0, medium_index={self.medium_index:g}); "
+                f"got {self.numerical_aperture!r}"
+            )
+        for name in ("sample_efficiency", "hologram_efficiency_1"):
+            v = getattr(self, name)
+            if not (0 < v <= 1):
+                raise ValueError(f"PhysicalParams.{name} must be in (0, 1]; got {v!r}")
+        if self.hologram_loss_per_spot < 0:
+            raise ValueError(f"PhysicalParams.hologram_loss_per_spot must be ≥ 0; got {self.hologram_loss_per_spot!r}")
+        for name in ("bead_index", "cell_index"):
+            if getattr(self, name) <= self.medium_index:
+                raise ValueError(
+                    f"PhysicalParams.{name} must exceed medium_index={self.medium_index:g} (a trap must attract "
+                    f"the particle); got {getattr(self, name)!r}"
+                )
+        if self.dt_s is not None and not (isinstance(self.dt_s, (int, float)) and 0 < self.dt_s <= 1e-2):
+            raise ValueError(f"PhysicalParams.dt_s must be None or in (0, 0.01] s; got {self.dt_s!r}")
+
+    # -- thermal ------------------------------------------------------------------------------
+    @property
+    def kt_pn_um(self) -> float:
+        """Thermal energy kT, pN·µm (4.05e-3 at 293 K)."""
+        return kt_pn_um(self.temperature_k)
+
+    # -- drag ---------------------------------------------------------------------------------
+    def stokes_drag_pn_s_um(self, radius_um: float) -> float:
+        """Bulk Stokes drag 6πηa, pN·s/µm (0.0472 for a = 2.5 µm at 20 °C)."""
+        # η in Pa·s = N·s/m² = 1e12 pN·s / 1e12 µm² = pN·s/µm²
+        return 6.0 * math.pi * self.viscosity_pa_s * radius_um
+
+    def drag_pn_s_um(self, radius_um: float | None = None, gap_um: float | None = None) -> float:
+        """Drag coefficient for motion parallel to the coverslip, pN·s/µm.
+
+        ``6πηa · γ∥/γ`` with :func:`wall_drag_factor` (Faxén; Goldman–Cox–Brenner near contact).
+
+        Parameters
+        ----------
+        radius_um
+            Sphere radius, µm; default :attr:`bead_radius_um`.
+        gap_um
+            Surface gap to the coverslip, µm; default :attr:`bead_gap_um`.
+        """
+        a = self.bead_radius_um if radius_um is None else float(radius_um)
+        g = self.bead_gap_um if gap_um is None else float(gap_um)
+        if a <= 0:
+            raise ValueError(f"radius_um must be > 0; got {radius_um!r}")
+        return self.stokes_drag_pn_s_um(a) * wall_drag_factor(a, g)
+
+    def diffusion_um2_s(self, radius_um: float | None = None, gap_um: float | None = None) -> float:
+        """In-plane diffusion coefficient kT/γ∥, µm²/s."""
+        return self.kt_pn_um / self.drag_pn_s_um(radius_um, gap_um)
+
+    def gravitational_height_um(self, kind: str = "cell") -> float:
+        """kT / buoyant weight of a bead or cell, µm (≈ 6 nm for silica, ≈ 70 nm for yeast)."""
+        a, rho = (self.cell_radius_um, self.cell_density_kg_m3) if kind == "cell" else (
+            self.bead_radius_um, self.bead_density_kg_m3)
+        weight_n = 4.0 / 3.0 * math.pi * (a * 1e-6) ** 3 * (rho - self.medium_density_kg_m3) * 9.81
+        return self.kt_pn_um / (weight_n * 1e12)
+
+    # -- trap force ---------------------------------------------------------------------------
+    def relative_index(self, kind: str = "bead") -> float:
+        """Index contrast m = n_particle / n_medium (1.098 silica, 1.038 yeast)."""
+        return (self.cell_index if kind == "cell" else self.bead_index) / self.medium_index
+
+    def force_per_w_pn(self) -> float:
+        """Ideal force scale n_medium / c per watt at the sample, pN/W (4.44 pN per mW)."""
+        return self.medium_index / SPEED_OF_LIGHT_UM_S * W_TO_PN_UM_S
+
+    def trap_profile_table(self, kind: str = "bead") -> tuple[np.ndarray, np.ndarray]:
+        """Tabulated lateral trap efficiency ``(u, Q(u))``, ``u = offset / radius``.
+
+        The restoring force on a particle of radius a at offset x from a trap of power P at the
+        sample is ``Q(x/a) · n_medium · P / c`` towards the focus. Ray optics is scale-free, so
+        one table per index contrast serves every radius.
+        """
+        if kind not in ("bead", "cell"):
+            raise ValueError(f"kind must be 'bead' or 'cell'; got {kind!r}")
+        sin_max = self.numerical_aperture / self.medium_index
+        if self.trap_profile == "ray_optics":
+            return _ray_optics_table(round(self.relative_index(kind), 12), round(sin_max, 12))
+        scale = 1.0
+        if kind == "cell":
+            ub, qb = _ray_optics_table(round(self.relative_index("bead"), 12), round(sin_max, 12))
+            uc, qc = _ray_optics_table(round(self.relative_index("cell"), 12), round(sin_max, 12))
+            scale = qc.max() / qb.max()
+        return _gaussian_table(self.gaussian_peak_q * scale, self.gaussian_sigma_over_radius)
+
+    def trap_force_pn(self, offset_um, power_w: float, kind: str = "bead", radius_um: float | None = None):
+        """Magnitude of the restoring lateral force of one trap, pN (towards the focus).
+
+        Parameters
+        ----------
+        offset_um
+            Distance(s) of the particle centre from the focus, µm.
+        power_w
+            Power of the trap at the sample, W.
+        kind
+            ``"bead"`` or ``"cell"`` (index contrast).
+        radius_um
+            Particle radius, µm; default that of ``kind``.
+        """
+        a = self._radius(kind, radius_um)
+        u, q = self.trap_profile_table(kind)
+        return np.interp(np.abs(np.asarray(offset_um, float)) / a, u, q, right=0.0) * self.force_per_w_pn() * power_w
+
+    def peak_q(self, kind: str = "bead") -> float:
+        """Largest lateral efficiency Q of the profile (0.2–0.3 for silica in water)."""
+        return float(self.trap_profile_table(kind)[1].max())
+
+    def peak_offset_um(self, kind: str = "bead", radius_um: float | None = None) -> float:
+        """Offset at which the restoring force peaks, µm (≈ a)."""
+        u, q = self.trap_profile_table(kind)
+        return float(u[np.argmax(q)] * self._radius(kind, radius_um))
+
+    def trap_max_force_pn(self, power_w: float, kind: str = "bead") -> float:
+        """Peak lateral force of one trap of power ``power_w`` W at the sample, pN."""
+        return self.peak_q(kind) * self.force_per_w_pn() * power_w
+
+    def trap_stiffness_pn_um(self, power_w: float, kind: str = "bead", radius_um: float | None = None) -> float:
+        """Linear stiffness near the focus of one trap of power ``power_w`` W at the sample, pN/µm.
+
+        The slope of the force profile at the focus (from the first table points), for a bead by
+        default.
+        """
+        a = self._radius(kind, radius_um)
+        u, q = self.trap_profile_table(kind)
+        # least-squares slope over the linear core u ≤ 0.1
+        core = u <= 0.1
+        slope = float(np.sum(u[core] * q[core]) / np.sum(u[core] ** 2))
+        return slope / a * self.force_per_w_pn() * power_w
+
+    def escape_speed_um_s(self, power_w: float, kind: str = "bead") -> float:
+        """Speed above which a lone particle cannot follow a moving trap, µm/s: F_max / γ.
+
+        Parameters
+        ----------
+        power_w
+            Power of the trap at the sample, W.
+        """
+        a = self._radius(kind, None)
+        gap = self.cell_gap_um if kind == "cell" else self.bead_gap_um
+        return self.trap_max_force_pn(power_w, kind) / self.drag_pn_s_um(a, gap)
+
+    def _radius(self, kind: str, radius_um: float | None) -> float:
+        if radius_um is not None:
+            return float(radius_um)
+        return self.cell_radius_um if kind == "cell" else self.bead_radius_um
+
+    # -- power split --------------------------------------------------------------------------
+    def hologram_efficiency(self, n_traps: int) -> float:
+        """η_hologram(n) = hologram_efficiency_1 / (1 + hologram_loss_per_spot · (n − 1))."""
+        if n_traps < 1:
+            raise ValueError(f"n_traps must be ≥ 1; got {n_traps!r}")
+        return self.hologram_efficiency_1 / (1.0 + self.hologram_loss_per_spot * (n_traps - 1))
+
+    def per_trap_power_w(self, total_laser_power_w: float, n_traps: int) -> float:
+        """Per-trap power at the sample for an equal split: η_sample · η_hologram(n) · P / n, W."""
+        return self.sample_efficiency * self.hologram_efficiency(n_traps) * total_laser_power_w / n_traps
+
+    def sample_power_w(self, laser_powers_w) -> np.ndarray:
+        """Power at the sample of each trap given the laser power assigned to each, W.
+
+        ``η_sample · η_hologram(n) · P_i`` with ``n`` the number of traps; the laser powers sum to
+        the total laser power.
+        """
+        p = np.asarray(laser_powers_w, float)
+        if p.size == 0:
+            return p.copy()
+        return self.sample_efficiency * self.hologram_efficiency(p.size) * p
+
+    # -- time step ----------------------------------------------------------------------------
+    def default_dt_s(self) -> float:
+        """Time step by the rules of PHYSICS.md, s.
+
+        ``dt ≤ 0.1·γ_min/k_contact`` and ``dt ≤ τ/20`` with ``τ = γ_min/k`` for the stiffest trap
+        (:attr:`max_trap_power_w` on a bead), rounded down to two significant digits; 80 µs
+        with the defaults. :attr:`dt_s` overrides it.
+        """
+        if self.dt_s is not None:
+            return float(self.dt_s)
+        gamma = min(self.drag_pn_s_um(self.bead_radius_um, self.bead_gap_um),
+                    self.drag_pn_s_um(self.cell_radius_um, self.cell_gap_um))
+        k = self.trap_stiffness_pn_um(self.max_trap_power_w)
+        dt = min(0.1 * gamma / self.contact_stiffness_pn_um, gamma / k / 20.0)
+        e = math.floor(math.log10(dt)) - 1
+        return round(math.floor(dt / 10.0**e) * 10.0**e, 15)
+
+    # -- beam model for the exposure dose -----------------------------------------------------
+    @property
+    def beam_waist_um(self) -> float:
+        """1/e² radius of the Gaussian beam model at focus, µm: w0 = λ/(π·NA) (0.135 µm)."""
+        return self.wavelength_um / (math.pi * self.numerical_aperture)
+
+    @property
+    def rayleigh_range_um(self) -> float:
+        """Rayleigh range of the beam model in the medium, µm: z_R = π·w0²·n/λ."""
+        return math.pi * self.beam_waist_um**2 * self.medium_index / self.wavelength_um
+
+    def mean_intensity_per_w(self, offset_um, kind: str = "cell", radius_um: float | None = None):
+        """Mean beam intensity inside a sphere per watt at the sample, 1/µm² (i.e. W/µm² per W).
+
+        Beam model: a Gaussian beam (waist :attr:`beam_waist_um`, Rayleigh range
+        :attr:`rayleigh_range_um`) focused in the sphere's equatorial plane at lateral distance
+        ``offset_um`` from its centre; intensity ``I = 2P/(πw²)·exp(−2ρ²/w²)``,
+        ``w(z) = w0·√(1 + (z/z_R)²)``. The sphere's volume-averaged intensity is the dose rate
+        the cell receives; a directly trapped cell (offset 0) gets ≈ 1.5/(πa²) per W, a cell
+        gripped by beads 5 µm away far less.
+        """
+        a = self._radius(kind, radius_um)
+        table_u, table_i = _intensity_table(round(a, 9), round(self.beam_waist_um, 12), round(self.rayleigh_range_um, 12))
+        return np.interp(np.abs(np.asarray(offset_um, float)), table_u, table_i, right=0.0)
+
+
+@lru_cache(maxsize=8)
+def _intensity_table(radius_um: float, w0_um: float, zr_um: float, n_z: int = 800, n_r: int = 301):
+    """Volume-averaged Gaussian-beam intensity in a sphere vs the lateral offset of the focus.
+
+    The power of a Gaussian spot of 1/e² radius w (σ = w/2 per axis) falling on a disc of radius
+    R whose centre is s from the spot is the non-central χ² (2 degrees of freedom) probability
+    ``P(χ² ≤ R²/σ²; λ = s²/σ²)``; integrating it over the slices z of the sphere and dividing by
+    the sphere's volume gives the mean intensity per watt.
+    """
+    from scipy.special import chndtr
+
+    a = radius_um
+    offsets = np.linspace(0.0, 6.0 * a, n_r)
+    z = (np.arange(n_z) + 0.5) / n_z * 2.0 * a - a
+    dz = 2.0 * a / n_z
+    rho2 = np.maximum(a * a - z * z, 0.0)
+    sigma2 = (w0_um * np.sqrt(1.0 + (z / zr_um) ** 2) / 2.0) ** 2
+    frac = chndtr(rho2[None, :] / sigma2[None, :], 2.0, offsets[:, None] ** 2 / sigma2[None, :])
+    return offsets, frac.sum(axis=1) * dz / (4.0 / 3.0 * math.pi * a**3)
+
+
+# -------------------------------------------------------------------------------------------
+# power law for planners
+# -------------------------------------------------------------------------------------------
+
+_KIND_OF_N = {2: "G2", 3: "G3", 4: "G4", 6: "G6"}
+
+
+def quasi_static_load_pn(speed_um_s: float, kind: str, params: PhysicalParams | None = None,
+                         heading_rad: float = 0.0) -> float:
+    """Largest force one trap must supply to carry a gripped cell at ``speed_um_s``, pN.
+
+    Quasi-static, noise-free balance: every bead needs ``γ_bead·v`` to follow its trap; the cell's
+    drag ``γ_cell·v`` is shared by the beads behind it, each pushing along its contact normal
+    with one common normal force ``f = γ_cell·v / Σ n̂_i·ĥ`` (beads with ``n̂_i·ĥ > 0.05``). The
+    result is the largest ``|γ_bead·v·ĥ + f·n̂_i|``.
+    """
+    from .formations import Formation
+
+    p = params or PhysicalParams()
+    f = Formation(kind, bead_radius=p.bead_radius_um, cell_radius=p.cell_radius_um)
+    h = np.array([math.cos(heading_rad), math.sin(heading_rad)])
+    theta = heading_rad if f.needs_rotation else 0.0
+    beads = f.beads(0.0, 0.0, theta)
+    normals = -beads / np.linalg.norm(beads, axis=1, keepdims=True)  # bead → cell
+    proj = normals @ h
+    pushers = proj > 0.05
+    gb = p.drag_pn_s_um(p.bead_radius_um, p.bead_gap_um)
+    gc = p.drag_pn_s_um(p.cell_radius_um, p.cell_gap_um)
+    fn = gc / proj[pushers].sum()
+    loads = np.full(len(beads), gb)
+    vec = gb * h[None, :] + fn * pushers[:, None] * normals
+    loads = np.linalg.norm(vec, axis=1)
+    return float(loads.max()) * speed_um_s
+
+
+def power_per_speed_w_s_um(n_beads: int | str, params: PhysicalParams | None = None) -> float:
+    """Coefficient c of the quasi-static power law ``P = c·v``, W·s/µm (see :func:`min_power_w`)."""
+    p = params or PhysicalParams()
+    kind = n_beads if isinstance(n_beads, str) else _KIND_OF_N.get(int(n_beads))
+    if kind is None:
+        raise ValueError(f"n_beads must be one of 2, 3, 4, 6 or a formation kind; got {n_beads!r}")
+    n = int(kind[1:])
+    load_per_speed = quasi_static_load_pn(1.0, kind, p)
+    per_trap_sample_w = load_per_speed / p.trap_max_force_pn(1.0, "bead")
+    return n * per_trap_sample_w / (p.sample_efficiency * p.hologram_efficiency(n))
+
+
+def min_power_w(speed_um_s, n_beads: int | str, params: PhysicalParams | None = None, margin: float = 1.0):
+    """Minimum total laser power to carry a gripped cell at ``speed_um_s`` with ``n_beads``, W.
+
+    ``P(v, n) = margin · n · F_load(v) / (Q_max · n_m/c) / (η_sample · η_hologram(n))`` with
+    ``F_load`` from :func:`quasi_static_load_pn`: the quasi-static (noise-free) escape bound of an
+    equal power split. Linear in ``v`` — ``speed_um_s`` may be a number, a numpy array or a CasADi
+    symbol. Brownian motion makes the simulated minimum higher (Table II measures it; its ratio to
+    this bound is a good ``margin``).
+
+    Parameters
+    ----------
+    speed_um_s
+        Transport speed, µm/s.
+    n_beads
+        2, 3, 4, 6 or ``"G2"``…``"G6"``.
+    params
+        Physical parameters (default :class:`PhysicalParams`).
+    margin
+        Multiplicative safety margin (≥ 1 for a safe plan).
+    """
+    return margin * power_per_speed_w_s_um(n_beads, params) * speed_um_s

@@ -1,0 +1,93 @@
+"""The camera / detection model: what the rig's tracker reports of the simulated scene.
+
+:class:`Camera` is configuration (frame rate, Gaussian position noise, latency, missed
+detections, whether the tracker labels detections); :meth:`Camera.observe` turns true positions
+into a :class:`~cellgrip.measurement.Measurement`. The frame clock and the delivery of frames
+belong to the rig (:class:`cellgrip.hardware.SimulatedRig`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..measurement import Measurement
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A tracking camera.
+
+    Attributes
+    ----------
+    frame_rate_hz
+        Frames per second. 30 (a uEye USB camera at full frame; the paper does not say).
+    noise_um
+        rms Gaussian error of each detected coordinate, µm. 0.02 (PHYSICS.md: 10–50 nm with
+        sub-pixel tracking at ≈ 107 nm/px).
+    latency_s
+        Delay from exposure to delivery, s. 0.02 (readout + tracking; an assumption).
+    miss_probability
+        Probability that a particle is not detected in a frame. 0.01.
+    radius_noise_um
+        rms error of the apparent radius, µm. 0.05.
+    with_ids
+        Whether detections carry the particle index as an identity (a labelling tracker).
+    """
+
+    frame_rate_hz: float = 30.0
+    noise_um: float = 0.02
+    latency_s: float = 0.02
+    miss_probability: float = 0.01
+    radius_noise_um: float = 0.05
+    with_ids: bool = True
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.frame_rate_hz) and 0 < self.frame_rate_hz <= 10_000):
+            raise ValueError(f"Camera.frame_rate_hz must be in (0, 10000] Hz; got {self.frame_rate_hz!r}")
+        for name in ("noise_um", "latency_s", "radius_noise_um"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"Camera.{name} must be a finite number ≥ 0; got {v!r}")
+        if not (0 <= self.miss_probability < 1):
+            raise ValueError(f"Camera.miss_probability must be in [0, 1); got {self.miss_probability!r}")
+
+    @property
+    def frame_period_s(self) -> float:
+        """Time between frames, s."""
+        return 1.0 / self.frame_rate_hz
+
+    def observe(self, positions_um, radii_um, t_s: float, rng: np.random.Generator,
+                field_of_view_um=None) -> Measurement:
+        """Detections of one frame exposed at ``t_s``.
+
+        Parameters
+        ----------
+        positions_um, radii_um
+            True centres ``(N, 2)`` and radii ``(N,)``, µm.
+        t_s
+            Exposure time, s; the measurement is received at ``t_s + latency_s``.
+        rng
+            Random generator (noise and misses).
+        field_of_view_um
+            Optional ``(xmin, ymin, xmax, ymax)``: particles outside are not seen.
+        """
+        pos = np.asarray(positions_um, float).reshape(-1, 2)
+        rad = np.asarray(radii_um, float).reshape(-1)
+        n = len(pos)
+        seen = rng.random(n) >= self.miss_probability
+        noise = rng.normal(0.0, self.noise_um, size=(n, 2)) if self.noise_um > 0 else np.zeros((n, 2))
+        rnoise = rng.normal(0.0, self.radius_noise_um, size=n) if self.radius_noise_um > 0 else np.zeros(n)
+        if field_of_view_um is not None:
+            x0, y0, x1, y1 = field_of_view_um
+            seen &= (pos[:, 0] >= x0) & (pos[:, 0] <= x1) & (pos[:, 1] >= y0) & (pos[:, 1] <= y1)
+        idx = np.flatnonzero(seen)
+        return Measurement(
+            t_s=float(t_s),
+            positions=pos[idx] + noise[idx],
+            radii=np.maximum(rad[idx] + rnoise[idx], 0.0),
+            ids=idx.copy() if self.with_ids else None,
+            received_s=float(t_s) + self.latency_s,
+        )

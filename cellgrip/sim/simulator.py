@@ -1,0 +1,311 @@
+"""Overdamped Brownian dynamics of beads and cells in the focal plane.
+
+:class:`Simulator` holds the state (particles, traps, clock, random stream) and advances it with
+the compiled Euler–Maruyama kernel of :mod:`cellgrip.sim._kernel`:
+``x ← x + (F/γ + u_flow)·dt + √(2kT·dt/γ)·ξ`` with the wall-corrected drag γ of each particle,
+trap forces from every trap on every particle under it, harmonic soft contact between all discs
+and with the workspace walls. It knows nothing of rig limits, cameras or controllers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..physics import RAY_TABLE_MAX_U, RAY_TABLE_POINTS, PhysicalParams
+from . import _kernel
+
+KINDS = ("bead", "cell")
+"""Particle kinds; a trap pulls a cell more weakly (smaller index contrast)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """Recorded positions of a :meth:`Simulator.run`.
+
+    Attributes
+    ----------
+    t
+        ``(T,)`` times, s. Row 0 is the state at the start of the run.
+    positions
+        ``(T, N, 2)`` particle centres, µm.
+    radii
+        ``(N,)`` radii, µm.
+    kinds
+        Kind of each particle (``"bead"`` or ``"cell"``).
+    """
+
+    t: np.ndarray
+    positions: np.ndarray
+    radii: np.ndarray
+    kinds: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def to_dict(self) -> dict:
+        """Plain lists (JSON-ready)."""
+        return {"t": self.t.tolist(), "positions": self.positions.tolist(), "radii": self.radii.tolist(),
+                "kinds": list(self.kinds)}
+
+
+class Simulator:
+    """Brownian dynamics of gripper beads, cells and obstacles under holographic traps.
+
+    Parameters
+    ----------
+    params
+        Physical parameters (:class:`~cellgrip.physics.PhysicalParams`).
+    seed
+        Seed of the random stream (same seed and same calls → identical trajectory).
+    dt_s
+        Time step, s; default ``params.default_dt_s()`` (the rules of PHYSICS.md).
+    workspace_um
+        ``(xmin, ymin, xmax, ymax)`` µm of hard-ish walls (soft contact on each disc's rim), or
+        ``None`` for an unbounded plane.
+    flow_um_s
+        Uniform flow velocity ``(vx, vy)``, µm/s, drifting every particle.
+    noise
+        ``"gaussian"`` (default) or ``"uniform"`` (unit-variance uniform increments; the same
+        weak-order accuracy, Dünweg & Paul 1991).
+
+    Examples
+    --------
+    >>> sim = Simulator(PhysicalParams(), seed=0)
+    >>> i = sim.add_particle(0.0, 0.0, kind="bead")
+    >>> sim.set_traps([[0.0, 0.0]], [0.01])
+    >>> traj = sim.run(0.1, record_every_s=0.01)
+    """
+
+    def __init__(self, params: PhysicalParams | None = None, seed: int = 0, *, dt_s: float | None = None,
+                 workspace_um=None, flow_um_s=(0.0, 0.0), noise: str = "gaussian"):
+        self.params = params if params is not None else PhysicalParams()
+        if not isinstance(self.params, PhysicalParams):
+            raise TypeError(f"params must be a PhysicalParams; got {type(self.params).__name__}")
+        self.dt_s = float(dt_s) if dt_s is not None else self.params.default_dt_s()
+        if not (0 < self.dt_s <= 1e-2):
+            raise ValueError(f"dt_s must be in (0, 0.01] s; got {dt_s!r}")
+        if noise not in _kernel.NOISE_KINDS:
+            raise ValueError(f"noise must be one of {tuple(_kernel.NOISE_KINDS)}; got {noise!r}")
+        self.noise = noise
+        self.seed = int(seed)
+        words = np.random.SeedSequence(self.seed).generate_state(4, dtype=np.uint64)
+        self._rng = _kernel.seed_state(words)
+        if workspace_um is None:
+            self._walls = np.zeros(4)
+            self._has_walls = False
+            self.workspace_um = None
+        else:
+            w = np.asarray(workspace_um, float).reshape(-1)
+            if w.shape != (4,) or not np.all(np.isfinite(w)) or w[2] <= w[0] or w[3] <= w[1]:
+                raise ValueError(f"workspace_um must be (xmin, ymin, xmax, ymax) with xmax > xmin, ymax > ymin; got {workspace_um!r}")
+            self._walls = w
+            self._has_walls = True
+            self.workspace_um = tuple(float(v) for v in w)
+        flow = np.asarray(flow_um_s, float).reshape(-1)
+        if flow.shape != (2,) or not np.all(np.isfinite(flow)):
+            raise ValueError(f"flow_um_s must be a finite (vx, vy) in µm/s; got {flow_um_s!r}")
+        self._flow = flow
+        self._pos = np.zeros((0, 2))
+        self._radii = np.zeros(0)
+        self._kind_codes = np.zeros(0, dtype=np.int64)
+        self._kinds: list[str] = []
+        self._gaps = np.zeros(0)
+        self._drag = np.zeros(0)
+        self._traps = np.zeros((0, 2))
+        self._trap_powers = np.zeros(0)
+        self._trap_scale = np.zeros(0)
+        self._steps = 0
+        u_b, q_b = self.params.trap_profile_table("bead")
+        _, q_c = self.params.trap_profile_table("cell")
+        self._tables = np.ascontiguousarray(np.vstack([q_b, q_c]))
+        self._du = float(u_b[1] - u_b[0])
+        self._u_max = float(RAY_TABLE_MAX_U)
+        assert len(u_b) == RAY_TABLE_POINTS
+        self._max_stiffness_pn_um = min(self.params.drag_pn_s_um(self.params.bead_radius_um, self.params.bead_gap_um),
+                                        self.params.drag_pn_s_um(self.params.cell_radius_um, self.params.cell_gap_um)) / (20.0 * self.dt_s)
+
+    # -- particles -----------------------------------------------------------------------------
+    def add_particle(self, x: float, y: float, radius: float | None = None, kind: str = "bead",
+                     gap_um: float | None = None) -> int:
+        """Add a bead or cell at ``(x, y)`` µm; returns its index.
+
+        Parameters
+        ----------
+        x, y
+            Centre, µm.
+        radius
+            Radius, µm; default ``params.bead_radius_um`` or ``params.cell_radius_um``.
+        kind
+            ``"bead"`` or ``"cell"``.
+        gap_um
+            Surface gap to the coverslip (sets the wall-corrected drag), µm; default
+            ``params.bead_gap_um`` or ``params.cell_gap_um``.
+        """
+        if kind not in KINDS:
+            raise ValueError(f"kind must be one of {KINDS}; got {kind!r}")
+        p = self.params
+        r = (p.cell_radius_um if kind == "cell" else p.bead_radius_um) if radius is None else float(radius)
+        g = (p.cell_gap_um if kind == "cell" else p.bead_gap_um) if gap_um is None else float(gap_um)
+        if not (math.isfinite(r) and r > 0):
+            raise ValueError(f"radius must be a positive number of µm; got {radius!r}")
+        if not (math.isfinite(g) and g > 0):
+            raise ValueError(f"gap_um must be a positive number of µm; got {gap_um!r}")
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError(f"particle position must be finite; got ({x!r}, {y!r})")
+        gamma = p.drag_pn_s_um(r, g)
+        if self.dt_s > 0.5 * gamma / p.contact_stiffness_pn_um:
+            raise ValueError(
+                f"a particle of radius {r:g} µm at gap {g:g} µm has drag {gamma:.3g} pN·s/µm, too small for "
+                f"dt_s={self.dt_s:g} s with contact_stiffness_pn_um={p.contact_stiffness_pn_um:g} "
+                f"(needs dt_s ≤ {0.5 * gamma / p.contact_stiffness_pn_um:.3g} s); lower dt_s"
+            )
+        self._pos = np.vstack([self._pos, [[float(x), float(y)]]])
+        self._radii = np.append(self._radii, r)
+        self._kind_codes = np.append(self._kind_codes, KINDS.index(kind)).astype(np.int64)
+        self._kinds.append(kind)
+        self._gaps = np.append(self._gaps, g)
+        self._drag = np.append(self._drag, gamma)
+        return len(self._radii) - 1
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Current centres ``(N, 2)``, µm (a copy)."""
+        return self._pos.copy()
+
+    def set_positions(self, positions_um) -> None:
+        """Overwrite every particle centre (``(N, 2)`` µm), e.g. to place a scene."""
+        p = np.asarray(positions_um, float)
+        if p.shape != self._pos.shape or not np.all(np.isfinite(p)):
+            raise ValueError(f"positions_um must be finite with shape {self._pos.shape}; got {p.shape}")
+        self._pos = p.copy()
+
+    @property
+    def radii(self) -> np.ndarray:
+        """Radii ``(N,)``, µm."""
+        return self._radii.copy()
+
+    @property
+    def kinds(self) -> tuple[str, ...]:
+        """Kind of each particle."""
+        return tuple(self._kinds)
+
+    @property
+    def drag_pn_s_um(self) -> np.ndarray:
+        """Wall-corrected drag of each particle ``(N,)``, pN·s/µm."""
+        return self._drag.copy()
+
+    @property
+    def n_particles(self) -> int:
+        """Number of particles."""
+        return len(self._radii)
+
+    # -- clock ---------------------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        """Simulated time, s (an integer number of steps)."""
+        return self._steps * self.dt_s
+
+    @property
+    def steps(self) -> int:
+        """Steps taken so far."""
+        return self._steps
+
+    # -- traps ---------------------------------------------------------------------------------
+    def set_traps(self, positions_um, powers_w) -> None:
+        """Set every trap: ``(k, 2)`` positions (µm) and ``(k,)`` powers at the sample (W).
+
+        Raises
+        ------
+        ValueError
+            For wrong shapes, non-finite values, negative powers, or a trap too stiff for the
+            time step (``dt ≤ τ/20``; the message gives the largest power allowed).
+        """
+        pos = np.asarray(positions_um, float).reshape(-1, 2) if np.size(positions_um) else np.zeros((0, 2))
+        pw = np.asarray(powers_w, float).reshape(-1)
+        if len(pw) != len(pos):
+            raise ValueError(f"powers_w must have one entry per trap ({len(pos)}); got {len(pw)}")
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(pw))):
+            raise ValueError("trap positions_um and powers_w must be finite")
+        if np.any(pw < 0):
+            raise ValueError(f"powers_w must be ≥ 0 W; got min {pw.min():g}")
+        if len(pw):
+            k_max = self.params.trap_stiffness_pn_um(float(pw.max()))
+            if k_max > self._max_stiffness_pn_um * (1 + 1e-9):
+                allowed = float(pw.max()) * self._max_stiffness_pn_um / k_max
+                raise ValueError(
+                    f"trap power {pw.max():g} W at the sample gives k = {k_max:.3g} pN/µm, too stiff for "
+                    f"dt_s={self.dt_s:g} s (dt ≤ τ/20); powers_w must be ≤ {allowed:.3g} W or lower dt_s"
+                )
+        self._traps = np.ascontiguousarray(pos)
+        self._trap_powers = pw.copy()
+        self._trap_scale = pw * self.params.force_per_w_pn()
+
+    @property
+    def traps(self) -> tuple[np.ndarray, np.ndarray]:
+        """Current trap positions ``(k, 2)`` µm and powers at the sample ``(k,)`` W (copies)."""
+        return self._traps.copy(), self._trap_powers.copy()
+
+    # -- dynamics ------------------------------------------------------------------------------
+    def _advance(self, n_steps: int, record_every: int, out: np.ndarray | None, out_start: int = 0) -> int:
+        if n_steps <= 0:
+            return 0
+        if out is None:
+            out = np.zeros((1, max(self.n_particles, 1), 2))
+            record_every = 0
+        kt = self.params.kt_pn_um
+        mob = 1.0 / self._drag if len(self._drag) else np.zeros(0)
+        amp = np.sqrt(2.0 * kt * self.dt_s * mob) if len(self._drag) else np.zeros(0)
+        n_rec = _kernel.advance(
+            self._pos, int(n_steps), self.dt_s, mob, amp, self._radii, self._kind_codes, self._traps,
+            self._trap_scale, self._tables, self._du, self._u_max, self.params.contact_stiffness_pn_um,
+            self._walls, self._has_walls, self._flow, self._rng, _kernel.NOISE_KINDS[self.noise],
+            int(record_every), out, int(out_start),
+        )
+        self._steps += int(n_steps)
+        return n_rec
+
+    def steps_for(self, duration_s: float) -> int:
+        """Number of steps closest to ``duration_s``."""
+        return int(round(duration_s / self.dt_s))
+
+    def advance_to(self, t_s: float) -> None:
+        """Advance without recording to the first step at or after ``t_s`` (s)."""
+        n = int(math.ceil(t_s / self.dt_s - 1e-9)) - self._steps
+        self._advance(n, 0, None)
+
+    def run(self, duration_s: float, record_every_s: float | None = None) -> Trajectory:
+        """Advance by ``duration_s`` seconds and return the recorded trajectory.
+
+        Parameters
+        ----------
+        duration_s
+            Simulated time to advance, s (rounded to whole steps).
+        record_every_s
+            Recording interval, s (rounded to whole steps, at least one); ``None`` records every
+            step. Row 0 of the result is the state at the start.
+        """
+        if not (math.isfinite(duration_s) and duration_s >= 0):
+            raise ValueError(f"duration_s must be a finite number ≥ 0 s; got {duration_s!r}")
+        n = self.steps_for(duration_s)
+        every = 1 if record_every_s is None else max(1, int(round(record_every_s / self.dt_s)))
+        n_rec = n // every
+        out = np.zeros((n_rec + 1, self.n_particles, 2))
+        out[0] = self._pos
+        t0 = self._steps
+        self._advance(n, every, out, 1)
+        t = (t0 + every * np.arange(n_rec + 1)) * self.dt_s
+        return Trajectory(t=t, positions=out, radii=self._radii.copy(), kinds=tuple(self._kinds))
+
+    # -- diagnostics ---------------------------------------------------------------------------
+    def max_overlap_um(self) -> float:
+        """Largest overlap between any two discs now, µm (0 if none)."""
+        p, r = self._pos, self._radii
+        if len(r) < 2:
+            return 0.0
+        d = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
+        ov = r[:, None] + r[None, :] - d
+        np.fill_diagonal(ov, -np.inf)
+        return float(max(ov.max(), 0.0))
