@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..physics import RAY_TABLE_MAX_U, RAY_TABLE_POINTS, PhysicalParams
+from ..physics import PhysicalParams
 from . import _kernel
 
 KINDS = ("bead", "cell")
@@ -49,6 +49,45 @@ class Trajectory:
         """Plain lists (JSON-ready)."""
         return {"t": self.t.tolist(), "positions": self.positions.tolist(), "radii": self.radii.tolist(),
                 "kinds": list(self.kinds)}
+
+
+FORCE_TABLE_POINTS = 2001
+"""Points of the kernel's force table, uniform in (offset/radius)²."""
+
+FORCE_TAIL_CUT = 0.02
+"""The kernel drops the far tail of the profile where Q < FORCE_TAIL_CUT · the bead's peak Q.
+
+With the ray-optics defaults the cut falls at u = 1.86 (4.65 µm from a trap for a 2.5 µm bead):
+what is dropped is < 2 % of the peak force, from marginal rays at the edge of the cone (which the
+neighbouring trapped bead would shadow anyway); it keeps the trap–particle lists short.
+"""
+
+
+def _force_tables(params: PhysicalParams) -> tuple[np.ndarray, float, float]:
+    """Kernel tables ``Q(u)/u`` on a grid uniform in ``s = u²`` (no square root in the hot loop).
+
+    Returns the (2, M) table, its spacing in ``s`` and the cut-off ``u_max``: the first offset
+    past the peak where the force of both kinds has fallen below :data:`FORCE_TAIL_CUT` of the
+    bead's peak.
+    """
+    ub, qb = params.trap_profile_table("bead")
+    peak = qb.max()
+    u_max = 0.0
+    for kind in KINDS:
+        ut, qt = params.trap_profile_table(kind)
+        beyond = np.flatnonzero((ut > ut[np.argmax(qt)]) & (qt < FORCE_TAIL_CUT * peak))
+        u_max = max(u_max, float(ut[beyond[0]]) if len(beyond) else float(ut[-1]))
+    s = np.linspace(0.0, u_max**2, FORCE_TABLE_POINTS)
+    u = np.sqrt(s)
+    rows = []
+    for kind in KINDS:
+        ut, qt = params.trap_profile_table(kind)
+        q = np.interp(u, ut, qt, right=0.0)
+        slope0 = qt[1] / ut[1]
+        g = np.where(u > 0, q / np.where(u > 0, u, 1.0), slope0)
+        g[-1] = 0.0
+        rows.append(g)
+    return np.ascontiguousarray(np.vstack(rows)), float(s[1] - s[0]), u_max
 
 
 class Simulator:
@@ -118,14 +157,24 @@ class Simulator:
         self._trap_powers = np.zeros(0)
         self._trap_scale = np.zeros(0)
         self._steps = 0
-        u_b, q_b = self.params.trap_profile_table("bead")
-        _, q_c = self.params.trap_profile_table("cell")
-        self._tables = np.ascontiguousarray(np.vstack([q_b, q_c]))
-        self._du = float(u_b[1] - u_b[0])
-        self._u_max = float(RAY_TABLE_MAX_U)
-        assert len(u_b) == RAY_TABLE_POINTS
+        self.skin_um = 0.5
+        self._nl_valid = np.zeros(1, dtype=np.int64)
+        self._nl_counts = np.zeros(6, dtype=np.int64)
+        self.free_block_steps = 64
+        self._nl_alloc(0, 0)
+        self._tables, self._ds, self._u_max = _force_tables(self.params)
         self._max_stiffness_pn_um = min(self.params.drag_pn_s_um(self.params.bead_radius_um, self.params.bead_gap_um),
                                         self.params.drag_pn_s_um(self.params.cell_radius_um, self.params.cell_gap_um)) / (20.0 * self.dt_s)
+
+    def _nl_alloc(self, n: int, k: int) -> None:
+        self._pairs = np.zeros((max(n * (n - 1) // 2, 1), 2), dtype=np.int64)
+        self._tpairs = np.zeros((max(n * k, 1), 3), dtype=np.int64)
+        self._tconst = np.zeros((max(n * k, 1), 2))
+        self._near_wall = np.zeros(max(n, 1), dtype=np.int64)
+        self._ref = np.zeros((max(n, 1), 2))
+        self._active = np.zeros(max(n, 1), dtype=np.int64)
+        self._isolated = np.zeros(max(n, 1), dtype=np.int64)
+        self._nl_valid[0] = 0
 
     # -- particles -----------------------------------------------------------------------------
     def add_particle(self, x: float, y: float, radius: float | None = None, kind: str = "bead",
@@ -168,6 +217,7 @@ class Simulator:
         self._kinds.append(kind)
         self._gaps = np.append(self._gaps, g)
         self._drag = np.append(self._drag, gamma)
+        self._nl_alloc(len(self._radii), len(self._traps))
         return len(self._radii) - 1
 
     @property
@@ -181,6 +231,7 @@ class Simulator:
         if p.shape != self._pos.shape or not np.all(np.isfinite(p)):
             raise ValueError(f"positions_um must be finite with shape {self._pos.shape}; got {p.shape}")
         self._pos = p.copy()
+        self._nl_valid[0] = 0
 
     @property
     def radii(self) -> np.ndarray:
@@ -242,6 +293,9 @@ class Simulator:
         self._traps = np.ascontiguousarray(pos)
         self._trap_powers = pw.copy()
         self._trap_scale = pw * self.params.force_per_w_pn()
+        if len(self._tpairs) < max(self.n_particles * len(pw), 1):
+            self._nl_alloc(self.n_particles, len(pw))
+        self._nl_valid[0] = 0
 
     @property
     def traps(self) -> tuple[np.ndarray, np.ndarray]:
@@ -259,10 +313,12 @@ class Simulator:
         mob = 1.0 / self._drag if len(self._drag) else np.zeros(0)
         amp = np.sqrt(2.0 * kt * self.dt_s * mob) if len(self._drag) else np.zeros(0)
         n_rec = _kernel.advance(
-            self._pos, int(n_steps), self.dt_s, mob, amp, self._radii, self._kind_codes, self._traps,
-            self._trap_scale, self._tables, self._du, self._u_max, self.params.contact_stiffness_pn_um,
+            self._pos, int(n_steps), self.dt_s, mob, amp, self._radii, 1.0 / self._radii, self._kind_codes,
+            self._traps, self._trap_scale, self._tables, self._ds, self._u_max, self.params.contact_stiffness_pn_um,
             self._walls, self._has_walls, self._flow, self._rng, _kernel.NOISE_KINDS[self.noise],
-            int(record_every), out, int(out_start),
+            int(record_every), out, int(out_start), self.skin_um, self._pairs, self._tpairs,
+            self._near_wall, self._ref, self._nl_counts, self._nl_valid, self._active, self._isolated,
+            int(self.free_block_steps), self._tconst,
         )
         self._steps += int(n_steps)
         return n_rec
