@@ -1,0 +1,251 @@
+"""Open-loop straight-line transport of a gripped cell, and the minimum power that carries it.
+
+The experiment behind Table II: a formation grips a cell; its traps step along a straight line
+at the SLM rate (positions on the SLM's minimum-step grid) at a constant mean speed; the run
+succeeds if every bead stays trapped and the cell stays gripped all the way. The minimum power is
+found by bisection over the per-trap power at the sample, with the same seeds at every power
+(common random numbers). Converting that to a total laser power is the power split of
+:meth:`cellgrip.physics.PhysicalParams.per_trap_power_w` and is left to the caller.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..formations import Formation
+from ..physics import PhysicalParams
+from .simulator import Simulator
+
+
+@dataclass(frozen=True)
+class TransportSpec:
+    """A straight-line transport run.
+
+    Attributes
+    ----------
+    kind
+        Formation kind (``"G2"`` … ``"G6"``); default spacing, heading +X.
+    speed_um_s
+        Mean trap speed, µm/s.
+    distance_um
+        Length of the line, µm. 100 (Table II).
+    update_rate_hz, min_step_um
+        SLM tick rate and position grid (BioRyx 200: 15 Hz, 0.15 µm).
+    settle_s
+        Time at rest before the traps move, s. 0.5.
+    grip_tolerance_um
+        Largest sideways deviation of the cell from the formation's centre line (the line of
+        travel through the cell's place in the trap formation), µm. 1.25 (half a cell radius).
+        The cell also counts as lost if it falls behind its place by more than the escape
+        offset plus this tolerance.
+    """
+
+    kind: str
+    speed_um_s: float
+    distance_um: float = 100.0
+    update_rate_hz: float = 15.0
+    min_step_um: float = 0.15
+    settle_s: float = 0.5
+    grip_tolerance_um: float = 1.25
+
+    def __post_init__(self) -> None:
+        Formation(self.kind)
+        for name in ("speed_um_s", "distance_um", "update_rate_hz", "min_step_um", "grip_tolerance_um"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"TransportSpec.{name} must be a positive finite number; got {v!r}")
+        if not (math.isfinite(self.settle_s) and self.settle_s >= 0):
+            raise ValueError(f"TransportSpec.settle_s must be ≥ 0 s; got {self.settle_s!r}")
+
+
+@dataclass(frozen=True)
+class TransportResult:
+    """Outcome of one run.
+
+    Attributes
+    ----------
+    success
+        Every bead trapped and the cell gripped at every SLM tick of the transport.
+    outcome
+        ``"ok"``, ``"bead_escaped"`` or ``"cell_lost"``.
+    time_s
+        Transport time until the end or the failure, s.
+    distance_um
+        Distance the cell travelled along the line, µm.
+    max_bead_lag_um
+        Largest bead–trap distance seen, µm.
+    max_cell_deviation_um
+        Largest sideways deviation of the cell from the formation's centre line, µm.
+    """
+
+    success: bool
+    outcome: str
+    time_s: float
+    distance_um: float
+    max_bead_lag_um: float
+    max_cell_deviation_um: float
+
+
+def run_transport(spec: TransportSpec, per_trap_sample_w: float, seed: int,
+                  params: PhysicalParams | None = None, start_um=(20.0, 50.0)) -> TransportResult:
+    """Carry the cell along +X open loop; report whether the formation held.
+
+    Parameters
+    ----------
+    spec
+        The run.
+    per_trap_sample_w
+        Power of each trap at the sample, W (equal split).
+    seed
+        Seed of the Brownian motion.
+    params
+        Physical parameters.
+    start_um
+        Start of the cell, µm.
+    """
+    p = params or PhysicalParams()
+    form = Formation(spec.kind, bead_radius=p.bead_radius_um, cell_radius=p.cell_radius_um)
+    x0, y0 = float(start_um[0]), float(start_um[1])
+    beads0 = form.beads(x0, y0, 0.0)
+    sim = Simulator(p, seed=seed)
+    cell = sim.add_particle(x0, y0, kind="cell")
+    for bx, by in beads0:
+        sim.add_particle(bx, by, kind="bead")
+    n = form.n
+    escape_um = p.peak_offset_um("bead")
+    powers = np.full(n, float(per_trap_sample_w))
+    grid = lambda q: np.round(q / spec.min_step_um) * spec.min_step_um  # noqa: E731
+    traps = grid(beads0)
+    sim.set_traps(traps, powers)
+    if spec.settle_s > 0:
+        sim.run(spec.settle_s, record_every_s=spec.settle_s)
+    tick = 1.0 / spec.update_rate_hz
+    n_ticks = int(math.ceil(spec.distance_um / spec.speed_um_s / tick))
+    max_lag = 0.0
+    max_dev = 0.0
+    start_cell_x = sim.positions[cell, 0]
+    outcome = "ok"
+    k_done = 0
+    for k in range(1, n_ticks + 1):
+        shift = min(spec.speed_um_s * k * tick, spec.distance_um)
+        traps = grid(beads0 + np.array([shift, 0.0]))
+        sim.set_traps(traps, powers)
+        sim.run(tick, record_every_s=tick)
+        pos = sim.positions
+        lag = float(np.hypot(*(pos[1:] - traps).T).max())
+        dev = abs(float(pos[cell, 1] - y0))  # sideways, from the line of travel
+        behind = x0 + shift - float(pos[cell, 0])
+        max_lag, max_dev = max(max_lag, lag), max(max_dev, dev)
+        k_done = k
+        if lag > escape_um:
+            outcome = "bead_escaped"
+            break
+        if dev > spec.grip_tolerance_um or behind > escape_um + spec.grip_tolerance_um:
+            outcome = "cell_lost"
+            break
+    return TransportResult(
+        success=outcome == "ok",
+        outcome=outcome,
+        time_s=k_done * tick,
+        distance_um=float(sim.positions[cell, 0] - start_cell_x),
+        max_bead_lag_um=max_lag,
+        max_cell_deviation_um=max_dev,
+    )
+
+
+@dataclass(frozen=True)
+class MinPowerResult:
+    """Minimum per-trap power at the sample found by :func:`min_sample_power_w`.
+
+    Attributes
+    ----------
+    per_trap_sample_w
+        Smallest tested power that passed, W (the bracket's upper end).
+    lower_w
+        Largest tested power that failed, W.
+    evaluations
+        ``[(power_w, successes, runs), ...]`` in the order tested.
+    runs
+        Number of simulated transports.
+    """
+
+    per_trap_sample_w: float
+    lower_w: float
+    evaluations: list = field(default_factory=list)
+    runs: int = 0
+
+
+def passes(spec: TransportSpec, per_trap_sample_w: float, seeds, required: int,
+           params: PhysicalParams | None = None) -> tuple[bool, int, int]:
+    """Whether at least ``required`` of ``seeds`` succeed (stops as soon as it is decided).
+
+    Returns ``(passed, successes, runs_done)``.
+    """
+    ok = 0
+    done = 0
+    seeds = list(seeds)
+    for s in seeds:
+        done += 1
+        ok += run_transport(spec, per_trap_sample_w, s, params).success
+        fails = done - ok
+        if ok >= required:
+            return True, ok, done
+        if fails > len(seeds) - required:
+            return False, ok, done
+    return ok >= required, ok, done
+
+
+def min_sample_power_w(spec: TransportSpec, seeds=range(10), required: int = 9,
+                       params: PhysicalParams | None = None, rel_tol: float = 0.03,
+                       guess_w: float | None = None) -> MinPowerResult:
+    """Bisection (in log power) for the least per-trap power at the sample that passes.
+
+    Parameters
+    ----------
+    spec
+        The transport.
+    seeds
+        Seeds of the runs at each power (the same at every power).
+    required
+        Successes needed (9 of 10 in Table II).
+    params
+        Physical parameters.
+    rel_tol
+        Stop when the bracket is narrower than this ratio.
+    guess_w
+        Starting guess, W; default the quasi-static bound ``F_load / F_max(1 W)``.
+    """
+    from ..physics import quasi_static_load_pn
+
+    p = params or PhysicalParams()
+    if guess_w is None:
+        guess_w = quasi_static_load_pn(spec.speed_um_s, spec.kind, p) / p.trap_max_force_pn(1.0)
+    evals = []
+    runs = 0
+
+    def test(pw):
+        nonlocal runs
+        ok, succ, done = passes(spec, pw, seeds, required, p)
+        runs += done
+        evals.append((float(pw), int(succ), int(done)))
+        return ok
+
+    lo, hi = 0.8 * guess_w, 1.6 * guess_w
+    while not test(hi):
+        lo, hi = hi, hi * 2.0
+        if hi > 1e3 * guess_w:
+            raise RuntimeError(f"no power up to {hi:g} W carries {spec.kind} at {spec.speed_um_s:g} µm/s")
+    while test(lo):
+        hi, lo = lo, lo / 2.0
+        if lo < 1e-3 * guess_w:
+            break
+    while hi / lo > 1.0 + rel_tol:
+        mid = math.sqrt(lo * hi)
+        if test(mid):
+            hi = mid
+        else:
+            lo = mid
+    return MinPowerResult(per_trap_sample_w=hi, lower_w=lo, evaluations=evals, runs=runs)

@@ -1,0 +1,263 @@
+"""Table II: minimum laser power to carry a gripped cell 100 µm along a straight line.
+
+For each formation and speed, bisection (:func:`cellgrip.sim.transport.min_sample_power_w`) finds
+the least per-trap power at the sample with which the formation carries the cell 100 µm open loop
+(traps stepping at the SLM rate, Brownian motion on) with every bead trapped and the cell gripped
+in at least 9 of 10 seeds. The total laser power is then the power split of PHYSICS.md,
+``P = n · p_trap / (η_sample · η_hologram(n))`` with
+``η_hologram(n) = 1 / (1 + β·(n − 1))``; the two global constants ``η_sample`` and β are fitted
+once to the paper's 12 entries (least squares in log power; no per-formation or per-speed
+factor). The fit with β = 0 (one constant) is reported beside it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cellgrip.errors import OptionError
+from cellgrip.files import save_figure, write_json
+from cellgrip.formations import KINDS, Formation
+from cellgrip.physics import PhysicalParams, quasi_static_load_pn
+
+DESCRIPTION = "Table II: minimum laser power per formation and speed (bisection over seeded transports)"
+
+PAPER_SPEEDS_UM_S = [7.0, 8.5, 10.0]
+PAPER_MIN_POWER_W = {
+    "G2": [0.2, 0.3, 0.5],
+    "G3": [0.4, 0.5, 0.8],
+    "G4": [0.6, 0.8, 1.0],
+    "G6": [1.0, 1.5, 2.0],
+}
+"""Table II of the paper, W (total laser power)."""
+
+BETA_GRID = np.linspace(0.0, 2.0, 401)
+"""Values of the hologram loss per spot β searched by the calibration."""
+
+
+def add_arguments(parser) -> None:
+    """Options for reduced runs."""
+    parser.add_argument("--formations", default=",".join(KINDS),
+                        help="comma-separated formations (default G2,G3,G4,G6)")
+    parser.add_argument("--speeds", default="7,8.5,10", help="comma-separated speeds in µm/s (default 7,8.5,10)")
+    parser.add_argument("--seeds", type=int, default=10, help="seeds per power (default 10)")
+    parser.add_argument("--required", type=int, default=None,
+                        help="successful seeds needed (default: 9 of 10, i.e. ceil(0.9·seeds))")
+    parser.add_argument("--distance-um", type=float, default=100.0, help="transport length, µm (default 100)")
+    parser.add_argument("--rel-tol", type=float, default=0.03, help="bisection bracket ratio (default 0.03)")
+    parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _parse_list(text, conv, name):
+    if isinstance(text, (list, tuple)):
+        return [conv(v) for v in text]
+    try:
+        return [conv(v.strip()) for v in str(text).split(",") if v.strip()]
+    except ValueError:
+        raise OptionError(f"--{name} must be a comma-separated list; got {text!r}") from None
+
+
+def _entry(task):
+    from cellgrip.sim.transport import TransportSpec, min_sample_power_w
+
+    kind, speed, seeds, required, distance, rel_tol, params = task
+    spec = TransportSpec(kind, speed, distance_um=distance)
+    t0 = time.perf_counter()
+    res = min_sample_power_w(spec, seeds=range(seeds), required=required, params=params, rel_tol=rel_tol)
+    return kind, speed, res.per_trap_sample_w, res.lower_w, res.runs, res.evaluations, time.perf_counter() - t0
+
+
+def total_power_w(per_trap_sample_w: float, n: int, sample_efficiency: float, beta: float) -> float:
+    """Total laser power of an equal split, W: ``n·p / (η_sample · η_hologram(n))``."""
+    return n * per_trap_sample_w * (1.0 + beta * (n - 1)) / sample_efficiency
+
+
+def calibrate(per_trap_w: dict, speeds, fit_beta: bool = True) -> dict:
+    """Fit η_sample (and β) to the paper by least squares in log power over the shared entries.
+
+    For a given β the best ``ln η_sample`` is the mean of ``ln(n·p·(1+β(n−1))) − ln P_paper``;
+    β is searched on :data:`BETA_GRID` (or fixed at 0).
+    """
+    rows = []
+    for kind, powers in per_trap_w.items():
+        n = Formation(kind).n
+        for v, p in zip(speeds, powers):
+            if kind in PAPER_MIN_POWER_W and v in PAPER_SPEEDS_UM_S and p is not None:
+                rows.append((n, p, PAPER_MIN_POWER_W[kind][PAPER_SPEEDS_UM_S.index(v)]))
+    if not rows:
+        raise OptionError("no entry shared with Table II to calibrate on")
+    n = np.array([r[0] for r in rows], float)
+    p = np.array([r[1] for r in rows])
+    paper = np.array([r[2] for r in rows])
+    best = None
+    for beta in (BETA_GRID if fit_beta else [0.0]):
+        model = np.log(n * p * (1.0 + beta * (n - 1)))
+        log_eta = float(np.mean(model - np.log(paper)))
+        err = model - log_eta - np.log(paper)
+        rms = float(np.sqrt(np.mean(err**2)))
+        if best is None or rms < best[2] - 1e-12:
+            best = (float(beta), math.exp(log_eta), rms, float(np.max(np.abs(err))))
+    beta, eta, rms, max_err = best
+    return {
+        "sample_efficiency": eta,
+        "hologram_loss_per_spot": beta,
+        "rms_log_error": rms,
+        "max_ratio_to_paper": math.exp(max_err),
+        "entries": len(rows),
+    }
+
+
+def make(out_dir: Path, formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, required=None,
+         distance_um: float = 100.0, rel_tol: float = 0.03, workers: int = 2, no_progress: bool = False,
+         params: PhysicalParams | None = None) -> dict:
+    """Run the bisections, calibrate, write ``table2.json`` and ``table2.png`` under ``out_dir``."""
+    kinds = _parse_list(formations, str, "formations")
+    for k in kinds:
+        if k not in KINDS:
+            raise OptionError(f"--formations: unknown formation {k!r}; choose from {', '.join(KINDS)}")
+    speeds = _parse_list(speeds, float, "speeds")
+    if not speeds or any(not (math.isfinite(v) and v > 0) for v in speeds):
+        raise OptionError(f"--speeds must be positive numbers of µm/s; got {speeds!r}")
+    if not (isinstance(seeds, int) and seeds >= 1):
+        raise OptionError(f"--seeds must be an integer ≥ 1; got {seeds!r}")
+    required = math.ceil(0.9 * seeds - 1e-9) if required is None else int(required)
+    if not (1 <= required <= seeds):
+        raise OptionError(f"--required must be in [1, seeds={seeds}]; got {required!r}")
+    if not (0 < rel_tol < 1):
+        raise OptionError(f"--rel-tol must be in (0, 1); got {rel_tol!r}")
+    if not (isinstance(workers, int) and workers >= 1):
+        raise OptionError(f"--workers must be an integer ≥ 1; got {workers!r}")
+    params = params or PhysicalParams()
+    tasks = [(k, v, seeds, required, distance_um, rel_tol, params) for k in kinds for v in speeds]
+    t0 = time.perf_counter()
+    results = {}
+    bar = None
+    if not no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(tasks), desc="table2", unit="entry")
+    if workers > 1 and len(tasks) > 1:
+        import multiprocessing as mp
+
+        # longest entries first (more beads, open-V pushers) balance the two workers
+        order = sorted(tasks, key=lambda t: (-Formation(t[0]).n, -t[1]))
+        with mp.get_context("fork").Pool(min(workers, len(tasks))) as pool:
+            for r in pool.imap_unordered(_entry, order):
+                results[(r[0], r[1])] = r
+                if bar:
+                    bar.update()
+    else:
+        for t in tasks:
+            r = _entry(t)
+            results[(r[0], r[1])] = r
+            if bar:
+                bar.update()
+    if bar:
+        bar.close()
+    wall = time.perf_counter() - t0
+
+    per_trap = {k: [results[(k, v)][2] for v in speeds] for k in kinds}
+    cal2 = calibrate(per_trap, speeds, fit_beta=True)
+    cal1 = calibrate(per_trap, speeds, fit_beta=False)
+    eta, beta = cal2["sample_efficiency"], cal2["hologram_loss_per_spot"]
+    min_power = {k: [total_power_w(p, Formation(k).n, eta, beta) for p in per_trap[k]] for k in kinds}
+    min_power_1 = {k: [total_power_w(p, Formation(k).n, cal1["sample_efficiency"], 0.0) for p in per_trap[k]]
+                   for k in kinds}
+    qs = {k: [quasi_static_load_pn(v, k, params) / params.trap_max_force_pn(1.0) for v in speeds] for k in kinds}
+    paper = {k: [PAPER_MIN_POWER_W[k][PAPER_SPEEDS_UM_S.index(v)] if v in PAPER_SPEEDS_UM_S else None
+                 for v in speeds] for k in kinds}
+    ratio = {k: [None if paper[k][i] is None else min_power[k][i] / paper[k][i] for i in range(len(speeds))]
+             for k in kinds}
+    rises_with_speed = all(all(b > a for a, b in zip(min_power[k], min_power[k][1:])) for k in kinds)
+    by_n = sorted(kinds, key=lambda k: Formation(k).n)
+    rises_with_beads = all(
+        all(min_power[b][i] > min_power[a][i] for a, b in zip(by_n, by_n[1:])) for i in range(len(speeds))
+    )
+    result = {
+        "speeds_um_s": speeds,
+        "min_power_w": min_power,
+        "paper": {"speeds_um_s": PAPER_SPEEDS_UM_S, "min_power_w": PAPER_MIN_POWER_W},
+        "calibration": {
+            "sample_efficiency": eta,
+            "hologram_loss_per_spot": beta,
+            "model": "P = n * p_trap * (1 + beta*(n-1)) / sample_efficiency",
+            "rms_log_error": cal2["rms_log_error"],
+            "max_ratio_to_paper": cal2["max_ratio_to_paper"],
+            "one_constant": {**cal1, "min_power_w": min_power_1},
+        },
+        "per_trap_sample_power_w": per_trap,
+        "quasi_static_per_trap_w": qs,
+        "ratio_to_paper": ratio,
+        "within_2x": {k: [None if r is None else (0.5 <= r <= 2.0) for r in ratio[k]] for k in kinds},
+        "ordering": {"rises_with_speed": rises_with_speed, "rises_with_bead_count": rises_with_beads},
+        "protocol": {"seeds": seeds, "required": required, "distance_um": distance_um, "rel_tol": rel_tol,
+                     "update_rate_hz": 15.0, "min_step_um": 0.15},
+        "runs": int(sum(r[4] for r in results.values())),
+        "wall_time_s": wall,
+        "workers": workers,
+        "bisection": {f"{k}@{v:g}": results[(k, v)][5] for k in kinds for v in speeds},
+    }
+    out_dir = Path(out_dir)
+    write_json(out_dir / "table2.json", result)
+    _plot(result, out_dir / "table2.png")
+    return result
+
+
+def _plot(result: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 4.0))
+    speeds = result["speeds_um_s"]
+    for i, (k, powers) in enumerate(result["min_power_w"].items()):
+        color = f"C{i}"
+        ax.plot(speeds, powers, "o-", color=color, label=f"{k} simulated")
+        ax.plot(PAPER_SPEEDS_UM_S, PAPER_MIN_POWER_W[k], "s--", color=color, mfc="none", label=f"{k} paper")
+    cal = result["calibration"]
+    ax.set_xlabel("transport speed (µm/s)")
+    ax.set_ylabel("minimum total laser power (W)")
+    ax.set_yscale("log")
+    ax.set_title(f"Table II  (η_sample = {cal['sample_efficiency']:.3g}, β = {cal['hologram_loss_per_spot']:.3g})",
+                 fontsize=9)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=130)
+    plt.close(fig)
+
+
+def format_table(result: dict) -> str:
+    """Simulated minimum power beside the paper's, W."""
+    speeds = result["speeds_um_s"]
+    kinds = list(result["min_power_w"])
+    lines = ["Table II — minimum total laser power (W): simulated / paper"]
+    lines.append("speed µm/s " + "".join(f"{k:>14}" for k in kinds))
+    for i, v in enumerate(speeds):
+        cells = []
+        for k in kinds:
+            sim = result["min_power_w"][k][i]
+            pap = result["paper"]["min_power_w"][k][PAPER_SPEEDS_UM_S.index(v)] if v in PAPER_SPEEDS_UM_S else None
+            cells.append(f"{sim:7.2f} / {pap:.1f}" if pap is not None else f"{sim:7.2f} /   -")
+        lines.append(f"{v:>10g} " + "".join(f"{c:>14}" for c in cells))
+    cal = result["calibration"]
+    one = cal["one_constant"]
+    lines.append(
+        f"calibration: sample_efficiency = {cal['sample_efficiency']:.4g}, hologram_loss_per_spot β = "
+        f"{cal['hologram_loss_per_spot']:.3g} (rms log error {cal['rms_log_error']:.2f}, worst ratio "
+        f"{cal['max_ratio_to_paper']:.2f}x)"
+    )
+    lines.append(
+        f"one constant (β = 0): sample_efficiency = {one['sample_efficiency']:.4g} (rms log error "
+        f"{one['rms_log_error']:.2f}, worst ratio {one['max_ratio_to_paper']:.2f}x)"
+    )
+    lines.append("per-trap power at the sample (mW): " + "; ".join(
+        f"{k} " + "/".join(f"{1e3 * p:.2f}" for p in result["per_trap_sample_power_w"][k]) for k in kinds))
+    o = result["ordering"]
+    lines.append(f"ordering: rises with speed {o['rises_with_speed']}, rises with bead count {o['rises_with_bead_count']}; "
+                 f"{result['runs']} transports in {result['wall_time_s']:.0f} s")
+    return "\n".join(lines)
