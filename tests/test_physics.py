@@ -1,0 +1,159 @@
+"""Physical parameters and models against the values of PHYSICS.md."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from cellgrip.physics import (
+    PhysicalParams,
+    faxen_factor,
+    min_power_w,
+    power_per_speed_w_s_um,
+    quasi_static_load_pn,
+    wall_drag_factor,
+)
+
+
+@pytest.fixture(scope="module")
+def p():
+    return PhysicalParams()
+
+
+@pytest.mark.parametrize("gap, expected", [(1.0, 1.71), (2.5, 1.39), (5.0, 1.23)])
+def test_faxen_factor_matches_physics_md(gap, expected):
+    assert faxen_factor(2.5, gap) == pytest.approx(expected, abs=0.006)
+
+
+def test_faxen_tends_to_bulk_far_from_the_wall():
+    assert faxen_factor(2.5, 1e4) == pytest.approx(1.0, abs=1e-3)
+
+
+def test_wall_drag_is_continuous_and_lubrication_dominates_near_contact():
+    gaps = np.geomspace(1e-3, 10.0, 2000)
+    f = np.array([wall_drag_factor(2.5, g) for g in gaps])
+    assert np.all(np.diff(f) <= 1e-12)  # monotone: closer is stickier
+    assert np.max(np.abs(np.diff(f))) < 0.01  # no jump where Faxén meets Goldman–Cox–Brenner
+    # Goldman–Cox–Brenner at a yeast cell's 60 nm gravitational height
+    assert wall_drag_factor(2.5, 0.06) == pytest.approx(-8 / 15 * math.log(0.06 / 2.5) + 0.9588, rel=1e-12)
+    with pytest.raises(ValueError, match="gap_um"):
+        wall_drag_factor(2.5, 0.0)
+
+
+def test_thermal_and_drag_values(p):
+    assert p.kt_pn_um == pytest.approx(4.05e-3, rel=0.005)
+    # Stokes 6πηa at 20 °C (PHYSICS.md 0.0475) and D = kT/γ (0.085 µm²/s)
+    assert p.stokes_drag_pn_s_um(2.5) == pytest.approx(0.0475, rel=0.01)
+    assert p.kt_pn_um / p.stokes_drag_pn_s_um(2.5) == pytest.approx(0.085, rel=0.015)
+    assert p.drag_pn_s_um(2.5, 1.0) == pytest.approx(p.stokes_drag_pn_s_um(2.5) * faxen_factor(2.5, 1.0))
+    assert p.diffusion_um2_s(2.5, 1.0) == pytest.approx(p.kt_pn_um / p.drag_pn_s_um(2.5, 1.0))
+    # a cell rests at its gravitational height (≈ 60 nm), a silica bead lower still
+    assert 0.04 < p.gravitational_height_um("cell") < 0.09
+    assert p.gravitational_height_um("bead") < 0.01
+
+
+def test_force_scale_is_n_over_c(p):
+    assert p.force_per_w_pn() * 1e-3 == pytest.approx(4.44, rel=0.002)
+
+
+def test_ray_optics_profile_matches_ashkin(p):
+    u, q = p.trap_profile_table("bead")
+    # peak lateral Q of silica in water near 0.21–0.27 (PHYSICS.md), at an offset ≈ 0.98 a
+    assert 0.20 < q.max() < 0.30
+    assert u[np.argmax(q)] == pytest.approx(0.98, abs=0.03)
+    # linear near the focus: F/x constant to 2 % for x < 0.05 a
+    core = (u > 0) & (u < 0.05)
+    slope = q[core] / u[core]
+    assert np.ptp(slope) / slope.mean() < 0.02
+    # falls off past the peak so that a bead can escape
+    assert np.interp(1.5, u, q) < 0.1 * q.max()
+    assert q[-1] < 1e-3 * q.max()
+
+
+def test_trap_is_weaker_on_a_cell(p):
+    assert p.peak_q("cell") < 0.8 * p.peak_q("bead")
+    assert p.trap_stiffness_pn_um(0.01, "cell") < p.trap_stiffness_pn_um(0.01, "bead")
+
+
+def test_stiffness_and_peak_force_per_milliwatt(p):
+    # PHYSICS.md: k ≈ 0.20 pN/µm per mW (ideal), 0.26 measured (van der Horst & Forde); F_max ≈ Q·4.44 pN/mW
+    k = p.trap_stiffness_pn_um(1e-3)
+    assert 0.18 < k < 0.30
+    assert p.trap_stiffness_pn_um(2e-3) == pytest.approx(2 * k)
+    assert p.trap_max_force_pn(1e-3) == pytest.approx(p.peak_q() * 4.44, rel=0.005)
+    # the profile helper agrees with the stiffness near the focus
+    assert p.trap_force_pn(0.01, 1e-3) == pytest.approx(k * 0.01, rel=0.01)
+
+
+def test_escape_speed_is_peak_force_over_drag(p):
+    v = p.escape_speed_um_s(0.01)
+    assert v == pytest.approx(p.trap_max_force_pn(0.01) / p.drag_pn_s_um(), rel=1e-12)
+    assert 50 < v < 300  # a lone bead in a 10 mW trap follows well above 10 µm/s
+
+
+def test_gaussian_profile_option():
+    g = PhysicalParams(trap_profile="gaussian")
+    u, q = g.trap_profile_table("bead")
+    assert q.max() == pytest.approx(0.22, rel=1e-3)
+    assert u[np.argmax(q)] == pytest.approx(0.8, abs=0.01)
+    assert g.peak_q("cell") < g.peak_q("bead")
+
+
+def test_power_split(p):
+    pp = dataclasses.replace(p, sample_efficiency=0.05, hologram_loss_per_spot=0.25)
+    assert pp.hologram_efficiency(1) == 1.0
+    assert pp.hologram_efficiency(6) == pytest.approx(1 / (1 + 0.25 * 5))
+    assert pp.per_trap_power_w(2.0, 6) == pytest.approx(0.05 * pp.hologram_efficiency(6) * 2.0 / 6)
+    np.testing.assert_allclose(pp.sample_power_w([0.5, 0.5]), 0.05 * pp.hologram_efficiency(2) * 0.5)
+    effs = [pp.hologram_efficiency(n) for n in range(1, 10)]
+    assert np.all(np.diff(effs) < 0)
+
+
+def test_default_time_step_follows_the_rules(p):
+    dt = p.default_dt_s()
+    gamma = p.drag_pn_s_um()
+    assert dt <= 0.1 * gamma / p.contact_stiffness_pn_um
+    assert dt <= gamma / p.trap_stiffness_pn_um(p.max_trap_power_w) / 20
+    assert dt >= 0.9 * 0.1 * gamma / p.contact_stiffness_pn_um  # not needlessly small
+    assert PhysicalParams(dt_s=2e-5).default_dt_s() == 2e-5
+
+
+def test_beam_model_direct_versus_indirect(p):
+    direct = p.mean_intensity_per_w(0.0)
+    # all the beam crosses a sphere centred on the focus: mean intensity ≈ 1.5/(π a²) per W
+    assert 0.7 < direct / (1.5 / (math.pi * 2.5**2)) <= 1.0
+    # a cell touching a gripper bead is 5 µm from that bead's focus
+    assert p.mean_intensity_per_w(5.0) < 1e-3 * direct
+    assert np.all(np.diff(p.mean_intensity_per_w(np.linspace(0, 10, 50))) <= 1e-15)
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("viscosity_pa_s", -1.0), ("sample_efficiency", 1.5), ("numerical_aperture", 1.4),
+     ("cell_index", 1.30), ("trap_profile", "laser"), ("dt_s", 1.0), ("bead_gap_um", 0.0)],
+)
+def test_validation_names_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        PhysicalParams(**{field: value})
+
+
+def test_min_power_law_for_planners(p):
+    c = {n: power_per_speed_w_s_um(n, p) for n in (2, 3, 4, 6)}
+    assert c[2] < c[3] < c[4] < c[6]
+    assert min_power_w(10.0, 2, p) == pytest.approx(10 * c[2])
+    assert min_power_w(10.0, "G6", p, margin=2.0) == pytest.approx(20 * c[6])
+    np.testing.assert_allclose(min_power_w(np.array([7.0, 10.0]), 4, p), [7 * c[4], 10 * c[4]])
+    # quasi-static load: every bead's own drag plus its share of the cell's
+    gb, gc = p.drag_pn_s_um(), p.drag_pn_s_um(p.cell_radius_um, p.cell_gap_um)
+    assert quasi_static_load_pn(1.0, "G2", p) > gb + gc / 2
+    with pytest.raises(ValueError, match="n_beads"):
+        min_power_w(1.0, 5, p)
+
+
+def test_min_power_law_is_casadi_friendly(p):
+    ca = pytest.importorskip("casadi")
+    v = ca.SX.sym("v")
+    expr = min_power_w(v, 3, p)
+    f = ca.Function("P", [v], [expr])
+    assert float(f(8.5)) == pytest.approx(min_power_w(8.5, 3, p))
