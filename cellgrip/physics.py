@@ -207,15 +207,18 @@ class PhysicalParams:
         index contrasts.
     sample_efficiency
         η_sample: fraction of the laser power that reaches the sample (SLM, relay optics,
-        objective transmission and overfilling). Not found in any source (PHYSICS.md): a
-        calibrated constant, fitted to Table II (see ``studies/figures/table2.py``).
+        objective transmission and overfilling). Not found in any source (PHYSICS.md):
+        **calibrated**, 0.046, the least-squares (log power) fit of the simulated Table II to
+        the paper's 12 entries together with ``hologram_loss_per_spot``
+        (``studies/figures/table2.py``; the fit with β = 0 gives 0.0244).
     hologram_efficiency_1
         Diffraction efficiency of a one-spot hologram into its spot. 1.0 (losses of the first
         order are lumped into ``sample_efficiency``).
     hologram_loss_per_spot
-        β of ``η_hologram(n) = hologram_efficiency_1 / (1 + β·(n − 1))``: the share of light the
-        phase-only hologram sends into ghost orders grows with the number of spots. 0.0 by
-        default (an ideal hologram), so only ``sample_efficiency`` is calibrated.
+        β of ``η_hologram(n) = hologram_efficiency_1 / (1 + β·(n − 1))``: the share of light a
+        phase-only hologram sends into ghost orders grows with the number of spots.
+        **Calibrated** with ``sample_efficiency`` on Table II: 0.345 (η_hologram = 0.74 / 0.59 /
+        0.49 / 0.37 for 2 / 3 / 4 / 6 spots). 0 is an ideal hologram.
     contact_stiffness_pn_um
         Harmonic overlap stiffness of the soft contact between discs and with walls, pN/µm.
         100 (the low end of 100–500, PHYSICS.md): overlap 0.02 µm at a 2 pN push.
@@ -246,9 +249,9 @@ class PhysicalParams:
     trap_profile: str = "ray_optics"
     gaussian_sigma_over_radius: float = 0.8
     gaussian_peak_q: float = 0.22
-    sample_efficiency: float = 0.01
+    sample_efficiency: float = 0.046
     hologram_efficiency_1: float = 1.0
-    hologram_loss_per_spot: float = 0.0
+    hologram_loss_per_spot: float = 0.345
     contact_stiffness_pn_um: float = 100.0
     max_trap_power_w: float = 0.05
     dt_s: float | None = None
@@ -539,7 +542,6 @@ def quasi_static_load_pn(speed_um_s: float, kind: str, params: PhysicalParams | 
     gb = p.drag_pn_s_um(p.bead_radius_um, p.bead_gap_um)
     gc = p.drag_pn_s_um(p.cell_radius_um, p.cell_gap_um)
     fn = gc / proj[pushers].sum()
-    loads = np.full(len(beads), gb)
     vec = gb * h[None, :] + fn * pushers[:, None] * normals
     loads = np.linalg.norm(vec, axis=1)
     return float(loads.max()) * speed_um_s

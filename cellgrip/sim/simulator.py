@@ -51,6 +51,9 @@ class Trajectory:
                 "kinds": list(self.kinds)}
 
 
+MAX_RECORD_FLOATS = 50_000_000
+"""Largest trajectory :meth:`Simulator.run` records (400 MB of float64)."""
+
 FORCE_TABLE_POINTS = 2001
 """Points of the kernel's force table, uniform in (offset/radius)²."""
 
@@ -342,12 +345,23 @@ class Simulator:
         record_every_s
             Recording interval, s (rounded to whole steps, at least one); ``None`` records every
             step. Row 0 of the result is the state at the start.
+
+        Notes
+        -----
+        Same seed and the same sequence of calls give an identical trajectory. Splitting one run
+        into several calls gives a statistically identical but not bit-identical one (isolated
+        particles take their exact free-diffusion block at the end of each call).
         """
         if not (math.isfinite(duration_s) and duration_s >= 0):
             raise ValueError(f"duration_s must be a finite number ≥ 0 s; got {duration_s!r}")
         n = self.steps_for(duration_s)
         every = 1 if record_every_s is None else max(1, int(round(record_every_s / self.dt_s)))
         n_rec = n // every
+        if (n_rec + 1) * self.n_particles * 2 > MAX_RECORD_FLOATS:
+            raise ValueError(
+                f"run({duration_s:g} s) would record {n_rec + 1} frames of {self.n_particles} particles "
+                f"(> {MAX_RECORD_FLOATS:.0e} numbers); pass a larger record_every_s"
+            )
         out = np.zeros((n_rec + 1, self.n_particles, 2))
         out[0] = self._pos
         t0 = self._steps

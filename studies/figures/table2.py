@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -62,13 +63,18 @@ def _parse_list(text, conv, name):
 
 
 def _entry(task):
-    from cellgrip.sim.transport import TransportSpec, min_sample_power_w
+    from collections import Counter
+
+    from cellgrip.sim.transport import TransportSpec, min_sample_power_w, run_transport
 
     kind, speed, seeds, required, distance, rel_tol, params = task
     spec = TransportSpec(kind, speed, distance_um=distance)
     t0 = time.perf_counter()
     res = min_sample_power_w(spec, seeds=range(seeds), required=required, params=params, rel_tol=rel_tol)
-    return kind, speed, res.per_trap_sample_w, res.lower_w, res.runs, res.evaluations, time.perf_counter() - t0
+    # how the formation fails just below the threshold
+    failures = Counter(run_transport(spec, res.lower_w, s, params).outcome for s in range(seeds))
+    return (kind, speed, res.per_trap_sample_w, res.lower_w, res.runs + seeds, res.evaluations,
+            time.perf_counter() - t0, dict(failures))
 
 
 def total_power_w(per_trap_sample_w: float, n: int, sample_efficiency: float, beta: float) -> float:
@@ -200,6 +206,7 @@ def make(out_dir: Path, formations=",".join(KINDS), speeds="7,8.5,10", seeds: in
         "wall_time_s": wall,
         "workers": workers,
         "bisection": {f"{k}@{v:g}": results[(k, v)][5] for k in kinds for v in speeds},
+        "outcomes_below_threshold": {f"{k}@{v:g}": results[(k, v)][7] for k in kinds for v in speeds},
     }
     out_dir = Path(out_dir)
     write_json(out_dir / "table2.json", result)
@@ -257,6 +264,15 @@ def format_table(result: dict) -> str:
     )
     lines.append("per-trap power at the sample (mW): " + "; ".join(
         f"{k} " + "/".join(f"{1e3 * p:.2f}" for p in result["per_trap_sample_power_w"][k]) for k in kinds))
+    modes = {}
+    for key, counts in result.get("outcomes_below_threshold", {}).items():
+        kind = key.split("@")[0]
+        for outcome, c in counts.items():
+            if outcome != "ok":
+                modes.setdefault(kind, Counter())[outcome] += c
+    if modes:
+        lines.append("failure just below the threshold: " + "; ".join(
+            f"{k} " + ", ".join(f"{o} {c}" for o, c in sorted(m.items())) for k, m in modes.items()))
     o = result["ordering"]
     lines.append(f"ordering: rises with speed {o['rises_with_speed']}, rises with bead count {o['rises_with_bead_count']}; "
                  f"{result['runs']} transports in {result['wall_time_s']:.0f} s")

@@ -1,0 +1,93 @@
+"""Table II: the transport experiment, the calibration and a reduced run of the figure."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from cellgrip.physics import PhysicalParams
+from cellgrip.sim.transport import TransportSpec, min_sample_power_w, run_transport
+from studies.figures import table2
+
+
+def test_transport_holds_with_power_and_fails_without():
+    p = PhysicalParams()
+    spec = TransportSpec("G2", 10.0, distance_um=30.0)
+    strong = [run_transport(spec, 0.006, s, p) for s in range(3)]
+    weak = [run_transport(spec, 0.0008, s, p) for s in range(3)]
+    assert all(r.success and r.outcome == "ok" for r in strong)
+    assert all(r.distance_um == pytest.approx(30.0, abs=3.0) for r in strong)
+    assert not any(r.success for r in weak)
+    assert {r.outcome for r in weak} <= {"bead_escaped", "cell_lost"}
+
+
+def test_bisection_brackets_the_threshold():
+    spec = TransportSpec("G2", 7.0, distance_um=20.0)
+    res = min_sample_power_w(spec, seeds=range(3), required=3, rel_tol=0.05)
+    assert res.lower_w < res.per_trap_sample_w <= 1.05 * res.lower_w + 1e-15
+    passed = [pw for pw, ok, n in res.evaluations if ok == 3]
+    failed = [pw for pw, ok, n in res.evaluations if ok < 3]
+    assert max(failed) < min(passed)
+
+
+def test_calibration_recovers_known_constants():
+    eta, beta = 0.03, 0.4
+    speeds = [7.0, 8.5, 10.0]
+    per_trap = {k: [table2.PAPER_MIN_POWER_W[k][i] * eta / (n * (1 + beta * (n - 1))) for i in range(3)]
+                for k, n in (("G2", 2), ("G3", 3), ("G4", 4), ("G6", 6))}
+    cal = table2.calibrate(per_trap, speeds)
+    assert cal["sample_efficiency"] == pytest.approx(eta, rel=1e-3)
+    assert cal["hologram_loss_per_spot"] == pytest.approx(beta, abs=0.006)
+    assert cal["rms_log_error"] < 0.01
+    one = table2.calibrate(per_trap, speeds, fit_beta=False)
+    assert one["hologram_loss_per_spot"] == 0.0 and one["rms_log_error"] > cal["rms_log_error"]
+
+
+def test_reduced_table2_run(tmp_path):
+    res = table2.make(tmp_path, formations="G2", speeds="7,10", seeds=3, required=3, workers=1,
+                      no_progress=True, rel_tol=0.05)
+    data = json.loads((tmp_path / "table2.json").read_text())
+    assert (tmp_path / "table2.png").stat().st_size > 1000
+    assert data["speeds_um_s"] == [7.0, 10.0]
+    assert set(data["min_power_w"]) == {"G2"}
+    p7, p10 = data["min_power_w"]["G2"]
+    assert 0 < p7 < p10  # faster needs more power
+    assert data["paper"]["min_power_w"]["G2"] == [0.2, 0.3, 0.5]
+    cal = data["calibration"]
+    assert 0 < cal["sample_efficiency"] <= 1 and cal["hologram_loss_per_spot"] >= 0
+    # the simulated minimum is above the quasi-static (noise-free) bound
+    assert all(s > q for s, q in zip(data["per_trap_sample_power_w"]["G2"], data["quasi_static_per_trap_w"]["G2"]))
+    text = table2.format_table(res)
+    assert "G2" in text and "/ 0.2" in text and "sample_efficiency" in text
+
+
+def test_cli_reduced_run(run_cli, tmp_path):
+    out = tmp_path / "t2"
+    r = run_cli("figures", "table2", "--out", out, "--formations", "G6", "--speeds", "10", "--seeds", "2",
+                "--distance-um", "20", "--no-progress", "--workers", "1")
+    assert r.returncode == 0, r.stderr
+    assert "G6" in r.stdout and (out / "table2.json").exists()
+
+
+def test_bad_options_name_the_option(tmp_path):
+    from cellgrip.errors import OptionError
+
+    with pytest.raises(OptionError, match="G5"):
+        table2.make(tmp_path, formations="G5")
+    with pytest.raises(OptionError, match="--required"):
+        table2.make(tmp_path, seeds=3, required=4)
+    with pytest.raises(OptionError, match="--speeds"):
+        table2.make(tmp_path, speeds="7,-1")
+
+
+@pytest.mark.slow
+def test_full_table2(tmp_path):
+    res = table2.make(tmp_path, no_progress=True)
+    assert res["wall_time_s"] < 600
+    assert res["ordering"]["rises_with_speed"]
+    mp = res["min_power_w"]
+    # G2 (two beads touching each other, pushing) is the cheapest formation at every speed
+    for i in range(3):
+        assert mp["G2"][i] == min(mp[k][i] for k in mp)
+    assert all(math.isfinite(v) for k in mp for v in mp[k])
