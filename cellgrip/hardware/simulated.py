@@ -28,7 +28,8 @@ class SimulatedRig(TweezersRig):
     limits
         Rig limits (default: BioRyx 200).
     camera
-        Detection model (default :class:`~cellgrip.sim.Camera`).
+        Detection model (default :class:`~cellgrip.sim.Camera` with the noise of
+        ``simulator.params.camera_noise_um``).
     seed
         Seed of the camera's noise; default the simulator's seed.
     dose_interval_s
@@ -53,7 +54,7 @@ class SimulatedRig(TweezersRig):
         if not isinstance(simulator, Simulator):
             raise TypeError(f"simulator must be a Simulator; got {type(simulator).__name__}")
         self.simulator = simulator
-        self.camera = camera if camera is not None else Camera()
+        self.camera = camera if camera is not None else Camera(noise_um=simulator.params.camera_noise_um)
         if not isinstance(self.camera, Camera):
             raise TypeError(f"camera must be a Camera; got {type(self.camera).__name__}")
         if not (math.isfinite(dose_interval_s) and dose_interval_s > 0):
