@@ -16,6 +16,10 @@ from cellgrip.scenario import Scenario
 
 REGISTRY = Registry("planner", "cellgrip.planners")
 REGISTRY.register("astar", "planners.astar:AStarPlanner")
+REGISTRY.register("rrtstar", "planners.ompl_planners:RRTStarPlanner")
+REGISTRY.register("prmstar", "planners.ompl_planners:PRMStarPlanner")
+REGISTRY.register("prm", "planners.ompl_planners:PRMPlanner")
+REGISTRY.register("trajopt", "planners.trajopt:TrajOptPlanner")
 
 _PROBLEM_FIELDS = ("clearance_um", "rotation_cost", "footprint_override")
 

@@ -1,0 +1,461 @@
+"""Sampling-based planners from OMPL 2.x: ``rrtstar``, ``prmstar`` and ``prm``.
+
+They solve the same :class:`cellgrip.planning.PlanningProblem` as the lattice A* and return a
+:class:`cellgrip.planning.Plan` that passes :func:`cellgrip.planning.validate_plan`.
+
+State spaces and cost
+---------------------
+* G2/G3 plan in SE(2). An edge ``s0 → s1`` means the executable move *rotate in place to
+  face s1, translate along the heading, rotate to θ1* (:mod:`planners._motion`), and the
+  optimisation objective is Eq. 6 of that move, ``L/v + (|Δθ_a| + |Δθ_b|)/ω``. OMPL's
+  ``PathLengthOptimizationObjective`` would instead weigh yaw by 0.5 and straight-line SE(2)
+  interpolation, which is neither Eq. 6 nor executable. The move is not symmetric (the reverse
+  move faces the other way), so the objective says so and RRT* accounts for it; PRM's roadmap
+  is undirected, so its motion validator accepts an edge only if both directions are valid and
+  the query is a directed shortest-path search with the directed costs.
+* G4/G6 plan in R² at the start heading; the objective is ``L/v``.
+
+Every state and motion is checked with :class:`planners._motion.MotionChecker`: exact footprint
+sweeps from :mod:`cellgrip.geometry` (behind a sound bounding-disc pre-test), the same footprint
+model A* uses, so the tree or roadmap contains executable edges only.
+
+After solving, the path is simplified: for RRT* OMPL's ``PathSimplifier`` (vertex reduction,
+partial shortcuts) with the same objective, then for every planner a shortcut search over points along the path in the
+executable model (:func:`planners._motion.improve_path`); each step is kept only if its Eq. 6
+cost is lower. G2/G3 paths are finally written as rotate-in-place and translate-along-heading
+waypoints, and the Plan's cost is Eq. 6 recomputed on them.
+
+Options (``problem.options``)
+-----------------------------
+``time_limit_s`` (float, (0, 3600], default 1.0)
+    Wall-clock budget of the OMPL solve, s (simplification comes on top).
+``max_iterations`` (int ≥ 1, default none)
+    Budget in planner iterations (termination-condition checks, about one per sample). A run
+    ends when either budget is spent. With a ``seed``, a run ended by ``max_iterations`` is
+    reproducible; a run ended by the clock is not (how many samples fit depends on the CPU).
+``seed`` (int in [0, 2**32 − 2], default none)
+    Seeds OMPL's random number generator (as ``seed + 1``; OMPL refuses 0) before the planner,
+    its samplers and the path simplifier are created.
+``simplify`` (bool, default True)
+    Run the simplification above.
+``range_um`` (float > 0, default OMPL's choice)
+    RRT* maximum extension per step, in the SE(2)/R² metric of OMPL.
+``goal_bias`` (float in [0, 1], default 0.05)
+    RRT* probability of sampling the goal.
+``verbose`` (bool, default False)
+    Let OMPL print its Info lines (warnings and errors always show).
+
+Failures raise :class:`cellgrip.errors.NoPathError`: ``start_in_collision`` /
+``goal_in_collision`` from :meth:`PlanningProblem.check_endpoints`; ``timeout`` when the time
+limit ran out without a path, ``exhausted`` when the iteration budget did (sampling-based
+planners cannot prove that no path exists, so both mean "none found within the budget").
+
+No OMPL object lives at module scope: every plan builds and drops its own, and only plain
+numbers leave :meth:`plan`, so nanobind reports no leaks at interpreter exit.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from cellgrip.errors import NoPathError, OptionError
+from cellgrip.planning import Plan, PlanningProblem, PlanStats, path_gap_for
+
+from ._motion import CostModel, MotionChecker, executable_waypoints, improve_path
+
+_OPTIONS: dict[str, tuple[Any, str]] = {
+    "time_limit_s": (1.0, "a number in (0, 3600] s"),
+    "max_iterations": (None, "an integer >= 1"),
+    "seed": (None, "an integer in [0, 4294967294]"),
+    "simplify": (True, "true or false"),
+    "range_um": (None, "a number > 0 µm"),
+    "goal_bias": (0.05, "a number in [0, 1]"),
+    "verbose": (False, "true or false"),
+}
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
+def check_options(planner: str, options: dict, allowed: dict[str, tuple[Any, str]] = _OPTIONS) -> dict:
+    """Options merged over the defaults; :class:`OptionError` naming the field and its range.
+
+    Parameters
+    ----------
+    planner
+        Planner name for messages.
+    options
+        The user's options.
+    allowed
+        ``name → (default, description of the valid range)``.
+    """
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise OptionError(f"{planner}: unknown option {unknown[0]!r}; valid options are {', '.join(sorted(allowed))}")
+    out = {k: d for k, (d, _) in allowed.items()}
+    out.update(options)
+
+    def bad(key):
+        return OptionError(f"{planner}: option {key} must be {allowed[key][1]}; got {options[key]!r}")
+
+    for key in options:
+        v = out[key]
+        if key == "time_limit_s" and not (_is_number(v) and 0 < v <= 3600):
+            raise bad(key)
+        if key == "max_iterations" and v is not None and not (_is_int(v) and v >= 1):
+            raise bad(key)
+        if key == "seed" and v is not None and not (_is_int(v) and 0 <= v <= 2**32 - 2):
+            raise bad(key)
+        if key in ("simplify", "verbose") and not isinstance(v, bool):
+            raise bad(key)
+        if key == "range_um" and v is not None and not (_is_number(v) and v > 0):
+            raise bad(key)
+        if key == "goal_bias" and not (_is_number(v) and 0 <= v <= 1):
+            raise bad(key)
+    return out
+
+
+class _Budget:
+    """A termination test counting its calls and watching the clock."""
+
+    def __init__(self, time_limit_s: float, max_iterations: int | None):
+        self.deadline = time.perf_counter() + time_limit_s
+        self.max_iterations = max_iterations
+        self.calls = 0
+        self.reason: str | None = None
+
+    def __call__(self) -> bool:
+        """Count one iteration; ``True`` once a budget is spent."""
+        if self.reason is not None:
+            return True
+        self.calls += 1
+        return self.expired()
+
+    def expired(self) -> bool:
+        """``True`` once a budget is spent (does not count an iteration)."""
+        if self.reason is None:
+            if self.max_iterations is not None and self.calls >= self.max_iterations + 1:
+                self.reason = "exhausted"
+            elif time.perf_counter() >= self.deadline:
+                self.reason = "timeout"
+        return self.reason is not None
+
+
+def _ompl():
+    from ompl import base as ob
+    from ompl import geometric as og
+    from ompl import util as ou
+
+    return ob, og, ou
+
+
+def _state_tuple(state, se2: bool, theta: float) -> tuple[float, float, float]:
+    if se2:
+        return (state.getX(), state.getY(), state.getYaw())
+    return (state[0], state[1], theta)
+
+
+class _OMPLPlanner:
+    """Common driver of the OMPL planners (see the module docstring)."""
+
+    name = "ompl"
+    algorithm = ""
+
+    def plan(self, problem: PlanningProblem) -> Plan:
+        """Plan a path; see the module docstring for options and failures.
+
+        Raises
+        ------
+        OptionError
+            For an unknown option or one out of range.
+        NoPathError
+            When the start or goal collides, or no path was found within the budget.
+        """
+        opts = check_options(self.name, dict(problem.options))
+        problem.check_endpoints()
+        t0 = time.perf_counter()
+        ob, og, ou = _ompl()
+        ou.setLogLevel(ou.LogLevel.LOG_INFO if opts["verbose"] else ou.LogLevel.LOG_WARN)
+        if opts["seed"] is not None:
+            level = ou.getLogLevel()
+            ou.setLogLevel(ou.LogLevel.LOG_NONE)  # reseeding between plans is intended here
+            ou.RNG.setSeed(int(opts["seed"]) + 1)
+            ou.setLogLevel(level)
+        raw, info = self._solve(problem, opts, ob, og)
+        solve_s = time.perf_counter() - t0
+        cost = CostModel.of(problem)
+        checker = info["checker"]
+        sc = problem.scenario
+        raw_cost = cost.path_s(raw)
+        states, states_cost = raw, raw_cost
+        if opts["simplify"] and len(raw) > 2:
+            states, states_cost = improve_path(raw, checker, cost, sc.start, sc.goal)
+        waypoints = executable_waypoints(states, problem.heading_motion, sc.start, sc.goal)
+        gap = path_gap_for(problem, waypoints)
+        if gap < problem.clearance_um - 1e-9:  # pragma: no cover - a bug, not a planning outcome
+            raise RuntimeError(f"{self.name}: internal error, output path gap {gap:.6f} µm < clearance {problem.clearance_um} µm")
+        stats = PlanStats(
+            wall_time_s=time.perf_counter() - t0,
+            expansions=0,
+            samples=info["samples"],
+            iterations=info["iterations"],
+            status="exact",
+            extra={
+                "ompl_status": info["status"],
+                "solve_time_s": solve_s,
+                "raw_cost_s": raw_cost,
+                "ompl_simplified_cost_s": info.get("ompl_simplified_cost_s", raw_cost),
+                "raw_states": len(raw),
+                "state_space": "SE2" if problem.heading_motion else "R2",
+                "exact_checks": checker.n_exact,
+                "pretest_checks": checker.n_quick,
+                "seed": opts["seed"],
+                "min_gap_um": gap,
+            },
+        )
+        return Plan.from_waypoints(problem, waypoints, self.name, stats)
+
+    # -- OMPL set-up ----------------------------------------------------------------------------
+    def _setup(self, problem: PlanningProblem, ob, symmetric_edges: bool):
+        se2 = problem.heading_motion
+        sc = problem.scenario
+        checker = MotionChecker(problem)
+        cost = CostModel.of(problem)
+        theta0 = float(sc.start[2])
+        xmin, ymin, xmax, ymax = sc.workspace
+        if se2:
+            space = ob.SE2StateSpace()
+        else:
+            space = ob.RealVectorStateSpace(2)
+        bounds = ob.RealVectorBounds(2)
+        bounds.setLow(0, xmin)
+        bounds.setLow(1, ymin)
+        bounds.setHigh(0, xmax)
+        bounds.setHigh(1, ymax)
+        space.setBounds(bounds)
+        si = ob.SpaceInformation(space)
+
+        def state_valid(s) -> bool:
+            x, y, th = _state_tuple(s, se2, theta0)
+            return checker.state_ok(x, y, th)
+
+        class Validator(ob.MotionValidator):
+            def checkMotion(self, a, b):  # noqa: N802 (OMPL's name)
+                sa = _state_tuple(a, se2, theta0)
+                sb = _state_tuple(b, se2, theta0)
+                ok = checker.edge_ok(sa, sb, se2)
+                if ok and symmetric_edges and se2:
+                    ok = checker.edge_ok(sb, sa, se2)
+                return ok
+
+        Cost = ob.Cost
+        inv_v = 1.0 / cost.speed_um_s
+        inv_w = 1.0 / cost.omega_rad_s
+        two_pi, pi, atan2, hypot = 2.0 * math.pi, math.pi, math.atan2, math.hypot
+        if se2 and cost.rotation_counts:
+            def motion_cost(a, b):  # CostModel.edge_s, flattened: RRT* calls it ~100 times per sample
+                ax, ay, at = a.getX(), a.getY(), a.getYaw()
+                bx, by, bt = b.getX(), b.getY(), b.getYaw()
+                dx, dy = bx - ax, by - ay
+                if dx == 0.0 and dy == 0.0:
+                    return Cost(abs((bt - at + pi) % two_pi - pi) * inv_w)
+                phi = atan2(dy, dx)
+                turn = abs((phi - at + pi) % two_pi - pi) + abs((bt - phi + pi) % two_pi - pi)
+                return Cost(hypot(dx, dy) * inv_v + turn * inv_w)
+        elif se2:
+            def motion_cost(a, b):
+                return Cost(hypot(b.getX() - a.getX(), b.getY() - a.getY()) * inv_v)
+        else:
+            def motion_cost(a, b):
+                return Cost(hypot(b[0] - a[0], b[1] - a[1]) * inv_v)
+
+        class Eq6Objective(ob.OptimizationObjective):
+            def motionCost(self, a, b):  # noqa: N802
+                return motion_cost(a, b)
+
+            def stateCost(self, s):  # noqa: N802
+                return ob.Cost(0.0)
+
+            def isSymmetric(self):  # noqa: N802
+                return not (se2 and cost.rotation_counts)
+
+            def motionCostHeuristic(self, a, b):  # noqa: N802
+                return ob.Cost(cost.edge_lower_bound_s(_state_tuple(a, se2, theta0), _state_tuple(b, se2, theta0)))
+
+        si.setStateValidityChecker(state_valid)
+        validator = Validator(si)
+        si.setMotionValidator(validator)
+        si.setup()
+        objective = Eq6Objective(si)
+        objective.setCostThreshold(ob.Cost(0.0))  # never "good enough": use the whole budget
+        pdef = ob.ProblemDefinition(si)
+
+        def make(state):
+            s = space.allocState()
+            if se2:
+                s.setX(float(state[0]))
+                s.setY(float(state[1]))
+                s.setYaw(float(state[2]))
+            else:
+                s[0] = float(state[0])
+                s[1] = float(state[1])
+            return s
+
+        start, goal = make(sc.start), make(sc.goal)
+        if not se2 and not checker.state_ok(sc.goal[0], sc.goal[1], theta0):
+            raise NoPathError("goal_in_collision", f"{problem.formation.kind} at the goal position with the start heading {theta0:g} rad it keeps")
+        pdef.setStartAndGoalStates(start, goal, 1e-9)
+        pdef.setOptimizationObjective(objective)
+        keep = (space, bounds, validator, objective, start, goal)  # alive while OMPL uses them
+        return si, pdef, objective, checker, keep, se2, theta0
+
+    def _solve(self, problem, opts, ob, og):  # pragma: no cover - overridden
+        raise NotImplementedError
+
+
+class RRTStarPlanner(_OMPLPlanner):
+    """OMPL's RRT* with the Eq. 6 objective (registry name ``rrtstar``)."""
+
+    name = "rrtstar"
+
+    def _solve(self, problem, opts, ob, og):
+        si, pdef, objective, checker, keep, se2, theta0 = self._setup(problem, ob, symmetric_edges=False)
+        planner = og.RRTstar(si)
+        planner.setGoalBias(float(opts["goal_bias"]))
+        if opts["range_um"] is not None:
+            planner.setRange(float(opts["range_um"]))
+        planner.setProblemDefinition(pdef)
+        planner.setup()
+        budget = _Budget(float(opts["time_limit_s"]), opts["max_iterations"])
+        status = planner.solve(ob.PlannerTerminationCondition(budget))
+        status_s = status.asString()
+        if not pdef.hasExactSolution():
+            reason = budget.reason or "timeout"
+            raise NoPathError(reason, f"rrtstar found no path in {budget.calls} iterations within the {opts['time_limit_s']:g} s budget (OMPL: {status_s})", status=status_s)
+        path = pdef.getSolutionPath()
+        raw = np.array([_state_tuple(s, se2, theta0) for s in path.getStates()])
+        info = {"checker": checker, "status": status_s, "iterations": int(planner.numIterations()), "samples": int(planner.numIterations())}
+        if opts["simplify"] and path.getStateCount() > 2:
+            raw, info["ompl_simplified_cost_s"] = self._ompl_simplify(si, pdef, objective, path, raw, se2, theta0, problem, og)
+        del keep
+        return raw, info
+
+    @staticmethod
+    def _ompl_simplify(si, pdef, objective, path, raw, se2, theta0, problem, og):
+        """OMPL's vertex reduction and partial shortcuts; kept only if Eq. 6 drops."""
+        cost = CostModel.of(problem)
+        before = cost.path_s(raw)
+        simplifier = og.PathSimplifier(si, pdef.getGoal(), objective)
+        work = og.PathGeometric(path)
+        simplifier.reduceVertices(work)
+        simplifier.collapseCloseVertices(work)
+        simplifier.partialShortcutPath(work)
+        simplifier.reduceVertices(work)
+        cand = np.array([_state_tuple(s, se2, theta0) for s in work.getStates()])
+        after = cost.path_s(cand)
+        if after < before and np.allclose(cand[0], raw[0]) and np.allclose(cand[-1, :2], raw[-1, :2]):
+            return cand, after
+        return raw, before
+
+
+class _PRMBase(_OMPLPlanner):
+    """PRM/PRM*: OMPL builds the roadmap; the query is a directed Dijkstra with Eq. 6 costs.
+
+    OMPL's own PRM query runs in a helper thread that calls the Python objective, which would
+    need the interpreter lock the solving thread holds; so the roadmap is grown here in the
+    calling thread (two thirds growing, one third expanding, as OMPL's PRM does) and queried
+    afterwards.
+    """
+
+    star = False
+
+    def _solve(self, problem, opts, ob, og):
+        si, pdef, objective, checker, keep, se2, theta0 = self._setup(problem, ob, symmetric_edges=True)
+        planner = og.PRMstar(si) if self.star else og.PRM(si)
+        planner.setProblemDefinition(pdef)
+        planner.setup()
+        # adds the start and goal milestones (and connects them), builds nothing else
+        planner.solve(ob.plannerAlwaysTerminatingCondition())
+        budget = _Budget(float(opts["time_limit_s"]), opts["max_iterations"])
+        chunk = 0
+        while not budget.expired():
+            limit = budget.calls + (64 if chunk % 3 != 2 else 32)
+
+            def part(limit=limit):
+                return budget() or budget.calls >= limit
+
+            if chunk % 3 != 2:
+                planner.growRoadmapPtc(ob.PlannerTerminationCondition(part))
+            else:
+                planner.expandRoadmapPtc(ob.PlannerTerminationCondition(part))
+            chunk += 1
+        data = ob.PlannerData(si)
+        planner.getPlannerData(data)
+        n = data.numVertices()
+        states = [_state_tuple(data.getVertex(i).getState(), se2, theta0) for i in range(n)]
+        adjacency = [list(data.getEdges(i)) for i in range(n)]
+        start_i = data.getStartIndex(0) if data.numStartVertices() else -1
+        goal_i = data.getGoalIndex(0) if data.numGoalVertices() else -1
+        info = {"checker": checker, "status": "", "iterations": budget.calls, "samples": int(planner.milestoneCount())}
+        del data, planner, keep
+        chain = _dijkstra(states, adjacency, start_i, goal_i, CostModel.of(problem)) if start_i >= 0 and goal_i >= 0 else None
+        if chain is None:
+            reason = budget.reason or "timeout"
+            info["status"] = "No solution"
+            raise NoPathError(reason, f"{self.name} roadmap of {n} milestones joins no path from start to goal ({budget.calls} iterations, {opts['time_limit_s']:g} s budget)", status="no solution")
+        info["status"] = "Exact solution"
+        return np.array([states[i] for i in chain]), info
+
+
+def _dijkstra(states, adjacency, start: int, goal: int, cost: CostModel):
+    """Vertex indices of the cheapest directed path ``start → goal`` (Eq. 6 edge costs), or None."""
+    dist = {start: 0.0}
+    prev: dict[int, int] = {}
+    heap = [(0.0, start)]
+    done = set()
+    while heap:
+        d, u = heapq.heappop(heap)
+        if u in done:
+            continue
+        done.add(u)
+        if u == goal:
+            chain = [goal]
+            while chain[-1] != start:
+                chain.append(prev[chain[-1]])
+            return chain[::-1]
+        for w in adjacency[u]:
+            if w in done:
+                continue
+            nd = d + cost.edge_s(states[u], states[w])
+            if nd < dist.get(w, math.inf):
+                dist[w] = nd
+                prev[w] = u
+                heapq.heappush(heap, (nd, w))
+    return None
+
+
+class PRMStarPlanner(_PRMBase):
+    """OMPL's PRM* roadmap with a directed Eq. 6 query (registry name ``prmstar``)."""
+
+    name = "prmstar"
+    star = True
+
+
+class PRMPlanner(_PRMBase):
+    """OMPL's PRM (k = 10 nearest neighbours) with a directed Eq. 6 query (registry name ``prm``)."""
+
+    name = "prm"
+    star = False
+
+
+__all__ = ["PRMPlanner", "PRMStarPlanner", "RRTStarPlanner", "check_options"]

@@ -1,0 +1,635 @@
+"""Trajectory optimisation with CasADi and IPOPT: the ``trajopt`` planner.
+
+A time-optimal transport trajectory, warm-started from the lattice A* path (or any waypoint
+path), solved as one nonlinear programme by IPOPT.
+
+Transcription
+-------------
+State ``(x, y, θ)`` at knots ``k = 0 … N``; controls ``(v_x, v_y, ω)`` piecewise constant.
+Each step ``k`` has a *translate* phase of duration ``τ_k`` with velocity ``v_k`` and, for
+G2/G3, a *rotate* phase of duration ``σ_k`` with rate ``ω_k``. The dynamics ``ẋ = v``,
+``θ̇ = ω`` are integrated exactly over each phase (direct multiple shooting whose integrator
+is exact), so the NLP carries the phase displacements ``v_k·τ_k`` and ``ω_k·σ_k``:
+
+* G2/G3 push along their heading: ``p_{k+1} = p_k + v_max·τ_k·[cos θ_k, sin θ_k]`` (the
+  heading constraint, built in; moving slower than ``v_max`` is never cheaper) and
+  ``θ_{k+1} = θ_k + ω_max·(σ⁺_k − σ⁻_k)`` with ``σ_k = σ⁺_k + σ⁻_k`` (so ``|ω| ≤ ω_max``);
+* G4/G6 keep their heading: ``p_{k+1} = p_k + Δp_k`` with ``|Δp_k| ≤ v_max·τ_k``.
+
+Free final time ``T = Σ τ_k + Σ σ_k``. Cost ``T + w_E·E``: ``Σ τ_k`` is the transport time,
+``Σ σ_k`` the rotation time (at the optimum ``σ_k = |Δθ_k|/ω_max``, i.e. ∫|ω|dt/ω_max, G2/G3
+only), and ``E = Σ τ_k·P(|Δp_k|/τ_k, n)`` the laser energy with the power model ``P(v, n)`` of
+:func:`cellgrip.physics.min_power_w` (see :func:`laser_power_w`). With the default
+``energy_weight = 0`` the objective is exactly Eq. 6 of the executed path, so the result is
+comparable with every other planner.
+
+Speed: ``v_max`` is the scenario's v (Eq. 6; the paper's measured safe operating speed),
+capped by the escape-limited speed ``P_laser / c(n)`` of the power model when
+``laser_power_w`` is given.
+
+Clearance
+---------
+Every footprint disc (cell and beads) keeps ``clearance_um`` from every obstacle disc and wall
+along the whole motion, not only at knots: each translation is sampled at ``samples + 1``
+points and each rotation at ``samples + 1`` headings, and each sample constraint is inflated
+by half the distance between neighbouring samples (``|Δp_k|/(2·samples)`` along a
+translation, ``ρ_i·|Δθ_k|/(2·samples)`` along a bead's arc), which bounds the whole swept
+segment or arc. Knots may move at most ``trust_um`` (per axis) from the warm start, which
+makes it sound to constrain only obstacles and walls within reach of the warm-start motion.
+The result is checked again with the exact sweeps of :mod:`cellgrip.geometry`; if that check
+fails (it should not), the NLP is rebuilt with every obstacle and twice the samples once.
+
+Output
+------
+The knots become waypoints the controller executes: for G2/G3 each step is rotate (to the
+step's direction, numerically equal to θ_k), translate, rotate to θ_{k+1}; zero-length steps
+(|Δp| < 1e-5 µm) become pure rotations. The Plan's cost is Eq. 6 recomputed on these
+waypoints (``stats.extra`` has the optimiser's objective, its ``T`` and the laser energy).
+
+Options (``problem.options``)
+-----------------------------
+``warm_start`` ("astar" or waypoints ``[[x, y, θ], ...]``, default "astar")
+    The initial path; "astar" runs :class:`planners.astar.AStarPlanner` with ``astar_options``.
+``astar_options`` (dict, default {})
+    Options for the warm-start A*.
+``max_step_um`` (float in (0, 100], default 8)
+    Longest translation of one step in the warm start (sets the number of knots).
+``trust_um`` (float in (0, 50], default 4)
+    How far (per axis, µm) a knot may move from its warm-start position.
+``samples`` (int in [1, 32], default 4)
+    Sub-intervals per translation and per rotation for the clearance constraints.
+``energy_weight`` (float ≥ 0, default 0) in s/J
+    Weight of the laser energy in the cost.
+``laser_power_w`` (float > 0 or none, default none)
+    Total laser power available; caps the speed at the escape-limited one.
+``power_margin`` (float ≥ 1, default 1)
+    Safety margin of the power model.
+``max_iter`` (int ≥ 1, default 300), ``tol`` (float in (0, 1e-2], default 1e-8)
+    IPOPT iteration limit and convergence tolerance.
+``time_limit_s`` (float in (0, 3600], default 30)
+    IPOPT wall-time limit.
+``verbose`` (bool, default False)
+    Print IPOPT's iteration log.
+
+Failures raise :class:`cellgrip.errors.NoPathError`: the warm start's own reason (blocked
+scenario → A*'s ``exhausted``), the endpoints' (``start_in_collision`` ...), or
+``infeasible`` with IPOPT's ``return_status`` in ``status`` when IPOPT does not converge to a
+feasible point or the result fails the exact check.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+from cellgrip.errors import NoPathError, OptionError
+from cellgrip.planning import Plan, PlanningProblem, PlanStats, path_gap_for, plan_cost_s
+
+from ._motion import CostModel, MotionChecker, executable_waypoints, improve_path
+
+_OPTIONS: dict[str, tuple[Any, str]] = {
+    "warm_start": ("astar", '"astar" or a list of at least two waypoints [x, y, θ]'),
+    "astar_options": ({}, "a table of A* options"),
+    "shortcut": (True, "true or false"),
+    "max_step_um": (1000.0, "a number > 0 µm"),
+    "trust_um": (3.0, "a number in (0, 50] µm"),
+    "trust_rad": (0.75, "a number in (0, 3.15] rad"),
+    "samples": (3, "an integer in [1, 32]"),
+    "hessian": ("limited-memory", '"exact" or "limited-memory"'),
+    "energy_weight": (0.0, "a number >= 0 s/J"),
+    "laser_power_w": (None, "a number > 0 W"),
+    "power_margin": (1.0, "a number >= 1"),
+    "max_iter": (300, "an integer >= 1"),
+    "tol": (1e-8, "a number in (0, 0.01]"),
+    "time_limit_s": (30.0, "a number in (0, 3600] s"),
+    "verbose": (False, "true or false"),
+}
+
+_MARGIN_UM = 1e-3
+"""Extra clearance the NLP keeps so that solver tolerance never eats into ``clearance_um``."""
+
+_SNAP_UM = 1e-5
+"""Steps shorter than this become pure rotations in the output."""
+
+_MAX_TURN = 0.5 * math.pi
+"""Largest rotation of one step, rad (keeps each turn the shortest way round)."""
+
+_SYM = "SX"
+
+_OK_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+def _num(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _int(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
+def check_options(options: dict) -> dict:
+    """Trajopt options merged over the defaults; :class:`OptionError` naming field and range."""
+    unknown = sorted(set(options) - set(_OPTIONS))
+    if unknown:
+        raise OptionError(f"trajopt: unknown option {unknown[0]!r}; valid options are {', '.join(sorted(_OPTIONS))}")
+    out = {k: d for k, (d, _) in _OPTIONS.items()}
+    out.update(options)
+    checks = {
+        "max_step_um": lambda v: _num(v) and v > 0,
+        "shortcut": lambda v: isinstance(v, bool),
+        "hessian": lambda v: v in ("exact", "limited-memory"),
+        "trust_um": lambda v: _num(v) and 0 < v <= 50,
+        "trust_rad": lambda v: _num(v) and 0 < v <= 3.15,
+        "samples": lambda v: _int(v) and 1 <= v <= 32,
+        "energy_weight": lambda v: _num(v) and v >= 0,
+        "laser_power_w": lambda v: v is None or (_num(v) and v > 0),
+        "power_margin": lambda v: _num(v) and v >= 1,
+        "max_iter": lambda v: _int(v) and v >= 1,
+        "tol": lambda v: _num(v) and 0 < v <= 1e-2,
+        "time_limit_s": lambda v: _num(v) and 0 < v <= 3600,
+        "verbose": lambda v: isinstance(v, bool),
+        "astar_options": lambda v: isinstance(v, dict),
+        "warm_start": lambda v: v == "astar" or _is_waypoints(v),
+    }
+    for key in options:
+        if not checks[key](out[key]):
+            raise OptionError(f"trajopt: option {key} must be {_OPTIONS[key][1]}; got {options[key]!r}")
+    return out
+
+
+def _is_waypoints(v) -> bool:
+    try:
+        a = np.asarray(v, float)
+    except (TypeError, ValueError):
+        return False
+    return a.ndim == 2 and a.shape[1] == 3 and len(a) >= 2 and bool(np.all(np.isfinite(a)))
+
+
+# -- power model ------------------------------------------------------------------------------------
+def laser_power_w(speed_um_s, n_beads: int, margin: float = 1.0):
+    """Laser power ``P(v, n)`` (W) needed to carry the cell at ``speed_um_s`` with ``n_beads``.
+
+    The simulator's quasi-static power law :func:`cellgrip.physics.min_power_w` (linear in v;
+    works on numbers, numpy arrays and CasADi symbols). Swap this function to change the
+    energy model of the optimiser.
+    """
+    from cellgrip.physics import min_power_w
+
+    return min_power_w(speed_um_s, n_beads, margin=margin)
+
+
+def escape_limited_speed_um_s(power_w: float, n_beads: int, margin: float = 1.0) -> float:
+    """Largest speed (µm/s) the power model allows with ``power_w`` W of laser power."""
+    per_speed = float(laser_power_w(1.0, n_beads, margin))
+    return power_w / per_speed
+
+
+# -- warm start ---------------------------------------------------------------------------------------
+def knots_from_waypoints(waypoints, heading_motion: bool, start, goal, max_step_um: float):
+    """Knots ``(N + 1, 3)`` of the transcription from an executable waypoint path.
+
+    Keeps every corner of the path (where it changes direction) and splits straight runs into
+    steps of at most ``max_step_um``. For G2/G3 the heading of knot ``k`` is the direction of
+    step ``k`` (continuous, unwrapped); knot 0 carries the start heading, so a zero-length
+    first step turns it to the first direction; the last knot carries the goal heading.
+    """
+    w = np.asarray(waypoints, float)
+    pts = [w[0, :2]]
+    for q in w[1:, :2]:
+        if np.hypot(*(q - pts[-1])) > 1e-9:
+            pts.append(q)
+    pts = np.array(pts)
+    pts[0] = start[:2]
+    pts[-1] = goal[:2]
+    # drop interior points on a straight run (same direction in and out)
+    if len(pts) > 2:
+        keep = [0]
+        for i in range(1, len(pts) - 1):
+            a, b = pts[i] - pts[keep[-1]], pts[i + 1] - pts[i]
+            if abs(a[0] * b[1] - a[1] * b[0]) > 1e-9 * np.hypot(*a) * np.hypot(*b) or a @ b < 0:
+                keep.append(i)
+        keep.append(len(pts) - 1)
+        pts = pts[keep]
+    out = [pts[0]]
+    for a, b in zip(pts[:-1], pts[1:]):
+        n = max(1, int(math.ceil(np.hypot(*(b - a)) / max_step_um - 1e-9)))
+        for t in np.arange(1, n + 1) / n:
+            out.append(a + t * (b - a))
+    pos = np.array(out)
+    if not heading_motion:
+        return np.column_stack([pos, np.full(len(pos), float(start[2]))])
+    if len(pos) == 1:  # start and goal at the same place: a pure rotation
+        pos = np.vstack([pos, pos])
+    d = np.diff(pos, axis=0)
+    moving = np.hypot(d[:, 0], d[:, 1]) > 1e-12
+    phi = np.arctan2(d[:, 1], d[:, 0])
+    # headings of the knots: knot 0 = start heading, then a zero step that turns to phi_0
+    th = [float(start[2])]
+    knots = [pos[0]]
+    first = True
+    for k in range(len(d)):
+        if not moving[k]:
+            continue
+        target = th[-1] + float(np.angle(np.exp(1j * (phi[k] - th[-1]))))
+        if first:
+            knots.append(pos[0])
+            th.append(target)
+            first = False
+        elif abs(target - th[-1]) > 0:
+            th[-1] = target
+        knots.append(pos[k + 1])
+        th.append(target)
+    th[-1] = th[-1] + float(np.angle(np.exp(1j * (goal[2] - th[-1]))))
+    knots = np.array(knots)
+    th = np.array(th)
+    # split turns larger than the per-step limit: the turn at p becomes several in-place steps
+    out_k, out_t = [knots[0]], [th[0]]
+    for p, t in zip(knots[1:], th[1:]):
+        turn = t - out_t[-1]
+        parts = max(1, int(math.ceil(abs(turn) / _MAX_TURN - 1e-9)))
+        base = out_t[-1]
+        for j in range(1, parts + 1):
+            out_k.append(p)
+            out_t.append(base + turn * j / parts)
+    return np.column_stack([np.array(out_k), np.array(out_t)])
+
+
+class TrajOptPlanner:
+    """CasADi/IPOPT trajectory optimiser (registry name ``trajopt``); see the module docstring."""
+
+    name = "trajopt"
+
+    def plan(self, problem: PlanningProblem) -> Plan:
+        """Optimise a trajectory and return it as an executable waypoint plan.
+
+        Raises
+        ------
+        OptionError
+            Unknown or out-of-range option.
+        NoPathError
+            See the module docstring.
+        """
+        t0 = time.perf_counter()
+        opts = check_options(dict(problem.options))
+        problem.check_endpoints()
+        sc = problem.scenario
+        warm_plan = None
+        if isinstance(opts["warm_start"], str):
+            from .astar import AStarPlanner
+
+            warm_plan = AStarPlanner().plan(problem.__class__(
+                sc, problem.formation, options=dict(opts["astar_options"]), clearance_um=problem.clearance_um,
+                rotation_cost=problem.rotation_cost, footprint_override=problem.footprint_override))
+            warm = warm_plan.waypoints
+        else:
+            warm = np.asarray(opts["warm_start"], float)
+        warm_cost = plan_cost_s(problem, warm)
+        if opts["shortcut"]:
+            checker, cost = MotionChecker(problem), CostModel.of(problem)
+            states, _ = improve_path(warm, checker, cost, sc.start, sc.goal)
+            warm = executable_waypoints(states, problem.heading_motion, sc.start, sc.goal)
+        warm_s = time.perf_counter() - t0
+        shortcut_cost = plan_cost_s(problem, warm)
+        knots = knots_from_waypoints(warm, problem.heading_motion, sc.start, sc.goal, float(opts["max_step_um"]))
+        v_max = float(sc.speed_um_s)
+        if opts["laser_power_w"] is not None:
+            v_max = min(v_max, escape_limited_speed_um_s(float(opts["laser_power_w"]), problem.formation.n, float(opts["power_margin"])))
+        attempts = []
+        result = None
+        for attempt, (all_obstacles, samples) in enumerate([(False, int(opts["samples"])), (True, 2 * int(opts["samples"]))]):
+            res = _solve_nlp(problem, knots, v_max, opts, samples, all_obstacles)
+            attempts.append(res)
+            if res["status"] not in _OK_STATUS:
+                raise NoPathError("infeasible", f"IPOPT ended with {res['status']} after {res['iterations']} iterations", status=res["status"])
+            waypoints = _to_waypoints(res["knots"], problem)
+            gap = path_gap_for(problem, waypoints)
+            res["gap"] = gap
+            if gap >= problem.clearance_um - 1e-9:
+                result = (res, waypoints)
+                break
+        if result is None:
+            last = attempts[-1]
+            raise NoPathError("infeasible", f"optimised path keeps only {last['gap']:.4f} µm of the {problem.clearance_um} µm clearance after the exact check", status=last["status"])
+        res, waypoints = result
+        status = "exact"
+        cost = plan_cost_s(problem, waypoints)
+        if cost > shortcut_cost + 1e-9:
+            # the conservative turn sampling made the warm start's grazing passages tighter
+            status = "warm_start"
+            waypoints = np.asarray(warm, float)
+        stats = PlanStats(
+            wall_time_s=time.perf_counter() - t0,
+            iterations=int(sum(a["iterations"] for a in attempts)),
+            samples=int(len(knots)),
+            status=status,
+            extra={
+                "ipopt_status": res["status"],
+                "objective": res["objective"],
+                "duration_s": res["duration_s"],
+                "laser_energy_j": res["energy_j"],
+                "v_max_um_s": v_max,
+                "knots": int(len(knots)),
+                "constraints": res["n_constraints"],
+                "warm_start_cost_s": warm_cost,
+                "shortcut_cost_s": shortcut_cost,
+                "warm_start_time_s": warm_s,
+                "build_time_s": sum(a["build_s"] for a in attempts),
+                "solve_time_s": sum(a["solve_s"] for a in attempts),
+                "attempts": len(attempts),
+                "min_gap_um": res["gap"],
+            },
+        )
+        return Plan.from_waypoints(problem, waypoints, self.name, stats)
+
+
+def _to_waypoints(knots: np.ndarray, problem: PlanningProblem) -> np.ndarray:
+    """Executable waypoints from optimised knots (see the module docstring)."""
+    k = np.array(knots, float)
+    for i in range(1, len(k)):
+        if np.hypot(*(k[i, :2] - k[i - 1, :2])) < _SNAP_UM:
+            k[i, :2] = k[i - 1, :2]
+    sc = problem.scenario
+    return executable_waypoints(k, problem.heading_motion, sc.start, sc.goal)
+
+
+@lru_cache(maxsize=64)
+def _pair_function(discs_key: tuple, samples: int, heading: bool, clear: float):
+    """Clearance constraints (``≥ 0``) of one step against one obstacle disc, every footprint disc.
+
+    Inputs ``pa, pb`` (knot positions, µm), ``ta, tb`` (knot headings, rad), ``turn`` (an upper
+    bound of ``|tb − ta|``, rad) and ``o = [x, y, r]``. Outputs, per disc: the exact squared
+    distance of the translated segment (at heading ``ta``) to the obstacle minus the squared
+    contact distance; for G2/G3 beads also ``samples + 1`` headings along the turn at ``pb``,
+    each inflated by half the arc between neighbouring samples.
+    """
+    import casadi as ca
+
+    pa, pb = ca.SX.sym("pa", 2), ca.SX.sym("pb", 2)
+    ta, tb, turn = ca.SX.sym("ta"), ca.SX.sym("tb"), ca.SX.sym("turn")
+    o = ca.SX.sym("o", 3)
+    out, slack = [], []
+    ca_, sa = ca.cos(ta), ca.sin(ta)
+    ab = pb - pa
+    l2 = ca.dot(ab, ab) + 1e-12
+    for dx, dy, r in discs_key:
+        need = r + o[2] + clear
+        a = pa + ca.vertcat(ca_ * dx - sa * dy, sa * dx + ca_ * dy)
+        t = ca.fmin(ca.fmax(ca.dot(o[:2] - a, ab) / l2, 0.0), 1.0)
+        q = a + t * ab - o[:2]
+        out.append(ca.dot(q, q) - need**2)
+        slack.append(ca.sqrt(ca.dot(q, q)) - need)
+        rho = math.hypot(dx, dy)
+        if heading and rho > 1e-12:
+            infl = rho * turn / (2 * samples)
+            for j in range(samples + 1):
+                th = ta + (j / samples) * (tb - ta)
+                c = pb + ca.vertcat(ca.cos(th) * dx - ca.sin(th) * dy, ca.sin(th) * dx + ca.cos(th) * dy)
+                q = c - o[:2]
+                out.append(ca.dot(q, q) - (need + infl) ** 2)
+                slack.append(ca.sqrt(ca.dot(q, q)) - need - infl)
+    return ca.Function("pair", [pa, pb, ta, tb, turn, o], [ca.vertcat(*out), ca.vertcat(*slack)])
+
+
+def _row_reach(discs_key: tuple, samples: int, heading: bool, wall: bool) -> np.ndarray:
+    """Per output row of :func:`_pair_function` / :func:`_wall_function`: the disc's distance ρ
+    from the cell centre and whether the row is a turn sample (its inflation can grow)."""
+    rows = []
+    for dx, dy, _r in discs_key:
+        rho = math.hypot(dx, dy)
+        rows += [(rho, 0.0)] * (8 if wall else 1)
+        if heading and rho > 1e-12:
+            rows += [(rho, 1.0)] * ((samples + 1) * (4 if wall else 1))
+    return np.array(rows, float).reshape(-1, 2)
+
+
+@lru_cache(maxsize=64)
+def _wall_function(discs_key: tuple, samples: int, heading: bool, clear: float, workspace: tuple):
+    """Wall constraints (``≥ 0``) of one step for every footprint disc (inputs as :func:`_pair_function`).
+
+    A translated disc stays inside the (convex) box iff both ends do; a turning bead is
+    sampled like in :func:`_pair_function`.
+    """
+    import casadi as ca
+
+    x0, y0, x1, y1 = workspace
+    pa, pb = ca.SX.sym("pa", 2), ca.SX.sym("pb", 2)
+    ta, tb, turn = ca.SX.sym("ta"), ca.SX.sym("tb"), ca.SX.sym("turn")
+    out = []
+    ca_, sa = ca.cos(ta), ca.sin(ta)
+
+    def box(c, m):
+        out.extend([c[0] - x0 - m, x1 - c[0] - m, c[1] - y0 - m, y1 - c[1] - m])
+
+    for dx, dy, r in discs_key:
+        off = ca.vertcat(ca_ * dx - sa * dy, sa * dx + ca_ * dy)
+        box(pa + off, r + clear)
+        box(pb + off, r + clear)
+        rho = math.hypot(dx, dy)
+        if heading and rho > 1e-12:
+            infl = rho * turn / (2 * samples)
+            for j in range(samples + 1):
+                th = ta + (j / samples) * (tb - ta)
+                box(pb + ca.vertcat(ca.cos(th) * dx - ca.sin(th) * dy, ca.sin(th) * dx + ca.cos(th) * dy), r + clear + infl)
+    w = ca.vertcat(*out)
+    return ca.Function("walls", [pa, pb, ta, tb, turn], [w, w])
+
+
+def _solve_nlp(problem: PlanningProblem, knots: np.ndarray, v_max: float, opts: dict, samples: int, all_obstacles: bool) -> dict:
+    """Build and solve the NLP of the module docstring; returns knots and solver facts."""
+    import casadi as ca
+
+    tb = time.perf_counter()
+    sc = problem.scenario
+    fp = problem.footprint
+    heading = problem.heading_motion
+    rot_cost = problem.counts_rotation
+    omega = float(sc.omega_rad_s)
+    n = len(knots) - 1
+    clear = float(problem.clearance_um) + _MARGIN_UM
+    trust = float(opts["trust_um"])
+    discs_key = tuple(tuple(float(v) for v in row) for row in fp.discs)
+    rho = np.hypot(fp.discs[:, 0], fp.discs[:, 1])
+    reach = float((rho + fp.discs[:, 2]).max())
+    obstacles = np.asarray(sc.obstacles, float).reshape(-1, 3)
+    theta0 = float(sc.start[2])
+
+    # decision variables: knots, phase durations (and the heading chain for G2/G3)
+    S = getattr(ca, _SYM)
+    P = S.sym("p", 2, n + 1)
+    tau = S.sym("tau", n)
+    if heading:
+        TH = S.sym("th", n + 1)
+        sp = S.sym("sp", n)  # rotate-phase durations of positive and negative turns
+        sm = S.sym("sm", n)
+        turn = omega * (sp + sm)
+        z = ca.vertcat(ca.vec(P), TH, tau, sp, sm)
+    else:
+        D = S.sym("d", 2, n)
+        z = ca.vertcat(ca.vec(P), ca.vec(D), tau)
+    g, lbg, ubg = [], [], []
+
+    def add(expr, lo, hi):
+        expr = ca.vec(expr)
+        size = int(expr.numel())
+        if size:
+            g.append(expr)
+            lbg.append(np.full(size, lo, float))
+            ubg.append(np.full(size, hi, float))
+
+    # dynamics: exact integration of the piecewise-constant controls over each phase
+    if heading:
+        add(P[:, 1:] - P[:, :n] - ca.vertcat(v_max * tau.T * ca.cos(TH[:n].T), v_max * tau.T * ca.sin(TH[:n].T)), 0.0, 0.0)
+        add(TH[1:] - TH[:n] - omega * (sp - sm), 0.0, 0.0)
+        seg_len = v_max * tau
+    else:
+        add(P[:, 1:] - P[:, :n] - D, 0.0, 0.0)
+        sq = (D[0, :] ** 2 + D[1, :] ** 2).T
+        add(sq - (v_max * tau) ** 2, -np.inf, 0.0)
+        seg_len = ca.sqrt(sq + 1e-12)
+
+    # which (step, obstacle) pairs and which steps near walls can matter inside the trust region
+    warm_p = knots[:, :2]
+    a, b = warm_p[:-1], warm_p[1:]
+    lens = np.hypot(*(b - a).T)
+    max_len = float(lens.max()) + 2.0 * math.sqrt(2.0) * trust
+    band = reach + math.sqrt(2.0) * trust + clear + float(rho.max()) * _MAX_TURN / (2 * samples) + 0.5
+    if len(obstacles) and n:
+        ab = b - a
+        l2 = np.maximum((ab**2).sum(1), 1e-300)
+        t = np.clip(((obstacles[None, :, :2] - a[:, None]) * ab[:, None]).sum(-1) / l2[:, None], 0, 1)
+        close = a[:, None] + t[..., None] * ab[:, None]
+        dist = np.hypot(close[..., 0] - obstacles[None, :, 0], close[..., 1] - obstacles[None, :, 1]) - obstacles[None, :, 2]
+        ks, ls = np.nonzero(np.ones_like(dist, bool) if all_obstacles else dist < band)
+    else:
+        ks = ls = np.zeros(0, int)
+    wx0, wy0, wx1, wy1 = sc.workspace
+    if n:
+        near_wall = np.minimum.reduce([np.minimum(a[:, 0], b[:, 0]) - wx0, wx1 - np.maximum(a[:, 0], b[:, 0]),
+                                       np.minimum(a[:, 1], b[:, 1]) - wy0, wy1 - np.maximum(a[:, 1], b[:, 1])])
+        wall_steps = np.arange(n) if all_obstacles else np.nonzero(near_wall < band)[0]
+    else:
+        wall_steps = np.zeros(0, int)
+
+    th_w = knots[:, 2]
+    turn_w = np.abs(np.diff(th_w))
+    trust_rad = float(opts["trust_rad"])
+
+    def step_args(idx, warm: bool):
+        kk = [int(k) for k in idx]
+        kn = [k + 1 for k in kk]
+        if warm:
+            return (ca.DM(warm_p[kk].T), ca.DM(warm_p[kn].T), ca.DM(th_w[kk]).T, ca.DM(th_w[kn]).T,
+                    ca.DM(turn_w[kk] if heading else np.zeros(len(kk))).T)
+        if heading:
+            return P[:, kk], P[:, kn], TH[kk].T, TH[kn].T, turn[kk].T
+        m = len(kk)
+        return P[:, kk], P[:, kn], ca.DM.ones(1, m) * theta0, ca.DM.ones(1, m) * theta0, ca.DM.zeros(1, m)
+
+    def keep_rows(fun, idx, extra, wall):
+        """Rows whose warm-start slack is within what the trust region lets them move."""
+        slack = np.asarray(fun(*step_args(idx, True), *extra)[1], float).reshape(-1, order="F")
+        info = _row_reach(discs_key, samples, heading, wall)
+        per = len(info)
+        rho_r = np.tile(info[:, 0], len(idx))
+        grow = np.tile(info[:, 1], len(idx)) * rho_r * _MAX_TURN / (2 * samples)
+        reach_r = math.sqrt(2.0) * trust + rho_r * trust_rad + grow + 0.5
+        if all_obstacles:
+            return np.arange(len(slack)), per
+        return np.nonzero(slack < reach_r)[0], per
+
+    n_rows = 0
+    if len(ks):
+        obs_dm = ca.DM(obstacles[ls].T)
+        F = _pair_function(discs_key, samples, heading, clear).map(len(ks))
+        rows, _ = keep_rows(F, ks, (obs_dm,), False)
+        if len(rows):
+            add(ca.vec(F(*step_args(ks, False), obs_dm)[0])[[int(r) for r in rows]], 0.0, np.inf)
+            n_rows += len(rows)
+    if len(wall_steps):
+        W = _wall_function(discs_key, samples, heading, clear, tuple(sc.workspace)).map(len(wall_steps))
+        rows, _ = keep_rows(W, wall_steps, (), True)
+        if len(rows):
+            add(ca.vec(W(*step_args(wall_steps, False))[0])[[int(r) for r in rows]], 0.0, np.inf)
+
+    # cost: transport time + rotation time + weight * laser energy
+    transport = ca.sum1(tau)
+    rotation = ca.sum1(sp + sm) if heading else 0.0
+    eps_t = 1e-6
+    energy = ca.sum1((tau + eps_t) * laser_power_w(seg_len / (tau + eps_t), problem.formation.n, float(opts["power_margin"])))
+    w_e = float(opts["energy_weight"])
+    if heading and not rot_cost:
+        # rotations cost nothing in Eq. 6 then; a tiny weight keeps the turns from wandering
+        objective = transport + 1e-6 * rotation + w_e * energy
+    else:
+        objective = transport + rotation + w_e * energy
+
+    # bounds and the warm start
+    lo_p, hi_p = warm_p - trust, warm_p + trust
+    lo_p[0] = hi_p[0] = warm_p[0]
+    lo_p[-1] = hi_p[-1] = warm_p[-1]
+    lbz, ubz, z0 = [lo_p.reshape(-1)], [hi_p.reshape(-1)], [warm_p.reshape(-1)]  # vec(): x0, y0, x1, ...
+    if heading:
+        lo_t, hi_t = th_w - trust_rad, th_w + trust_rad
+        lo_t[0] = hi_t[0] = th_w[0]
+        lo_t[-1] = hi_t[-1] = th_w[-1]
+        dth = np.diff(th_w)
+        lbz += [lo_t, np.zeros(n), np.zeros(n), np.zeros(n)]
+        ubz += [hi_t, np.full(n, max_len / v_max), np.full(n, _MAX_TURN / omega), np.full(n, _MAX_TURN / omega)]
+        z0 += [th_w, lens / v_max, np.maximum(dth, 0.0) / omega, np.maximum(-dth, 0.0) / omega]
+    else:
+        lbz += [np.full(2 * n, -max_len), np.zeros(n)]
+        ubz += [np.full(2 * n, max_len), np.full(n, max_len / v_max)]
+        z0 += [(b - a).reshape(-1), lens / v_max]
+    G = ca.vertcat(*g)
+    ipopt = {
+        "print_level": 5 if opts["verbose"] else 0,
+        "sb": "yes",
+        "tol": float(opts["tol"]),
+        "acceptable_tol": 1e-6,
+        "max_iter": int(opts["max_iter"]),
+        "max_wall_time": float(opts["time_limit_s"]),
+        "mu_strategy": "adaptive",
+        "hessian_approximation": str(opts["hessian"]),
+        "bound_push": 1e-8,
+        "bound_frac": 1e-8,
+    }
+    solver = ca.nlpsol("trajopt", "ipopt", {"x": z, "f": objective, "g": G},
+                       {"ipopt": ipopt, "print_time": False, "error_on_fail": False})
+    build_s = time.perf_counter() - tb
+    t_solve = time.perf_counter()
+    sol = solver(x0=np.concatenate(z0), lbx=np.concatenate(lbz), ubx=np.concatenate(ubz),
+                 lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
+    solve_s = time.perf_counter() - t_solve
+    st = solver.stats()
+    zopt = np.asarray(sol["x"], float).reshape(-1)
+    pos = zopt[: 2 * (n + 1)].reshape(n + 1, 2)
+    if heading:
+        th = zopt[2 * (n + 1): 3 * (n + 1)]
+        off = 3 * (n + 1)
+        tau_v = zopt[off: off + n]
+        duration = float(zopt[off: off + 3 * n].sum())
+    else:
+        th = np.full(n + 1, theta0)
+        tau_v = zopt[2 * (n + 1) + 2 * n:]
+        duration = float(tau_v.sum())
+    seg = np.hypot(*np.diff(pos, axis=0).T)
+    speeds = np.minimum(seg / np.maximum(tau_v, 1e-12), v_max)
+    energy_j = float(np.sum(tau_v * np.asarray(laser_power_w(speeds, problem.formation.n, float(opts["power_margin"])), float)))
+    return {
+        "knots": np.column_stack([pos, th]),
+        "status": st.get("return_status", "unknown"),
+        "iterations": int(st.get("iter_count", 0)),
+        "objective": float(sol["f"]),
+        "duration_s": duration,
+        "energy_j": energy_j,
+        "n_constraints": int(G.numel()),
+        "build_s": build_s,
+        "solve_s": solve_s,
+    }
+
+
+__all__ = ["TrajOptPlanner", "check_options", "escape_limited_speed_um_s", "knots_from_waypoints", "laser_power_w"]
