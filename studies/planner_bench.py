@@ -1,0 +1,428 @@
+"""Planner benchmark: every registered planner on scenario × formation problems, in OMPL's log format.
+
+:func:`run_benchmark` runs each planner ``runs`` times on each problem (OMPL planners with seeds
+``seed, seed + 1, …`` and the time limit of the configuration; A* and the trajectory optimiser
+are deterministic and are repeated for their timing), checks every returned plan with
+:func:`cellgrip.planning.validate_plan`, and returns a :class:`BenchResult` of plain records.
+
+A :class:`BenchResult` prints a summary table (median planning time, median Eq. 6 cost, success
+rate per planner and problem), draws a plot, and writes an OMPL benchmark log that OMPL's
+``ompl_benchmark_statistics -d out.db out.log`` turns into a Planner Arena database. Each run
+carries ``time REAL`` (planning wall time, s), ``solved BOOLEAN``, ``status ENUM``,
+``cost_s REAL``, ``length_um REAL``, ``rotation_rad REAL`` and a few more columns (see
+:data:`RUN_PROPERTIES`).
+
+One log holds one OMPL "experiment". :meth:`BenchResult.write_ompl_log` writes all problems
+into one experiment whose planner entries are named ``planner@scenario/formation``;
+:meth:`BenchResult.write_ompl_logs` writes one log (one experiment) per problem, which Planner
+Arena then offers as separate problems.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import platform
+import socket
+import time
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+
+import planners as planner_registry
+from cellgrip.errors import NoPathError, OptionError
+from cellgrip.files import save_figure, write_text
+from cellgrip.formations import KINDS, Formation
+from cellgrip.planning import PlanningProblem, validate_plan
+from cellgrip.scenario import load_scenario
+
+OMPL_PLANNERS = ("rrtstar", "prmstar", "prm")
+"""Registry names of the planners that take ``time_limit_s`` and ``seed``."""
+
+STATUSES = ("solved", *NoPathError.REASONS, "invalid", "error")
+"""Values of the ``status`` ENUM column, in order (the log stores the index)."""
+
+RUN_PROPERTIES = (
+    ("time", "REAL"),
+    ("solved", "BOOLEAN"),
+    ("status", "ENUM"),
+    ("cost_s", "REAL"),
+    ("length_um", "REAL"),
+    ("rotation_rad", "REAL"),
+    ("waypoints", "INTEGER"),
+    ("min_gap_um", "REAL"),
+    ("seed", "INTEGER"),
+    ("iterations", "INTEGER"),
+    ("samples", "INTEGER"),
+)
+"""Columns of every run in the OMPL log (name, SQL type)."""
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """What to benchmark.
+
+    Parameters
+    ----------
+    scenarios
+        Scenario names (shipped) or TOML paths.
+    formations
+        Formation kinds (``"G2"`` …).
+    planners
+        Registry names; empty means every registered planner.
+    runs
+        Runs per planner and problem, ≥ 1.
+    time_limit_s
+        ``time_limit_s`` given to the OMPL planners, s (> 0).
+    seed
+        Seed of run 0; run ``r`` uses ``seed + r`` (≥ 0).
+    clearance_um
+        Clearance of every problem, µm (≥ 0).
+    planner_options
+        Extra options per planner name (``{"trajopt": {"samples": 4}}``).
+    warmup
+        Unrecorded runs of each planner before its first recorded one (imports, numba
+        compilation and CasADi plugin loading then stay out of the timings), ≥ 0.
+    """
+
+    scenarios: tuple[str, ...]
+    formations: tuple[str, ...]
+    planners: tuple[str, ...] = ()
+    runs: int = 20
+    time_limit_s: float = 1.0
+    seed: int = 0
+    clearance_um: float = 0.5
+    planner_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    warmup: int = 1
+
+    def __post_init__(self) -> None:
+        if not self.scenarios:
+            raise OptionError("scenarios: give at least one scenario")
+        if not self.formations:
+            raise OptionError("formations: give at least one formation")
+        for f in self.formations:
+            if f not in KINDS:
+                raise OptionError(f"formations: {f!r} is not one of {', '.join(KINDS)}")
+        if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
+            raise OptionError(f"runs must be an integer >= 1; got {self.runs!r}")
+        if not (isinstance(self.time_limit_s, (int, float)) and math.isfinite(self.time_limit_s) and self.time_limit_s > 0):
+            raise OptionError(f"time_limit_s must be a number > 0 s; got {self.time_limit_s!r}")
+        if isinstance(self.warmup, bool) or not isinstance(self.warmup, int) or self.warmup < 0:
+            raise OptionError(f"warmup must be an integer >= 0; got {self.warmup!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise OptionError(f"seed must be an integer >= 0; got {self.seed!r}")
+        known = planner_registry.available()
+        for p in (*self.planners, *self.planner_options):
+            if p not in known:
+                raise OptionError(f"unknown planner {p!r}; available: {', '.join(known)}")
+        object.__setattr__(self, "scenarios", tuple(self.scenarios))
+        object.__setattr__(self, "formations", tuple(self.formations))
+        object.__setattr__(self, "planners", tuple(self.planners) or tuple(known))
+        object.__setattr__(self, "planner_options", {k: dict(v) for k, v in self.planner_options.items()})
+
+    def options_for(self, planner: str, run: int) -> dict:
+        """Planner options of one run."""
+        opts: dict[str, Any] = {}
+        if planner in OMPL_PLANNERS:
+            opts = {"time_limit_s": float(self.time_limit_s), "seed": self.seed + run}
+        opts.update(self.planner_options.get(planner, {}))
+        return opts
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One planner run: plain numbers (NaN where no plan came back)."""
+
+    scenario: str
+    formation: str
+    planner: str
+    run: int
+    seed: int
+    solved: bool
+    status: str
+    time_s: float
+    cost_s: float
+    length_um: float
+    rotation_rad: float
+    waypoints: int
+    min_gap_um: float
+    iterations: int
+    samples: int
+    detail: str = ""
+
+    @property
+    def problem(self) -> str:
+        return f"{self.scenario}/{self.formation}"
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _run_one(problem: PlanningProblem, scenario_name: str, planner: str, run: int, seed: int) -> RunRecord:
+    nan = float("nan")
+    base = dict(scenario=scenario_name, formation=problem.formation.kind, planner=planner, run=run, seed=seed)
+    t0 = time.perf_counter()
+    try:
+        plan = planner_registry.solve(problem, planner)
+    except NoPathError as exc:
+        return RunRecord(**base, solved=False, status=exc.reason, time_s=time.perf_counter() - t0, cost_s=nan,
+                         length_um=nan, rotation_rad=nan, waypoints=0, min_gap_um=nan, iterations=0, samples=0,
+                         detail=str(exc))
+    except OptionError:
+        raise
+    except Exception as exc:  # a planner bug must not stop a long benchmark; it is recorded
+        return RunRecord(**base, solved=False, status="error", time_s=time.perf_counter() - t0, cost_s=nan,
+                         length_um=nan, rotation_rad=nan, waypoints=0, min_gap_um=nan, iterations=0, samples=0,
+                         detail=f"{type(exc).__name__}: {exc}")
+    elapsed = time.perf_counter() - t0
+    from cellgrip.planning import path_gap_for
+
+    gap = path_gap_for(problem, plan.waypoints)
+    status, detail = "solved", ""
+    try:
+        validate_plan(problem, plan)
+    except AssertionError as exc:
+        status, detail = "invalid", str(exc)
+    return RunRecord(**base, solved=status == "solved", status=status, time_s=elapsed, cost_s=plan.cost_s,
+                     length_um=plan.length_um, rotation_rad=plan.rotation_rad, waypoints=len(plan.waypoints),
+                     min_gap_um=gap, iterations=int(plan.stats.iterations), samples=int(plan.stats.samples),
+                     detail=detail)
+
+
+def run_benchmark(config: BenchConfig, progress: bool = True) -> "BenchResult":
+    """Run the benchmark of ``config``; a tqdm progress bar when ``progress``."""
+    from tqdm import tqdm
+
+    scenarios = {name: load_scenario(name) for name in config.scenarios}
+    total = len(scenarios) * len(config.formations) * len(config.planners) * config.runs
+    records: list[RunRecord] = []
+    started = datetime.now()
+    t0 = time.perf_counter()
+    warmed: set[str] = set()
+    with tqdm(total=total, disable=not progress, unit="run", dynamic_ncols=True) as bar:
+        for sname, scenario in scenarios.items():
+            label = scenario.name or sname
+            for kind in config.formations:
+                formation = Formation(kind)
+                for planner in config.planners:
+                    bar.set_description(f"{label}/{kind} {planner}")
+                    if planner not in warmed:
+                        warmed.add(planner)
+                        for w in range(config.warmup):
+                            opts = config.options_for(planner, w)
+                            _run_one(PlanningProblem(scenario, formation, options=opts, clearance_um=config.clearance_um), label, planner, -1, 0)
+                    for run in range(config.runs):
+                        opts = config.options_for(planner, run)
+                        problem = PlanningProblem(scenario, formation, options=opts, clearance_um=config.clearance_um)
+                        records.append(_run_one(problem, label, planner, run, int(opts.get("seed", config.seed + run))))
+                        bar.update(1)
+    return BenchResult(config, records, started, time.perf_counter() - t0)
+
+
+@dataclass
+class SummaryRow:
+    """Per planner and problem: runs, success rate, medians over solved runs."""
+
+    problem: str
+    planner: str
+    runs: int
+    success_rate: float
+    median_time_s: float
+    median_cost_s: float
+    median_length_um: float
+    min_cost_s: float
+
+
+class BenchResult:
+    """The records of one benchmark and what can be made of them."""
+
+    def __init__(self, config: BenchConfig, records: list[RunRecord], started: datetime | None = None, total_s: float = 0.0):
+        self.config = config
+        self.records = list(records)
+        self.started = started or datetime.now()
+        self.total_s = float(total_s)
+
+    # -- views ----------------------------------------------------------------------------------
+    def problems(self) -> list[str]:
+        """``scenario/formation`` labels in run order."""
+        return list(dict.fromkeys(r.problem for r in self.records))
+
+    def planners(self) -> list[str]:
+        return list(dict.fromkeys(r.planner for r in self.records))
+
+    def select(self, problem: str | None = None, planner: str | None = None) -> list[RunRecord]:
+        return [r for r in self.records if (problem is None or r.problem == problem) and (planner is None or r.planner == planner)]
+
+    def summary(self) -> list[SummaryRow]:
+        """One row per (problem, planner); time median over all runs, costs over solved ones."""
+        rows = []
+        for prob in self.problems():
+            for pl in self.planners():
+                rs = self.select(prob, pl)
+                if not rs:
+                    continue
+                ok = [r for r in rs if r.solved]
+                costs = np.array([r.cost_s for r in ok]) if ok else np.array([np.nan])
+                rows.append(SummaryRow(
+                    problem=prob, planner=pl, runs=len(rs), success_rate=len(ok) / len(rs),
+                    median_time_s=float(np.median([r.time_s for r in rs])),
+                    median_cost_s=float(np.median(costs)) if ok else float("nan"),
+                    median_length_um=float(np.median([r.length_um for r in ok])) if ok else float("nan"),
+                    min_cost_s=float(np.min(costs)) if ok else float("nan"),
+                ))
+        return rows
+
+    def summary_table(self) -> str:
+        """The summary as an aligned text table."""
+        head = ("problem", "planner", "runs", "success", "median time", "median cost", "best cost", "median length")
+        lines = []
+        for r in self.summary():
+            lines.append((r.problem, r.planner, str(r.runs), f"{100 * r.success_rate:.0f} %",
+                          f"{1e3 * r.median_time_s:.1f} ms", _fmt(r.median_cost_s, " s"), _fmt(r.min_cost_s, " s"),
+                          _fmt(r.median_length_um, " µm")))
+        widths = [max(len(h), *(len(l[i]) for l in lines)) if lines else len(h) for i, h in enumerate(head)]
+        out = ["  ".join(h.ljust(w) if i < 2 else h.rjust(w) for i, (h, w) in enumerate(zip(head, widths)))]
+        out.append("  ".join("-" * w for w in widths))
+        for l in lines:
+            out.append("  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(l, widths))))
+        return "\n".join(out)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "config": {**dataclasses.asdict(self.config), "planner_options": dict(self.config.planner_options)},
+            "started": self.started.isoformat(timespec="seconds"),
+            "total_s": self.total_s,
+            "records": [r.to_dict() for r in self.records],
+            "summary": [dataclasses.asdict(r) for r in self.summary()],
+        }
+
+    # -- OMPL benchmark log -------------------------------------------------------------------
+    def ompl_log_text(self, problems: Iterable[str] | None = None, experiment: str | None = None) -> str:
+        """OMPL benchmark log text of one experiment holding ``problems`` (default: all)."""
+        probs = list(problems) if problems is not None else self.problems()
+        single = len(probs) == 1
+        # OMPL's parser keeps only the last word of the experiment name
+        name = (experiment or "cellgrip-planners").replace(" ", "-")
+        try:
+            import ompl  # noqa: F401
+            from importlib.metadata import version
+
+            ompl_version = version("ompl")
+        except Exception:  # pragma: no cover - ompl is a dependency
+            ompl_version = "unknown"
+        try:
+            from importlib.metadata import version as _v
+
+            own_version = _v("cellgrip")
+        except Exception:  # pragma: no cover
+            own_version = "0"
+        cfg = self.config
+        lines = [
+            f"cellgrip version {own_version}",
+            f"Experiment {name}",
+            "4 experiment properties",
+            f"scenarios VARCHAR(512) = {','.join(sorted({p.split('/')[0] for p in probs}))}",
+            f"formations VARCHAR(64) = {','.join(sorted({p.split('/')[1] for p in probs}))}",
+            f"clearance_um REAL = {cfg.clearance_um!r}",
+            f"ompl_version VARCHAR(32) = {ompl_version}",
+            f"Running on {socket.gethostname() or 'localhost'}",
+            f"Starting at {self.started.strftime('%Y-%m-%d %H:%M:%S')}",
+            "<<<|",
+            f"cellgrip planner benchmark: problems {', '.join(probs)}; OMPL planners get time_limit_s = {cfg.time_limit_s:g} "
+            f"and seed = {cfg.seed} + run; every plan is checked with cellgrip.planning.validate_plan; cost_s is Eq. 6.",
+            "|>>>",
+            "<<<|",
+            f"{platform.processor() or platform.machine()} ({platform.system()} {platform.release()}, Python {platform.python_version()})",
+            "|>>>",
+            f"{cfg.seed} is the random seed",
+            f"{cfg.time_limit_s!r} seconds per run",
+            "0 MB per run",
+            f"{cfg.runs} runs per planner",
+            f"{self.total_s!r} seconds spent to collect the data",
+            "1 enum type",
+            "status|" + "|".join(s.replace("_", " ") for s in STATUSES),
+        ]
+        entries = [(prob, pl) for prob in probs for pl in self.planners() if self.select(prob, pl)]
+        lines.append(f"{len(entries)} planners")
+        for prob, pl in entries:
+            rs = self.select(prob, pl)
+            scen, form = prob.split("/")
+            lines.append(pl if single else f"{pl}@{prob}")
+            opts = {k: v for k, v in cfg.options_for(pl, 0).items() if k != "seed"}
+            common = [f"scenario = {scen}", f"formation = {form}", f"planner = {pl}"] + [f"{k} = {v}" for k, v in sorted(opts.items())]
+            lines.append(f"{len(common)} common properties")
+            lines.extend(common)
+            lines.append(f"{len(RUN_PROPERTIES)} properties for each run")
+            lines.extend(f"{n} {t}" for n, t in RUN_PROPERTIES)
+            lines.append(f"{len(rs)} runs")
+            for r in rs:
+                vals = [
+                    _num(r.time_s), "1" if r.solved else "0", str(STATUSES.index(r.status)), _num(r.cost_s),
+                    _num(r.length_um), _num(r.rotation_rad), str(r.waypoints), _num(r.min_gap_um), str(r.seed),
+                    str(r.iterations), str(r.samples),
+                ]
+                lines.append("; ".join(vals) + "; ")
+            lines.append(".")
+        return "\n".join(lines) + "\n"
+
+    def write_ompl_log(self, path: str | Path) -> Path:
+        """Write one log with every problem (one experiment); returns the path."""
+        return write_text(path, self.ompl_log_text())
+
+    def write_ompl_logs(self, folder: str | Path) -> list[Path]:
+        """Write one log per problem (``scenario-formation.log``, one experiment each)."""
+        folder = Path(folder)
+        out = []
+        for prob in self.problems():
+            scen, form = prob.split("/")
+            out.append(write_text(folder / f"{scen}-{form}.log", self.ompl_log_text([prob], experiment=f"{scen}-{form}")))
+        return out
+
+    # -- plot ----------------------------------------------------------------------------------
+    def plot(self, path: str | Path) -> Path:
+        """Per problem: Eq. 6 cost of solved runs and planning time of all runs, per planner."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        probs, pls = self.problems(), self.planners()
+        fig, axes = plt.subplots(len(probs), 2, figsize=(10, 2.6 * len(probs) + 0.6), squeeze=False, constrained_layout=True)
+        for row, prob in enumerate(probs):
+            ax_c, ax_t = axes[row]
+            costs = [[r.cost_s for r in self.select(prob, pl) if r.solved] for pl in pls]
+            times = [[1e3 * r.time_s for r in self.select(prob, pl)] for pl in pls]
+            pos = np.arange(len(pls))
+            for i, c in enumerate(costs):
+                if c:
+                    ax_c.boxplot([c], positions=[i], widths=0.6, showfliers=True)
+                rate = len(c) / max(1, len(self.select(prob, pls[i])))
+                ax_c.annotate(f"{100 * rate:.0f}%", (i, 1.0), xycoords=("data", "axes fraction"), ha="center", va="top", fontsize=7)
+            for i, t in enumerate(times):
+                ax_t.boxplot([t], positions=[i], widths=0.6, showfliers=True)
+            for ax in (ax_c, ax_t):
+                ax.set_xticks(pos)
+                ax.set_xticklabels(pls, fontsize=8)
+                ax.set_xlim(-0.6, len(pls) - 0.4)
+            ax_c.set_ylabel(f"{prob}\nEq. 6 cost (s)")
+            ax_t.set_ylabel("planning time (ms)")
+            ax_t.set_yscale("log")
+        axes[0, 0].set_title("cost of solved runs (success rate on top)")
+        axes[0, 1].set_title("planning wall time, all runs")
+        save_figure(fig, path, dpi=120)
+        plt.close(fig)
+        return Path(path)
+
+
+def _fmt(v: float, unit: str) -> str:
+    return "—" if not math.isfinite(v) else f"{v:.2f}{unit}"
+
+
+def _num(v: float) -> str:
+    return "nan" if not math.isfinite(v) else repr(float(v))
+
+
+__all__ = ["BenchConfig", "BenchResult", "RUN_PROPERTIES", "RunRecord", "STATUSES", "run_benchmark"]
