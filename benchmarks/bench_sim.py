@@ -1,8 +1,9 @@
 """Speed of the simulator: a 30-particle scene (G6 + its cell + 23 free obstacles).
 
-Prints one JSON line: µs per step, real-time factor (simulated s per wall s), the same for the
-plain numpy reference step of ``reference_step.py``, the speed-up, the time step and the number of
-particles. Run: ``python benchmarks/bench_sim.py [--seconds 20]``.
+Prints one JSON line: µs per step (wall clock, best of the repeats), real-time factor (simulated s
+per wall s), the same for the plain numpy reference step of ``reference_step.py``, the speed-up,
+the time step, the number of particles, and the CPU time per step (on a shared machine the wall
+clock includes time the process was not running). Run: ``python benchmarks/bench_sim.py``.
 """
 
 from __future__ import annotations
@@ -52,11 +53,13 @@ def main(argv=None) -> int:
 
     sim = scene()
     sim.run(0.05, record_every_s=0.05)  # compile / load the cache
-    best = np.inf
+    best = best_cpu = np.inf
     for _ in range(args.repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         sim.run(args.seconds, record_every_s=1.0)
-        best = min(best, (time.perf_counter() - t0) / sim.steps_for(args.seconds))
+        n = sim.steps_for(args.seconds)
+        best = min(best, (time.perf_counter() - t0) / n)
+        best_cpu = min(best_cpu, (time.process_time() - c0) / n)
     ref = ReferenceStepper(scene())
     ref.step()
     best_ref = np.inf
@@ -72,6 +75,7 @@ def main(argv=None) -> int:
         "speedup": round(best_ref / best, 1),
         "dt_s": sim.dt_s,
         "particles": sim.n_particles,
+        "cpu_us_per_step": round(best_cpu * 1e6, 4),  # process CPU time: less sensitive to a shared machine
     }
     print(json.dumps(out))
     return 0

@@ -133,7 +133,8 @@ def _build_lists(pos, radii, traps, reach_u, skin, walls, has_walls, pairs, tpai
     ntp = 0
     for j in range(traps.shape[0]):
         for i in range(n):
-            cut = reach_u * radii[i] + skin
+            # traps do not move between builds: half the skin covers the particle's motion
+            cut = reach_u * radii[i] + 0.5 * skin
             dx = pos[i, 0] - traps[j, 0]
             dy = pos[i, 1] - traps[j, 1]
             if dx * dx + dy * dy < cut * cut:
