@@ -30,10 +30,99 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from cellgrip.geometry import rotation_gap, state_gap, translation_gap
 from cellgrip.planning import PlanningProblem
 from cellgrip.units import wrap_angle
+
+
+@njit(cache=True)
+def _segment_clearance_nb(x0, y0, x1, y1, obs, ws):
+    """Distance (µm) from the segment ``(x0, y0)–(x1, y1)`` to the nearest obstacle surface or wall."""
+    c = min(min(x0, x1) - ws[0], ws[2] - max(x0, x1), min(y0, y1) - ws[1], ws[3] - max(y0, y1))
+    dx = x1 - x0
+    dy = y1 - y0
+    l2 = dx * dx + dy * dy
+    for j in range(obs.shape[0]):
+        t = 0.0
+        if l2 > 0.0:
+            t = ((obs[j, 0] - x0) * dx + (obs[j, 1] - y0) * dy) / l2
+            t = min(max(t, 0.0), 1.0)
+        d = math.hypot(x0 + t * dx - obs[j, 0], y0 + t * dy - obs[j, 1]) - obs[j, 2]
+        if d < c:
+            c = d
+    return c
+
+
+@njit(cache=True)
+def _translation_gap_nb(px, py, dx, dy, off, radii, obs, ws):
+    """Exact gap (µm) of a translation by ``(dx, dy)``; ``off`` the rotated disc offsets ``(k, 2)``.
+
+    The formulas of :func:`cellgrip.geometry.translation_gap` (capsules), one motion at a time.
+    """
+    gap = np.inf
+    l2 = dx * dx + dy * dy
+    for i in range(off.shape[0]):
+        ax = px + off[i, 0]
+        ay = py + off[i, 1]
+        bx = ax + dx
+        by = ay + dy
+        r = radii[i]
+        g = min(min(ax, bx) - r - ws[0], ws[2] - (max(ax, bx) + r), min(ay, by) - r - ws[1], ws[3] - (max(ay, by) + r))
+        if g < gap:
+            gap = g
+        for j in range(obs.shape[0]):
+            t = 0.0
+            if l2 > 0.0:
+                t = ((obs[j, 0] - ax) * dx + (obs[j, 1] - ay) * dy) / l2
+                t = min(max(t, 0.0), 1.0)
+            d = math.hypot(ax + t * dx - obs[j, 0], ay + t * dy - obs[j, 1]) - r - obs[j, 2]
+            if d < gap:
+                gap = d
+    return gap
+
+
+@njit(cache=True)
+def _rotation_gap_nb(px, py, th0, dth, rho, phi, radii, obs, ws):
+    """Exact gap (µm) of an in-place rotation from ``th0`` by the signed ``dth`` (rad).
+
+    The formulas of :func:`cellgrip.geometry.rotation_gap` (arcs), one motion at a time.
+    """
+    two_pi = 2.0 * math.pi
+    start = th0 if dth >= 0.0 else th0 + dth
+    sweep = abs(dth)
+    gap = np.inf
+    for i in range(rho.shape[0]):
+        a0 = start + phi[i]
+        a1 = a0 + sweep
+        ri = rho[i]
+        e0x = px + ri * math.cos(a0)
+        e0y = py + ri * math.sin(a0)
+        e1x = px + ri * math.cos(a1)
+        e1y = py + ri * math.sin(a1)
+        xmax = px + ri if (0.0 - a0) % two_pi <= sweep else max(e0x, e1x)
+        xmin = px - ri if (math.pi - a0) % two_pi <= sweep else min(e0x, e1x)
+        ymax = py + ri if (0.5 * math.pi - a0) % two_pi <= sweep else max(e0y, e1y)
+        ymin = py - ri if (-0.5 * math.pi - a0) % two_pi <= sweep else min(e0y, e1y)
+        r = radii[i]
+        g = min(xmin - r - ws[0], ws[2] - (xmax + r), ymin - r - ws[1], ws[3] - (ymax + r))
+        if g < gap:
+            gap = g
+        for j in range(obs.shape[0]):
+            qx = obs[j, 0] - px
+            qy = obs[j, 1] - py
+            qd = math.hypot(qx, qy)
+            qa = math.atan2(qy, qx)
+            if (qa - a0) % two_pi <= sweep:
+                d = abs(qd - ri)
+            else:
+                d = min(math.hypot(e0x - obs[j, 0], e0y - obs[j, 1]), math.hypot(e1x - obs[j, 0], e1y - obs[j, 1]))
+            d -= r + obs[j, 2]
+            if d < gap:
+                gap = d
+    return gap
+
 
 _EPS_ACCEPT_UM = 1e-9
 """Extra margin the bounding-disc pre-test needs before it accepts without the exact check."""
@@ -52,6 +141,12 @@ class MotionChecker:
     problem
         The planning problem (footprint, obstacles, workspace, clearance).
 
+    backend
+        ``"compiled"`` (default): numba ports of the exact sweeps of :mod:`cellgrip.geometry`
+        (same formulas, one motion in microseconds; tests compare them); ``"geometry"``: the
+        numpy sweeps of :mod:`cellgrip.geometry` themselves. Both sit behind the bounding-disc
+        pre-test and agree up to rounding.
+
     Notes
     -----
     ``state_ok``, ``translation_ok`` and ``rotation_ok`` return ``True`` when the footprint
@@ -60,7 +155,7 @@ class MotionChecker:
     ``n_quick`` record how many checks needed the exact sweep.
     """
 
-    def __init__(self, problem: PlanningProblem):
+    def __init__(self, problem: PlanningProblem, backend: str = "compiled"):
         sc = problem.scenario
         fp = problem.footprint
         self.footprint = fp
@@ -77,22 +172,29 @@ class MotionChecker:
         self._or = self.obstacles[:, 2].copy()
         self.n_exact = 0
         self.n_quick = 0
+        if backend not in ("compiled", "geometry"):
+            raise ValueError(f"backend must be 'compiled' or 'geometry'; got {backend!r}")
+        self.backend = backend
+        self._local = np.ascontiguousarray(fp.discs[:, :2], dtype=np.float64)
+        self._radii = np.ascontiguousarray(fp.discs[:, 2], dtype=np.float64)
+        self._rho = np.ascontiguousarray(rho, dtype=np.float64)
+        self._phi = np.ascontiguousarray(np.arctan2(fp.discs[:, 1], fp.discs[:, 0]), dtype=np.float64)
+        self._obs = np.ascontiguousarray(self.obstacles, dtype=np.float64)
+        self._ws = np.array(self.workspace, dtype=np.float64)
+        if backend == "compiled":  # compile (or load from numba's cache) now, not inside a planner's budget
+            _segment_clearance_nb(0.0, 0.0, 1.0, 0.0, self._obs, self._ws)
+            _translation_gap_nb(0.0, 0.0, 1.0, 0.0, self._local, self._radii, self._obs, self._ws)
+            _rotation_gap_nb(0.0, 0.0, 0.0, 0.1, self._rho, self._phi, self._radii, self._obs, self._ws)
+
+    def _offsets(self, theta: float) -> np.ndarray:
+        c, s = math.cos(theta), math.sin(theta)
+        x, y = self._local[:, 0], self._local[:, 1]
+        return np.ascontiguousarray(np.column_stack([c * x - s * y, s * x + c * y]))
 
     # -- bounding-disc pre-test -------------------------------------------------------------
     def _segment_clearance(self, x0: float, y0: float, x1: float, y1: float) -> float:
         """Distance (µm) from the segment of the cell centre to the nearest obstacle surface or wall."""
-        wx0, wy0, wx1, wy1 = self.workspace
-        c = min(min(x0, x1) - wx0, wx1 - max(x0, x1), min(y0, y1) - wy0, wy1 - max(y0, y1))
-        if len(self._ox):
-            dx, dy = x1 - x0, y1 - y0
-            l2 = dx * dx + dy * dy
-            if l2 > 0.0:
-                t = np.clip(((self._ox - x0) * dx + (self._oy - y0) * dy) / l2, 0.0, 1.0)
-                d = np.hypot(x0 + t * dx - self._ox, y0 + t * dy - self._oy) - self._or
-            else:
-                d = np.hypot(x0 - self._ox, y0 - self._oy) - self._or
-            c = min(c, float(d.min()))
-        return c
+        return _segment_clearance_nb(float(x0), float(y0), float(x1), float(y1), self._obs, self._ws)
 
     def _pretest(self, x0: float, y0: float, x1: float, y1: float) -> bool | None:
         """``True``/``False`` when the bounding discs decide the motion, else ``None``."""
@@ -112,6 +214,8 @@ class MotionChecker:
         if quick is not None:
             return quick
         self.n_exact += 1
+        if self.backend == "compiled":
+            return bool(_translation_gap_nb(x, y, 0.0, 0.0, self._offsets(theta), self._radii, self._obs, self._ws) >= self.clearance)
         g = state_gap(self.footprint, np.array([[x, y, theta]]), self.obstacles, self.workspace)[0]
         return bool(g >= self.clearance)
 
@@ -121,6 +225,9 @@ class MotionChecker:
         if quick is not None:
             return quick
         self.n_exact += 1
+        if self.backend == "compiled":
+            g = _translation_gap_nb(x0, y0, x1 - x0, y1 - y0, self._offsets(theta), self._radii, self._obs, self._ws)
+            return bool(g >= self.clearance)
         g = translation_gap(self.footprint, theta, np.array([[x0, y0]]), np.array([[x1, y1]]), self.obstacles, self.workspace)[0]
         return bool(g >= self.clearance)
 
@@ -132,6 +239,9 @@ class MotionChecker:
         if quick is not None:
             return quick
         self.n_exact += 1
+        if self.backend == "compiled":
+            g = _rotation_gap_nb(x, y, theta0, wrap(theta1 - theta0), self._rho, self._phi, self._radii, self._obs, self._ws)
+            return bool(g >= self.clearance)
         g = rotation_gap(self.footprint, np.array([[x, y]]), theta0, theta1, self.obstacles, self.workspace)[0]
         return bool(g >= self.clearance)
 

@@ -42,6 +42,8 @@ Options (``problem.options``)
     RRT* maximum extension per step, in the SE(2)/R² metric of OMPL.
 ``goal_bias`` (float in [0, 1], default 0.05)
     RRT* probability of sampling the goal.
+``rewire_factor`` (float in (0, 10], default 1.1, OMPL's)
+    RRT* rewiring radius factor (how many neighbours each new state is connected to).
 ``verbose`` (bool, default False)
     Let OMPL print its Info lines (warnings and errors always show).
 
@@ -75,6 +77,7 @@ _OPTIONS: dict[str, tuple[Any, str]] = {
     "simplify": (True, "true or false"),
     "range_um": (None, "a number > 0 µm"),
     "goal_bias": (0.05, "a number in [0, 1]"),
+    "rewire_factor": (1.1, "a number in (0, 10]"),
     "verbose": (False, "true or false"),
 }
 
@@ -121,6 +124,8 @@ def check_options(planner: str, options: dict, allowed: dict[str, tuple[Any, str
         if key == "range_um" and v is not None and not (_is_number(v) and v > 0):
             raise bad(key)
         if key == "goal_bias" and not (_is_number(v) and 0 <= v <= 1):
+            raise bad(key)
+        if key == "rewire_factor" and not (_is_number(v) and 0 < v <= 10):
             raise bad(key)
     return out
 
@@ -196,8 +201,8 @@ class _OMPLPlanner:
         cost = CostModel.of(problem)
         checker = info["checker"]
         sc = problem.scenario
-        raw_cost = cost.path_s(raw)
-        states, states_cost = raw, raw_cost
+        raw_cost = info.get("tree_cost_s", cost.path_s(raw))  # the path as the planner returned it
+        states, states_cost = raw, cost.path_s(raw)
         if opts["simplify"] and len(raw) > 2:
             states, states_cost = improve_path(raw, checker, cost, sc.start, sc.goal)
         waypoints = executable_waypoints(states, problem.heading_motion, sc.start, sc.goal)
@@ -215,6 +220,7 @@ class _OMPLPlanner:
                 "solve_time_s": solve_s,
                 "raw_cost_s": raw_cost,
                 "ompl_simplified_cost_s": info.get("ompl_simplified_cost_s", raw_cost),
+                "shortcut_cost_s": states_cost,
                 "raw_states": len(raw),
                 "state_space": "SE2" if problem.heading_motion else "R2",
                 "exact_checks": checker.n_exact,
@@ -332,6 +338,7 @@ class RRTStarPlanner(_OMPLPlanner):
         si, pdef, objective, checker, keep, se2, theta0 = self._setup(problem, ob, symmetric_edges=False)
         planner = og.RRTstar(si)
         planner.setGoalBias(float(opts["goal_bias"]))
+        planner.setRewireFactor(float(opts["rewire_factor"]))
         if opts["range_um"] is not None:
             planner.setRange(float(opts["range_um"]))
         planner.setProblemDefinition(pdef)
@@ -344,7 +351,8 @@ class RRTStarPlanner(_OMPLPlanner):
             raise NoPathError(reason, f"rrtstar found no path in {budget.calls} iterations within the {opts['time_limit_s']:g} s budget (OMPL: {status_s})", status=status_s)
         path = pdef.getSolutionPath()
         raw = np.array([_state_tuple(s, se2, theta0) for s in path.getStates()])
-        info = {"checker": checker, "status": status_s, "iterations": int(planner.numIterations()), "samples": int(planner.numIterations())}
+        info = {"checker": checker, "status": status_s, "iterations": int(planner.numIterations()),
+                "samples": int(planner.numIterations()), "tree_cost_s": CostModel.of(problem).path_s(raw)}
         if opts["simplify"] and path.getStateCount() > 2:
             raw, info["ompl_simplified_cost_s"] = self._ompl_simplify(si, pdef, objective, path, raw, se2, theta0, problem, og)
         del keep
