@@ -1,0 +1,121 @@
+"""Speed of the lattice A* planner on ``scenarios/fig5.toml``; prints one JSON line.
+
+* **G3, 8 headings, Eq. 6 with rotation cost.** Median wall time of ``AStarPlanner().plan``
+  after warm-up (numba compiled and cached), against the plain ``heapq`` reference of
+  ``benchmarks/reference_astar.py`` on the same lattice with the same cost; both costs are
+  reported and must agree. Both times include all collision checking, from scratch on every
+  call (obstacles move between replans, so no C-space is reused).
+* **G4, 8-connected.** Median wall time of ``AStarPlanner().plan`` against scikit-image's
+  ``MCP_Geometric`` on the same grid (the lattice anchored at the start), with cost 1 where
+  the G4 footprint keeps the clearance and ``inf`` elsewhere. **MCP's time includes only**
+  building the ``MCP_Geometric`` object, ``find_costs`` from the start to the goal and the
+  ``traceback``; the cost grid (its C-space) is computed beforehand and is *not* timed, and
+  MCP checks cells only, not the sweep between them. Our time includes our collision checks.
+
+Keys: ``g3_median_s, g3_reference_median_s, g3_speedup, g3_cost_s, g3_reference_cost_s,
+g4_median_s, g4_mcp_median_s, g4_ratio_to_mcp, g4_length_um, g4_mcp_length_um``.
+Details go to stderr. Usage: ``python benchmarks/bench_astar.py [--repeats N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from reference_astar import reference_astar  # noqa: E402
+
+from cellgrip import Formation, PlanningProblem, load_scenario  # noqa: E402
+from cellgrip.geometry import state_gap  # noqa: E402
+from planners.astar import AStarOptions, AStarPlanner, Lattice  # noqa: E402
+
+
+def _median_time(fn, repeats: int) -> tuple[float, object]:
+    out = None
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times), out
+
+
+def mcp_problem(problem: PlanningProblem, resolution_um: float = 1.0):
+    """Cost grid (1 free, inf blocked), start and goal indices for ``MCP_Geometric``."""
+    lat = Lattice.build(problem, AStarOptions(resolution_um=resolution_um))
+    sc = problem.scenario
+    xs = lat.x0 + np.arange(lat.nx) * lat.res
+    ys = lat.y0 + np.arange(lat.ny) * lat.res
+    X, Y = np.meshgrid(xs, ys)
+    states = np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, sc.start[2])])
+    gap = state_gap(problem.footprint, states, sc.obstacles, sc.workspace).reshape(X.shape)
+    costs = np.where(gap >= problem.clearance_um, 1.0, np.inf)
+    start = (lat.jstart, lat.istart)
+    goal = (round((sc.goal[1] - lat.y0) / lat.res), round((sc.goal[0] - lat.x0) / lat.res))
+    return costs, start, goal, lat.res
+
+
+def run_mcp(costs, start, goal, res):
+    from skimage.graph import MCP_Geometric
+
+    mcp = MCP_Geometric(costs, fully_connected=True)
+    mcp.find_costs([start], [goal])
+    path = np.asarray(mcp.traceback(goal), dtype=float)
+    return float(np.hypot(*np.diff(path, axis=0).T).sum()) * res
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=50, help="timed runs of the fast planners (default 50)")
+    ap.add_argument("--reference-repeats", type=int, default=5, help="timed runs of the heapq reference (default 5)")
+    args = ap.parse_args(argv)
+    sc = load_scenario("fig5")
+    planner = AStarPlanner()
+
+    g3 = PlanningProblem(sc, Formation("G3"), options={"headings": 8})
+    for _ in range(3):
+        planner.plan(g3)  # warm-up: numba compile / cache load
+    g3_t, g3_plan = _median_time(lambda: planner.plan(g3), args.repeats)
+    ref_t, ref = _median_time(lambda: reference_astar(g3, headings=8), args.reference_repeats)
+
+    g4 = PlanningProblem(sc, Formation("G4"), options={"headings": 8})
+    for _ in range(3):
+        planner.plan(g4)
+    g4_t, g4_plan = _median_time(lambda: planner.plan(g4), args.repeats)
+    t = time.perf_counter()
+    costs, start, goal, res = mcp_problem(g4)
+    grid_t = time.perf_counter() - t
+    run_mcp(costs, start, goal, res)  # warm-up
+    mcp_t, mcp_len = _median_time(lambda: run_mcp(costs, start, goal, res), args.repeats)
+
+    out = {
+        "g3_median_s": g3_t,
+        "g3_reference_median_s": ref_t,
+        "g3_speedup": ref_t / g3_t,
+        "g3_cost_s": g3_plan.cost_s,
+        "g3_reference_cost_s": ref["cost_s"],
+        "g4_median_s": g4_t,
+        "g4_mcp_median_s": mcp_t,
+        "g4_ratio_to_mcp": g4_t / mcp_t,
+        "g4_length_um": g4_plan.length_um,
+        "g4_mcp_length_um": mcp_len,
+    }
+    print(
+        f"fig5: G3 {g3_plan.stats.expansions} expansions, reference {ref['expansions']}; "
+        f"G4 {g4_plan.stats.expansions} expansions. MCP time = MCP_Geometric() + find_costs + traceback on a "
+        f"precomputed cost grid (grid build with cellgrip.geometry.state_gap took {grid_t * 1e3:.1f} ms, not timed).",
+        file=sys.stderr,
+    )
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,391 @@
+"""Lattice A* with the Eq. 6 cost of the paper (Section IV): :class:`AStarPlanner`.
+
+The search runs over a lattice of states ``(x, y, θ)``: positions ``start + res·(i, j)``
+inside the workspace and a fixed set of lattice headings (the directions of the lattice
+steps). The motion model follows the formation:
+
+* **G2/G3** (``problem.heading_motion``) translate one lattice step along their heading, or
+  rotate in place to the neighbouring heading. Cost ``L/v + |Δθ|/ω`` (Eq. 6).
+* **G4/G6** translate along every lattice direction and keep the start heading. Cost ``L/v``.
+
+With ``rotation_cost=False`` rotations of G2/G3 cost nothing in Eq. 6 (path 1 of Fig. 5);
+the search then breaks ties between equally short paths by rotation with a weight of
+``1e-9·res/v`` s/rad, far below any length difference on the lattice, so that path 1 does
+not turn without need. The reported cost is Eq. 6 without that weight.
+
+Start and goal may be anywhere (off the lattice). The lattice is anchored at the start
+position; an off-lattice start heading is joined to the two lattice headings that bracket it
+by in-place rotations. The goal is joined from the (up to four) lattice positions around it:
+G2/G3 turn to face it, translate, then turn to the goal heading; G4/G6 translate straight.
+Every motion, including these connections, is collision-checked along its whole sweep
+(capsule for a translation, arcs for a rotation) with ``problem.clearance_um``. The heuristic
+is Euclidean distance / v plus an admissible lower bound of the remaining rotation / ω (see
+:func:`planners.astar_kernels.heading_lower_bound`); because that bound is not consistent,
+nodes are re-opened when a cheaper way to them is found, which keeps the result optimal on
+the lattice.
+
+Nothing is cached between calls: obstacles may move between replans. Within a call,
+collision checks are lazy (only for motions the search relaxes) and skipped when the point
+clearance of the cell centre already exceeds the footprint's reach plus the step. The hot
+path (search, sweeps, heuristic, open list) is compiled with numba in
+:mod:`planners.astar_kernels` (``cache=True``: the first call in a fresh checkout compiles for
+a few seconds, later processes load the cache).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from cellgrip.errors import NoPathError, OptionError
+from cellgrip.geometry import colliding_discs
+from cellgrip.planning import Plan, PlanningProblem, PlanStats
+
+from . import astar_kernels as K
+
+HEADINGS = (4, 8, 16)
+"""Valid heading counts of the lattice."""
+
+MAX_STATES = 20_000_000
+"""Largest lattice (positions × heading states) a plan may use."""
+
+_ANGLE_TOL = 1e-9
+_POS_TOL = 1e-9
+
+
+def lattice_directions(headings: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Integer lattice steps ``(dx, dy)`` and their angles (rad, in [0, 2π)), counter-clockwise.
+
+    4: the axes; 8: axes and diagonals; 16: every primitive step with ``max(|dx|, |dy|) ≤ 2``
+    (angles are then not uniform: 26.6° and 18.4° apart). These are both the translation
+    directions of G4/G6 and the lattice headings of G2/G3.
+    """
+    if headings not in HEADINGS:
+        raise OptionError(f"headings must be one of {', '.join(map(str, HEADINGS))}; got {headings!r}")
+    return tuple(a.copy() for a in _lattice_directions(headings))
+
+
+@functools.lru_cache(maxsize=None)
+def _lattice_directions(headings: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    span = 1 if headings in (4, 8) else 2
+    steps = {
+        (dx, dy)
+        for dx in range(-span, span + 1)
+        for dy in range(-span, span + 1)
+        if (dx, dy) != (0, 0) and math.gcd(dx, dy) == 1 and (headings != 4 or dx * dy == 0)
+    }
+    steps = sorted(steps, key=lambda s: math.atan2(s[1], s[0]) % (2 * math.pi))
+    dx = np.array([s[0] for s in steps], dtype=np.int64)
+    dy = np.array([s[1] for s in steps], dtype=np.int64)
+    theta = np.mod(np.arctan2(dy, dx), 2 * math.pi)
+    return dx, dy, theta
+
+
+@dataclass(frozen=True)
+class AStarOptions:
+    """Options of :class:`AStarPlanner`.
+
+    Parameters
+    ----------
+    resolution_um
+        Lattice spacing, µm; finite and > 0 (default 1).
+    headings
+        Number of lattice headings (= translation directions): 4, 8 or 16 (default 8).
+    max_expansions
+        Give up with ``NoPathError("timeout")`` after this many node expansions; a positive
+        integer, or ``None`` for no limit (default).
+    """
+
+    resolution_um: float = 1.0
+    headings: int = 8
+    max_expansions: int | None = None
+
+    def __post_init__(self) -> None:
+        r = self.resolution_um
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not math.isfinite(r) or r <= 0:
+            raise OptionError(f"resolution_um must be a finite number > 0 µm; got {r!r}")
+        object.__setattr__(self, "resolution_um", float(r))
+        h = self.headings
+        if isinstance(h, bool) or not isinstance(h, (int, np.integer)) or int(h) not in HEADINGS:
+            raise OptionError(f"headings must be one of {', '.join(map(str, HEADINGS))}; got {h!r}")
+        object.__setattr__(self, "headings", int(h))
+        m = self.max_expansions
+        if m is not None and (isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 1):
+            raise OptionError(f"max_expansions must be a positive integer or None; got {m!r}")
+
+    @classmethod
+    def from_mapping(cls, options: Mapping[str, Any]) -> "AStarOptions":
+        """Validate a mapping of options; unknown keys raise :class:`OptionError` naming the valid ones."""
+        valid = tuple(cls.__dataclass_fields__)
+        unknown = sorted(set(options) - set(valid))
+        if unknown:
+            raise OptionError(f"unknown astar option {unknown[0]!r}; valid options are {', '.join(valid)}")
+        return cls(**options)
+
+
+@dataclass(frozen=True, eq=False)
+class Lattice:
+    """The search lattice of one problem (built per call; see the module docstring).
+
+    Attributes
+    ----------
+    nx, ny
+        Number of columns and rows.
+    x0, y0
+        Position of node ``(0, 0)``, µm.
+    res
+        Spacing, µm.
+    istart, jstart
+        Indices of the start position.
+    ddx, ddy, theta
+        Lattice steps and their angles (rad).
+    hs
+        Heading states per position (the heading count for G2/G3, 1 for G4/G6).
+    """
+
+    nx: int
+    ny: int
+    x0: float
+    y0: float
+    res: float
+    istart: int
+    jstart: int
+    ddx: np.ndarray
+    ddy: np.ndarray
+    theta: np.ndarray
+    hs: int
+
+    @classmethod
+    def build(cls, problem: PlanningProblem, opts: AStarOptions) -> "Lattice":
+        sc = problem.scenario
+        xmin, ymin, xmax, ymax = sc.workspace
+        sx, sy = sc.start[0], sc.start[1]
+        res = opts.resolution_um
+        i_lo = math.ceil((xmin - sx) / res - _POS_TOL)
+        i_hi = math.floor((xmax - sx) / res + _POS_TOL)
+        j_lo = math.ceil((ymin - sy) / res - _POS_TOL)
+        j_hi = math.floor((ymax - sy) / res + _POS_TOL)
+        nx, ny = i_hi - i_lo + 1, j_hi - j_lo + 1
+        ddx, ddy, theta = lattice_directions(opts.headings)
+        hs = opts.headings if problem.heading_motion else 1
+        if nx * ny * hs > MAX_STATES:
+            raise OptionError(
+                f"resolution_um={res:g} gives {nx * ny * hs:,} lattice states (max {MAX_STATES:,}); "
+                f"use resolution_um >= {res * math.sqrt(nx * ny * hs / MAX_STATES):.3g}"
+            )
+        return cls(nx, ny, sx + i_lo * res, sy + j_lo * res, res, -i_lo, -j_lo, ddx, ddy, theta, hs)
+
+    def xy(self, pos: int) -> tuple[float, float]:
+        """Position (µm) of lattice position index ``iy * nx + ix``."""
+        iy, ix = divmod(int(pos), self.nx)
+        return self.x0 + ix * self.res, self.y0 + iy * self.res
+
+    def near(self, x: float, y: float) -> list[int]:
+        """Position indices of the lattice points around ``(x, y)`` (1, 2 or 4 of them)."""
+        def around(v, v0, n):
+            f = (v - v0) / self.res
+            r = round(f)
+            cand = [r] if abs(f - r) < _POS_TOL else [math.floor(f), math.floor(f) + 1]
+            return [c for c in cand if 0 <= c < n]
+
+        return [j * self.nx + i for j in around(y, self.y0, self.ny) for i in around(x, self.x0, self.nx)]
+
+
+class _Geometry:
+    """Footprint, obstacle and workspace arrays for the kernels."""
+
+    def __init__(self, problem: PlanningProblem):
+        sc = problem.scenario
+        discs = problem.footprint.discs
+        self.local = np.ascontiguousarray(discs[:, :2], dtype=np.float64)
+        self.radii = np.ascontiguousarray(discs[:, 2], dtype=np.float64)
+        self.rho = np.hypot(self.local[:, 0], self.local[:, 1])
+        self.reach = float((self.rho + self.radii).max())
+        self.obs = np.array(sc.obstacles, dtype=np.float64).reshape(-1, 3)
+        self.ws = np.array(sc.workspace, dtype=np.float64)
+        self.clearance = float(problem.clearance_um)
+
+    def offsets(self, thetas) -> np.ndarray:
+        """Disc offsets ``(n, k, 2)`` in the workspace frame at headings ``thetas`` ``(n,)``."""
+        return K.offsets_many(self.local, np.asarray(thetas, dtype=np.float64).reshape(-1))
+
+    def state_gap(self, x: float, y: float, theta: float, obstacles: bool = True) -> float:
+        """Exact gap (µm) at one state; walls only when ``obstacles`` is False."""
+        obs = self.obs if obstacles else self.obs[:0]
+        return K.state_gap(x, y, theta, self.local, self.radii, self.reach, obs, self.ws)
+
+    def rotation_free(self, x: float, y: float, th0: float, dth: float) -> bool:
+        """Whether turning in place from ``th0`` by ``dth`` (``|dth| ≤ π`` rad) keeps the clearance."""
+        if dth == 0.0:
+            return True
+        g = K.rotation_gap(x, y, th0, dth, self.local, self.rho, self.radii, self.reach, self.obs, self.ws, self.clearance)
+        return g >= self.clearance
+
+
+def _weights(problem: PlanningProblem, res: float) -> tuple[float, float]:
+    """(s per µm, s per rad) used by the search."""
+    inv_v = 1.0 / problem.scenario.speed_um_s
+    if not problem.heading_motion:
+        return inv_v, 0.0
+    if problem.counts_rotation:
+        return inv_v, 1.0 / problem.scenario.omega_rad_s
+    return inv_v, 1e-9 * res * inv_v  # tie-break only; see the module docstring
+
+
+def heuristic_s(problem: PlanningProblem, states, resolution_um: float = 1.0) -> np.ndarray:
+    """The search heuristic (s) at states ``(m, 3)`` for ``problem`` (for tests and plots).
+
+    ``resolution_um`` matters only for the tie-break weight when ``rotation_cost=False``.
+    """
+    inv_v, rot_w = _weights(problem, resolution_um)
+    gx, gy, gth = problem.scenario.goal
+    s = np.atleast_2d(np.asarray(states, float))
+    return np.array([K.heuristic(x, y, th, gx, gy, gth, inv_v, rot_w) for x, y, th in s])
+
+
+def _check_endpoint(problem: PlanningProblem, geo: _Geometry, which: str, state) -> None:
+    sc = problem.scenario
+    x, y, th = state
+    xmin, ymin, xmax, ymax = sc.workspace
+    where = f"{problem.formation.kind} at {which} ({x:.3f}, {y:.3f}, {th:.3f})"
+    if not (xmin <= x <= xmax and ymin <= y <= ymax):
+        raise NoPathError(f"{which}_outside_workspace", f"{where}: centre outside the workspace {sc.workspace}")
+    if geo.state_gap(x, y, th, obstacles=False) < 0.0:
+        raise NoPathError(f"{which}_outside_workspace", f"{where}: the footprint does not fit inside the workspace {sc.workspace}")
+    if geo.state_gap(x, y, th) < geo.clearance:
+        hits = colliding_discs(problem.footprint, (x, y, th), sc.obstacles, sc.workspace, geo.clearance)
+        raise NoPathError(f"{which}_in_collision", f"{where}: " + "; ".join(hits[:3]))
+
+
+class AStarPlanner:
+    """A* over the ``(x, y, θ)`` lattice with the Eq. 6 cost (see the module docstring).
+
+    Options (``problem.options``): see :class:`AStarOptions`.
+    """
+
+    name = "astar"
+
+    def plan(self, problem: PlanningProblem) -> Plan:
+        """Plan a path for ``problem``.
+
+        Returns
+        -------
+        Plan
+            Waypoints at the corners of the lattice path (collinear steps and consecutive
+            rotations merged), Eq. 6 cost, and stats (wall time, expansions).
+
+        Raises
+        ------
+        OptionError
+            For an unknown or invalid option.
+        NoPathError
+            ``start_outside_workspace``/``goal_outside_workspace`` (centre outside, or the
+            footprint does not fit between the walls), ``start_in_collision``/
+            ``goal_in_collision``, ``exhausted`` (no lattice path) or ``timeout``
+            (``max_expansions`` reached).
+        """
+        t0 = time.perf_counter()
+        opts = AStarOptions.from_mapping(problem.options)
+        sc = problem.scenario
+        geo = _Geometry(problem)
+        start = tuple(float(v) for v in sc.start)
+        heading_motion = problem.heading_motion
+        # G4/G6 keep the start heading all the way, so the goal is reached at that heading
+        goal = tuple(float(v) for v in sc.goal) if heading_motion else (sc.goal[0], sc.goal[1], start[2])
+        _check_endpoint(problem, geo, "start", start)
+        _check_endpoint(problem, geo, "goal", goal)
+
+        lat = Lattice.build(problem, opts)
+        inv_v, rot_w = _weights(problem, lat.res)
+        hs = lat.hs
+        rot_ccw = np.mod(np.roll(lat.theta, -1) - lat.theta, 2 * math.pi)
+        dlen = np.hypot(lat.ddx, lat.ddy).astype(np.float64)
+        off = geo.offsets(lat.theta if heading_motion else start[2])
+
+        seeds = self._seeds(lat, geo, start, rot_w, heading_motion)
+        goal_pos, goal_cost = self._goal_edges(lat, geo, off, goal, inv_v, rot_w, heading_motion)
+        max_exp = opts.max_expansions if opts.max_expansions is not None else np.iinfo(np.int64).max
+        seed_nodes = np.array([s[0] for s in seeds], dtype=np.int64)
+        seed_g = np.array([s[1] for s in seeds], dtype=np.float64)
+        status, goal_parent, goal_g, parent, expansions = K.search(
+            lat.nx, lat.ny, hs, heading_motion, lat.ddx, lat.ddy, dlen, lat.theta, rot_ccw,
+            lat.res, lat.x0, lat.y0, off, geo.rho, geo.radii, geo.reach, geo.obs, geo.ws,
+            geo.clearance, inv_v, rot_w, goal[0], goal[1], goal[2],
+            seed_nodes, seed_g, goal_pos, goal_cost, max_exp,
+        )
+        states_total = lat.nx * lat.ny * hs
+        if status == K.LIMIT:
+            raise NoPathError("timeout", f"max_expansions={opts.max_expansions} reached before the goal ({states_total:,} lattice states)")
+        if status != K.FOUND:
+            detail = (
+                f"searched every reachable state of the {lat.nx}×{lat.ny}×{hs} lattice "
+                f"(resolution {lat.res:g} µm, {opts.headings} headings, clearance {geo.clearance:g} µm) "
+                f"in {expansions:,} expansions without reaching the goal"
+            )
+            if not seeds:
+                detail = "no in-place rotation from the start heading to a lattice heading is collision-free"
+            elif not np.isfinite(goal_cost).any():
+                detail = "no lattice node next to the goal can reach it without collision"
+            raise NoPathError("exhausted", detail)
+
+        states = K.trace(
+            parent, goal_parent, hs, lat.nx, lat.x0, lat.y0, lat.res, lat.theta, heading_motion,
+            np.array(start), np.array(goal), _POS_TOL * lat.res,
+        )
+        plan = Plan.from_waypoints(problem, K.corners(states, heading_motion), self.name, PlanStats(0.0))
+        stats = PlanStats(
+            wall_time_s=time.perf_counter() - t0,
+            expansions=int(expansions),
+            extra={
+                "lattice_states": int(states_total),
+                "search_cost_s": float(goal_g),
+                "resolution_um": lat.res,
+                "headings": opts.headings,
+            },
+        )
+        return dataclasses.replace(plan, stats=stats)
+
+    # -- start and goal connections ------------------------------------------------------------
+    @staticmethod
+    def _seeds(lat: Lattice, geo: _Geometry, start, rot_w: float, heading_motion: bool) -> list[tuple[int, float]]:
+        """Lattice nodes joined to the exact start and their cost-to-come: ``[(node, g_s)]``.
+
+        The start position is a lattice position. G2/G3 whose start heading is not a lattice
+        heading turn in place to either of the two lattice headings around it.
+        """
+        pos = lat.jstart * lat.nx + lat.istart
+        if not heading_motion:
+            return [(pos, 0.0)]
+        th = start[2]
+        rel = np.mod(lat.theta - th, 2 * math.pi)  # counter-clockwise angle to each heading
+        rel = np.where(rel > 2 * math.pi - _ANGLE_TOL, rel - 2 * math.pi, rel)
+        on = np.flatnonzero(np.abs(rel) < _ANGLE_TOL)
+        if len(on):
+            return [(pos * lat.hs + int(on[0]), 0.0)]
+        k_hi = int(np.argmin(rel))  # first heading counter-clockwise
+        k_lo = (k_hi - 1) % lat.hs
+        d_hi = float(rel[k_hi])
+        d_lo = float(rel[k_lo]) - 2 * math.pi
+        return [
+            (pos * lat.hs + k, abs(d) * rot_w)
+            for k, d in ((k_hi, d_hi), (k_lo, d_lo))
+            if geo.rotation_free(start[0], start[1], th, d)
+        ]
+
+    @staticmethod
+    def _goal_edges(lat: Lattice, geo: _Geometry, off, goal, inv_v: float, rot_w: float, heading_motion: bool):
+        """Lattice positions next to the goal and the cost ``(npos, hs)`` of joining it (inf if blocked)."""
+        cand = lat.near(goal[0], goal[1])
+        xy = np.array([lat.xy(p) for p in cand], dtype=np.float64).reshape(-1, 2)
+        cost = K.goal_costs(
+            np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1]), heading_motion, lat.theta, off, geo.local,
+            geo.rho, geo.radii, geo.reach, geo.obs, geo.ws, geo.clearance, goal[0], goal[1], goal[2], inv_v, rot_w,
+            _POS_TOL * lat.res,
+        )
+        return np.array(cand, dtype=np.int64), cost

@@ -1,0 +1,719 @@
+"""Compiled hot path of the lattice A* planner (:mod:`planners.astar`).
+
+Holds numba kernels only: exact sweep gaps of a disc footprint (translation capsules,
+in-place rotation arcs), the Eq. 6 heuristic, a binary heap, the goal connections and the A*
+search itself. They take plain arrays; :mod:`planners.astar` builds the lattice and the
+:class:`cellgrip.planning.Plan`. Nothing is cached between calls.
+
+The gap formulas are those of :mod:`cellgrip.geometry` (the tests compare them), written as
+scalar loops with a broad phase and early exits so that one motion check costs a few hundred
+nanoseconds at most.
+
+Units: µm, rad, s. Footprint offsets ``off`` are ``(n, k, 2)`` arrays: the ``k`` disc centres
+relative to the cell centre in the workspace frame, for ``n`` headings. Lattice nodes are
+numbered ``(iy * nx + ix) * hs + h`` with ``h`` the heading index (``hs = 1`` for formations
+that never rotate).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+TWO_PI = 2.0 * math.pi
+
+FOUND = 0
+EXHAUSTED = 1
+LIMIT = 2
+
+AT_GOAL = 10.0
+"""Sentinel goal direction of a position at the goal (no translation left)."""
+
+
+@njit(cache=True, inline="always")
+def _norm(x, y):
+    return math.sqrt(x * x + y * y)
+
+
+@njit(cache=True, inline="always")
+def _cross(ax, ay, bx, by):
+    return ax * by - ay * bx
+
+
+@njit(cache=True, inline="always")
+def _far(d2, gap, orad, reach):
+    """True when a centre at squared distance ``d2`` cannot bring any disc below ``gap``."""
+    thr = gap + orad + reach
+    return thr <= 0.0 or d2 >= thr * thr
+
+
+# -- exact sweep gaps ---------------------------------------------------------------------------
+@njit(cache=True)
+def translation_gap(px, py, dx, dy, off, ko, radii, reach, obs, ws, stop_below):
+    """Smallest surface gap (µm) while the footprint translates by ``(dx, dy)``.
+
+    Parameters
+    ----------
+    px, py
+        Start of the cell centre, µm.
+    dx, dy
+        Displacement, µm (zero gives the gap at the state).
+    off, ko
+        Offsets ``(n, k, 2)`` (µm) and the heading index used.
+    radii
+        ``(k,)`` disc radii, µm.
+    reach
+        ``max(|offset| + radius)`` over the discs, µm (broad phase).
+    obs
+        ``(m, 3)`` obstacles ``[x, y, radius]``, µm.
+    ws
+        ``(4,)`` workspace ``[xmin, ymin, xmax, ymax]``, µm.
+    stop_below
+        Return as soon as a gap below this is found, µm; ``-inf`` gives the exact minimum.
+
+    Returns
+    -------
+    float
+        The exact minimum gap over the swept capsules (and the walls), or the first value found
+        below ``stop_below``.
+    """
+    gap = np.inf
+    k = radii.shape[0]
+    for i in range(k):
+        ax = px + off[ko, i, 0]
+        ay = py + off[ko, i, 1]
+        bx = ax + dx
+        by = ay + dy
+        r = radii[i]
+        g = min(min(ax, bx) - r - ws[0], ws[2] - (max(ax, bx) + r), min(ay, by) - r - ws[1], ws[3] - (max(ay, by) + r))
+        if g < gap:
+            gap = g
+            if gap < stop_below:
+                return gap
+    l2 = dx * dx + dy * dy
+    inv = 1.0 / l2 if l2 > 0.0 else 0.0
+    for j in range(obs.shape[0]):
+        ox = obs[j, 0]
+        oy = obs[j, 1]
+        orad = obs[j, 2]
+        t = min(max(((ox - px) * dx + (oy - py) * dy) * inv, 0.0), 1.0)
+        cx = px + t * dx - ox
+        cy = py + t * dy - oy
+        if _far(cx * cx + cy * cy, gap, orad, reach):
+            continue
+        for i in range(k):
+            ax = px + off[ko, i, 0]
+            ay = py + off[ko, i, 1]
+            t = min(max(((ox - ax) * dx + (oy - ay) * dy) * inv, 0.0), 1.0)
+            d = _norm(ax + t * dx - ox, ay + t * dy - oy) - radii[i] - orad
+            if d < gap:
+                gap = d
+                if gap < stop_below:
+                    return gap
+    return gap
+
+
+@njit(cache=True)
+def arc_gap(px, py, off, ku, kw, rho, radii, reach, obs, ws, stop_below):
+    """Smallest surface gap (µm) while every disc turns counter-clockwise about ``(px, py)``.
+
+    Disc ``i`` moves on its circle of radius ``rho[i]`` from offset ``off[ku, i]`` to
+    ``off[kw, i]``, counter-clockwise through an angle in ``(0, π]``. Trigonometry-free: a
+    direction ``q`` lies on such an arc iff ``u × q ≥ 0`` and ``q × w ≥ 0``.
+
+    Parameters
+    ----------
+    px, py
+        Centre of rotation (the cell centre), µm.
+    off, ku, kw
+        Offsets ``(n, k, 2)`` (µm) and the heading indices at the start and end of the
+        counter-clockwise sweep.
+    rho, radii
+        ``(k,)`` distances of the disc centres from the cell centre and their radii, µm.
+    reach, obs, ws, stop_below
+        As for :func:`translation_gap`.
+    """
+    gap = np.inf
+    k = rho.shape[0]
+    for i in range(k):
+        ri = rho[i]
+        ux = off[ku, i, 0]
+        uy = off[ku, i, 1]
+        wx = off[kw, i, 0]
+        wy = off[kw, i, 1]
+        # the axis direction a lies on the arc iff u × a >= 0 and a × w >= 0
+        xmax = px + ri if (-uy >= 0.0 and wy >= 0.0) else px + max(ux, wx)  # a = (1, 0)
+        xmin = px - ri if (uy >= 0.0 and -wy >= 0.0) else px + min(ux, wx)  # a = (-1, 0)
+        ymax = py + ri if (ux >= 0.0 and -wx >= 0.0) else py + max(uy, wy)  # a = (0, 1)
+        ymin = py - ri if (-ux >= 0.0 and wx >= 0.0) else py + min(uy, wy)  # a = (0, -1)
+        r = radii[i]
+        g = min(xmin - r - ws[0], ws[2] - (xmax + r), ymin - r - ws[1], ws[3] - (ymax + r))
+        if g < gap:
+            gap = g
+            if gap < stop_below:
+                return gap
+    for j in range(obs.shape[0]):
+        ox = obs[j, 0]
+        oy = obs[j, 1]
+        orad = obs[j, 2]
+        qx = ox - px
+        qy = oy - py
+        q2 = qx * qx + qy * qy
+        if _far(q2, gap, orad, reach):
+            continue
+        qd = math.sqrt(q2)
+        for i in range(k):
+            ux = off[ku, i, 0]
+            uy = off[ku, i, 1]
+            wx = off[kw, i, 0]
+            wy = off[kw, i, 1]
+            if _cross(ux, uy, qx, qy) >= 0.0 and _cross(qx, qy, wx, wy) >= 0.0:
+                d = abs(qd - rho[i])
+            else:
+                d = min(_norm(ux - qx, uy - qy), _norm(wx - qx, wy - qy))
+            d -= radii[i] + orad
+            if d < gap:
+                gap = d
+                if gap < stop_below:
+                    return gap
+    return gap
+
+
+@njit(cache=True)
+def offsets_at(local, theta):
+    """Offsets ``(1, k, 2)`` of the formation-frame disc centres ``local`` at heading ``theta``."""
+    k = local.shape[0]
+    out = np.empty((1, k, 2))
+    c = math.cos(theta)
+    s = math.sin(theta)
+    for i in range(k):
+        out[0, i, 0] = c * local[i, 0] - s * local[i, 1]
+        out[0, i, 1] = s * local[i, 0] + c * local[i, 1]
+    return out
+
+
+@njit(cache=True)
+def rotation_gap(px, py, th0, dth, local, rho, radii, reach, obs, ws, stop_below):
+    """Smallest surface gap (µm) while the footprint rotates in place from ``th0`` by ``dth``.
+
+    ``dth`` is signed (positive counter-clockwise) with ``0 < |dth| ≤ π`` rad; unlike
+    :func:`cellgrip.geometry.rotation_gap` the sense is taken as given. ``local`` holds the
+    ``(k, 2)`` disc centres in the formation frame (µm); the rest is as for :func:`arc_gap`.
+    """
+    lo = th0 if dth >= 0.0 else th0 + dth
+    k = local.shape[0]
+    off = np.empty((2, k, 2))
+    off[0] = offsets_at(local, lo)[0]
+    off[1] = offsets_at(local, lo + abs(dth))[0]
+    return arc_gap(px, py, off, 0, 1, rho, radii, reach, obs, ws, stop_below)
+
+
+@njit(cache=True)
+def point_clearance(px, py, obs, ws):
+    """Distance (µm) from a point to the nearest obstacle surface or wall."""
+    c = min(px - ws[0], ws[2] - px, py - ws[1], ws[3] - py)
+    for j in range(obs.shape[0]):
+        d = _norm(px - obs[j, 0], py - obs[j, 1]) - obs[j, 2]
+        if d < c:
+            c = d
+    return c
+
+
+# -- heuristic ----------------------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def _circ(a, b):
+    """Circular distance (rad) of two angles in [-π, 2π)."""
+    d = abs(a - b)
+    if d > TWO_PI:
+        d -= TWO_PI
+    if d > math.pi:
+        d = TWO_PI - d
+    return d
+
+
+@njit(cache=True, inline="always")
+def _goal_direction(px, py, gx, gy):
+    ex = gx - px
+    ey = gy - py
+    if ex * ex + ey * ey <= 1e-18:
+        return AT_GOAL
+    return math.atan2(ey, ex)
+
+
+@njit(cache=True, inline="always")
+def _rotation_bound(th, fi, gth):
+    """Rotation lower bound (rad); ``th`` and ``gth`` in [0, 2π), ``fi`` from atan2 or AT_GOAL."""
+    if fi == AT_GOAL:
+        return _circ(th, gth)
+    return _circ(th, fi) + _circ(fi, gth)
+
+
+@njit(cache=True)
+def heading_lower_bound(px, py, th, gx, gy, gth):
+    """Admissible lower bound (rad) on the total rotation of a G2/G3 path to the goal.
+
+    Such a path only rotates in place or translates along its heading. The headings it
+    visits form one arc A of the circle containing ``th`` and ``gth``, and the goal
+    displacement ``e`` is a positive combination of headings in A. If A is shorter than π, its
+    cone is the sector A itself, so A contains the goal direction φ and the path turns at least
+    ``|θ→φ| + |φ→θ_g|``. If A is π or longer, covering it from θ and ending at θ_g costs at
+    least as much (the gap of A, which holds φ, is shorter than π). Hence the bound
+    ``|θ→φ| + |φ→θ_g|`` when ``e ≠ 0`` and ``|θ→θ_g|`` at the goal position. It is admissible but
+    not consistent (it jumps when a translation passes the goal), so the search re-opens nodes.
+    """
+    return _rotation_bound(th % TWO_PI, _goal_direction(px, py, gx, gy), gth % TWO_PI)
+
+
+@njit(cache=True)
+def heuristic(px, py, th, gx, gy, gth, inv_v, rot_w):
+    """Eq. 6 heuristic (s): Euclidean distance · ``inv_v`` + rotation lower bound · ``rot_w``."""
+    h = _norm(gx - px, gy - py) * inv_v
+    if rot_w > 0.0:
+        h += rot_w * _rotation_bound(th % TWO_PI, _goal_direction(px, py, gx, gy), gth % TWO_PI)
+    return h
+
+
+@njit(cache=True, inline="always")
+def _h_cached(pos, th, hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w):
+    """:func:`heuristic` with the per-position part computed once per search (gth in [0, 2π))."""
+    hd = hdist[pos]
+    if hd < 0.0:
+        iy = pos // nx
+        px = x0 + (pos - iy * nx) * res
+        py = y0 + iy * res
+        hd = _norm(gx - px, gy - py) * inv_v
+        hdist[pos] = hd
+        hdir[pos] = _goal_direction(px, py, gx, gy)
+    if rot_w > 0.0:
+        return hd + rot_w * _rotation_bound(th, hdir[pos], gth)
+    return hd
+
+
+# -- open list ----------------------------------------------------------------------------------
+BUCKETS_PER_STEP = 128.0
+"""Open-list buckets per lattice translation cost (bucket width = res / v / 128 s)."""
+
+
+@njit(cache=True)
+def _grow_heads(bhead, needed):
+    out = np.full(max(2 * bhead.shape[0], needed + 1), -1, np.int32)
+    out[: bhead.shape[0]] = bhead
+    return out
+
+
+@njit(cache=True)
+def _grow(a):
+    b = np.empty(2 * a.shape[0], a.dtype)
+    b[: a.shape[0]] = a
+    return b
+
+
+# -- connections to the exact goal --------------------------------------------------------------
+@njit(cache=True)
+def goal_costs(
+    cand_x, cand_y, heading_motion, head_th, off, local, rho, radii, reach, obs, ws, clearance,
+    gx, gy, gth, inv_v, rot_w, at_goal_tol,
+):
+    """Cost (s) of joining the exact goal from lattice positions, ``(len(cand_x), hs)``.
+
+    G2/G3 (``heading_motion``) at lattice heading ``h``: turn the shortest way to face the goal,
+    translate, turn the shortest way to ``gth`` (just the last turn when the position is the
+    goal, within ``at_goal_tol`` µm). G4/G6: translate straight at the fixed heading
+    (``off[0]``). Every motion is checked along its sweep; ``inf`` where one collides.
+    """
+    hs = head_th.shape[0] if heading_motion else 1
+    out = np.full((cand_x.shape[0], hs), np.inf)
+    for q in range(cand_x.shape[0]):
+        x = cand_x[q]
+        y = cand_y[q]
+        ex = gx - x
+        ey = gy - y
+        dist = _norm(ex, ey)
+        at_goal = dist <= at_goal_tol
+        if not heading_motion:
+            if at_goal or translation_gap(x, y, ex, ey, off, 0, radii, reach, obs, ws, clearance) >= clearance:
+                out[q, 0] = dist * inv_v
+            continue
+        if at_goal:
+            face = gth
+            base = 0.0
+        else:
+            face = math.atan2(ey, ex)
+            d_end = (gth - face + math.pi) % TWO_PI - math.pi
+            face_off = offsets_at(local, face)
+            if translation_gap(x, y, ex, ey, face_off, 0, radii, reach, obs, ws, clearance) < clearance:
+                continue
+            if d_end != 0.0 and rotation_gap(gx, gy, face, d_end, local, rho, radii, reach, obs, ws, clearance) < clearance:
+                continue
+            base = dist * inv_v + abs(d_end) * rot_w
+        for h in range(hs):
+            d = (face - head_th[h] + math.pi) % TWO_PI - math.pi
+            if abs(d) < 1e-12:
+                d = 0.0
+            if d != 0.0 and rotation_gap(x, y, head_th[h], d, local, rho, radii, reach, obs, ws, clearance) < clearance:
+                continue
+            out[q, h] = base + abs(d) * rot_w
+    return out
+
+
+# -- the search ---------------------------------------------------------------------------------
+@njit(cache=True)
+def search(
+    nx, ny, hs, heading_motion, ddx, ddy, dlen, head_th, rot_ccw,
+    res, x0, y0, off, rho, radii, reach, obs, ws, clearance, inv_v, rot_w,
+    gx, gy, gth, seed_nodes, seed_g, goal_pos, goal_cost, max_expansions,
+):
+    """A* over the ``(x, y, θ)`` lattice with Eq. 6 costs and lazy, exact sweep checks.
+
+    Parameters
+    ----------
+    nx, ny, hs
+        Lattice size: columns, rows and heading states (``hs = 1`` when the formation never
+        rotates).
+    heading_motion
+        True for G2/G3 (translate one step along the heading, rotate to a neighbouring
+        heading); False for G4/G6 (translate along every lattice direction at a fixed heading).
+    ddx, ddy, dlen, head_th, rot_ccw
+        Per lattice direction: integer step, its length in lattice units, its angle in
+        [0, 2π) and the counter-clockwise angle to the next direction (rad).
+    res, x0, y0
+        Lattice spacing and the position of node ``(0, 0)``, µm.
+    off
+        ``(hs, k, 2)`` disc offsets per heading state, µm.
+    rho, radii, reach
+        Disc distances from the cell centre, radii and the footprint reach, µm.
+    obs, ws, clearance
+        Obstacles ``(m, 3)``, workspace ``(4,)`` and the clearance margin, µm.
+    inv_v, rot_w
+        Eq. 6 weights: s per µm and s per rad.
+    gx, gy, gth
+        The exact goal (µm, rad), for the heuristic.
+    seed_nodes, seed_g
+        Lattice nodes joined to the exact start and their cost-to-come, s.
+    goal_pos, goal_cost
+        Lattice positions ``iy * nx + ix`` joined to the exact goal and the ``(len, hs)``
+        costs of doing so (s, ``inf`` where blocked).
+    max_expansions
+        Stop with status ``LIMIT`` after this many expansions.
+
+    Returns
+    -------
+    status, goal_parent, goal_g, parent, expansions
+        ``FOUND``/``EXHAUSTED``/``LIMIT``; the lattice node joined to the goal; the path cost
+        (s); parent pointers (``-1`` at seeds); the number of expansions (re-expansions of
+        re-opened nodes included).
+    """
+    n = nx * ny * hs
+    goal_id = n
+    g = np.full(n, np.inf)
+    parent = np.full(n, -1, np.int64)
+    free_r = np.full(nx * ny, np.nan)  # point clearance minus reach, filled lazily
+    hdist = np.full(nx * ny, -1.0)  # Euclidean part of the heuristic, filled lazily
+    hdir = np.empty(nx * ny)  # goal direction, valid where hdist >= 0
+    gth = gth % TWO_PI
+    ndir = ddx.shape[0]
+    nmoves = 3 if heading_motion else ndir
+
+    # Open list: a bucket queue over f with buckets much narrower than one lattice step, each an
+    # unsorted linked list; a pop scans the lowest non-empty bucket for the smallest (f, h), so the
+    # order is exactly that of a binary heap keyed on (f, h), at a fraction of the cost.
+    inv_w = BUCKETS_PER_STEP / (res * inv_v)
+    nbk = 1024
+    bhead = np.full(nbk, -1, np.int32)
+    cap = 4096
+    qf = np.empty(cap)
+    qh = np.empty(cap)
+    qg = np.empty(cap)
+    qn = np.empty(cap, np.int64)
+    qnext = np.empty(cap, np.int32)
+    free = -1
+    top = 0
+    cur = nbk
+    count = 0
+
+    # successors found by one expansion (and the seeds), pushed together
+    npmax = max(nmoves + 1, seed_nodes.shape[0])
+    pf = np.empty(npmax)
+    ph = np.empty(npmax)
+    pg = np.empty(npmax)
+    pn = np.empty(npmax, np.int64)
+    npend = 0
+    for s in range(seed_nodes.shape[0]):
+        node = seed_nodes[s]
+        if seed_g[s] < g[node]:
+            g[node] = seed_g[s]
+            pos = node // hs
+            h = _h_cached(pos, head_th[node - pos * hs], hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w)
+            pf[npend] = g[node] + h
+            ph[npend] = h
+            pg[npend] = g[node]
+            pn[npend] = node
+            npend += 1
+
+    best_goal = np.inf
+    goal_parent = -1
+    expansions = 0
+    status = EXHAUSTED
+    while True:
+        for t in range(npend):  # push
+            f = pf[t]
+            bk = int(f * inv_w)
+            if bk >= nbk:
+                bhead = _grow_heads(bhead, bk)
+                nbk = bhead.shape[0]
+            if free != -1:
+                e = free
+                free = qnext[e]
+            else:
+                if top == cap:
+                    qf, qh, qg, qn, qnext = _grow(qf), _grow(qh), _grow(qg), _grow(qn), _grow(qnext)
+                    cap *= 2
+                e = top
+                top += 1
+            qf[e] = f
+            qh[e] = ph[t]
+            qg[e] = pg[t]
+            qn[e] = pn[t]
+            qnext[e] = bhead[bk]
+            bhead[bk] = e
+            if bk < cur:
+                cur = bk
+            count += 1
+        npend = 0
+        if count == 0:
+            break
+        # pop the smallest (f, h)
+        while bhead[cur] == -1:
+            cur += 1
+        best = bhead[cur]
+        bprev = -1
+        prev = best
+        e = qnext[best]
+        while e != -1:
+            if qf[e] < qf[best] or (qf[e] == qf[best] and qh[e] < qh[best]):
+                best = e
+                bprev = prev
+            prev = e
+            e = qnext[e]
+        if bprev == -1:
+            bhead[cur] = qnext[best]
+        else:
+            qnext[bprev] = qnext[best]
+        node = qn[best]
+        gnode = qg[best]
+        qnext[best] = free
+        free = best
+        count -= 1
+
+        if node == goal_id:
+            status = FOUND
+            break
+        if gnode > g[node]:
+            continue  # stale entry of a node re-reached more cheaply
+        if expansions >= max_expansions:
+            status = LIMIT
+            break
+        expansions += 1
+        pos = node // hs
+        k = node - pos * hs
+        iy = pos // nx
+        ix = pos - iy * nx
+        px = x0 + ix * res
+        py = y0 + iy * res
+        for q in range(goal_pos.shape[0]):
+            if goal_pos[q] == pos:
+                c = gnode + goal_cost[q, k]
+                if c < best_goal:
+                    best_goal = c
+                    goal_parent = node
+                    pf[npend] = c
+                    ph[npend] = 0.0
+                    pg[npend] = c
+                    pn[npend] = goal_id
+                    npend += 1
+        fr = free_r[pos]
+        if fr != fr:  # NaN: not computed yet
+            fr = point_clearance(px, py, obs, ws) - reach
+            free_r[pos] = fr
+        for mv in range(nmoves):
+            if heading_motion and mv > 0:  # in-place rotation to the next (1) or previous (2) heading
+                kk = k + 1 if mv == 1 else k - 1
+                if kk == hs:
+                    kk = 0
+                elif kk < 0:
+                    kk = hs - 1
+                dth = rot_ccw[k] if mv == 1 else rot_ccw[kk]
+                nb = pos * hs + kk
+                ng = gnode + dth * rot_w
+                if ng >= g[nb]:
+                    continue
+                if fr < clearance:
+                    if mv == 1:
+                        gap = arc_gap(px, py, off, k, kk, rho, radii, reach, obs, ws, clearance)
+                    else:
+                        gap = arc_gap(px, py, off, kk, k, rho, radii, reach, obs, ws, clearance)
+                    if gap < clearance:
+                        continue
+            else:  # translation one lattice step along direction d
+                d = k if heading_motion else mv
+                kk = k
+                jx = ix + ddx[d]
+                jy = iy + ddy[d]
+                if jx < 0 or jx >= nx or jy < 0 or jy >= ny:
+                    continue
+                step = dlen[d] * res
+                nb = (jy * nx + jx) * hs + kk
+                ng = gnode + step * inv_v
+                if ng >= g[nb]:
+                    continue
+                if fr - step < clearance:
+                    if translation_gap(px, py, ddx[d] * res, ddy[d] * res, off, kk, radii, reach, obs, ws, clearance) < clearance:
+                        continue
+            g[nb] = ng
+            parent[nb] = node
+            h = _h_cached(nb // hs, head_th[kk], hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w)
+            pf[npend] = ng + h
+            ph[npend] = h
+            pg[npend] = ng
+            pn[npend] = nb
+            npend += 1
+    return status, goal_parent, best_goal, parent, expansions
+
+
+# -- geometry helpers used outside the search ---------------------------------------------------
+@njit(cache=True)
+def offsets_many(local, thetas):
+    """Offsets ``(n, k, 2)`` of the formation-frame disc centres ``local`` at headings ``thetas``."""
+    n = thetas.shape[0]
+    k = local.shape[0]
+    out = np.empty((n, k, 2))
+    for j in range(n):
+        c = math.cos(thetas[j])
+        s = math.sin(thetas[j])
+        for i in range(k):
+            out[j, i, 0] = c * local[i, 0] - s * local[i, 1]
+            out[j, i, 1] = s * local[i, 0] + c * local[i, 1]
+    return out
+
+
+@njit(cache=True)
+def state_gap(px, py, theta, local, radii, reach, obs, ws):
+    """Exact gap (µm) of the footprint at one state (walls and obstacles)."""
+    return translation_gap(px, py, 0.0, 0.0, offsets_at(local, theta), 0, radii, reach, obs, ws, -np.inf)
+
+
+# -- path reconstruction ------------------------------------------------------------------------
+@njit(cache=True)
+def _wrap(a):
+    return (a + math.pi) % TWO_PI - math.pi
+
+
+@njit(cache=True)
+def trace(parent, goal_parent, hs, nx, x0, y0, res, head_th, heading_motion, start, goal, at_goal_tol):
+    """States ``(m, 3)`` from the exact start through the lattice path to the exact goal.
+
+    Each consecutive pair is one pure translation or one pure in-place rotation; for G2/G3
+    the goal connection (turn to face the goal, translate, turn to the goal heading) is
+    spelled out. G4/G6 states all carry the start heading.
+    """
+    count = 0
+    node = goal_parent
+    while node >= 0:
+        count += 1
+        node = parent[node]
+    out = np.empty((count + 4, 3))
+    out[0, 0] = start[0]
+    out[0, 1] = start[1]
+    out[0, 2] = start[2]
+    node = goal_parent
+    i = count
+    while node >= 0:
+        pos = node // hs
+        iy = pos // nx
+        out[i, 0] = x0 + (pos - iy * nx) * res
+        out[i, 1] = y0 + iy * res
+        out[i, 2] = head_th[node - pos * hs] if heading_motion else start[2]
+        i -= 1
+        node = parent[node]
+    m = count + 1
+    lx = out[count, 0]
+    ly = out[count, 1]
+    if heading_motion and _norm(goal[0] - lx, goal[1] - ly) > at_goal_tol:
+        face = math.atan2(goal[1] - ly, goal[0] - lx)
+        out[m, 0] = lx
+        out[m, 1] = ly
+        out[m, 2] = face
+        out[m + 1, 0] = goal[0]
+        out[m + 1, 1] = goal[1]
+        out[m + 1, 2] = face
+        m += 2
+    out[m, 0] = goal[0]
+    out[m, 1] = goal[1]
+    out[m, 2] = goal[2]
+    return out[: m + 1]
+
+
+@njit(cache=True)
+def corners(states, heading_motion):
+    """Merge a chain of elementary motions into waypoints at its corners.
+
+    Consecutive translations in the same direction merge; consecutive rotations in the same
+    sense merge while the merged turn stays below π, so that it is unambiguous as the
+    shortest way between its end headings (as :func:`cellgrip.planning.validate_plan` reads
+    it). Motions shorter than 1e-12 µm and 1e-12 rad are dropped.
+
+    Parameters
+    ----------
+    states
+        ``(m, 3)`` states ``(x, y, θ)``, each reached from the previous one by one pure
+        translation or one pure rotation (µm, rad).
+    heading_motion
+        False for G4/G6 (every waypoint keeps the first heading).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(p, 3)`` waypoints, first and last equal to the first and last state.
+    """
+    m = states.shape[0]
+    out = np.empty((m + 1, 3))
+    out[0] = states[0]
+    n = 1
+    kind = 0  # 1: translation run, 2: rotation run, ending at out[n - 1]
+    ux = 0.0
+    uy = 0.0
+    run = 0.0
+    for j in range(1, m):
+        dx = states[j, 0] - states[j - 1, 0]
+        dy = states[j, 1] - states[j - 1, 1]
+        dist = _norm(dx, dy)
+        dth = _wrap(states[j, 2] - states[j - 1, 2]) if heading_motion else 0.0
+        if dist > 1e-12:
+            vx = dx / dist
+            vy = dy / dist
+            if kind == 1 and vx * ux + vy * uy > 1.0 - 1e-12:
+                out[n - 1] = states[j]
+            else:
+                out[n] = states[j]
+                n += 1
+                kind = 1
+                ux = vx
+                uy = vy
+        elif abs(dth) > 1e-12:
+            if kind == 2 and run * dth > 0.0 and abs(run + dth) < math.pi - 1e-9:
+                out[n - 1] = states[j]
+                run += dth
+            else:
+                out[n] = states[j]
+                n += 1
+                kind = 2
+                run = dth
+    if n == 1:
+        n = 2
+    out[n - 1] = states[m - 1]
+    if not heading_motion:
+        for j in range(n):
+            out[j, 2] = states[0, 2]
+    return out[:n].copy()

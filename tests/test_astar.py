@@ -1,0 +1,396 @@
+"""The lattice A* planner (planners.astar) against brute force on small lattices.
+
+The oracle is a networkx graph of the same lattice built here from its definition (positions
+``start + res·(i, j)`` in the workspace, the lattice headings, G2/G3 stepping along their
+heading or turning to a neighbouring heading, G4/G6 stepping in every direction, the start and
+goal connections), with every motion checked by the vectorised sweeps of
+:mod:`cellgrip.geometry`, and Dijkstra over it.
+"""
+
+import math
+
+import networkx as nx
+import numpy as np
+import pytest
+
+import planners
+from cellgrip import Formation, NoPathError, OptionError, PlanningProblem, Scenario, validate_plan
+from cellgrip.geometry import Footprint, rotation_gap, state_gap, translation_gap
+from planners import astar_kernels as K
+from planners.astar import AStarPlanner, heuristic_s, lattice_directions
+
+TWO_PI = 2 * math.pi
+
+WS = (0.0, 0.0, 72.0, 54.0)
+# a central obstacle that every formation must go round, and three that narrow the ways round
+OBSTACLES = [[34.0, 26.0, 3.0], [16.0, 40.0, 2.0], [56.0, 14.0, 2.0], [50.0, 44.0, 1.5]]
+ON_LATTICE = Scenario(WS, OBSTACLES, (10.0, 10.0, 0.0), (62.0, 44.0, math.pi / 2))
+OFF_LATTICE = Scenario(WS, OBSTACLES, (10.3, 9.6, 0.35), (61.6, 44.45, 2.1))
+
+
+def wrap(a):
+    return (a + math.pi) % TWO_PI - math.pi
+
+
+def directions(headings):
+    """The lattice steps as documented: axes, diagonals, and for 16 the knight-like steps."""
+    span = 2 if headings == 16 else 1
+    steps = [
+        (dx, dy)
+        for dx in range(-span, span + 1)
+        for dy in range(-span, span + 1)
+        if (dx, dy) != (0, 0) and math.gcd(dx, dy) == 1 and (headings != 4 or dx * dy == 0)
+    ]
+    steps.sort(key=lambda s: math.atan2(s[1], s[0]) % TWO_PI)
+    assert len(steps) == headings
+    return steps, [math.atan2(dy, dx) % TWO_PI for dx, dy in steps]
+
+
+def lattice_graph(problem, res=1.0, headings=8):
+    """(graph, node -> state) of the planner's lattice with Eq. 6 weights, "S" and "G" virtual."""
+    sc = problem.scenario
+    fp, obs, ws, clr = problem.footprint, sc.obstacles, sc.workspace, problem.clearance_um
+    v, w = sc.speed_um_s, sc.omega_rad_s
+    rot_w = 1.0 / w if problem.counts_rotation else 0.0
+    sx, sy, sth = sc.start
+    turns = problem.heading_motion
+    gx, gy, gth = sc.goal if turns else (sc.goal[0], sc.goal[1], sth)
+    steps, theta = directions(headings)
+    hs = headings if turns else 1
+    i_vals = [i for i in range(-200, 201) if ws[0] <= sx + i * res <= ws[2]]
+    j_vals = [j for j in range(-200, 201) if ws[1] <= sy + j * res <= ws[3]]
+    I, J = np.meshgrid(i_vals, j_vals, indexing="ij")
+    I, J = I.ravel(), J.ravel()
+    pts = np.column_stack([sx + I * res, sy + J * res])
+    index = {(i, j): n for n, (i, j) in enumerate(zip(I, J))}
+    G = nx.DiGraph()
+    state = {}
+    for n, (i, j) in enumerate(zip(I, J)):
+        for h in range(hs):
+            state[(i, j, h)] = (pts[n, 0], pts[n, 1], theta[h] if turns else sth)
+    for h in range(hs):
+        dirs = [h] if turns else range(len(steps))
+        th = theta[h] if turns else sth
+        for d in dirs:
+            dx, dy = steps[d]
+            gap = translation_gap(fp, th, pts, pts + res * np.array([dx, dy]), obs, ws)
+            for n in np.flatnonzero(gap >= clr):
+                i, j = I[n], J[n]
+                if (i + dx, j + dy) in index:
+                    G.add_edge((i, j, h), (i + dx, j + dy, h), weight=math.hypot(dx, dy) * res / v)
+        if turns:
+            h2 = (h + 1) % hs
+            gap = rotation_gap(fp, pts, theta[h], theta[h2], obs, ws)
+            dth = (theta[h2] - theta[h]) % TWO_PI
+            for n in np.flatnonzero(gap >= clr):
+                G.add_edge((I[n], J[n], h), (I[n], J[n], h2), weight=dth * rot_w)
+                G.add_edge((I[n], J[n], h2), (I[n], J[n], h), weight=dth * rot_w)
+
+    def free_rot(x, y, a, b):
+        return abs(wrap(b - a)) < 1e-12 or rotation_gap(fp, [[x, y]], a, b, obs, ws)[0] >= clr
+
+    # start: the lattice is anchored there; off-lattice headings turn to the two neighbours
+    if state_gap(fp, [[sx, sy, sth]], obs, ws)[0] >= clr:
+        rel = [(t - sth) % TWO_PI for t in theta]
+        if not turns:
+            G.add_edge("S", (0, 0, 0), weight=0.0)
+        elif min(min(r, TWO_PI - r) for r in rel) < 1e-9:
+            h = min(range(hs), key=lambda h: min(rel[h], TWO_PI - rel[h]))
+            G.add_edge("S", (0, 0, h), weight=0.0)
+        else:
+            hi = min(range(hs), key=lambda h: rel[h])
+            lo = (hi - 1) % hs
+            for h in (hi, lo):
+                if free_rot(sx, sy, sth, theta[h]):
+                    G.add_edge("S", (0, 0, h), weight=abs(wrap(theta[h] - sth)) * rot_w)
+
+    # goal: from the lattice points around it
+    def around(v0, v):
+        f = (v - v0) / res
+        return [round(f)] if abs(f - round(f)) < 1e-9 else [math.floor(f), math.floor(f) + 1]
+
+    for i in around(sx, gx):
+        for j in around(sy, gy):
+            if (i, j) not in index:
+                continue
+            x, y = sx + i * res, sy + j * res
+            e = (gx - x, gy - y)
+            dist = math.hypot(*e)
+            if not turns:
+                if dist < 1e-9 or translation_gap(fp, sth, [[x, y]], [[gx, gy]], obs, ws)[0] >= clr:
+                    G.add_edge((i, j, 0), "G", weight=dist / v)
+                continue
+            face = gth if dist < 1e-9 else math.atan2(e[1], e[0])
+            if dist >= 1e-9:
+                if translation_gap(fp, face, [[x, y]], [[gx, gy]], obs, ws)[0] < clr or not free_rot(gx, gy, face, gth):
+                    continue
+            for h in range(hs):
+                if free_rot(x, y, theta[h], face):
+                    c = dist / v + (abs(wrap(face - theta[h])) + abs(wrap(gth - face))) * rot_w
+                    G.add_edge((i, j, h), "G", weight=c)
+    return G, state
+
+
+def dijkstra_cost(problem, **kw):
+    G, _ = lattice_graph(problem, **kw)
+    try:
+        return nx.dijkstra_path_length(G, "S", "G")
+    except (nx.NetworkXNoPath, nx.NodeNotFound):
+        return math.inf
+
+
+def plan(scenario, kind, rotation_cost=True, clearance_um=0.5, **options):
+    problem = PlanningProblem(scenario, Formation(kind), options=options, rotation_cost=rotation_cost, clearance_um=clearance_um)
+    return problem, AStarPlanner().plan(problem)
+
+
+def dense_gap(problem, waypoints, step_um=0.02):
+    """Smallest gap along the waypoints by dense sampling, discs from the formation generator."""
+    f, sc = problem.formation, problem.scenario
+    obs = np.asarray(sc.obstacles).reshape(-1, 3)
+    x0, y0, x1, y1 = sc.workspace
+    reach = max(np.hypot(*f.body_offsets().T).max(), 1e-9)
+    samples = []
+    for a, b in zip(waypoints[:-1], waypoints[1:]):
+        dist = math.hypot(b[0] - a[0], b[1] - a[1])
+        dth = wrap(b[2] - a[2]) if problem.heading_motion else 0.0
+        n = int(math.ceil(max(dist, abs(dth) * reach) / step_um)) + 2
+        t = np.linspace(0, 1, n)
+        samples.append(np.column_stack([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), a[2] + t * dth]))
+    best = math.inf
+    for x, y, th in np.vstack(samples):
+        discs = [(x, y, f.cell_radius)] + [(bx, by, f.bead_radius) for bx, by in f.beads(x, y, th)]
+        for cx, cy, r in discs:
+            best = min(best, cx - r - x0, x1 - cx - r, cy - r - y0, y1 - cy - r)
+            if len(obs):
+                best = min(best, float((np.hypot(obs[:, 0] - cx, obs[:, 1] - cy) - r - obs[:, 2]).min()))
+    return best
+
+
+CASES = [
+    ("G3", True, ON_LATTICE, {}),
+    ("G3", False, ON_LATTICE, {}),
+    ("G6", True, ON_LATTICE, {}),
+    ("G3", True, OFF_LATTICE, {}),
+    ("G2", True, OFF_LATTICE, {"resolution_um": 1.5}),
+    ("G4", True, OFF_LATTICE, {}),
+    ("G3", True, ON_LATTICE, {"headings": 4, "resolution_um": 2.0}),
+    ("G6", True, OFF_LATTICE, {"headings": 16, "resolution_um": 2.0}),
+]
+
+
+@pytest.mark.parametrize("kind, rotation_cost, scenario, options", CASES)
+def test_cost_equals_brute_force_dijkstra(kind, rotation_cost, scenario, options):
+    problem, p = plan(scenario, kind, rotation_cost, **options)
+    expected = dijkstra_cost(problem, res=options.get("resolution_um", 1.0), headings=options.get("headings", 8))
+    assert math.isfinite(expected)
+    assert p.cost_s == pytest.approx(expected, rel=1e-9, abs=1e-9)
+    validate_plan(problem, p)
+
+
+def test_rotation_cost_changes_the_answer_as_eq6_says():
+    """With the rotation term, G3 trades length for fewer turns; without it, it is shortest."""
+    p_rot = plan(ON_LATTICE, "G3", True)[1]
+    p_len = plan(ON_LATTICE, "G3", False)[1]
+    assert p_len.length_um <= p_rot.length_um + 1e-9
+    eq6 = lambda p: p.length_um / ON_LATTICE.speed_um_s + p.rotation_rad / ON_LATTICE.omega_rad_s  # noqa: E731
+    assert eq6(p_rot) <= eq6(p_len) + 1e-9
+    assert p_len.cost_s == pytest.approx(p_len.length_um / ON_LATTICE.speed_um_s)
+
+
+@pytest.mark.parametrize("kind, scenario", [("G3", ON_LATTICE), ("G3", OFF_LATTICE), ("G2", OFF_LATTICE), ("G6", OFF_LATTICE)])
+def test_heuristic_is_admissible_at_every_lattice_state(kind, scenario):
+    problem = PlanningProblem(scenario, Formation(kind))
+    G, state = lattice_graph(problem)
+    to_go = nx.single_source_dijkstra_path_length(G.reverse(copy=False), "G")
+    nodes = [n for n in to_go if n not in ("S", "G")]
+    assert len(nodes) > 1000
+    h = heuristic_s(problem, np.array([state[n] for n in nodes]))
+    slack = np.array([to_go[n] for n in nodes]) - h
+    assert slack.min() >= -1e-9
+    assert np.mean(slack < 1e-9) > 0.0  # tight somewhere (near the goal)
+
+
+def test_heading_bound_never_exceeds_the_best_rotation_of_any_arc():
+    """Brute force over every arc of visited headings whose cone contains the goal direction."""
+    rng = np.random.default_rng(3)
+    m = 120
+    for _ in range(150):
+        th, tg, fi = rng.integers(0, m, 3) * TWO_PI / m
+        bound = K.heading_lower_bound(0.0, 0.0, th, math.cos(fi), math.sin(fi), tg)
+        best = math.inf
+        for a in np.arange(0, m, 2) * TWO_PI / m:
+            for length in np.arange(0, m, 2) * TWO_PI / m:
+                rel = lambda x: (x - a) % TWO_PI  # noqa: E731
+                if rel(th) > length + 1e-9 or rel(tg) > length + 1e-9:
+                    continue
+                if not (length >= math.pi - 1e-9 or rel(fi) <= length + 1e-9):
+                    continue
+                t, g = rel(th), rel(tg)
+                best = min(best, t + length + (length - g), (length - t) + length + g)
+        assert bound <= best + 1e-9
+
+
+SCENARIOS = [
+    ON_LATTICE,
+    OFF_LATTICE,
+    Scenario((0, 0, 70, 50), [], (10, 10, -2.0), (60, 40, 3.0)),
+] + [
+    Scenario.from_dict({"workspace": [0, 0, 80, 60], "start": [9.5, 10.2, 0.8], "goal": [70.2, 49.7, -1.3],
+                        "random_obstacles": {"count": 7, "seed": seed, "keep_clear_um": 12.0, "min_gap_um": 17.0}})
+    for seed in (2, 3)
+]
+
+
+@pytest.mark.parametrize("kind", ["G2", "G3", "G4", "G6"])
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_paths_are_valid_and_collision_free_by_dense_sampling(kind, scenario):
+    problem, p = plan(scenario, kind)
+    validate_plan(problem, p)
+    w = p.waypoints
+    assert np.allclose(w[0, :2], scenario.start[:2]) and np.allclose(w[-1, :2], scenario.goal[:2])
+    if problem.heading_motion:
+        assert abs(wrap(w[-1, 2] - scenario.goal[2])) < 1e-9
+    else:
+        assert np.all(w[:, 2] == scenario.start[2])
+    assert dense_gap(problem, w) >= problem.clearance_um - 1e-9
+    assert p.stats.expansions > 0 and p.stats.wall_time_s > 0
+
+
+def test_waypoints_are_corners():
+    """No two consecutive motions are merge-able: no collinear translations, no split turns."""
+    for kind in ("G3", "G6"):
+        problem, p = plan(OFF_LATTICE, kind)
+        w = p.waypoints
+        d = np.diff(w[:, :2], axis=0)
+        moved = np.hypot(*d.T) > 1e-9
+        for a in range(len(d) - 1):
+            if moved[a] and moved[a + 1]:
+                u, v = d[a] / np.hypot(*d[a]), d[a + 1] / np.hypot(*d[a + 1])
+                assert u @ v < 1 - 1e-9
+            if problem.heading_motion and not moved[a] and not moved[a + 1]:
+                r0, r1 = wrap(w[a + 1, 2] - w[a, 2]), wrap(w[a + 2, 2] - w[a + 1, 2])
+                assert r0 * r1 < 0 or abs(r0 + r1) >= math.pi - 1e-6
+
+
+def test_corners_merges_runs_and_keeps_turns_below_pi():
+    st = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [2, 0, 1.0], [2, 0, 2.0], [2, 0, 3.0], [2, 0, 4.0], [2, 0, 4.0]], float)
+    w = K.corners(st, True)
+    assert np.allclose(w[:, :2], [[0, 0], [2, 0], [2, 0], [2, 0]])
+    turns = np.diff(w[:, 2])
+    assert np.all(np.abs(turns[1:]) < math.pi)
+    assert turns[1:].sum() == pytest.approx(4.0)
+    assert np.allclose(w[-1], st[-1])
+
+
+def test_compiled_sweeps_match_cellgrip_geometry():
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        k = int(rng.integers(1, 6))
+        rho = rng.uniform(0, 6, k)
+        phi = rng.uniform(-math.pi, math.pi, k)
+        local = np.column_stack([rho * np.cos(phi), rho * np.sin(phi)])
+        radii = rng.uniform(0.5, 3, k)
+        fp = Footprint(np.column_stack([local, radii]))
+        reach = float((rho + radii).max())
+        obs = np.column_stack([rng.uniform(0, 44, 5), rng.uniform(0, 36, 5), rng.uniform(0.5, 3, 5)])
+        ws = np.array(WS)
+        x, y, th = *rng.uniform([8, 8], [36, 28]), rng.uniform(-4, 4)
+        dx, dy = rng.uniform(-3, 3, 2)
+        dth = rng.uniform(-math.pi, math.pi)
+        off = K.offsets_many(local, np.array([th]))
+        ours = K.translation_gap(x, y, dx, dy, off, 0, radii, reach, obs, ws, -np.inf)
+        theirs = translation_gap(fp, th, [[x, y]], [[x + dx, y + dy]], obs, WS)[0]
+        assert ours == pytest.approx(theirs, abs=1e-9)
+        ours = K.rotation_gap(x, y, th, dth, local, rho, radii, reach, obs, ws, -np.inf)
+        theirs = rotation_gap(fp, [[x, y]], th, th + dth, obs, WS)[0]
+        assert ours == pytest.approx(theirs, abs=1e-9)
+        assert K.state_gap(x, y, th, local, radii, reach, obs, ws) == pytest.approx(state_gap(fp, [[x, y, th]], obs, WS)[0], abs=1e-9)
+
+
+def walled_goal(goal=(40.0, 30.0, 0.0)):
+    ring = [[goal[0] + 12 * math.cos(a), goal[1] + 12 * math.sin(a), 2.5] for a in np.linspace(0, TWO_PI, 20, endpoint=False)]
+    return Scenario((0, 0, 56, 46), ring, (9.0, 9.0, 0.0), goal)
+
+
+@pytest.mark.parametrize("kind", ["G3", "G6"])
+def test_walled_off_goal_is_exhausted(kind):
+    sc = walled_goal()
+    problem = PlanningProblem(sc, Formation(kind))
+    assert state_gap(problem.footprint, [sc.goal], sc.obstacles, sc.workspace)[0] > problem.clearance_um
+    with pytest.raises(NoPathError) as e:
+        AStarPlanner().plan(problem)
+    assert e.value.reason == "exhausted"
+    assert "expansions" in str(e.value)
+
+
+def test_start_and_goal_in_collision():
+    sc = Scenario(WS, [[10.0, 13.0, 2.5]], (10.0, 10.0, 0.0), (62.0, 44.0, 0.0))
+    with pytest.raises(NoPathError) as e:
+        plan(sc, "G3")
+    assert e.value.reason == "start_in_collision" and "obstacle 0" in str(e.value)
+    sc = Scenario(WS, [[62.0, 39.0, 2.5]], (10.0, 10.0, 0.0), (62.0, 44.0, 0.0))
+    with pytest.raises(NoPathError) as e:
+        plan(sc, "G6")
+    assert e.value.reason == "goal_in_collision"
+
+
+def test_goal_footprint_outside_the_workspace():
+    sc = Scenario(WS, [], (10.0, 10.0, 0.0), (70.0, 27.0, 0.0))  # centre inside, beads beyond xmax
+    with pytest.raises(NoPathError) as e:
+        plan(sc, "G4")
+    assert e.value.reason == "goal_outside_workspace"
+    sc = Scenario(WS, [], (10.0, 10.0, 0.0), (65.7, 27.0, 0.0))  # fits, but within the clearance
+    with pytest.raises(NoPathError) as e:
+        plan(sc, "G4")
+    assert e.value.reason == "goal_in_collision"
+
+
+def test_max_expansions_gives_timeout():
+    with pytest.raises(NoPathError) as e:
+        plan(ON_LATTICE, "G3", max_expansions=5)
+    assert e.value.reason == "timeout"
+
+
+@pytest.mark.parametrize(
+    "options, words",
+    [
+        ({"resolution": 1.0}, ["resolution", "resolution_um", "headings", "max_expansions"]),
+        ({"headings": 6}, ["headings", "4, 8, 16"]),
+        ({"headings": True}, ["headings"]),
+        ({"resolution_um": 0}, ["resolution_um", "> 0"]),
+        ({"resolution_um": float("nan")}, ["resolution_um"]),
+        ({"max_expansions": 0}, ["max_expansions", "positive"]),
+    ],
+)
+def test_bad_options_raise_option_error(options, words):
+    with pytest.raises(OptionError) as e:
+        plan(ON_LATTICE, "G3", **options)
+    for w in words:
+        assert w in str(e.value)
+
+
+def test_same_input_same_path_and_registry_entry():
+    a = planners.plan(OFF_LATTICE, "G3", planner="astar")
+    b = planners.plan(OFF_LATTICE, Formation("G3"))
+    assert a.planner == "astar"
+    assert np.array_equal(a.waypoints, b.waypoints) and a.cost_s == b.cost_s
+
+
+def test_single_disc_override_and_clearance_are_honoured():
+    disc = Footprint.disc(7.5)
+    problem = PlanningProblem(ON_LATTICE, Formation("G3"), footprint_override=disc, clearance_um=1.0)
+    p = AStarPlanner().plan(problem)
+    validate_plan(problem, p)
+    assert p.cost_s == pytest.approx(dijkstra_cost(problem), rel=1e-9)
+
+
+def test_lattice_directions():
+    for h in (4, 8, 16):
+        dx, dy, th = lattice_directions(h)
+        assert len(dx) == h and np.all(np.diff(th) > 0) and th[0] == 0.0
+    dx, dy, _ = lattice_directions(8)
+    dx[0] = 99  # a copy: the planner's table is unaffected
+    assert lattice_directions(8)[0][0] == 1
+    with pytest.raises(OptionError):
+        lattice_directions(12)
