@@ -124,6 +124,34 @@ def _rotation_gap_nb(px, py, th0, dth, rho, phi, radii, obs, ws):
     return gap
 
 
+@njit(cache=True)
+def _translations_ok_nb(p0, p1, theta, local, radii, obs, ws, clearance):
+    """Exact check of many translations ``p0[i] → p1[i]`` at headings ``theta[i]`` (bool array)."""
+    out = np.empty(p0.shape[0], np.bool_)
+    off = np.empty_like(local)
+    for i in range(p0.shape[0]):
+        c = math.cos(theta[i])
+        s = math.sin(theta[i])
+        for k in range(local.shape[0]):
+            off[k, 0] = c * local[k, 0] - s * local[k, 1]
+            off[k, 1] = s * local[k, 0] + c * local[k, 1]
+        g = _translation_gap_nb(p0[i, 0], p0[i, 1], p1[i, 0] - p0[i, 0], p1[i, 1] - p0[i, 1], off, radii, obs, ws)
+        out[i] = g >= clearance
+    return out
+
+
+@njit(cache=True)
+def _rotations_ok_nb(centre, theta0, theta1, rho, phi, radii, obs, ws, clearance):
+    """Exact check of many in-place rotations, each the shortest way (bool array)."""
+    out = np.empty(centre.shape[0], np.bool_)
+    two_pi = 2.0 * math.pi
+    for i in range(centre.shape[0]):
+        d = (theta1[i] - theta0[i] + math.pi) % two_pi - math.pi
+        g = _rotation_gap_nb(centre[i, 0], centre[i, 1], theta0[i], d, rho, phi, radii, obs, ws)
+        out[i] = g >= clearance
+    return out
+
+
 _EPS_ACCEPT_UM = 1e-9
 """Extra margin the bounding-disc pre-test needs before it accepts without the exact check."""
 
@@ -185,6 +213,9 @@ class MotionChecker:
             _segment_clearance_nb(0.0, 0.0, 1.0, 0.0, self._obs, self._ws)
             _translation_gap_nb(0.0, 0.0, 1.0, 0.0, self._local, self._radii, self._obs, self._ws)
             _rotation_gap_nb(0.0, 0.0, 0.0, 0.1, self._rho, self._phi, self._radii, self._obs, self._ws)
+            one = np.zeros((1, 2))
+            _translations_ok_nb(one, one + 1.0, np.zeros(1), self._local, self._radii, self._obs, self._ws, self.clearance)
+            _rotations_ok_nb(one, np.zeros(1), np.ones(1), self._rho, self._phi, self._radii, self._obs, self._ws, self.clearance)
 
     def _offsets(self, theta: float) -> np.ndarray:
         c, s = math.cos(theta), math.sin(theta)
@@ -267,6 +298,10 @@ class MotionChecker:
         """Exact check of many translations ``p0[i] → p1[i]`` at headings ``theta[i]``."""
         if len(p0) == 0:
             return np.zeros(0, bool)
+        theta = np.broadcast_to(np.asarray(theta, float), (len(p0),))
+        if self.backend == "compiled":
+            return _translations_ok_nb(np.ascontiguousarray(p0, dtype=np.float64), np.ascontiguousarray(p1, dtype=np.float64),
+                                       np.ascontiguousarray(theta), self._local, self._radii, self._obs, self._ws, self.clearance)
         g = translation_gap(self.footprint, theta, p0, p1, self.obstacles, self.workspace)
         return g >= self.clearance
 
@@ -274,6 +309,12 @@ class MotionChecker:
         """Exact check of many in-place rotations (shortest way)."""
         if len(centre) == 0:
             return np.zeros(0, bool)
+        n = len(centre)
+        theta0 = np.broadcast_to(np.asarray(theta0, float), (n,))
+        theta1 = np.broadcast_to(np.asarray(theta1, float), (n,))
+        if self.backend == "compiled":
+            return _rotations_ok_nb(np.ascontiguousarray(centre, dtype=np.float64), np.ascontiguousarray(theta0),
+                                    np.ascontiguousarray(theta1), self._rho, self._phi, self._radii, self._obs, self._ws, self.clearance)
         g = rotation_gap(self.footprint, centre, theta0, theta1, self.obstacles, self.workspace)
         return g >= self.clearance
 

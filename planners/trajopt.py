@@ -30,14 +30,16 @@ capped by the escape-limited speed ``P_laser / c(n)`` of the power model when
 Clearance
 ---------
 Every footprint disc (cell and beads) keeps ``clearance_um`` from every obstacle disc and wall
-along the whole motion, not only at knots: each translation is sampled at ``samples + 1``
-points and each rotation at ``samples + 1`` headings, and each sample constraint is inflated
-by half the distance between neighbouring samples (``|Δp_k|/(2·samples)`` along a
-translation, ``ρ_i·|Δθ_k|/(2·samples)`` along a bead's arc), which bounds the whole swept
-segment or arc. Knots may move at most ``trust_um`` (per axis) from the warm start, which
-makes it sound to constrain only obstacles and walls within reach of the warm-start motion.
-The result is checked again with the exact sweeps of :mod:`cellgrip.geometry`; if that check
-fails (it should not), the NLP is rebuilt with every obstacle and twice the samples once.
+along the whole motion, not only at knots. A translation is constrained exactly: the squared
+distance from each obstacle centre to the segment a disc sweeps (closest point clipped to the
+segment). A G2/G3 rotation is sampled at ``samples + 1`` headings, each sample inflated by
+half the arc between neighbouring samples (``ρ_i·|Δθ_k|/(2·samples)`` for a bead at ``ρ_i``),
+which bounds the whole arc. Walls: a translated disc stays inside the box iff its ends do;
+rotations are sampled the same way. Knots may move at most ``trust_um`` (per axis) and turn
+at most ``trust_rad`` from the warm start; only constraints that can become active within
+that trust region are kept (the rest are provably slack there). The result is checked again
+with the exact sweeps of :mod:`cellgrip.geometry`; if that check fails (it should not), the
+NLP is rebuilt with every obstacle, every wall and twice the samples once.
 
 Output
 ------
@@ -52,19 +54,25 @@ Options (``problem.options``)
     The initial path; "astar" runs :class:`planners.astar.AStarPlanner` with ``astar_options``.
 ``astar_options`` (dict, default {})
     Options for the warm-start A*.
-``max_step_um`` (float in (0, 100], default 8)
-    Longest translation of one step in the warm start (sets the number of knots).
-``trust_um`` (float in (0, 50], default 4)
-    How far (per axis, µm) a knot may move from its warm-start position.
-``samples`` (int in [1, 32], default 4)
-    Sub-intervals per translation and per rotation for the clearance constraints.
+``shortcut`` (bool, default True), ``shortcut_points`` (int in [2, 200], default 36)
+    Shortcut the warm start first (:func:`planners._motion.improve_path`, the routine the
+    OMPL planners simplify with) over that many points along it; the NLP then only polishes.
+``max_step_um`` (float > 0, default 1000)
+    Longest translation of one step (sets the number of knots; by default the knots are the
+    warm start's corners, since translations are constrained exactly, not sampled).
+``trust_um`` (float in (0, 50], default 2), ``trust_rad`` (float in (0, 3.15], default 0.4)
+    How far a knot may move from its warm-start position (per axis, µm) and turn (rad).
+``samples`` (int in [1, 32], default 3)
+    Sub-intervals per rotation for the clearance constraints.
+``hessian`` ("limited-memory" or "exact", default "limited-memory")
+    IPOPT's Hessian: L-BFGS builds much faster; the exact one needs fewer iterations.
 ``energy_weight`` (float ≥ 0, default 0) in s/J
     Weight of the laser energy in the cost.
 ``laser_power_w`` (float > 0 or none, default none)
     Total laser power available; caps the speed at the escape-limited one.
 ``power_margin`` (float ≥ 1, default 1)
     Safety margin of the power model.
-``max_iter`` (int ≥ 1, default 300), ``tol`` (float in (0, 1e-2], default 1e-8)
+``max_iter`` (int ≥ 1, default 300), ``tol`` (float in (0, 1e-2], default 1e-6)
     IPOPT iteration limit and convergence tolerance.
 ``time_limit_s`` (float in (0, 3600], default 30)
     IPOPT wall-time limit.
@@ -96,15 +104,16 @@ _OPTIONS: dict[str, tuple[Any, str]] = {
     "astar_options": ({}, "a table of A* options"),
     "shortcut": (True, "true or false"),
     "max_step_um": (1000.0, "a number > 0 µm"),
-    "trust_um": (3.0, "a number in (0, 50] µm"),
-    "trust_rad": (0.75, "a number in (0, 3.15] rad"),
+    "shortcut_points": (36, "an integer in [2, 200]"),
+    "trust_um": (2.0, "a number in (0, 50] µm"),
+    "trust_rad": (0.4, "a number in (0, 3.15] rad"),
     "samples": (3, "an integer in [1, 32]"),
     "hessian": ("limited-memory", '"exact" or "limited-memory"'),
     "energy_weight": (0.0, "a number >= 0 s/J"),
     "laser_power_w": (None, "a number > 0 W"),
     "power_margin": (1.0, "a number >= 1"),
     "max_iter": (300, "an integer >= 1"),
-    "tol": (1e-8, "a number in (0, 0.01]"),
+    "tol": (1e-6, "a number in (0, 0.01]"),
     "time_limit_s": (30.0, "a number in (0, 3600] s"),
     "verbose": (False, "true or false"),
 }
@@ -141,6 +150,7 @@ def check_options(options: dict) -> dict:
     checks = {
         "max_step_um": lambda v: _num(v) and v > 0,
         "shortcut": lambda v: isinstance(v, bool),
+        "shortcut_points": lambda v: _int(v) and 2 <= v <= 200,
         "hessian": lambda v: v in ("exact", "limited-memory"),
         "trust_um": lambda v: _num(v) and 0 < v <= 50,
         "trust_rad": lambda v: _num(v) and 0 < v <= 3.15,
@@ -290,7 +300,7 @@ class TrajOptPlanner:
         warm_cost = plan_cost_s(problem, warm)
         if opts["shortcut"]:
             checker, cost = MotionChecker(problem), CostModel.of(problem)
-            states, _ = improve_path(warm, checker, cost, sc.start, sc.goal)
+            states, _ = improve_path(warm, checker, cost, sc.start, sc.goal, max_points=int(opts["shortcut_points"]))
             warm = executable_waypoints(states, problem.heading_motion, sc.start, sc.goal)
         warm_s = time.perf_counter() - t0
         shortcut_cost = plan_cost_s(problem, warm)

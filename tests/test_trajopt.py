@@ -126,7 +126,7 @@ def test_knots_split_large_turns_and_keep_corners():
 
 
 def test_given_warm_start_is_used():
-    pr = problem("open", "G6", warm_start=[[10, 30, 0], [50, 45, 0], [90, 30, 0]], shortcut=False)
+    pr = problem("open", "G6", warm_start=[[10, 30, 0], [50, 45, 0], [90, 30, 0]], shortcut=False, trust_um=3.0)
     plan = planners.solve(pr, "trajopt")
     validate_plan(pr, plan)
     warm = 2 * math.hypot(40, 15)
