@@ -38,7 +38,7 @@ def main(argv=None) -> int:
     config = BenchConfig(scenarios=(args.scenario,), formations=tuple(args.formations),
                          planners=tuple(args.planners or ()), runs=args.runs, time_limit_s=args.time_limit)
     result = run_benchmark(config, progress=False)
-    lines = {}
+    lines, cpu = {}, {}
     for row in result.summary():
         formation = row.problem.split("/")[1]
         rec = {
@@ -51,12 +51,14 @@ def main(argv=None) -> int:
             "runs": row.runs,
         }
         lines[(row.planner, formation)] = rec
+        cpu[(row.planner, formation)] = row.median_cpu_s
         print(json.dumps(rec), flush=True)
     invalid = [r for r in result.records if r.status in ("invalid", "error")]
     print(f"paths failing the independent footprint check or erroring: {len(invalid)}", file=sys.stderr)
     t, a, r = lines.get(("trajopt", "G3")), lines.get(("astar", "G3")), lines.get(("rrtstar", "G3"))
     if t and a and t["cost_s"] is not None and a["cost_s"] is not None:
-        print(f"G3 trajopt median {1e3 * t['median_s']:.1f} ms (target <= 100 ms): {'met' if t['median_s'] <= 0.1 else 'NOT met'}; "
+        print(f"G3 trajopt median {1e3 * t['median_s']:.1f} ms wall, {1e3 * cpu[('trajopt', 'G3')]:.1f} ms CPU "
+              f"(target <= 100 ms): {'met' if t['median_s'] <= 0.1 else 'NOT met'} on wall time; "
               f"cost {t['cost_s']:.3f} s vs astar {a['cost_s']:.3f} s: {'met' if t['cost_s'] <= a['cost_s'] else 'NOT met'}", file=sys.stderr)
     if t and r and t["cost_s"] is not None and r["cost_s"] is not None:
         gap = r["cost_s"] / t["cost_s"] - 1.0

@@ -8,7 +8,8 @@ are deterministic and are repeated for their timing), checks every returned plan
 A :class:`BenchResult` prints a summary table (median planning time, median Eq. 6 cost, success
 rate per planner and problem), draws a plot, and writes an OMPL benchmark log that OMPL's
 ``ompl_benchmark_statistics -d out.db out.log`` turns into a Planner Arena database. Each run
-carries ``time REAL`` (planning wall time, s), ``solved BOOLEAN``, ``status ENUM``,
+carries ``time REAL`` (planning wall time, s), ``cpu_time REAL`` (process CPU time of the
+call, s; on a shared machine the wall time includes waiting for a core), ``solved BOOLEAN``, ``status ENUM``,
 ``cost_s REAL``, ``length_um REAL``, ``rotation_rad REAL`` and a few more columns (see
 :data:`RUN_PROPERTIES`).
 
@@ -47,6 +48,7 @@ STATUSES = ("solved", *NoPathError.REASONS, "invalid", "error")
 
 RUN_PROPERTIES = (
     ("time", "REAL"),
+    ("cpu_time", "REAL"),
     ("solved", "BOOLEAN"),
     ("status", "ENUM"),
     ("cost_s", "REAL"),
@@ -144,6 +146,7 @@ class RunRecord:
     solved: bool
     status: str
     time_s: float
+    cpu_s: float
     cost_s: float
     length_um: float
     rotation_rad: float
@@ -165,19 +168,23 @@ def _run_one(problem: PlanningProblem, scenario_name: str, planner: str, run: in
     nan = float("nan")
     base = dict(scenario=scenario_name, formation=problem.formation.kind, planner=planner, run=run, seed=seed)
     t0 = time.perf_counter()
+    c0 = time.process_time()
     try:
         plan = planner_registry.solve(problem, planner)
     except NoPathError as exc:
-        return RunRecord(**base, solved=False, status=exc.reason, time_s=time.perf_counter() - t0, cost_s=nan,
+        return RunRecord(**base, solved=False, status=exc.reason, time_s=time.perf_counter() - t0,
+                         cpu_s=time.process_time() - c0, cost_s=nan,
                          length_um=nan, rotation_rad=nan, waypoints=0, min_gap_um=nan, iterations=0, samples=0,
                          detail=str(exc))
     except OptionError:
         raise
     except Exception as exc:  # a planner bug must not stop a long benchmark; it is recorded
-        return RunRecord(**base, solved=False, status="error", time_s=time.perf_counter() - t0, cost_s=nan,
+        return RunRecord(**base, solved=False, status="error", time_s=time.perf_counter() - t0,
+                         cpu_s=time.process_time() - c0, cost_s=nan,
                          length_um=nan, rotation_rad=nan, waypoints=0, min_gap_um=nan, iterations=0, samples=0,
                          detail=f"{type(exc).__name__}: {exc}")
     elapsed = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     from cellgrip.planning import path_gap_for
 
     gap = path_gap_for(problem, plan.waypoints)
@@ -186,7 +193,7 @@ def _run_one(problem: PlanningProblem, scenario_name: str, planner: str, run: in
         validate_plan(problem, plan)
     except AssertionError as exc:
         status, detail = "invalid", str(exc)
-    return RunRecord(**base, solved=status == "solved", status=status, time_s=elapsed, cost_s=plan.cost_s,
+    return RunRecord(**base, solved=status == "solved", status=status, time_s=elapsed, cpu_s=cpu, cost_s=plan.cost_s,
                      length_um=plan.length_um, rotation_rad=plan.rotation_rad, waypoints=len(plan.waypoints),
                      min_gap_um=gap, iterations=int(plan.stats.iterations), samples=int(plan.stats.samples),
                      detail=detail)
@@ -231,6 +238,7 @@ class SummaryRow:
     runs: int
     success_rate: float
     median_time_s: float
+    median_cpu_s: float
     median_cost_s: float
     median_length_um: float
     min_cost_s: float
@@ -269,6 +277,7 @@ class BenchResult:
                 rows.append(SummaryRow(
                     problem=prob, planner=pl, runs=len(rs), success_rate=len(ok) / len(rs),
                     median_time_s=float(np.median([r.time_s for r in rs])),
+                    median_cpu_s=float(np.median([r.cpu_s for r in rs])),
                     median_cost_s=float(np.median(costs)) if ok else float("nan"),
                     median_length_um=float(np.median([r.length_um for r in ok])) if ok else float("nan"),
                     min_cost_s=float(np.min(costs)) if ok else float("nan"),
@@ -277,11 +286,11 @@ class BenchResult:
 
     def summary_table(self) -> str:
         """The summary as an aligned text table."""
-        head = ("problem", "planner", "runs", "success", "median time", "median cost", "best cost", "median length")
+        head = ("problem", "planner", "runs", "success", "median time", "median CPU", "median cost", "best cost", "median length")
         lines = []
         for r in self.summary():
             lines.append((r.problem, r.planner, str(r.runs), f"{100 * r.success_rate:.0f} %",
-                          f"{1e3 * r.median_time_s:.1f} ms", _fmt(r.median_cost_s, " s"), _fmt(r.min_cost_s, " s"),
+                          f"{1e3 * r.median_time_s:.1f} ms", f"{1e3 * r.median_cpu_s:.1f} ms", _fmt(r.median_cost_s, " s"), _fmt(r.min_cost_s, " s"),
                           _fmt(r.median_length_um, " µm")))
         widths = [max(len(h), *(len(l[i]) for l in lines)) if lines else len(h) for i, h in enumerate(head)]
         out = ["  ".join(h.ljust(w) if i < 2 else h.rjust(w) for i, (h, w) in enumerate(zip(head, widths)))]
@@ -360,7 +369,7 @@ class BenchResult:
             lines.append(f"{len(rs)} runs")
             for r in rs:
                 vals = [
-                    _num(r.time_s), "1" if r.solved else "0", str(STATUSES.index(r.status)), _num(r.cost_s),
+                    _num(r.time_s), _num(r.cpu_s), "1" if r.solved else "0", str(STATUSES.index(r.status)), _num(r.cost_s),
                     _num(r.length_um), _num(r.rotation_rad), str(r.waypoints), _num(r.min_gap_um), str(r.seed),
                     str(r.iterations), str(r.samples),
                 ]
