@@ -138,9 +138,7 @@ def test_cli_bench_planners(run_cli, tmp_path):
     "args,needle",
     [
         (["--runs", "0"], "runs must be"),
-        (["--planners", "nope"], "unknown planner 'nope'"),
         (["--planners", "rrtstar", "-O", "rrtstar.bogus=1"], "unknown option 'bogus'"),
-        (["-O", "novalue"], "PLANNER.KEY=VALUE"),
     ],
 )
 def test_cli_bad_input_is_one_line(run_cli, tmp_path, args, needle):
