@@ -147,3 +147,14 @@ def test_cli_bad_input_is_one_line(run_cli, tmp_path, args, needle):
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert needle in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "out.log").exists()
+
+
+def test_cli_option_parsing():
+    from studies.cli.bench import _planner_options
+
+    assert _planner_options(["rrtstar.range_um=40", "trajopt.hessian=exact", "rrtstar.seed=3"]) == {
+        "rrtstar": {"range_um": 40, "seed": 3}, "trajopt": {"hessian": "exact"}}
+    for bad in ("novalue", "noplanner=3", ".key=1"):
+        with pytest.raises(OptionError) as err:
+            _planner_options([bad])
+        assert "PLANNER.KEY=VALUE" in str(err.value)
