@@ -37,6 +37,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -68,7 +69,7 @@ def lattice_directions(headings: int) -> tuple[np.ndarray, np.ndarray, np.ndarra
     """
     if headings not in HEADINGS:
         raise OptionError(f"headings must be one of {', '.join(map(str, HEADINGS))}; got {headings!r}")
-    return tuple(a.copy() for a in _lattice_directions(headings))
+    return tuple(a.copy() for a in _lattice_directions(headings)[:3])
 
 
 @functools.lru_cache(maxsize=None)
@@ -84,7 +85,7 @@ def _lattice_directions(headings: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
     dx = np.array([s[0] for s in steps], dtype=np.int64)
     dy = np.array([s[1] for s in steps], dtype=np.int64)
     theta = np.mod(np.arctan2(dy, dx), 2 * math.pi)
-    return dx, dy, theta
+    return dx, dy, theta, np.hypot(dx, dy), np.mod(np.roll(theta, -1) - theta, 2 * math.pi)
 
 
 @dataclass(frozen=True)
@@ -145,6 +146,9 @@ class Lattice:
         Indices of the start position.
     ddx, ddy, theta
         Lattice steps and their angles (rad).
+    dlen, rot_ccw
+        Step lengths in lattice units and the counter-clockwise angle from each heading to the
+        next (rad).
     hs
         Heading states per position (the heading count for G2/G3, 1 for G4/G6).
     """
@@ -159,6 +163,8 @@ class Lattice:
     ddx: np.ndarray
     ddy: np.ndarray
     theta: np.ndarray
+    dlen: np.ndarray
+    rot_ccw: np.ndarray
     hs: int
 
     @classmethod
@@ -172,14 +178,14 @@ class Lattice:
         j_lo = math.ceil((ymin - sy) / res - _POS_TOL)
         j_hi = math.floor((ymax - sy) / res + _POS_TOL)
         nx, ny = i_hi - i_lo + 1, j_hi - j_lo + 1
-        ddx, ddy, theta = lattice_directions(opts.headings)
+        ddx, ddy, theta, dlen, rot_ccw = (a.copy() for a in _lattice_directions(opts.headings))
         hs = opts.headings if problem.heading_motion else 1
         if nx * ny * hs > MAX_STATES:
             raise OptionError(
                 f"resolution_um={res:g} gives {nx * ny * hs:,} lattice states (max {MAX_STATES:,}); "
                 f"use resolution_um >= {res * math.sqrt(nx * ny * hs / MAX_STATES):.3g}"
             )
-        return cls(nx, ny, sx + i_lo * res, sy + j_lo * res, res, -i_lo, -j_lo, ddx, ddy, theta, hs)
+        return cls(nx, ny, sx + i_lo * res, sy + j_lo * res, res, -i_lo, -j_lo, ddx, ddy, theta, dlen, rot_ccw, hs)
 
     def xy(self, pos: int) -> tuple[float, float]:
         """Position (µm) of lattice position index ``iy * nx + ix``."""
@@ -226,6 +232,37 @@ class _Geometry:
             return True
         g = K.rotation_gap(x, y, th0, dth, self.local, self.rho, self.radii, self.reach, self.obs, self.ws, self.clearance)
         return g >= self.clearance
+
+
+class _Scratch(threading.local):
+    """Per-thread scratch arrays for the search, reused between calls.
+
+    Fresh multi-megabyte arrays cost page faults on every call (a third of a millisecond per
+    MB here); the search re-initialises whatever it reads, so nothing carries over between
+    plans. Lattices above :data:`SCRATCH_KEEP_STATES` states get fresh arrays that are not kept.
+    """
+
+    def __init__(self) -> None:
+        self.n = -1
+        self.npos = -1
+        self.arrays: tuple[np.ndarray, ...] = ()
+
+    def get(self, n: int, npos: int) -> tuple[np.ndarray, ...]:
+        if n <= self.n and npos <= self.npos:
+            return self.arrays
+        arrays = (
+            np.empty(n), np.empty(n, np.int64), np.empty(n, np.int8),
+            np.empty(npos), np.empty(npos), np.empty(npos),
+        )
+        if n <= SCRATCH_KEEP_STATES:
+            self.n, self.npos, self.arrays = n, npos, arrays
+        return arrays
+
+
+SCRATCH_KEEP_STATES = 4_000_000
+"""Largest lattice whose scratch arrays are kept between calls (about 17 bytes per state)."""
+
+_SCRATCH = _Scratch()
 
 
 def _weights(problem: PlanningProblem, res: float) -> tuple[float, float]:
@@ -304,8 +341,6 @@ class AStarPlanner:
         lat = Lattice.build(problem, opts)
         inv_v, rot_w = _weights(problem, lat.res)
         hs = lat.hs
-        rot_ccw = np.mod(np.roll(lat.theta, -1) - lat.theta, 2 * math.pi)
-        dlen = np.hypot(lat.ddx, lat.ddy).astype(np.float64)
         off = geo.offsets(lat.theta if heading_motion else start[2])
 
         seeds = self._seeds(lat, geo, start, rot_w, heading_motion)
@@ -314,10 +349,11 @@ class AStarPlanner:
         seed_nodes = np.array([s[0] for s in seeds], dtype=np.int64)
         seed_g = np.array([s[1] for s in seeds], dtype=np.float64)
         status, goal_parent, goal_g, parent, expansions = K.search(
-            lat.nx, lat.ny, hs, heading_motion, lat.ddx, lat.ddy, dlen, lat.theta, rot_ccw,
+            lat.nx, lat.ny, hs, heading_motion, lat.ddx, lat.ddy, lat.dlen, lat.theta, lat.rot_ccw,
             lat.res, lat.x0, lat.y0, off, geo.rho, geo.radii, geo.reach, geo.obs, geo.ws,
             geo.clearance, inv_v, rot_w, goal[0], goal[1], goal[2],
             seed_nodes, seed_g, goal_pos, goal_cost, max_exp,
+            *_SCRATCH.get(lat.nx * lat.ny * hs, lat.nx * lat.ny),
         )
         states_total = lat.nx * lat.ny * hs
         if status == K.LIMIT:

@@ -50,6 +50,49 @@ def _far(d2, gap, orad, reach):
 
 
 # -- exact sweep gaps ---------------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def _translation_walls(px, py, dx, dy, off, ko, radii, ws, gap, stop_below):
+    for i in range(radii.shape[0]):
+        ax = px + off[ko, i, 0]
+        ay = py + off[ko, i, 1]
+        bx = ax + dx
+        by = ay + dy
+        r = radii[i]
+        g = min(min(ax, bx) - r - ws[0], ws[2] - (max(ax, bx) + r), min(ay, by) - r - ws[1], ws[3] - (max(ay, by) + r))
+        if g < gap:
+            gap = g
+            if gap < stop_below:
+                return gap
+    return gap
+
+
+@njit(cache=True, inline="always")
+def _translation_obstacles(px, py, dx, dy, off, ko, radii, reach, obs, idx, lo, hi, gap, stop_below):
+    k = radii.shape[0]
+    l2 = dx * dx + dy * dy
+    inv = 1.0 / l2 if l2 > 0.0 else 0.0
+    for jj in range(lo, hi):
+        j = idx[jj]
+        ox = obs[j, 0]
+        oy = obs[j, 1]
+        orad = obs[j, 2]
+        t = min(max(((ox - px) * dx + (oy - py) * dy) * inv, 0.0), 1.0)
+        cx = px + t * dx - ox
+        cy = py + t * dy - oy
+        if _far(cx * cx + cy * cy, gap, orad, reach):
+            continue  # no disc can come closer to this obstacle than the gap so far
+        for i in range(k):
+            ax = px + off[ko, i, 0]
+            ay = py + off[ko, i, 1]
+            t = min(max(((ox - ax) * dx + (oy - ay) * dy) * inv, 0.0), 1.0)
+            d = _norm(ax + t * dx - ox, ay + t * dy - oy) - radii[i] - orad
+            if d < gap:
+                gap = d
+                if gap < stop_below:
+                    return gap
+    return gap
+
+
 @njit(cache=True)
 def translation_gap(px, py, dx, dy, off, ko, radii, reach, obs, ws, stop_below):
     """Smallest surface gap (µm) while the footprint translates by ``(dx, dy)``.
@@ -79,35 +122,59 @@ def translation_gap(px, py, dx, dy, off, ko, radii, reach, obs, ws, stop_below):
         The exact minimum gap over the swept capsules (and the walls), or the first value found
         below ``stop_below``.
     """
-    gap = np.inf
-    k = radii.shape[0]
-    for i in range(k):
-        ax = px + off[ko, i, 0]
-        ay = py + off[ko, i, 1]
-        bx = ax + dx
-        by = ay + dy
+    gap = _translation_walls(px, py, dx, dy, off, ko, radii, ws, np.inf, stop_below)
+    if gap < stop_below:
+        return gap
+    idx = np.arange(obs.shape[0])
+    return _translation_obstacles(px, py, dx, dy, off, ko, radii, reach, obs, idx, 0, obs.shape[0], gap, stop_below)
+
+
+@njit(cache=True, inline="always")
+def _arc_walls(px, py, off, ku, kw, rho, radii, ws, gap, stop_below):
+    for i in range(rho.shape[0]):
+        ri = rho[i]
+        ux = off[ku, i, 0]
+        uy = off[ku, i, 1]
+        wx = off[kw, i, 0]
+        wy = off[kw, i, 1]
+        # the axis direction a lies on the arc iff u × a >= 0 and a × w >= 0
+        xmax = px + ri if (-uy >= 0.0 and wy >= 0.0) else px + max(ux, wx)  # a = (1, 0)
+        xmin = px - ri if (uy >= 0.0 and -wy >= 0.0) else px + min(ux, wx)  # a = (-1, 0)
+        ymax = py + ri if (ux >= 0.0 and -wx >= 0.0) else py + max(uy, wy)  # a = (0, 1)
+        ymin = py - ri if (-ux >= 0.0 and wx >= 0.0) else py + min(uy, wy)  # a = (0, -1)
         r = radii[i]
-        g = min(min(ax, bx) - r - ws[0], ws[2] - (max(ax, bx) + r), min(ay, by) - r - ws[1], ws[3] - (max(ay, by) + r))
+        g = min(xmin - r - ws[0], ws[2] - (xmax + r), ymin - r - ws[1], ws[3] - (ymax + r))
         if g < gap:
             gap = g
             if gap < stop_below:
                 return gap
-    l2 = dx * dx + dy * dy
-    inv = 1.0 / l2 if l2 > 0.0 else 0.0
-    for j in range(obs.shape[0]):
+    return gap
+
+
+@njit(cache=True, inline="always")
+def _arc_obstacles(px, py, off, ku, kw, rho, radii, reach, obs, idx, lo, hi, gap, stop_below):
+    k = rho.shape[0]
+    for jj in range(lo, hi):
+        j = idx[jj]
         ox = obs[j, 0]
         oy = obs[j, 1]
         orad = obs[j, 2]
-        t = min(max(((ox - px) * dx + (oy - py) * dy) * inv, 0.0), 1.0)
-        cx = px + t * dx - ox
-        cy = py + t * dy - oy
-        if _far(cx * cx + cy * cy, gap, orad, reach):
+        qx = ox - px
+        qy = oy - py
+        q2 = qx * qx + qy * qy
+        if _far(q2, gap, orad, reach):
             continue
+        qd = math.sqrt(q2)
         for i in range(k):
-            ax = px + off[ko, i, 0]
-            ay = py + off[ko, i, 1]
-            t = min(max(((ox - ax) * dx + (oy - ay) * dy) * inv, 0.0), 1.0)
-            d = _norm(ax + t * dx - ox, ay + t * dy - oy) - radii[i] - orad
+            ux = off[ku, i, 0]
+            uy = off[ku, i, 1]
+            wx = off[kw, i, 0]
+            wy = off[kw, i, 1]
+            if _cross(ux, uy, qx, qy) >= 0.0 and _cross(qx, qy, wx, wy) >= 0.0:
+                d = abs(qd - rho[i])
+            else:
+                d = min(_norm(ux - qx, uy - qy), _norm(wx - qx, wy - qy))
+            d -= radii[i] + orad
             if d < gap:
                 gap = d
                 if gap < stop_below:
@@ -135,50 +202,11 @@ def arc_gap(px, py, off, ku, kw, rho, radii, reach, obs, ws, stop_below):
     reach, obs, ws, stop_below
         As for :func:`translation_gap`.
     """
-    gap = np.inf
-    k = rho.shape[0]
-    for i in range(k):
-        ri = rho[i]
-        ux = off[ku, i, 0]
-        uy = off[ku, i, 1]
-        wx = off[kw, i, 0]
-        wy = off[kw, i, 1]
-        # the axis direction a lies on the arc iff u × a >= 0 and a × w >= 0
-        xmax = px + ri if (-uy >= 0.0 and wy >= 0.0) else px + max(ux, wx)  # a = (1, 0)
-        xmin = px - ri if (uy >= 0.0 and -wy >= 0.0) else px + min(ux, wx)  # a = (-1, 0)
-        ymax = py + ri if (ux >= 0.0 and -wx >= 0.0) else py + max(uy, wy)  # a = (0, 1)
-        ymin = py - ri if (-ux >= 0.0 and wx >= 0.0) else py + min(uy, wy)  # a = (0, -1)
-        r = radii[i]
-        g = min(xmin - r - ws[0], ws[2] - (xmax + r), ymin - r - ws[1], ws[3] - (ymax + r))
-        if g < gap:
-            gap = g
-            if gap < stop_below:
-                return gap
-    for j in range(obs.shape[0]):
-        ox = obs[j, 0]
-        oy = obs[j, 1]
-        orad = obs[j, 2]
-        qx = ox - px
-        qy = oy - py
-        q2 = qx * qx + qy * qy
-        if _far(q2, gap, orad, reach):
-            continue
-        qd = math.sqrt(q2)
-        for i in range(k):
-            ux = off[ku, i, 0]
-            uy = off[ku, i, 1]
-            wx = off[kw, i, 0]
-            wy = off[kw, i, 1]
-            if _cross(ux, uy, qx, qy) >= 0.0 and _cross(qx, qy, wx, wy) >= 0.0:
-                d = abs(qd - rho[i])
-            else:
-                d = min(_norm(ux - qx, uy - qy), _norm(wx - qx, wy - qy))
-            d -= radii[i] + orad
-            if d < gap:
-                gap = d
-                if gap < stop_below:
-                    return gap
-    return gap
+    gap = _arc_walls(px, py, off, ku, kw, rho, radii, ws, np.inf, stop_below)
+    if gap < stop_below:
+        return gap
+    idx = np.arange(obs.shape[0])
+    return _arc_obstacles(px, py, off, ku, kw, rho, radii, reach, obs, idx, 0, obs.shape[0], gap, stop_below)
 
 
 @njit(cache=True)
@@ -211,9 +239,42 @@ def rotation_gap(px, py, th0, dth, local, rho, radii, reach, obs, ws, stop_below
 
 
 @njit(cache=True)
-def point_clearance(px, py, obs, ws):
-    """Distance (µm) from a point to the nearest obstacle surface or wall."""
-    c = min(px - ws[0], ws[2] - px, py - ws[1], ws[3] - py)
+def obstacle_bins(obs, ws, size):
+    """Neighbour lists of a square grid of bins of ``size`` µm over the workspace.
+
+    Returns ``(nbx, nby, start, idx)``: the obstacles whose (clamped) bin lies within one bin
+    of bin ``b = by * nbx + bx`` are ``idx[start[b]:start[b + 1]]``. An obstacle missing from
+    the list of a point's bin has its centre at least ``size`` µm from that point.
+    """
+    nbx = max(1, int((ws[2] - ws[0]) / size) + 1)
+    nby = max(1, int((ws[3] - ws[1]) / size) + 1)
+    m = obs.shape[0]
+    ob = np.empty(m, np.int64)
+    counts = np.zeros(nbx * nby + 1, np.int64)
+    for j in range(m):
+        bx = min(max(int(math.floor((obs[j, 0] - ws[0]) / size)), 0), nbx - 1)
+        by = min(max(int(math.floor((obs[j, 1] - ws[1]) / size)), 0), nby - 1)
+        ob[j] = by * nbx + bx
+        for cy in range(max(by - 1, 0), min(by + 2, nby)):
+            for cx in range(max(bx - 1, 0), min(bx + 2, nbx)):
+                counts[cy * nbx + cx + 1] += 1
+    start = np.cumsum(counts)
+    fill = start[:-1].copy()
+    idx = np.empty(start[-1], np.int64)
+    for j in range(m):
+        by, bx = divmod(ob[j], nbx)
+        for cy in range(max(by - 1, 0), min(by + 2, nby)):
+            for cx in range(max(bx - 1, 0), min(bx + 2, nbx)):
+                b = cy * nbx + cx
+                idx[fill[b]] = j
+                fill[b] += 1
+    return nbx, nby, start, idx
+
+
+@njit(cache=True)
+def obstacle_clearance(px, py, obs):
+    """Distance (µm) from a point to the nearest obstacle surface (inf without obstacles)."""
+    c = np.inf
     for j in range(obs.shape[0]):
         d = _norm(px - obs[j, 0], py - obs[j, 1]) - obs[j, 2]
         if d < c:
@@ -364,6 +425,7 @@ def search(
     nx, ny, hs, heading_motion, ddx, ddy, dlen, head_th, rot_ccw,
     res, x0, y0, off, rho, radii, reach, obs, ws, clearance, inv_v, rot_w,
     gx, gy, gth, seed_nodes, seed_g, goal_pos, goal_cost, max_expansions,
+    g, parent, arc, free_o, hdist, hdir,
 ):
     """A* over the ``(x, y, θ)`` lattice with Eq. 6 costs and lazy, exact sweep checks.
 
@@ -397,6 +459,10 @@ def search(
         costs of doing so (s, ``inf`` where blocked).
     max_expansions
         Stop with status ``LIMIT`` after this many expansions.
+    g, parent, arc, free_o, hdist, hdir
+        Scratch arrays of at least ``n = nx·ny·hs`` (the first three) and ``nx·ny`` entries
+        (float64, int64, int8, float64 ×3). Reusing them between calls saves the page faults of
+        fresh allocations; they are (re-)initialised here, nothing carries over.
 
     Returns
     -------
@@ -407,11 +473,22 @@ def search(
     """
     n = nx * ny * hs
     goal_id = n
-    g = np.full(n, np.inf)
-    parent = np.full(n, -1, np.int64)
-    free_r = np.full(nx * ny, np.nan)  # point clearance minus reach, filled lazily
-    hdist = np.full(nx * ny, -1.0)  # Euclidean part of the heuristic, filled lazily
-    hdir = np.empty(nx * ny)  # goal direction, valid where hdist >= 0
+    g[:n] = np.inf
+    # parent needs no initialisation: it is written whenever g improves, and seeds set it to -1
+    free_o[: nx * ny] = np.nan  # obstacle clearance of the centre minus reach, lazily
+    arc[:n] = 0  # arc from heading h to h + 1 at a position: 0 unknown, 1 free, 2 blocked
+    hdist[: nx * ny] = -1.0  # Euclidean part of the heuristic, lazily
+    # hdir: goal direction, valid where hdist >= 0
+    # obstacles binned so that a motion from a position only looks at the bins around it
+    max_step = 0.0
+    for d in range(ddx.shape[0]):
+        max_step = max(max_step, dlen[d] * res)
+    max_orad = 0.0
+    for j in range(obs.shape[0]):
+        max_orad = max(max_orad, obs[j, 2])
+    bin_size = reach + max_step + clearance + max_orad + 1e-6
+    far_clear = bin_size - max_orad  # obstacle clearance of a point with no obstacle in its bins
+    nbx, nby, bstart, bidx = obstacle_bins(obs, ws, bin_size)
     gth = gth % TWO_PI
     ndir = ddx.shape[0]
     nmoves = 3 if heading_motion else ndir
@@ -420,7 +497,11 @@ def search(
     # unsorted linked list; a pop scans the lowest non-empty bucket for the smallest (f, h), so the
     # order is exactly that of a binary heap keyed on (f, h), at a fraction of the cost.
     inv_w = BUCKETS_PER_STEP / (res * inv_v)
-    nbk = 1024
+    h0 = 0.0
+    for s in range(seed_nodes.shape[0]):
+        pos = seed_nodes[s] // hs
+        h0 = max(h0, seed_g[s] + _h_cached(pos, head_th[seed_nodes[s] - pos * hs], hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w))
+    nbk = min(int(2.0 * h0 * inv_w) + 1024, 1 << 22)  # grows if f goes beyond
     bhead = np.full(nbk, -1, np.int32)
     cap = 4096
     qf = np.empty(cap)
@@ -444,6 +525,7 @@ def search(
         node = seed_nodes[s]
         if seed_g[s] < g[node]:
             g[node] = seed_g[s]
+            parent[node] = -1
             pos = node // hs
             h = _h_cached(pos, head_th[node - pos * hs], hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w)
             pf[npend] = g[node] + h
@@ -533,10 +615,19 @@ def search(
                     pg[npend] = c
                     pn[npend] = goal_id
                     npend += 1
-        fr = free_r[pos]
-        if fr != fr:  # NaN: not computed yet
-            fr = point_clearance(px, py, obs, ws) - reach
-            free_r[pos] = fr
+        bx = min(max(int((px - ws[0]) / bin_size), 0), nbx - 1)
+        by = min(max(int((py - ws[1]) / bin_size), 0), nby - 1)
+        blo = bstart[by * nbx + bx]
+        bhi = bstart[by * nbx + bx + 1]
+        fo = free_o[pos]
+        if fo != fo:  # NaN: not computed yet
+            fo = far_clear
+            for jj in range(blo, bhi):
+                j = bidx[jj]
+                fo = min(fo, _norm(px - obs[j, 0], py - obs[j, 1]) - obs[j, 2])
+            fo -= reach
+            free_o[pos] = fo
+        fw = min(px - ws[0], ws[2] - px, py - ws[1], ws[3] - py) - reach
         for mv in range(nmoves):
             if heading_motion and mv > 0:  # in-place rotation to the next (1) or previous (2) heading
                 kk = k + 1 if mv == 1 else k - 1
@@ -549,12 +640,20 @@ def search(
                 ng = gnode + dth * rot_w
                 if ng >= g[nb]:
                     continue
-                if fr < clearance:
-                    if mv == 1:
-                        gap = arc_gap(px, py, off, k, kk, rho, radii, reach, obs, ws, clearance)
-                    else:
-                        gap = arc_gap(px, py, off, kk, k, rho, radii, reach, obs, ws, clearance)
-                    if gap < clearance:
+                if fo < clearance or fw < clearance:
+                    ka = k if mv == 1 else kk  # the counter-clockwise arc from ka to ka + 1
+                    kb = kk if mv == 1 else k
+                    ai = pos * hs + ka
+                    state = arc[ai]
+                    if state == 0:
+                        gap = np.inf
+                        if fw < clearance:
+                            gap = _arc_walls(px, py, off, ka, kb, rho, radii, ws, gap, clearance)
+                        if gap >= clearance and fo < clearance:
+                            gap = _arc_obstacles(px, py, off, ka, kb, rho, radii, reach, obs, bidx, blo, bhi, gap, clearance)
+                        state = 1 if gap >= clearance else 2
+                        arc[ai] = state
+                    if state == 2:
                         continue
             else:  # translation one lattice step along direction d
                 d = k if heading_motion else mv
@@ -568,8 +667,15 @@ def search(
                 ng = gnode + step * inv_v
                 if ng >= g[nb]:
                     continue
-                if fr - step < clearance:
-                    if translation_gap(px, py, ddx[d] * res, ddy[d] * res, off, kk, radii, reach, obs, ws, clearance) < clearance:
+                if fo - step < clearance or fw - step < clearance:
+                    gap = np.inf
+                    if fw - step < clearance:
+                        gap = _translation_walls(px, py, ddx[d] * res, ddy[d] * res, off, kk, radii, ws, gap, clearance)
+                    if gap >= clearance and fo - step < clearance:
+                        gap = _translation_obstacles(
+                            px, py, ddx[d] * res, ddy[d] * res, off, kk, radii, reach, obs, bidx, blo, bhi, gap, clearance
+                        )
+                    if gap < clearance:
                         continue
             g[nb] = ng
             parent[nb] = node
