@@ -191,8 +191,18 @@ class Scenario:
         }
 
     def to_toml(self) -> str:
-        """TOML text that :func:`load_scenario` reads back to an equal scenario."""
-        return tomli_w.dumps(self.to_dict())
+        """TOML text that :func:`load_scenario` reads back to an equal scenario.
+
+        Floats are written with ``repr`` (shortest exact form), one obstacle per line.
+        """
+        d = self.to_dict()
+        lines = [f"{k} = {tomli_w.dumps({k: d[k]}).split(' = ', 1)[1].strip()}" for k in ("name", "description")]
+        for k in ("workspace", "start", "goal"):
+            lines.append(f"{k} = [{', '.join(repr(float(v)) for v in d[k])}]")
+        lines += [f"speed_um_s = {d['speed_um_s']!r}", f"omega_rad_s = {d['omega_rad_s']!r}"]
+        rows = [f"  [{', '.join(repr(float(v)) for v in row)}]," for row in d["obstacles"]]
+        lines.append("obstacles = [" + ("\n" + "\n".join(rows) + "\n]" if rows else "]"))
+        return "\n".join(lines) + "\n"
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "scenario") -> "Scenario":

@@ -91,7 +91,7 @@ def make(out_dir: Path, scenario: str = "fig5", headings: int = 8, resolution_um
     plotting.draw_formation(ax, ctx["formations"]["G3"], sc.start, alpha=0.9)
     ax.set_title("Fig. 5 (reconstructed layout: the paper gives no coordinates)\n"
                  f"v = {sc.speed_um_s:g} µm/s, ω = {sc.omega_rad_s:g} rad/s; G3 drawn on path 2, G6 on path 1", fontsize=10)
-    ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), fontsize=8, ncol=1, frameon=False)
     out_dir.mkdir(parents=True, exist_ok=True)
     save_figure(fig, out_dir / "fig5.png", dpi=130)
     plt.close(fig)
