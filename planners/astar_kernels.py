@@ -1,9 +1,10 @@
 """Compiled hot path of the lattice A* planner (:mod:`planners.astar`).
 
 Holds numba kernels only: exact sweep gaps of a disc footprint (translation capsules,
-in-place rotation arcs), the Eq. 6 heuristic, a binary heap, the goal connections and the A*
-search itself. They take plain arrays; :mod:`planners.astar` builds the lattice and the
-:class:`cellgrip.planning.Plan`. Nothing is cached between calls.
+in-place rotation arcs), obstacle binning, the Eq. 6 heuristic, the goal connections, the A*
+search with its bucket-queue open list, and the path reconstruction. They take plain arrays;
+:mod:`planners.astar` builds the lattice and the :class:`cellgrip.planning.Plan`. Nothing
+computed is kept between calls.
 
 The gap formulas are those of :mod:`cellgrip.geometry` (the tests compare them), written as
 scalar loops with a broad phase and early exits so that one motion check costs a few hundred
@@ -269,17 +270,6 @@ def obstacle_bins(obs, ws, size):
                 idx[fill[b]] = j
                 fill[b] += 1
     return nbx, nby, start, idx
-
-
-@njit(cache=True)
-def obstacle_clearance(px, py, obs):
-    """Distance (µm) from a point to the nearest obstacle surface (inf without obstacles)."""
-    c = np.inf
-    for j in range(obs.shape[0]):
-        d = _norm(px - obs[j, 0], py - obs[j, 1]) - obs[j, 2]
-        if d < c:
-            c = d
-    return c
 
 
 # -- heuristic ----------------------------------------------------------------------------------

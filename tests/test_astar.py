@@ -394,3 +394,28 @@ def test_lattice_directions():
     assert lattice_directions(8)[0][0] == 1
     with pytest.raises(OptionError):
         lattice_directions(12)
+
+
+CLUTTER = Scenario.from_dict({"workspace": [0, 0, 60, 45], "start": [4.0, 4.0, 0.0], "goal": [56.0, 41.0, 1.0],
+                              "random_obstacles": {"count": 32, "seed": 1, "radius": 1.2, "keep_clear_um": 5.0,
+                                                   "min_gap_um": 4.8}})
+
+
+@pytest.mark.parametrize("kind", ["G3", "G6"])
+def test_many_small_obstacles_match_dijkstra(kind):
+    """Dozens of obstacles spread over many bins of the obstacle grid, a small disc footprint."""
+    problem = PlanningProblem(CLUTTER, Formation(kind), footprint_override=Footprint.disc(2.0), clearance_um=0.3)
+    p = AStarPlanner().plan(problem)
+    assert p.cost_s == pytest.approx(dijkstra_cost(problem), rel=1e-9)
+    validate_plan(problem, p)
+
+
+def test_scratch_reuse_carries_nothing_over():
+    """Planning other problems in between (bigger and smaller lattices) changes nothing."""
+    fresh = [plan(sc, k)[1] for sc, k in ((OFF_LATTICE, "G3"), (ON_LATTICE, "G6"))]
+    plan(Scenario((0, 0, 150, 120), [], (10, 10, 0), (140, 110, 0)), "G2")
+    with pytest.raises(NoPathError):
+        plan(walled_goal(), "G3")
+    again = [plan(sc, k)[1] for sc, k in ((OFF_LATTICE, "G3"), (ON_LATTICE, "G6"))]
+    for a, b in zip(fresh, again):
+        assert np.array_equal(a.waypoints, b.waypoints) and a.stats.expansions == b.stats.expansions
