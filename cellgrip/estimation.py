@@ -206,8 +206,15 @@ class Estimator(Protocol):
     def update(self, measurement: Measurement) -> Estimate: ...
 
 
+def _inv2(S: np.ndarray) -> np.ndarray:
+    """Inverse of a 2×2 matrix (filterpy's ``inv`` hook; ``numpy.linalg.inv`` costs 20× more)."""
+    a, b, c, d = S[0, 0], S[0, 1], S[1, 0], S[1, 1]
+    return np.array([[d, -b], [-c, a]]) / (a * d - b * c)
+
+
 def _make_kf(xy, var: float, r2: float) -> KalmanFilter:
     kf = KalmanFilter(dim_x=2, dim_z=2)
+    kf.inv = _inv2
     kf.x = np.asarray(xy, float).reshape(2).copy()
     kf.P = np.eye(2) * var
     kf.F = np.eye(2)
@@ -335,6 +342,7 @@ class KalmanEstimator:
         self._t = float(t_s)
         self._commands.clear()
         self._eye2 = np.eye(2)
+        self._id_cache = None
         self._ready = True
 
     def apply(self, traps_um, applied_at_s: float, centre_um=None) -> None:
@@ -462,10 +470,11 @@ class KalmanEstimator:
             bu = np.asarray(cfg.flow_um_s) * dt
             bank.predict(obs, 1.0, bu, 2.0 * cfg.obstacle_diffusion_um2_s * dt)
 
-    def _associate(self, z: np.ndarray, zr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _associate(self, z: np.ndarray, zr: np.ndarray, rows_allowed=None, cols_allowed=None) -> tuple[np.ndarray, np.ndarray]:
         """Gated global nearest-neighbour assignment; ``(tracks, detections)`` index arrays.
 
-        Track 0 is the cell, tracks ``1..n`` the beads, then the obstacles.
+        Track 0 is the cell, tracks ``1..n`` the beads, then the obstacles. ``rows_allowed`` and
+        ``cols_allowed`` (boolean masks) restrict the tracks and detections considered.
         """
         cfg = self.config
         empty = np.zeros(0, int)
@@ -479,6 +488,10 @@ class KalmanEstimator:
         d2 = (pos[:, None, 0] - z[None, :, 0]) ** 2 + (pos[:, None, 1] - z[None, :, 1]) ** 2
         gate = np.maximum(cfg.gate_sigmas**2 * s, cfg.gate_min_um**2)
         ok = (d2 <= gate[:, None]) & (np.abs(rad[:, None] - zr[None, :]) <= cfg.radius_gate_um)
+        if rows_allowed is not None:
+            ok &= rows_allowed[:, None]
+        if cols_allowed is not None:
+            ok &= cols_allowed[None, :]
         rows = np.flatnonzero(ok.any(axis=1))
         if len(rows) == 0:
             return empty, empty
@@ -494,30 +507,33 @@ class KalmanEstimator:
         return rows[r[good]], cols[c[good]]
 
     def _associate_ids(self, ids: np.ndarray, z: np.ndarray, zr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Association by detection id; the gripper's ids are learnt from the first labelled frame."""
-        nb = self.n_beads
-        bank = self._bank
-        index = {int(v): j for j, v in enumerate(ids)}
-        tracks, dets = [], []
-        if self._cell_ext < 0:
-            t_geo, d_geo = self._associate(z, zr)
-            keep = t_geo <= nb
-            tracks, dets = t_geo[keep].tolist(), d_geo[keep].tolist()
-            known = [(0, self._cell_ext)]
+        """Association by detection id.
+
+        A track learns its detection id when it is first associated; tracks without one yet (the
+        gripper at the first labelled frame, or a bead missed then) are associated geometrically
+        with the detections no track claims by id.
+        """
+        track_ext = np.concatenate([[self._cell_ext], self._bank.ext])
+        key = (ids.tobytes(), track_ext.tobytes())
+        cached = self._id_cache
+        if cached is not None and cached[0] == key:
+            return cached[1], cached[2]
+        order = np.argsort(ids, kind="stable")
+        sorted_ids = ids[order]
+        pos = np.minimum(np.searchsorted(sorted_ids, track_ext), max(len(ids) - 1, 0))
+        hit = (track_ext >= 0) & (sorted_ids[pos] == track_ext) if len(ids) else np.zeros(len(track_ext), bool)
+        tracks = np.flatnonzero(hit)
+        dets = order[pos[hit]]
+        unlabelled = track_ext < 0
+        if unlabelled.any() and len(z) > len(dets):
+            free = np.ones(len(z), bool)
+            free[dets] = False
+            t_geo, d_geo = self._associate(z, zr, rows_allowed=unlabelled, cols_allowed=free)
+            tracks = np.concatenate([tracks, t_geo])
+            dets = np.concatenate([dets, d_geo])
         else:
-            known = [(0, self._cell_ext)]
-        known += [(1 + row, int(e)) for row, e in enumerate(bank.ext.tolist())]
-        taken = set(dets)
-        done = set(tracks)
-        for track, ext in known:
-            if ext < 0 or track in done:
-                continue
-            j = index.get(ext)
-            if j is not None and j not in taken:
-                tracks.append(track)
-                dets.append(j)
-                taken.add(j)
-        return np.asarray(tracks, int), np.asarray(dets, int)
+            self._id_cache = (key, tracks, dets)
+        return tracks, dets
 
     def _estimate(self, measurement: Measurement, births: int, deaths: int) -> Estimate:
         bank = self._bank

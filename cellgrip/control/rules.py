@@ -4,8 +4,8 @@ Each SLM tick the controller chooses one of the paper's three maneuvers and retu
 positions from the formation generator (Table I, :meth:`cellgrip.formations.Formation.beads`):
 
 (i)   at the first tick, select the first waypoint ``W_1`` of the waypoint library (the plan);
-(ii)  while the cell is within ``w_th`` of ``W_p`` (and, for G2/G3, the heading within half a
-      rotation increment of ``W_p``'s), advance ``p``;
+(ii)  while the cell is within ``w_th`` of ``W_p`` (for G2/G3 with the heading details below),
+      advance ``p``;
 (iii) measure the beads; if every bead lies within ``l_th`` of where the generator puts it
       around the previous cell estimate, go to (v);
 (iv)  **retain**: traps at the generator's beads for the formation state ``x = (X_c, θ)``;
@@ -29,6 +29,13 @@ Readings where the paper is terse (stated here, used consistently):
   ``approach_um``; once started, a rotation is completed to the bearing. Within ``approach_um``
   small corrections translate directly (G2, whose beads can only push, rotates instead when the
   waypoint lies behind it).
+* Step (ii) for G2/G3: a translation target is reached within ``w_th`` with the heading within
+  ``heading_tol_rad`` (half a rotation increment for the last waypoint), or once the cell has
+  passed it along its segment within ``w_th`` of the segment's line (a G2 whose cell drifted a
+  little ahead must not turn round; for the last waypoint only within ``approach_um``); an
+  in-place rotation target is reached when the heading is within half a rotation increment and
+  the cell within ``approach_um`` (rotating does not move the cell, and a G2's uncaged cell
+  drifts meanwhile).
 * After the last waypoint the controller **holds** (traps still, retaining when a bead deviates).
 
 Consecutive waypoints on one straight line at one heading, and consecutive rotations in place
@@ -71,8 +78,8 @@ class RulesConfig:
         Waypoint-reached threshold of step (ii), µm.
     heading_tol_rad
         Heading tolerance, rad: a G2/G3 translation needs a rotation first when its bearing is
-        farther than this from the heading. (A G2/G3 waypoint is reached when the heading is
-        within half a rotation increment of the waypoint's.)
+        farther than this from the heading, and an intermediate translation target counts as
+        reached with the heading this close to its own.
     approach_um
         Within this distance of the waypoint G2/G3 correct by translating without re-aiming, µm
         (≥ ``w_th_um``).
@@ -243,12 +250,31 @@ class RulesController:
         self._rotating_to = None
 
     # -- the verb ---------------------------------------------------------------------------
-    def _reached(self, cell: np.ndarray, wp: np.ndarray) -> bool:
+    def _reached(self, cell: np.ndarray, p: int) -> bool:
+        """Step (ii) for waypoint ``p`` (see the module docstring for the G2/G3 details)."""
         cfg = self.config
-        if math.hypot(cell[0] - wp[0], cell[1] - wp[1]) > cfg.w_th_um:
-            return False
-        # rotations land exactly on their target, so the heading test can be tight
-        return not self._turns or abs(_wrap(self._x[2] - wp[2])) <= 0.5 * cfg.step_rad
+        w = self._waypoints
+        wp = w[p]
+        dist = math.hypot(cell[0] - wp[0], cell[1] - wp[1])
+        if not self._turns:
+            return dist <= cfg.w_th_um
+        last = p == len(w) - 1
+        seg = wp[:2] - w[p - 1, :2] if p > 0 else np.zeros(2)
+        seg_len = math.hypot(seg[0], seg[1])
+        rotation_wp = seg_len <= 1e-9
+        dth = abs(_wrap(self._x[2] - wp[2]))
+        if rotation_wp:
+            # rotations land exactly on their target, so the heading test is tight; a rotation
+            # in place does not move the cell, so its position is held to the approach radius
+            return dist <= cfg.approach_um and dth <= 0.5 * cfg.step_rad
+        if dist <= cfg.w_th_um and dth <= (0.5 * cfg.step_rad if last else cfg.heading_tol_rad):
+            return True
+        # a translation target the cell has already passed, close to its line (the last one
+        # also within approach_um)
+        u = seg / seg_len
+        rel = cell - wp[:2]
+        passed = float(rel @ u) >= 0.0 and abs(rel[0] * u[1] - rel[1] * u[0]) <= cfg.w_th_um
+        return passed and (not last or (dist <= cfg.approach_um and dth <= 0.5 * cfg.step_rad))
 
     def bead_deviation(self, estimate, cell_xy=None) -> np.ndarray:
         """Deviation (µm) of each estimated bead from the generator's place around ``cell_xy``."""
@@ -264,7 +290,7 @@ class RulesController:
         prev = cell if self._prev_cell is None else self._prev_cell
         w = self._waypoints
         # (ii) waypoint reached
-        while self._p < len(w) and self._reached(cell, w[self._p]):
+        while self._p < len(w) and self._reached(cell, self._p):
             self._p += 1
             self._rotating_to = None
         # (iii) bead deviation against the formation around the previous cell estimate
@@ -324,7 +350,8 @@ class RulesController:
             self._rotating_to = None
         d = wp[:2] - cell
         dist = float(math.hypot(d[0], d[1]))
-        if dist <= cfg.w_th_um:
+        rotation_wp = self._p > 0 and math.hypot(*(wp[:2] - self._waypoints[self._p - 1, :2])) <= 1e-9
+        if dist <= cfg.w_th_um or (rotation_wp and dist <= cfg.approach_um):
             # at the waypoint's position: only its heading is missing
             self._rotating_to = float(wp[2])
             return self._rotate_towards(self._rotating_to)

@@ -15,7 +15,7 @@ import sys
 
 from cellgrip.errors import CellgripError, NoPathError
 
-SUBCOMMANDS = ["plan", "figures", "demo", "bench"]
+SUBCOMMANDS = ["plan", "run", "figures", "demo", "bench"]
 """Modules of :mod:`studies.cli` that provide a sub-command, in ``--help`` order."""
 
 

@@ -1,0 +1,99 @@
+"""``cellgrip run SCENARIO --formation G3``: one closed-loop episode on the simulated rig.
+
+Prints the episode's record (one summary line, or the JSON with ``--json -``), optionally writes
+it as JSON, an overview plot and a GIF animation. Exit code 0 when the cell reached the goal,
+1 when the episode ended otherwise (the record says how), 2 on invalid input.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import planners
+from cellgrip.control import available as controllers_available
+from cellgrip.episode import EpisodeConfig, WorldConfig
+from cellgrip.files import write_json
+from cellgrip.formations import KINDS
+from studies.cli.options import parse_options
+
+
+def add_parser(sub):
+    p = sub.add_parser(
+        "run",
+        help="run one closed-loop transport episode on the simulated rig",
+        description="Plan, then carry the cell to the goal in closed loop (camera → Kalman filter → "
+                    "replanning check → formation controller → traps) on the simulated rig, with the "
+                    "scenario's obstacles diffusing freely.",
+    )
+    p.add_argument("scenario", help="scenario TOML file, or the name of a shipped scenario (fig5, open, cluttered, narrow)")
+    p.add_argument("--formation", "-f", default="G3", choices=KINDS, help="gripper formation (default G3)")
+    p.add_argument("--planner", "-p", default="astar", help=f"global planner (default astar): {', '.join(planners.available())}")
+    p.add_argument("--controller", "-c", default="rules", help=f"formation controller (default rules): {', '.join(controllers_available())}")
+    p.add_argument("--seed", type=int, default=1, help="seed of the simulator and camera (default 1)")
+    p.add_argument("--power", type=float, default=None, metavar="W",
+                   help="total laser power in W (default: Table II's 7 µm/s row for the formation)")
+    p.add_argument("--flow", type=float, nargs=2, default=(0.0, 0.0), metavar=("VX", "VY"),
+                   help="uniform flow drifting every particle, µm/s (default 0 0)")
+    p.add_argument("--timeout", type=float, default=None, metavar="S", help="simulated-time budget in s (default 3× plan + 30 s)")
+    p.add_argument("--option", "-O", action="append", metavar="KEY=VALUE", help="planner option, repeatable (e.g. -O headings=16)")
+    p.add_argument("--controller-option", "-C", action="append", metavar="KEY=VALUE",
+                   help="controller option, repeatable (e.g. -C l_th_um=1.0 -C w_th_um=0.5)")
+    p.add_argument("--json", metavar="OUT.json", help="write the episode record as JSON ('-' prints it)")
+    p.add_argument("--log", metavar="LOG.json", help="also write the time series (cell, beads, traps, maneuver per cycle)")
+    p.add_argument("--plot", metavar="OUT.png", help="draw paths, the executed trace by maneuver and the maneuver timeline")
+    p.add_argument("--animate", metavar="OUT.gif", help="write a GIF animation of the episode")
+    p.add_argument("--frames", type=int, default=120, help="frames of the animation (default 120)")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    return p
+
+
+def run(args) -> int:
+    from tqdm import tqdm
+
+    from studies import episodes
+
+    scenario, formation = episodes.resolve(args.scenario, args.formation)
+    cfg = EpisodeConfig(controller=args.controller, planner_options=parse_options(args.option),
+                        controller_options=parse_options(args.controller_option), laser_power_w=args.power,
+                        timeout_s=args.timeout)
+    world = WorldConfig(flow_um_s=tuple(args.flow))
+    bar = None if args.quiet else tqdm(total=1.0, unit="s", desc=f"{formation.kind} on {scenario.name}", leave=False,
+                                       bar_format="{desc}: {n:.0f}/{total:.0f} s simulated |{bar}| {elapsed}")
+
+    calls = [0]
+
+    def progress(t: float, budget: float) -> None:
+        calls[0] += 1
+        if bar is not None and calls[0] % 15 == 0:  # about once per simulated second
+            bar.total = round(budget, 1)
+            bar.n = min(round(t, 1), bar.total)
+            bar.refresh()
+
+    try:
+        result = episodes.run_episode(scenario, formation, planner=args.planner, controller=args.controller, seed=args.seed,
+                                      config=cfg, world=world, progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    rec = result.record
+    if args.json == "-":
+        print(json.dumps(rec.to_dict(), indent=2))
+    else:
+        print(rec.summary())
+        print(f"  {rec.detail}; seed {rec.seed}; config {rec.config_hash[:12]}")
+        if args.json:
+            write_json(args.json, rec.to_dict())
+    if args.log:
+        write_json(args.log, {"record": rec.to_dict(), "log": result.log.to_dict()})
+    if args.plot or args.animate:
+        from studies import episode_plots
+
+        if args.plot:
+            episode_plots.plot_episode(result, scenario, formation, args.plot)
+        if args.animate:
+            episode_plots.animate_episode(result, scenario, formation, args.animate, frames=args.frames)
+    for path in (args.json if args.json not in (None, "-") else None, args.log, args.plot, args.animate):
+        if path:
+            print(f"  wrote {path}", file=sys.stderr)
+    return 0 if rec.success else 1

@@ -1,0 +1,84 @@
+"""Running closed-loop episodes: the glue between the planners and :mod:`cellgrip.episode`.
+
+:func:`run_episode` builds the simulated world of a scenario (the gripped cell at the start, the
+formation around it, every obstacle a freely diffusing particle), resolves the planner by name
+through :mod:`planners` and runs :func:`cellgrip.episode.run_episode`. It lives in ``studies``
+because it needs both the planners and cellgrip (cellgrip does not import planners).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Mapping, Sequence
+
+import planners
+from cellgrip.episode import EpisodeConfig, EpisodeResult, ScriptedEvent, WorldConfig, run_episode as _run_episode
+from cellgrip.episode import simulated_rig
+from cellgrip.formations import Formation
+from cellgrip.scenario import Scenario, load_scenario
+
+
+def resolve(scenario: Scenario | str, formation: Formation | str) -> tuple[Scenario, Formation]:
+    """A :class:`Scenario` (file or shipped name) and a :class:`Formation` (kind or object)."""
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    f = formation if isinstance(formation, Formation) else Formation(formation)
+    return sc, f
+
+
+def run_episode(
+    scenario: Scenario | str,
+    formation: Formation | str = "G3",
+    planner: str = "astar",
+    controller: str = "rules",
+    seed: int = 0,
+    *,
+    config: EpisodeConfig | None = None,
+    world: WorldConfig | None = None,
+    planner_options: Mapping[str, Any] | None = None,
+    controller_options: Mapping[str, Any] | None = None,
+    events: Sequence[ScriptedEvent] = (),
+    progress: Callable[[float, float], None] | None = None,
+) -> EpisodeResult:
+    """One seeded closed-loop episode on the simulated rig.
+
+    Parameters
+    ----------
+    scenario, formation
+        Scenario (object, file or shipped name) and formation (object or kind).
+    planner, controller
+        Registry names.
+    seed
+        Seed of the simulator and camera.
+    config
+        :class:`~cellgrip.episode.EpisodeConfig`; ``planner_options``/``controller_options``
+        and ``controller`` update it.
+    world
+        :class:`~cellgrip.episode.WorldConfig` (physics, rig limits, camera, flow); ``events``
+        are added to its scripted events.
+    progress
+        ``progress(t_elapsed_s, t_budget_s)`` after every control cycle.
+    """
+    import dataclasses
+
+    sc, f = resolve(scenario, formation)
+    cfg = config or EpisodeConfig()
+    changes: dict[str, Any] = {}
+    if controller != cfg.controller:
+        changes["controller"] = controller
+    if planner_options:
+        changes["planner_options"] = {**cfg.planner_options, **planner_options}
+    if controller_options:
+        changes["controller_options"] = {**cfg.controller_options, **controller_options}
+    if changes:
+        cfg = dataclasses.replace(cfg, **changes)
+    world = world or WorldConfig()
+    if events:
+        world = dataclasses.replace(world, events=tuple(world.events) + tuple(events))
+    rig, hook = simulated_rig(sc, f, seed=seed, world=world)
+    try:
+        return _run_episode(rig, sc, f, planners.get_planner(planner), cfg, seed=seed, on_frame=hook,
+                            progress=progress, world=world)
+    finally:
+        rig.close()
+
+
+__all__ = ["resolve", "run_episode"]

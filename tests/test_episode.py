@@ -1,0 +1,266 @@
+"""Closed-loop episodes on the simulated rig: delivery, replanning, retain, filtering, records.
+
+The full acceptance run (every formation on fig5.toml, 10 seeds, ≥ 9 delivered within 1.5× of
+the plan's Eq. 6 time) is marked ``slow``; an unmarked reduced version runs one seed each.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import planners
+from cellgrip.episode import (
+    OUTCOMES,
+    EpisodeConfig,
+    EpisodeRecord,
+    PathInvalidError,
+    ScriptedEvent,
+    WorldConfig,
+    check_remaining_path,
+    config_hash,
+    path_within,
+    remaining_path_gap,
+    simulated_rig,
+)
+from cellgrip.errors import OptionError
+from cellgrip.estimation import KalmanEstimator
+from cellgrip.formations import Formation
+from cellgrip.geometry import path_gap
+from cellgrip.scenario import Scenario, load_scenario
+from cellgrip.sim import Camera
+from studies.episodes import run_episode
+
+KINDS = ("G2", "G3", "G4", "G6")
+
+# fields DESIGN.md "Results" asks of every record
+RESULT_FIELDS = (
+    "success", "outcome", "transport_time_s", "planned_time_s", "path_length_um", "rotation_rad", "maneuvers",
+    "replans", "min_clearance_um", "max_bead_deviation_um", "laser_energy_j", "exposure_dose_j_um2",
+    "planning_cpu_s", "control_cpu_s", "seed", "config_hash",
+)
+
+
+def _corridor(obstacles=()) -> Scenario:
+    """A short empty corridor (fast episodes); obstacles parked in a corner until scripted."""
+    return Scenario(workspace=(0.0, 0.0, 70.0, 40.0), obstacles=list(obstacles), start=(10.0, 20.0, 0.0),
+                    goal=(45.0, 20.0, 0.0), name="corridor")
+
+
+# -- path checks --------------------------------------------------------------------------------
+def test_remaining_path_gap_agrees_with_geometry():
+    rng = np.random.default_rng(5)
+    ws = (0.0, 0.0, 100.0, 80.0)
+    for kind in ("G3", "G6"):
+        fp = Formation(kind).footprint()
+        for _ in range(20):
+            pts = rng.uniform(20, 60, (4, 2))
+            th = rng.uniform(-np.pi, np.pi)
+            w = [[*pts[0], th], [*pts[0], th + 0.6], [*pts[1], th + 0.6], [*pts[2], th + 0.6]]
+            if kind == "G6":
+                w = [[*p, 0.0] for p in pts]
+            w = np.array(w)
+            obs = np.column_stack([rng.uniform(0, 100, 30), rng.uniform(0, 80, 30), np.full(30, 2.5)])
+            ref = path_gap(fp, w, obs, ws, max_step_um=0.01)
+            exact = remaining_path_gap(fp, w[0], w[1:], obs, ws)
+            assert exact == pytest.approx(ref, abs=0.02)
+            # with a floor the answer is exact below it and a valid lower bound above it
+            floor = 0.25
+            bounded = remaining_path_gap(fp, w[0], w[1:], obs, ws, floor_um=floor)
+            assert (bounded < floor) == (exact < floor)
+            assert bounded <= exact + 1e-9
+            if exact < floor:
+                with pytest.raises(PathInvalidError, match="remaining path invalid"):
+                    check_remaining_path(fp, w[0], w[1:], obs, ws, floor)
+
+
+def test_path_within_cuts_at_the_horizon():
+    w = np.array([[10, 0, 0], [10, 0, 1.0], [10, 30, 1.0]], float)
+    cut = path_within([0, 0, 0], w, 15.0)
+    np.testing.assert_allclose(cut, [[10, 0, 0], [10, 0, 1.0], [10, 5, 1.0]])
+    np.testing.assert_allclose(path_within([0, 0, 0], w, None), w)
+    np.testing.assert_allclose(path_within([0, 0, 0], w, 100.0), w)
+
+
+def test_config_validation():
+    with pytest.raises(OptionError, match="check_clearance_um"):
+        EpisodeConfig(plan_clearance_um=0.2, check_clearance_um=0.5)
+    with pytest.raises(OptionError, match="unknown estimator option"):
+        EpisodeConfig(estimator_options={"nope": 1})
+    with pytest.raises(OptionError, match="target"):
+        ScriptedEvent(1.0, "bead", displacement_um=(1.0, 0.0))
+    with pytest.raises(OptionError, match="exactly one"):
+        ScriptedEvent(1.0, "cell")
+    assert config_hash({"a": 1, "b": [1, 2]}) == config_hash({"b": [1, 2], "a": 1})
+
+
+# -- episodes -----------------------------------------------------------------------------------
+def test_record_is_json_with_every_result_field():
+    res = run_episode(_corridor(), "G4", seed=3)
+    rec = res.record
+    d = json.loads(json.dumps(rec.to_dict()))
+    for key in RESULT_FIELDS:
+        assert key in d, key
+    assert rec.outcome in OUTCOMES and rec.success and rec.outcome == "goal_reached"
+    assert rec.true_final_cell_error_um < 1.5
+    assert set(rec.maneuvers) == {"retain", "rotate", "translate", "hold"} and rec.maneuvers["rotate"] == 0
+    assert rec.laser_energy_j > 0 and rec.exposure_dose_j_um2 > 0
+    assert rec.transport_time_s <= 1.5 * rec.planned_time_s
+    n = len(res.log)
+    assert n == rec.cycles and np.asarray(res.log.beads).shape == (n, 4, 2)
+    assert np.asarray(res.log.traps).shape == (n, 4, 2) and len(res.log.maneuver) == n
+    log = json.loads(json.dumps(res.log.to_dict()))
+    assert len(log["t_s"]) == n and len(log["obstacles"]) == n
+    # another configuration → another hash
+    again = run_episode(_corridor(), "G4", seed=3, config=EpisodeConfig(timeout_s=5.0))
+    assert again.record.config_hash != rec.config_hash
+    assert isinstance(EpisodeRecord(**rec.to_dict()), EpisodeRecord)
+
+
+def test_obstacle_scripted_onto_the_path_forces_a_replan_and_still_succeeds():
+    sc = _corridor(obstacles=[[64.0, 4.0, 2.5]])
+    ev = ScriptedEvent(6.0, "obstacle:0", position_um=(30.0, 20.0))
+    res = run_episode(sc, "G4", seed=2, events=[ev])
+    rec = res.record
+    assert rec.replans >= 1
+    assert rec.success, rec.detail
+    # the executed path went around the obstacle's new place
+    cell = np.asarray(res.log.cell)
+    assert np.hypot(cell[:, 0] - 30.0, cell[:, 1] - 20.0).min() > 2.5 + 2.5
+    assert rec.true_min_clearance_um > -0.1
+
+
+def test_bead_pushed_beyond_l_th_produces_a_retain():
+    l_th = 0.75
+    push = ScriptedEvent(4.0, "bead:1", displacement_um=(0.0, 1.6))
+    res = run_episode(_corridor(), "G6", seed=4, events=[push], controller_options={"l_th_um": l_th})
+    rec = res.record
+    assert rec.success, rec.detail
+    retains = [s for s in rec.maneuver_sequence if s[0] == "retain"]
+    assert retains and any(3.9 <= s[1] <= 5.0 for s in retains)
+    assert rec.max_bead_deviation_um > l_th
+    # without the push this seed never retains
+    calm = run_episode(_corridor(), "G6", seed=4, controller_options={"l_th_um": l_th}).record
+    assert calm.maneuvers["retain"] == 0
+
+
+class _RecordingCamera(Camera):
+    """A camera that keeps the true positions of every frame (for error statistics)."""
+
+    def observe(self, positions_um, radii_um, t_s, rng, field_of_view_um=None):
+        m = super().observe(positions_um, radii_um, t_s, rng, field_of_view_um)
+        _TRUTH.append((t_s, np.array(positions_um, float), m))
+        return m
+
+
+_TRUTH: list = []
+
+
+@pytest.mark.parametrize("with_ids", [False, True])
+def test_filter_error_below_raw_measurement_error_in_simulation(with_ids):
+    """A G6 holds its cell among diffusing obstacles; unlabelled (or labelled) detections."""
+    _TRUTH.clear()
+    sc = Scenario(workspace=(0.0, 0.0, 80.0, 60.0), obstacles=[[15.0, 15.0, 2.5], [60.0, 45.0, 2.5], [25.0, 48.0, 2.5]],
+                  start=(40.0, 30.0, 0.0), goal=(40.0, 30.0, 0.0))
+    f = Formation("G6")
+    world = WorldConfig(camera=_RecordingCamera(with_ids=with_ids))
+    rig, _ = simulated_rig(sc, f, seed=7, world=world)
+    from cellgrip.episode import _estimator_config_for
+
+    power = 1.0 / f.n
+    est = KalmanEstimator(_estimator_config_for(rig, f, power, EpisodeConfig()), n_beads=f.n)
+    traps = f.beads(*sc.start)
+    applied = rig.set_traps(traps, np.full(f.n, power))
+    est.reset(sc.start[:2], traps, t_s=0.0)
+    est.apply(traps, applied, centre_um=sc.start[:2])
+    err_f, err_z, obs_f, obs_z = [], [], [], []
+    for k in range(600):  # 20 s at 30 fps
+        m = rig.read()
+        e = est.update(m)
+        t, truth, meas = _TRUTH[-1]
+        assert meas is m
+        if k < 15:
+            continue
+        grip = truth[: 1 + f.n]
+        zf = np.vstack([e.cell[None], e.beads])
+        d = np.hypot(m.positions[:, None, 0] - grip[None, :, 0], m.positions[:, None, 1] - grip[None, :, 1])
+        j = d.argmin(axis=0)
+        seen = d[j, np.arange(len(grip))] < 0.5
+        err_f.extend(np.sum((zf - grip) ** 2, axis=1)[seen])
+        err_z.extend(np.sum((m.positions[j] - grip) ** 2, axis=1)[seen])
+        obs_true = truth[1 + f.n:]
+        do = np.hypot(e.obstacles[:, None, 0] - obs_true[None, :, 0], e.obstacles[:, None, 1] - obs_true[None, :, 1])
+        obs_f.extend(do.min(axis=0) ** 2)
+        dz = np.hypot(m.positions[:, None, 0] - obs_true[None, :, 0], m.positions[:, None, 1] - obs_true[None, :, 1])
+        obs_z.extend(dz.min(axis=0)[dz.min(axis=0) < 0.5] ** 2)
+    rms_f, rms_z = math.sqrt(np.mean(err_f)), math.sqrt(np.mean(err_z))
+    assert rms_f < rms_z, (rms_f, rms_z)
+    assert math.sqrt(np.mean(obs_f)) < math.sqrt(np.mean(obs_z))
+    assert len(e.obstacles) == 3
+
+
+def _deliver(kind: str, seeds) -> list:
+    sc = load_scenario("fig5")
+    return [run_episode(sc, kind, seed=s).record for s in seeds]
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_fig5_delivery_reduced(kind):
+    """One seed per formation (the unmarked version of the acceptance run below)."""
+    (rec,) = _deliver(kind, [1])
+    assert rec.success, rec.detail
+    assert rec.transport_time_s <= 1.5 * rec.planned_time_s, (rec.transport_time_s, rec.planned_time_s)
+    assert rec.true_final_cell_error_um <= EpisodeConfig().goal_tolerance_um + 0.2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", KINDS)
+def test_fig5_delivery_nine_of_ten_seeds(kind):
+    recs = _deliver(kind, range(10))
+    good = [r for r in recs if r.success and r.transport_time_s <= 1.5 * r.planned_time_s]
+    assert len(good) >= 9, [(r.seed, r.outcome, round(r.transport_time_s / max(r.planned_time_s, 1e-9), 2)) for r in recs]
+
+
+def test_planner_is_resolved_by_name_outside_cellgrip():
+    assert "astar" in planners.available()
+
+
+def test_cached_path_check_decides_like_the_exact_check():
+    """The Lipschitz cache never changes a validity decision (random walks of obstacles and state)."""
+    from cellgrip.episode import _CachedPathCheck
+
+    rng = np.random.default_rng(11)
+    ws = (0.0, 0.0, 100.0, 60.0)
+    f = Formation("G3")
+    fp = f.footprint()
+    path = np.array([[10, 30, 0], [40, 30, 0], [40, 30, 0.7], [70, 51.0, 0.7]], float)
+    obs = np.array([[25, 41, 2.5], [40, 18.5, 2.5], [55, 35, 2.5], [60, 55, 2.5], [80, 20, 2.5]], float)
+    ids = np.arange(len(obs))
+    chk = _CachedPathCheck(fp, ws, horizon_um=20.0)
+    state = path[0].copy()
+    p = 1
+    decisions = 0
+    for k in range(1500):
+        obs[:, :2] += rng.normal(0, 0.05, (len(obs), 2))
+        target = path[p]
+        d = target[:2] - state[:2]
+        if np.hypot(*d) < 0.05 and abs(target[2] - state[2]) < 1e-9:
+            p = min(p + 1, len(path) - 1)
+        elif abs(target[2] - state[2]) > 1e-9:
+            state[2] += np.clip(target[2] - state[2], -0.02, 0.02)
+        else:
+            state[:2] += d / max(np.hypot(*d), 1e-9) * min(0.07, np.hypot(*d))
+        state[:2] += rng.normal(0, 0.01, 2)
+        remaining = path[p:]
+        exact = remaining_path_gap(fp, state, path_within(state, remaining, 20.0), obs, ws)
+        try:
+            chk.check(state, remaining, obs, ids, 0.25, version=0)
+            cached_ok = True
+        except PathInvalidError:
+            cached_ok = False
+        assert cached_ok == (exact >= 0.25), (k, exact)
+        decisions += 1
+    assert chk.exact_checks < 0.6 * decisions  # obstacles pass within ~1.5 µm here: a harsh case for the cache
