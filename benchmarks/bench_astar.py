@@ -7,7 +7,10 @@
   call (obstacles move between replans, so no C-space is reused).
 * **G4, 8-connected.** Median wall time of ``AStarPlanner().plan`` against scikit-image's
   ``MCP_Geometric`` on the same grid (the lattice anchored at the start), with cost 1 where
-  the G4 footprint keeps the clearance and ``inf`` elsewhere. **MCP's time includes only**
+  the G4 footprint keeps the clearance and ``inf`` elsewhere. MCP can only end on a grid
+  node, so for this comparison both use the fig5 goal moved to the nearest lattice node
+  (fig5's goal is off the lattice; the planner would otherwise add a short straight
+  connection to it and the lengths could not match). **MCP's time includes only**
   building the ``MCP_Geometric`` object, ``find_costs`` from the start to the goal and the
   ``traceback``; the cost grid (its C-space) is computed beforehand and is *not* timed, and
   MCP checks cells only, not the sweep between them. Our time includes our collision checks.
@@ -20,6 +23,7 @@ Details go to stderr. Usage: ``python benchmarks/bench_astar.py [--repeats N]``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import sys
@@ -45,6 +49,15 @@ def _median_time(fn, repeats: int) -> tuple[float, object]:
         out = fn()
         times.append(time.perf_counter() - t)
     return statistics.median(times), out
+
+
+def snap_goal(problem: PlanningProblem, resolution_um: float = 1.0) -> PlanningProblem:
+    """The problem with its goal moved to the nearest node of the lattice anchored at the start."""
+    lat = Lattice.build(problem, AStarOptions(resolution_um=resolution_um))
+    sc = problem.scenario
+    gx = lat.x0 + round((sc.goal[0] - lat.x0) / lat.res) * lat.res
+    gy = lat.y0 + round((sc.goal[1] - lat.y0) / lat.res) * lat.res
+    return dataclasses.replace(problem, scenario=sc.replace(goal=(gx, gy, sc.goal[2])))
 
 
 def mcp_problem(problem: PlanningProblem, resolution_um: float = 1.0):
@@ -85,7 +98,7 @@ def main(argv=None) -> int:
     g3_t, g3_plan = _median_time(lambda: planner.plan(g3), args.repeats)
     ref_t, ref = _median_time(lambda: reference_astar(g3, headings=8), args.reference_repeats)
 
-    g4 = PlanningProblem(sc, Formation("G4"), options={"headings": 8})
+    g4 = snap_goal(PlanningProblem(sc, Formation("G4"), options={"headings": 8}))
     for _ in range(3):
         planner.plan(g4)
     g4_t, g4_plan = _median_time(lambda: planner.plan(g4), args.repeats)
@@ -108,8 +121,10 @@ def main(argv=None) -> int:
         "g4_mcp_length_um": mcp_len,
     }
     print(
-        f"fig5: G3 {g3_plan.stats.expansions} expansions, reference {ref['expansions']}; "
-        f"G4 {g4_plan.stats.expansions} expansions. MCP time = MCP_Geometric() + find_costs + traceback on a "
+        f"fig5: G3 {g3_plan.stats.expansions} expansions, reference {ref['expansions']} "
+        f"(of its last run's {ref['wall_time_s'] * 1e3:.0f} ms, {ref['cspace_s'] * 1e3:.0f} ms were the numpy C-space); "
+        f"G4 {g4_plan.stats.expansions} expansions, goal snapped to the lattice node {tuple(round(v, 3) for v in g4.scenario.goal[:2])} "
+        f"for both G4 planners. MCP time = MCP_Geometric() + find_costs + traceback on a "
         f"precomputed cost grid (grid build with cellgrip.geometry.state_gap took {grid_t * 1e3:.1f} ms, not timed).",
         file=sys.stderr,
     )

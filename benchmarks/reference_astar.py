@@ -46,7 +46,8 @@ def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headin
     Returns
     -------
     dict
-        ``cost_s`` (``inf`` when the goal is unreachable), ``expansions``, ``wall_time_s``.
+        ``cost_s`` (``inf`` when the goal is unreachable), ``expansions``, ``wall_time_s`` and
+        ``cspace_s`` (the part of it spent on the up-front collision checks).
     """
     t0 = time.perf_counter()
     sc = problem.scenario
@@ -106,6 +107,8 @@ def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headin
             if len(near):
                 ok[near] = rotation_gap(fp, pts[near], theta[h], theta[(h + 1) % hs], obs, ws) >= clr
             rot_ok[h] = ok
+
+    t_cspace = time.perf_counter() - t0
 
     def heuristic(x, y, th):
         ex, ey = gx - x, gy - y
@@ -220,4 +223,4 @@ def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headin
                 g[nb] = ng
                 npos = nb // hs
                 heapq.heappush(heap, (ng + heuristic(px[npos], py[npos], theta[hb] if heading_motion else sth), ng, nb))
-    return {"cost_s": best_goal, "expansions": expansions, "wall_time_s": time.perf_counter() - t0}
+    return {"cost_s": best_goal, "expansions": expansions, "wall_time_s": time.perf_counter() - t0, "cspace_s": t_cspace}
