@@ -15,25 +15,38 @@ import sys
 
 from cellgrip.errors import CellgripError, NoPathError
 
-SUBCOMMANDS = ["plan", "run", "figures", "demo", "bench"]
-"""Modules of :mod:`studies.cli` that provide a sub-command, in ``--help`` order."""
+SUBCOMMANDS = {
+    "plan": "plan a collision-free transport path",
+    "run": "run one closed-loop transport episode",
+    "figures": "reproduce a figure or table of the paper",
+    "demo": "the main job: Fig. 2, Fig. 5 and one closed-loop episode per formation",
+    "bench": "benchmark planners (OMPL benchmark log, summary, plot)",
+}
+"""Modules of :mod:`studies.cli` that provide a sub-command, in ``--help`` order, with their
+one-line help. Only the module of the command being run is imported (start-up stays fast)."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; the full sub-parser is built only for the command named in ``argv``."""
+    argv = sys.argv[1:] if argv is None else argv
+    wanted = next((a for a in argv if not a.startswith("-")), None)
     parser = argparse.ArgumentParser(
         prog="cellgrip",
         description="Plan, simulate and study indirect optical-tweezers cell transport with bead gripper formations.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in SUBCOMMANDS:
-        module = importlib.import_module(f"studies.cli.{name}")
-        p = module.add_parser(sub)
-        p.set_defaults(_run=module.run)
+    for name, help_text in SUBCOMMANDS.items():
+        if name == wanted:
+            module = importlib.import_module(f"studies.cli.{name}")
+            p = module.add_parser(sub)
+            p.set_defaults(_run=module.run)
+        else:
+            sub.add_parser(name, help=help_text)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:
         return int(args._run(args) or 0)

@@ -8,7 +8,7 @@ from studies import figures
 
 
 def add_parser(sub):
-    p = sub.add_parser("demo", help="the main job: reproduce Fig. 2 and Fig. 5 and print the tables",
+    p = sub.add_parser("demo", help="the main job: Fig. 2, Fig. 5 and one closed-loop episode per formation",
                        description="Reproduce Fig. 2 and Fig. 5 into OUT/ and print the Fig. 5 table beside the paper's.")
     p.add_argument("--out", default="out", help="output folder (default: out)")
     p.add_argument("--no-episodes", action="store_true", help="skip the closed-loop episodes on fig5")
