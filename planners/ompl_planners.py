@@ -68,7 +68,7 @@ import numpy as np
 from cellgrip.errors import NoPathError, OptionError
 from cellgrip.planning import Plan, PlanningProblem, PlanStats, path_gap_for
 
-from ._motion import CostModel, MotionChecker, executable_waypoints, improve_path
+from ._motion import CostModel, MotionChecker, executable_waypoints, improve_path, wrap
 
 _OPTIONS: dict[str, tuple[Any, str]] = {
     "time_limit_s": (1.0, "a number in (0, 3600] s"),
@@ -311,7 +311,7 @@ class _OMPLPlanner:
             if se2:
                 s.setX(float(state[0]))
                 s.setY(float(state[1]))
-                s.setYaw(float(state[2]))
+                s.setYaw(float(wrap(float(state[2]))))  # OMPL's SO(2) bounds are [-π, π)
             else:
                 s[0] = float(state[0])
                 s[1] = float(state[1])

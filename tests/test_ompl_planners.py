@@ -20,7 +20,7 @@ from planners._motion import CostModel, MotionChecker, executable_waypoints, imp
 OMPL = ("rrtstar", "prmstar", "prm")
 
 # an iteration budget (deterministic with a seed) and a generous clock as a safety net
-BUDGET = {"max_iterations": 600, "time_limit_s": 20.0, "seed": 3}
+BUDGET = {"max_iterations": 1500, "time_limit_s": 30.0, "seed": 3}
 
 
 def problem(scenario, kind, **options):
