@@ -135,9 +135,10 @@ class EpisodeConfig:
         the path check uses the same reduced radii until the next replan. ``()`` disables it;
         the first plan never uses it (a scenario without a path ends with ``no_path``).
     push_gain_s
-        A replan also plans with the first reduction of ``push_through_um`` and takes that path
-        when it is this much faster (Eq. 6, s) than the detour around the full obstacles.
-        ``None``: push only when there is no other way.
+        A replan also plans with ``check_clearance_um`` and with the first reduction of
+        ``push_through_um``, and takes the first of these paths that is this much faster (Eq. 6,
+        s) than the one found with the larger margin (a long detour). ``None``: smaller margins
+        and pushing only when there is no other way.
     replan_retry_s
         While no path is found the formation holds still and planning is retried this often, s.
     no_path_patience_s
@@ -923,14 +924,16 @@ def run_episode(
     plan_clearance = [cfg.plan_clearance_um]  # the clearance the current plan was made with
     plan_shrink = [0.0]  # and how much it shrank the obstacles (pushing through)
 
-    def make_plan(start_state, est: Estimate, push: bool = True) -> tuple[Plan, set]:
+    def make_plan(start_state, est: Estimate, push: bool = True, goal_heading: float | None = None) -> tuple[Plan, set]:
         """Plan from ``start_state`` among the estimated obstacles; fall back to smaller margins.
 
         Tries the full ``plan_clearance_um``; then, if the start is closer than that or the search
-        failed, ``check_clearance_um``, half of it and 0 (each as far as the start allows); then,
+        failed, halves of it down to ``check_clearance_um``, half of that and 0 (each as far as the
+        start allows); then,
         if an obstacle touches the formation now (it is being pushed), without the touching
         obstacles; then (``push``, replans only) with the obstacles' radii reduced by each of
-        ``push_through_um``. Returns the plan and the track ids left out.
+        ``push_through_um``. ``goal_heading`` overrides the goal's heading. Returns the plan and
+        the track ids left out.
         """
         nonlocal plan_cpu
         obs, ids = est.obstacles, est.obstacle_ids
@@ -942,7 +945,8 @@ def run_episode(
         g_rest = min(wall, float(gaps[~touching].min()) if (~touching).any() else math.inf)
         every = np.ones(len(obs), bool)
         attempts = [(cfg.plan_clearance_um, every, 0.0)]
-        for c in (cfg.check_clearance_um, 0.5 * cfg.check_clearance_um, 0.0):
+        ladder = [cfg.plan_clearance_um / 2 ** k for k in range(1, 8) if cfg.plan_clearance_um / 2 ** k > cfg.check_clearance_um]
+        for c in (*ladder, cfg.check_clearance_um, 0.5 * cfg.check_clearance_um, 0.0):
             c2 = min(c, g_all - 0.05)
             if c2 >= 0 and all(abs(c2 - a[0]) > 1e-9 for a in attempts):
                 attempts.append((c2, every, 0.0))
@@ -958,6 +962,8 @@ def run_episode(
             if shrink:
                 o[:, 2] = np.maximum(o[:, 2] - shrink, 0.1)
             sc = scenario.replace(start=start_state, obstacles=o)
+            if goal_heading is not None:
+                sc = sc.replace(goal=(sc.goal[0], sc.goal[1], float(goal_heading)))
             problem = PlanningProblem(sc, formation, options=cfg.planner_options, clearance_um=c)
             c0 = time.process_time()
             try:
@@ -970,17 +976,25 @@ def run_episode(
                 plan = attempt(c, keep, shrink)
             except NoPathError as exc:
                 last = exc
-                if exc.reason not in ("start_in_collision", "exhausted", "timeout"):
+                if exc.reason not in ("start_in_collision", "goal_in_collision", "exhausted", "timeout"):
                     break
                 continue
-            if push and shrink == 0.0 and cfg.push_through_um and cfg.push_gain_s is not None:
-                # a long detour around obstacles that closed a passage: pushing through may be faster
-                try:
-                    short = attempt(0.0, every, float(cfg.push_through_um[0]))
-                except NoPathError:
-                    short = None
-                if short is not None and plan.cost_s - short.cost_s > cfg.push_gain_s:
-                    plan, c, keep, shrink = short, 0.0, every, float(cfg.push_through_um[0])
+            if push and shrink == 0.0 and cfg.push_gain_s is not None:
+                # a long detour: a path with the check's margin, or one pushing through obstacles
+                # that closed a passage, may be much faster
+                alternatives = []
+                if c > cfg.check_clearance_um and g_all - 0.05 >= cfg.check_clearance_um:
+                    alternatives.append((cfg.check_clearance_um, every, 0.0))
+                if cfg.push_through_um:
+                    alternatives.append((0.0, every, float(cfg.push_through_um[0])))
+                for alt in alternatives:
+                    try:
+                        short = attempt(*alt)
+                    except NoPathError:
+                        continue
+                    if plan.cost_s - short.cost_s > cfg.push_gain_s:
+                        plan, (c, keep, shrink) = short, alt
+                        break
             plan_clearance[0] = c
             plan_shrink[0] = shrink
             return plan, set(ids[~keep].tolist())
@@ -1036,11 +1050,15 @@ def run_episode(
                 obs_check = obs_check.copy()
                 obs_check[:, 2] = np.maximum(obs_check[:, 2] - plan_shrink[0], 0.1)
             why = None
+            goal_heading = None
             if blocked_since is not None:
                 if m.t_s - last_try_t >= cfg.replan_retry_s:
                     why = "blocked"
             elif controller.finished and float(np.hypot(*(estimate.cell - goal))) > cfg.goal_tolerance_um:
+                # the goal heading was reached once; the correction need not turn back to it
                 why = "the path is done but the cell is not at the goal"
+                if formation.needs_rotation:  # arrive facing the way it pushes: no turn back
+                    goal_heading = float(math.atan2(goal[1] - estimate.cell[1], goal[0] - estimate.cell[0]))
             elif len(remaining):
                 # a plan made with a reduced margin (a crowded start) is held to half of it
                 required = min(cfg.check_clearance_um, 0.5 * plan_clearance[0])
@@ -1058,7 +1076,7 @@ def run_episode(
                 start_state[:2] = estimate.cell
                 last_try_t = m.t_s
                 try:
-                    plan, ignored = make_plan(start_state, estimate)
+                    plan, ignored = make_plan(start_state, estimate, goal_heading=goal_heading)
                 except NoPathError as nexc:
                     # hold where we are and try again: diffusing obstacles may open the way
                     if blocked_since is None:

@@ -33,9 +33,9 @@ Readings where the paper is terse (stated here, used consistently):
   ``heading_tol_rad`` (half a rotation increment for the last waypoint), or once the cell has
   passed it along its segment within ``w_th`` of the segment's line (a G2 whose cell drifted a
   little ahead must not turn round; for the last waypoint only within ``approach_um``); an
-  in-place rotation target is reached when the heading is within half a rotation increment and
-  the cell within ``approach_um`` (rotating does not move the cell, and a G2's uncaged cell
-  drifts meanwhile).
+  in-place rotation target is reached when the heading is within half a rotation increment
+  (rotating does not move the cell; a G2's uncaged cell drifts meanwhile, and the next
+  translation takes the drift up).
 * After the last waypoint the controller **holds** (traps still, retaining when a bead deviates).
 
 Consecutive waypoints on one straight line at one heading, and consecutive rotations in place
@@ -264,9 +264,10 @@ class RulesController:
         rotation_wp = seg_len <= 1e-9
         dth = abs(_wrap(self._x[2] - wp[2]))
         if rotation_wp:
-            # rotations land exactly on their target, so the heading test is tight; a rotation
-            # in place does not move the cell, so its position is held to the approach radius
-            return dist <= cfg.approach_um and dth <= 0.5 * cfg.step_rad
+            # an in-place rotation is done when the heading is (rotations land exactly on their
+            # target); it does not move the cell, whose drift meanwhile the next translation
+            # takes up (or, after the last waypoint, the episode's goal test)
+            return dth <= 0.5 * cfg.step_rad
         if dist <= cfg.w_th_um and dth <= (0.5 * cfg.step_rad if last else cfg.heading_tol_rad):
             return True
         # a translation target the cell has already passed, close to its line (the last one
@@ -351,7 +352,7 @@ class RulesController:
         d = wp[:2] - cell
         dist = float(math.hypot(d[0], d[1]))
         rotation_wp = self._p > 0 and math.hypot(*(wp[:2] - self._waypoints[self._p - 1, :2])) <= 1e-9
-        if dist <= cfg.w_th_um or (rotation_wp and dist <= cfg.approach_um):
+        if dist <= cfg.w_th_um or rotation_wp:
             # at the waypoint's position: only its heading is missing
             self._rotating_to = float(wp[2])
             return self._rotate_towards(self._rotating_to)
