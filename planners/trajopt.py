@@ -32,9 +32,9 @@ Clearance
 Every footprint disc (cell and beads) keeps ``clearance_um`` from every obstacle disc and wall
 along the whole motion, not only at knots. A translation is constrained exactly: the squared
 distance from each obstacle centre to the segment a disc sweeps (closest point clipped to the
-segment). A G2/G3 rotation is sampled at ``samples + 1`` headings, each sample inflated by
-half the arc between neighbouring samples (``ρ_i·|Δθ_k|/(2·samples)`` for a bead at ``ρ_i``),
-which bounds the whole arc. Walls: a translated disc stays inside the box iff its ends do;
+segment). A G2/G3 rotation is sampled at ``samples + 1`` headings; each chord between
+neighbouring samples is constrained exactly like a translation, inflated by the sagitta of its
+arc (``ρ_i·(1 − cos(|Δθ_k|/(2·samples)))`` for a bead at ``ρ_i``), which bounds the whole arc. Walls: a translated disc stays inside the box iff its ends do;
 rotations are sampled the same way. Knots may move at most ``trust_um`` (per axis) and turn
 at most ``trust_rad`` from the warm start; only constraints that can become active within
 that trust region are kept (the rest are provably slack there). The result is checked again
@@ -54,7 +54,7 @@ Options (``problem.options``)
     The initial path; "astar" runs :class:`planners.astar.AStarPlanner` with ``astar_options``.
 ``astar_options`` (dict, default {})
     Options for the warm-start A*.
-``shortcut`` (bool, default True), ``shortcut_points`` (int in [2, 200], default 36)
+``shortcut`` (bool, default True), ``shortcut_points`` (int in [2, 200], default 28)
     Shortcut the warm start first (:func:`planners._motion.improve_path`, the routine the
     OMPL planners simplify with) over that many points along it; the NLP then only polishes.
 ``max_step_um`` (float > 0, default 1000)
@@ -62,7 +62,7 @@ Options (``problem.options``)
     warm start's corners, since translations are constrained exactly, not sampled).
 ``trust_um`` (float in (0, 50], default 2), ``trust_rad`` (float in (0, 3.15], default 0.4)
     How far a knot may move from its warm-start position (per axis, µm) and turn (rad).
-``samples`` (int in [1, 32], default 3)
+``samples`` (int in [1, 32], default 2)
     Sub-intervals per rotation for the clearance constraints.
 ``hessian`` ("limited-memory" or "exact", default "limited-memory")
     IPOPT's Hessian: L-BFGS builds much faster; the exact one needs fewer iterations.
@@ -104,10 +104,10 @@ _OPTIONS: dict[str, tuple[Any, str]] = {
     "astar_options": ({}, "a table of A* options"),
     "shortcut": (True, "true or false"),
     "max_step_um": (1000.0, "a number > 0 µm"),
-    "shortcut_points": (36, "an integer in [2, 200]"),
+    "shortcut_points": (28, "an integer in [2, 200]"),
     "trust_um": (2.0, "a number in (0, 50] µm"),
     "trust_rad": (0.4, "a number in (0, 3.15] rad"),
-    "samples": (3, "an integer in [1, 32]"),
+    "samples": (2, "an integer in [1, 32]"),
     "hessian": ("limited-memory", '"exact" or "limited-memory"'),
     "energy_weight": (0.0, "a number >= 0 s/J"),
     "laser_power_w": (None, "a number > 0 W"),
@@ -357,12 +357,26 @@ class TrajOptPlanner:
 
 
 def _to_waypoints(knots: np.ndarray, problem: PlanningProblem) -> np.ndarray:
-    """Executable waypoints from optimised knots (see the module docstring)."""
+    """Executable waypoints from optimised knots (see the module docstring).
+
+    Runs of knots closer than ``_SNAP_UM`` to their neighbour are merged into one position
+    (the start or goal if the run touches it), so that no solver-tolerance-sized translation
+    with an arbitrary direction survives; their heading changes become in-place rotations.
+    """
     k = np.array(knots, float)
-    for i in range(1, len(k)):
-        if np.hypot(*(k[i, :2] - k[i - 1, :2])) < _SNAP_UM:
-            k[i, :2] = k[i - 1, :2]
     sc = problem.scenario
+    k[0, :2] = sc.start[:2]
+    k[-1, :2] = sc.goal[:2]
+    n = len(k)
+    i = 0
+    while i < n:
+        j = i
+        while j + 1 < n and np.hypot(*(k[j + 1, :2] - k[j, :2])) < _SNAP_UM:
+            j += 1
+        if j > i:
+            rep = k[-1, :2] if j == n - 1 else k[i, :2]
+            k[i:j + 1, :2] = rep
+        i = j + 1
     return executable_waypoints(k, problem.heading_motion, sc.start, sc.goal)
 
 
@@ -373,8 +387,8 @@ def _pair_function(discs_key: tuple, samples: int, heading: bool, clear: float):
     Inputs ``pa, pb`` (knot positions, µm), ``ta, tb`` (knot headings, rad), ``turn`` (an upper
     bound of ``|tb − ta|``, rad) and ``o = [x, y, r]``. Outputs, per disc: the exact squared
     distance of the translated segment (at heading ``ta``) to the obstacle minus the squared
-    contact distance; for G2/G3 beads also ``samples + 1`` headings along the turn at ``pb``,
-    each inflated by half the arc between neighbouring samples.
+    contact distance; for G2/G3 beads also the ``samples`` chords of the turn at ``pb``, each
+    inflated by its arc's sagitta. Second output: the same as distance slacks (µm).
     """
     import casadi as ca
 
@@ -394,13 +408,18 @@ def _pair_function(discs_key: tuple, samples: int, heading: bool, clear: float):
         slack.append(ca.sqrt(ca.dot(q, q)) - need)
         rho = math.hypot(dx, dy)
         if heading and rho > 1e-12:
-            infl = rho * turn / (2 * samples)
+            # the arc between neighbouring samples stays within its sagitta of their chord
+            sag = rho * (1.0 - ca.cos(turn / (2 * samples)))
+            pts = []
             for j in range(samples + 1):
                 th = ta + (j / samples) * (tb - ta)
-                c = pb + ca.vertcat(ca.cos(th) * dx - ca.sin(th) * dy, ca.sin(th) * dx + ca.cos(th) * dy)
-                q = c - o[:2]
-                out.append(ca.dot(q, q) - (need + infl) ** 2)
-                slack.append(ca.sqrt(ca.dot(q, q)) - need - infl)
+                pts.append(pb + ca.vertcat(ca.cos(th) * dx - ca.sin(th) * dy, ca.sin(th) * dx + ca.cos(th) * dy))
+            for c0, c1 in zip(pts[:-1], pts[1:]):
+                ch = c1 - c0
+                t = ca.fmin(ca.fmax(ca.dot(o[:2] - c0, ch) / (ca.dot(ch, ch) + 1e-12), 0.0), 1.0)
+                q = c0 + t * ch - o[:2]
+                out.append(ca.dot(q, q) - (need + sag) ** 2)
+                slack.append(ca.sqrt(ca.dot(q, q)) - need - sag)
     return ca.Function("pair", [pa, pb, ta, tb, turn, o], [ca.vertcat(*out), ca.vertcat(*slack)])
 
 
@@ -412,7 +431,7 @@ def _row_reach(discs_key: tuple, samples: int, heading: bool, wall: bool) -> np.
         rho = math.hypot(dx, dy)
         rows += [(rho, 0.0)] * (8 if wall else 1)
         if heading and rho > 1e-12:
-            rows += [(rho, 1.0)] * ((samples + 1) * (4 if wall else 1))
+            rows += [(rho, 1.0)] * (4 * (samples + 1) if wall else samples)
     return np.array(rows, float).reshape(-1, 2)
 
 
@@ -440,10 +459,12 @@ def _wall_function(discs_key: tuple, samples: int, heading: bool, clear: float, 
         box(pb + off, r + clear)
         rho = math.hypot(dx, dy)
         if heading and rho > 1e-12:
-            infl = rho * turn / (2 * samples)
+            # chords between samples lie inside the box iff their ends do; the arc bulges out
+            # by at most the sagitta
+            sag = rho * (1.0 - ca.cos(turn / (2 * samples)))
             for j in range(samples + 1):
                 th = ta + (j / samples) * (tb - ta)
-                box(pb + ca.vertcat(ca.cos(th) * dx - ca.sin(th) * dy, ca.sin(th) * dx + ca.cos(th) * dy), r + clear + infl)
+                box(pb + ca.vertcat(ca.cos(th) * dx - ca.sin(th) * dy, ca.sin(th) * dx + ca.cos(th) * dy), r + clear + sag)
     w = ca.vertcat(*out)
     return ca.Function("walls", [pa, pb, ta, tb, turn], [w, w])
 
@@ -506,7 +527,7 @@ def _solve_nlp(problem: PlanningProblem, knots: np.ndarray, v_max: float, opts: 
     a, b = warm_p[:-1], warm_p[1:]
     lens = np.hypot(*(b - a).T)
     max_len = float(lens.max()) + 2.0 * math.sqrt(2.0) * trust
-    band = reach + math.sqrt(2.0) * trust + clear + float(rho.max()) * _MAX_TURN / (2 * samples) + 0.5
+    band = reach + math.sqrt(2.0) * trust + clear + float(rho.max()) * (1.0 - math.cos(_MAX_TURN / (2 * samples))) + 0.5
     if len(obstacles) and n:
         ab = b - a
         l2 = np.maximum((ab**2).sum(1), 1e-300)
@@ -545,7 +566,7 @@ def _solve_nlp(problem: PlanningProblem, knots: np.ndarray, v_max: float, opts: 
         info = _row_reach(discs_key, samples, heading, wall)
         per = len(info)
         rho_r = np.tile(info[:, 0], len(idx))
-        grow = np.tile(info[:, 1], len(idx)) * rho_r * _MAX_TURN / (2 * samples)
+        grow = np.tile(info[:, 1], len(idx)) * rho_r * (1.0 - math.cos(_MAX_TURN / (2 * samples)))
         reach_r = math.sqrt(2.0) * trust + rho_r * trust_rad + grow + 0.5
         if all_obstacles:
             return np.arange(len(slack)), per
