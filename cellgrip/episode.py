@@ -579,12 +579,14 @@ class _CachedPathCheck:
 def _discs_gap(centres: np.ndarray, radii: np.ndarray, obstacles: np.ndarray, workspace) -> float:
     """Smallest surface gap of discs to obstacles and walls, µm."""
     x0, y0, x1, y1 = workspace
-    g = float(np.min(np.minimum.reduce([centres[:, 0] - radii - x0, x1 - centres[:, 0] - radii,
-                                        centres[:, 1] - radii - y0, y1 - centres[:, 1] - radii])))
+    lo = (centres - radii[:, None]).min(axis=0)
+    hi = (centres + radii[:, None]).max(axis=0)
+    g = min(lo[0] - x0, lo[1] - y0, x1 - hi[0], y1 - hi[1])
     if len(obstacles):
-        d = np.hypot(centres[:, None, 0] - obstacles[None, :, 0], centres[:, None, 1] - obstacles[None, :, 1])
+        diff = centres[:, None, :] - obstacles[None, :, :2]
+        d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
         g = min(g, float((d - radii[:, None] - obstacles[None, :, 2]).min()))
-    return g
+    return float(g)
 
 
 # -- manual waypoints ---------------------------------------------------------------------------
@@ -686,8 +688,8 @@ class WorldConfig:
     events
         :class:`ScriptedEvent` s.
     dose_interval_s
-        Sampling interval of the rig's exposure-dose integral, s (one camera frame by default:
-        transport at µm/s changes the beam geometry little within it).
+        Sampling interval of the rig's exposure-dose integral, s (one SLM tick by default: the
+        traps move only at ticks, and at µm/s the beads move little within one).
     """
 
     physics: PhysicalParams = field(default_factory=PhysicalParams)
@@ -696,7 +698,7 @@ class WorldConfig:
     flow_um_s: tuple[float, float] = (0.0, 0.0)
     obstacle_kind: str = "bead"
     events: Sequence[ScriptedEvent] = ()
-    dose_interval_s: float = 1.0 / 30.0
+    dose_interval_s: float = 1.0 / 15.0
 
     def __post_init__(self) -> None:
         _pos("dose_interval_s", self.dose_interval_s)
@@ -925,6 +927,21 @@ def run_episode(
     plan_shrink = [0.0]  # and how much it shrank the obstacles (pushing through)
 
     def make_plan(start_state, est: Estimate, push: bool = True, goal_heading: float | None = None) -> tuple[Plan, set]:
+        """:func:`plan_once`; a G2/G3 whose goal pose an obstacle has taken (replans only) may
+        arrive at the goal position with another heading, the free one with the largest gap."""
+        try:
+            return plan_once(start_state, est, push, goal_heading)
+        except NoPathError as exc:
+            if not (push and exc.reason == "goal_in_collision" and formation.needs_rotation):
+                raise
+            gx, gy = scenario.goal[0], scenario.goal[1]
+            headings = np.linspace(-math.pi, math.pi, 16, endpoint=False)
+            g = state_gap(footprint, np.column_stack([np.full(16, gx), np.full(16, gy), headings]), est.obstacles, ws)
+            if g.max() < 0.0:
+                raise
+            return plan_once(start_state, est, push, float(headings[int(np.argmax(g))]))
+
+    def plan_once(start_state, est: Estimate, push: bool = True, goal_heading: float | None = None) -> tuple[Plan, set]:
         """Plan from ``start_state`` among the estimated obstacles; fall back to smaller margins.
 
         Tries the full ``plan_clearance_um``; then, if the start is closer than that or the search

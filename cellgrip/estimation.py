@@ -343,6 +343,10 @@ class KalmanEstimator:
         self._commands.clear()
         self._eye2 = np.eye(2)
         self._id_cache = None
+        self._flow = np.asarray(cfg.flow_um_s, float)
+        if cfg.field_of_view_um is not None:
+            self._fov_lo = np.array(cfg.field_of_view_um[:2])
+            self._fov_hi = np.array(cfg.field_of_view_um[2:])
         self._ready = True
 
     def apply(self, traps_um, applied_at_s: float, centre_um=None) -> None:
@@ -388,54 +392,69 @@ class KalmanEstimator:
         ids = measurement.ids
         nb = self.n_beads
         bank = self._bank
+        plan = None
         if ids is not None:
-            tracks, dets = self._associate_ids(ids, z, zr)
+            key = (ids.tobytes(), self._cell_ext, bank.ext.tobytes())
+            if self._id_cache is not None and self._id_cache[0] == key:
+                plan = self._id_cache[1]
+            else:
+                tracks, dets = self._associate_ids(ids, z, zr)
+                plan = self._update_plan(tracks, dets, len(z))
+                if (np.concatenate([[self._cell_ext], bank.ext]) >= 0).all():
+                    self._id_cache = (key, plan)
         else:
-            tracks, dets = self._associate(z, zr)
+            plan = self._update_plan(*self._associate(z, zr), len(z))
+        j_cell, rows, d, obs_rows, obs_dets, new = plan
 
-        assigned = np.zeros(len(z), bool)
-        assigned[dets] = True
-        cell_hit = tracks == 0
-        if cell_hit.any():
-            j = int(dets[cell_hit][0])
-            self._cell.update(z[j])
+        if j_cell >= 0:
+            self._cell.update(z[j_cell])
             self._cell_missed = 0
             if ids is not None:
-                self._cell_ext = int(ids[j])
+                self._cell_ext = int(ids[j_cell])
         else:
             self._cell_missed += 1
         bank.missed += 1
-        rows = tracks[~cell_hit] - 1
         if len(rows):
-            d = dets[~cell_hit]
             bank.correct(rows, z[d], self._r2)
-            is_obs = rows >= nb
-            if is_obs.any():
-                r_obs = rows[is_obs]
-                bank.radius[r_obs] += 0.2 * (zr[d[is_obs]] - bank.radius[r_obs])
+            if len(obs_rows):
+                bank.radius[obs_rows] += 0.2 * (zr[obs_dets] - bank.radius[obs_rows])
             if ids is not None:
                 bank.ext[rows] = ids[d]
 
         # track management (obstacle rows only)
         before = len(bank)
-        alive = bank.missed < cfg.max_missed_frames
-        if cfg.field_of_view_um is not None and before:
-            x0, y0, x1, y1 = cfg.field_of_view_um
-            x = bank.x
-            alive &= (x[:, 0] >= x0) & (x[:, 0] <= x1) & (x[:, 1] >= y0) & (x[:, 1] <= y1)
-        alive[:nb] = True
-        deaths = int(before - alive.sum())
-        if deaths:
-            bank.keep(alive)
-        new = np.flatnonzero(~assigned)
+        deaths = 0
+        if before > nb:
+            alive = bank.missed < cfg.max_missed_frames
+            if cfg.field_of_view_um is not None:
+                alive &= ~((bank.x < self._fov_lo) | (bank.x > self._fov_hi)).any(axis=1)
+            alive[:nb] = True
+            deaths = int(before - np.count_nonzero(alive))
+            if deaths:
+                bank.keep(alive)
+                self._id_cache = None
         if len(new):
             new_ids = np.arange(self._next_id, self._next_id + len(new))
             self._next_id += len(new)
             ext = ids[new] if ids is not None else -1
             bank.add(new_ids, z[new], self._r2, zr[new], ext)
+            self._id_cache = None
         return self._estimate(measurement, births=len(new), deaths=deaths)
 
     # -- internals ------------------------------------------------------------------------------
+    def _update_plan(self, tracks: np.ndarray, dets: np.ndarray, n_det: int):
+        """Index arrays of one correction step: cell detection, bank rows and their detections,
+        the obstacle rows among them, and the unassigned detections (births)."""
+        nb = self.n_beads
+        cell_hit = tracks == 0
+        j_cell = int(dets[cell_hit][0]) if cell_hit.any() else -1
+        rows = tracks[~cell_hit] - 1
+        d = dets[~cell_hit]
+        is_obs = rows >= nb
+        assigned = np.zeros(n_det, bool)
+        assigned[dets] = True
+        return j_cell, rows, d, rows[is_obs], d[is_obs], np.flatnonzero(~assigned)
+
     def _predict(self, t: float, dt: float) -> None:
         cfg = self.config
         if dt <= 0:
@@ -445,30 +464,37 @@ class KalmanEstimator:
         cmd_now = self._command_at(t)
         cmd_then = self._command_at(self._t)
         # cell: random walk driven by the commanded centre's displacement
-        u = np.zeros(2)
-        if cmd_now is not None and cmd_now.centre is not None and cmd_then is not None and cmd_then.centre is not None:
+        q = 2.0 * cfg.cell_diffusion_um2_s * dt
+        if cmd_now is not None and cmd_now.centre is not None and cmd_then is not None and cmd_then.centre is not None \
+                and cmd_now is not cmd_then:
             u = cmd_now.centre - cmd_then.centre
-        q = 2.0 * cfg.cell_diffusion_um2_s * dt + (cfg.drive_noise * float(np.hypot(u[0], u[1]))) ** 2
-        self._cell.predict(u=u, Q=self._eye2 * q)
+            q += cfg.drive_noise**2 * float(u[0] * u[0] + u[1] * u[1])
+            self._cell.predict(u=u, Q=self._eye2 * q)
+        else:
+            self._cell.predict(Q=self._eye2 * q)
         # beads: OU towards the trap in force, or a random walk driven by the trap displacement
+        # (in place on views of the bank: the same equations as _Bank.predict, fewer temporaries)
         if nb:
             traps = cmd_now.traps if cmd_now is not None and len(cmd_now.traps) == nb else None
-            beads = slice(0, nb)
+            xb, vb = bank.x[:nb], bank.var[:nb]
             if traps is not None and cfg.trap_relaxation_s is not None:
                 a = math.exp(-dt / cfg.trap_relaxation_s)
-                bank.predict(beads, a, (1.0 - a) * traps, cfg.trap_variance_um2 * (1.0 - a * a))
+                xb *= a
+                xb += (1.0 - a) * traps
+                vb *= a * a
+                vb += cfg.trap_variance_um2 * (1.0 - a * a)
             else:
                 if traps is not None and cmd_then is not None and len(cmd_then.traps) == nb:
                     du = traps - cmd_then.traps
+                    xb += du
+                    vb += 2.0 * cfg.bead_diffusion_um2_s * dt + (cfg.drive_noise**2) * (du**2).sum(axis=1)
                 else:
-                    du = np.zeros((nb, 2))
-                q = 2.0 * cfg.bead_diffusion_um2_s * dt + (cfg.drive_noise**2) * (du**2).sum(axis=1)
-                bank.predict(beads, 1.0, du, q)
+                    vb += 2.0 * cfg.bead_diffusion_um2_s * dt
         # obstacles: vectorised random walk with a known flow
         if len(bank) > nb:
-            obs = slice(nb, None)
-            bu = np.asarray(cfg.flow_um_s) * dt
-            bank.predict(obs, 1.0, bu, 2.0 * cfg.obstacle_diffusion_um2_s * dt)
+            if cfg.flow_um_s != (0.0, 0.0):
+                bank.x[nb:] += self._flow * dt
+            bank.var[nb:] += 2.0 * cfg.obstacle_diffusion_um2_s * dt
 
     def _associate(self, z: np.ndarray, zr: np.ndarray, rows_allowed=None, cols_allowed=None) -> tuple[np.ndarray, np.ndarray]:
         """Gated global nearest-neighbour assignment; ``(tracks, detections)`` index arrays.
@@ -514,10 +540,6 @@ class KalmanEstimator:
         with the detections no track claims by id.
         """
         track_ext = np.concatenate([[self._cell_ext], self._bank.ext])
-        key = (ids.tobytes(), track_ext.tobytes())
-        cached = self._id_cache
-        if cached is not None and cached[0] == key:
-            return cached[1], cached[2]
         order = np.argsort(ids, kind="stable")
         sorted_ids = ids[order]
         pos = np.minimum(np.searchsorted(sorted_ids, track_ext), max(len(ids) - 1, 0))
@@ -531,8 +553,6 @@ class KalmanEstimator:
             t_geo, d_geo = self._associate(z, zr, rows_allowed=unlabelled, cols_allowed=free)
             tracks = np.concatenate([tracks, t_geo])
             dets = np.concatenate([dets, d_geo])
-        else:
-            self._id_cache = (key, tracks, dets)
         return tracks, dets
 
     def _estimate(self, measurement: Measurement, births: int, deaths: int) -> Estimate:
@@ -540,9 +560,9 @@ class KalmanEstimator:
         nb = self.n_beads
         eye = self._eye2
         obs_rows = slice(nb, None)
-        confirmed = bank.hits[obs_rows] >= self.config.confirm_hits
         ox, orad, ovar, oid = bank.x[obs_rows], bank.radius[obs_rows], bank.var[obs_rows], bank.ids[obs_rows]
-        if not confirmed.all():
+        confirmed = bank.hits[obs_rows] >= self.config.confirm_hits if self.config.confirm_hits > 1 else None
+        if confirmed is not None and not confirmed.all():
             ox, orad, ovar, oid = ox[confirmed], orad[confirmed], ovar[confirmed], oid[confirmed]
         return Estimate(
             t_s=float(measurement.t_s),
