@@ -34,7 +34,6 @@ from numba import njit
 
 from cellgrip.geometry import rotation_gap, state_gap, translation_gap
 from cellgrip.planning import PlanningProblem
-from cellgrip.units import wrap_angle
 
 
 @njit(cache=True)
@@ -596,5 +595,4 @@ __all__ = [
     "improve_path",
     "shortcut_positions",
     "wrap",
-    "wrap_angle",
 ]

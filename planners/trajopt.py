@@ -128,6 +128,7 @@ _MAX_TURN = 0.5 * math.pi
 """Largest rotation of one step, rad (keeps each turn the shortest way round)."""
 
 _SYM = "SX"
+"""CasADi symbol type of the NLP: SX evaluates fastest; MX builds faster (slower iterations)."""
 
 _OK_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
@@ -572,14 +573,12 @@ def _solve_nlp(problem: PlanningProblem, knots: np.ndarray, v_max: float, opts: 
             return np.arange(len(slack)), per
         return np.nonzero(slack < reach_r)[0], per
 
-    n_rows = 0
     if len(ks):
         obs_dm = ca.DM(obstacles[ls].T)
         F = _pair_function(discs_key, samples, heading, clear).map(len(ks))
         rows, _ = keep_rows(F, ks, (obs_dm,), False)
         if len(rows):
             add(ca.vec(F(*step_args(ks, False), obs_dm)[0])[[int(r) for r in rows]], 0.0, np.inf)
-            n_rows += len(rows)
     if len(wall_steps):
         W = _wall_function(discs_key, samples, heading, clear, tuple(sc.workspace)).map(len(wall_steps))
         rows, _ = keep_rows(W, wall_steps, (), True)

@@ -37,7 +37,7 @@ import planners as planner_registry
 from cellgrip.errors import NoPathError, OptionError
 from cellgrip.files import save_figure, write_text
 from cellgrip.formations import KINDS, Formation
-from cellgrip.planning import PlanningProblem, validate_plan
+from cellgrip.planning import PlanningProblem, path_gap_for, validate_plan
 from cellgrip.scenario import load_scenario
 
 OMPL_PLANNERS = ("rrtstar", "prmstar", "prm")
@@ -185,8 +185,6 @@ def _run_one(problem: PlanningProblem, scenario_name: str, planner: str, run: in
                          detail=f"{type(exc).__name__}: {exc}")
     elapsed = time.perf_counter() - t0
     cpu = time.process_time() - c0
-    from cellgrip.planning import path_gap_for
-
     gap = path_gap_for(problem, plan.waypoints)
     status, detail = "solved", ""
     try:
@@ -315,19 +313,7 @@ class BenchResult:
         single = len(probs) == 1
         # OMPL's parser keeps only the last word of the experiment name
         name = (experiment or "cellgrip-planners").replace(" ", "-")
-        try:
-            import ompl  # noqa: F401
-            from importlib.metadata import version
-
-            ompl_version = version("ompl")
-        except Exception:  # pragma: no cover - ompl is a dependency
-            ompl_version = "unknown"
-        try:
-            from importlib.metadata import version as _v
-
-            own_version = _v("cellgrip")
-        except Exception:  # pragma: no cover
-            own_version = "0"
+        ompl_version, own_version = _version("ompl"), _version("cellgrip")
         cfg = self.config
         lines = [
             f"cellgrip version {own_version}",
@@ -405,25 +391,35 @@ class BenchResult:
             costs = [[r.cost_s for r in self.select(prob, pl) if r.solved] for pl in pls]
             times = [[1e3 * r.time_s for r in self.select(prob, pl)] for pl in pls]
             pos = np.arange(len(pls))
+            labels = []
             for i, c in enumerate(costs):
                 if c:
                     ax_c.boxplot([c], positions=[i], widths=0.6, showfliers=True)
                 rate = len(c) / max(1, len(self.select(prob, pls[i])))
-                ax_c.annotate(f"{100 * rate:.0f}%", (i, 1.0), xycoords=("data", "axes fraction"), ha="center", va="top", fontsize=7)
+                labels.append(f"{pls[i]}\n{100 * rate:.0f}% solved")
             for i, t in enumerate(times):
                 ax_t.boxplot([t], positions=[i], widths=0.6, showfliers=True)
             for ax in (ax_c, ax_t):
                 ax.set_xticks(pos)
-                ax.set_xticklabels(pls, fontsize=8)
+                ax.set_xticklabels(labels if ax is ax_c else pls, fontsize=8)
                 ax.set_xlim(-0.6, len(pls) - 0.4)
             ax_c.set_ylabel(f"{prob}\nEq. 6 cost (s)")
             ax_t.set_ylabel("planning time (ms)")
             ax_t.set_yscale("log")
-        axes[0, 0].set_title("cost of solved runs (success rate on top)")
+        axes[0, 0].set_title("Eq. 6 cost of solved runs")
         axes[0, 1].set_title("planning wall time, all runs")
         save_figure(fig, path, dpi=120)
         plt.close(fig)
         return Path(path)
+
+
+def _version(dist: str) -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(dist)
+    except PackageNotFoundError:  # pragma: no cover - both are installed with the toolkit
+        return "0"
 
 
 def _fmt(v: float, unit: str) -> str:
