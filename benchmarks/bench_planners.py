@@ -62,8 +62,10 @@ def main(argv=None) -> int:
               f"cost {t['cost_s']:.3f} s vs astar {a['cost_s']:.3f} s: {'met' if t['cost_s'] <= a['cost_s'] else 'NOT met'}", file=sys.stderr)
     if t and r and t["cost_s"] is not None and r["cost_s"] is not None:
         gap = r["cost_s"] / t["cost_s"] - 1.0
-        print(f"G3 rrtstar cost {r['cost_s']:.3f} s is {100 * gap:+.2f} % vs trajopt (target within 5 %): {'met' if gap <= 0.05 else 'NOT met'}",
-              file=sys.stderr)
+        note = "" if abs(gap) <= 0.05 else (" (rrtstar is more than 5 % cheaper: it found a better corridor than the A* warm start"
+                                            " trajopt polishes)" if gap < 0 else "")
+        print(f"G3 rrtstar cost {r['cost_s']:.3f} s is {100 * gap:+.2f} % vs trajopt (target: at most 5 % above): "
+              f"{'met' if gap <= 0.05 else 'NOT met'}{note}", file=sys.stderr)
     return 1 if invalid else 0
 
 
