@@ -264,3 +264,11 @@ def test_cached_path_check_decides_like_the_exact_check():
         assert cached_ok == (exact >= 0.25), (k, exact)
         decisions += 1
     assert chk.exact_checks < 0.6 * decisions  # obstacles pass within ~1.5 µm here: a harsh case for the cache
+
+
+def test_a_bead_knocked_out_of_its_trap_ends_the_episode_as_bead_lost():
+    knock = ScriptedEvent(2.0, "bead:0", displacement_um=(0.0, -6.0))
+    rec = run_episode(_corridor(), "G4", seed=5, events=[knock]).record
+    assert rec.outcome == "bead_lost" and not rec.success
+    assert 1.9 <= rec.transport_time_s < 3.0
+    assert "bead 0" in rec.detail
