@@ -34,6 +34,7 @@ from numba import njit
 
 from cellgrip.geometry import rotation_gap, state_gap, translation_gap
 from cellgrip.planning import PlanningProblem
+from planners import astar_kernels as K
 
 
 @njit(cache=True)
@@ -58,69 +59,32 @@ def _segment_clearance_nb(x0, y0, x1, y1, obs, ws):
 def _translation_gap_nb(px, py, dx, dy, off, radii, obs, ws):
     """Exact gap (µm) of a translation by ``(dx, dy)``; ``off`` the rotated disc offsets ``(k, 2)``.
 
-    The formulas of :func:`cellgrip.geometry.translation_gap` (capsules), one motion at a time.
+    The capsule sweep of A*'s compiled kernel (:func:`planners.astar_kernels.translation_gap`),
+    one motion at a time, exact minimum.
     """
-    gap = np.inf
-    l2 = dx * dx + dy * dy
+    reach = 0.0
     for i in range(off.shape[0]):
-        ax = px + off[i, 0]
-        ay = py + off[i, 1]
-        bx = ax + dx
-        by = ay + dy
-        r = radii[i]
-        g = min(min(ax, bx) - r - ws[0], ws[2] - (max(ax, bx) + r), min(ay, by) - r - ws[1], ws[3] - (max(ay, by) + r))
-        if g < gap:
-            gap = g
-        for j in range(obs.shape[0]):
-            t = 0.0
-            if l2 > 0.0:
-                t = ((obs[j, 0] - ax) * dx + (obs[j, 1] - ay) * dy) / l2
-                t = min(max(t, 0.0), 1.0)
-            d = math.hypot(ax + t * dx - obs[j, 0], ay + t * dy - obs[j, 1]) - r - obs[j, 2]
-            if d < gap:
-                gap = d
-    return gap
+        reach = max(reach, math.hypot(off[i, 0], off[i, 1]) + radii[i])
+    return K.translation_gap(px, py, dx, dy, off.reshape(1, off.shape[0], 2), 0, radii, reach, obs, ws, -np.inf)
 
 
 @njit(cache=True)
 def _rotation_gap_nb(px, py, th0, dth, rho, phi, radii, obs, ws):
-    """Exact gap (µm) of an in-place rotation from ``th0`` by the signed ``dth`` (rad).
+    """Exact gap (µm) of an in-place rotation from ``th0`` by the signed ``dth`` (rad, |dth| ≤ π).
 
-    The formulas of :func:`cellgrip.geometry.rotation_gap` (arcs), one motion at a time.
+    The arc sweep of A*'s compiled kernel (:func:`planners.astar_kernels.rotation_gap`); a zero
+    rotation is the gap at the state.
     """
-    two_pi = 2.0 * math.pi
-    start = th0 if dth >= 0.0 else th0 + dth
-    sweep = abs(dth)
-    gap = np.inf
-    for i in range(rho.shape[0]):
-        a0 = start + phi[i]
-        a1 = a0 + sweep
-        ri = rho[i]
-        e0x = px + ri * math.cos(a0)
-        e0y = py + ri * math.sin(a0)
-        e1x = px + ri * math.cos(a1)
-        e1y = py + ri * math.sin(a1)
-        xmax = px + ri if (0.0 - a0) % two_pi <= sweep else max(e0x, e1x)
-        xmin = px - ri if (math.pi - a0) % two_pi <= sweep else min(e0x, e1x)
-        ymax = py + ri if (0.5 * math.pi - a0) % two_pi <= sweep else max(e0y, e1y)
-        ymin = py - ri if (-0.5 * math.pi - a0) % two_pi <= sweep else min(e0y, e1y)
-        r = radii[i]
-        g = min(xmin - r - ws[0], ws[2] - (xmax + r), ymin - r - ws[1], ws[3] - (ymax + r))
-        if g < gap:
-            gap = g
-        for j in range(obs.shape[0]):
-            qx = obs[j, 0] - px
-            qy = obs[j, 1] - py
-            qd = math.hypot(qx, qy)
-            qa = math.atan2(qy, qx)
-            if (qa - a0) % two_pi <= sweep:
-                d = abs(qd - ri)
-            else:
-                d = min(math.hypot(e0x - obs[j, 0], e0y - obs[j, 1]), math.hypot(e1x - obs[j, 0], e1y - obs[j, 1]))
-            d -= r + obs[j, 2]
-            if d < gap:
-                gap = d
-    return gap
+    k = rho.shape[0]
+    local = np.empty((k, 2))
+    reach = 0.0
+    for i in range(k):
+        local[i, 0] = rho[i] * math.cos(phi[i])
+        local[i, 1] = rho[i] * math.sin(phi[i])
+        reach = max(reach, rho[i] + radii[i])
+    if dth == 0.0:
+        return K.translation_gap(px, py, 0.0, 0.0, K.offsets_at(local, th0), 0, radii, reach, obs, ws, -np.inf)
+    return K.rotation_gap(px, py, th0, dth, local, rho, radii, reach, obs, ws, -np.inf)
 
 
 @njit(cache=True)
