@@ -133,8 +133,8 @@ class MotionChecker:
         The planning problem (footprint, obstacles, workspace, clearance).
 
     backend
-        ``"compiled"`` (default): numba ports of the exact sweeps of :mod:`cellgrip.geometry`
-        (same formulas, one motion in microseconds; tests compare them); ``"geometry"``: the
+        ``"compiled"`` (default): A*'s compiled exact sweeps (:mod:`planners.astar_kernels`,
+        one motion in microseconds; tests compare them with :mod:`cellgrip.geometry`); ``"geometry"``: the
         numpy sweeps of :mod:`cellgrip.geometry` themselves. Both sit behind the bounding-disc
         pre-test and agree up to rounding.
 
