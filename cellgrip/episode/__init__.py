@@ -1,0 +1,52 @@
+"""The closed loop of Fig. 4 against any :class:`~cellgrip.hardware.TweezersRig`: one episode.
+
+Holds :class:`EpisodeConfig` (thresholds, clearances, timeout, power), :class:`EpisodeRecord`
+(the plain-number result of DESIGN.md "Results"), :class:`EpisodeLog` (the time series),
+:func:`run_episode` (the loop) and, for the simulator, :class:`WorldConfig`,
+:class:`ScriptedEvent` and :func:`simulated_rig` (a :class:`~cellgrip.hardware.SimulatedRig`
+holding the scenario: the gripped cell at the start, the formation's beads around it, every
+scenario obstacle as a freely diffusing particle, optionally advected by a flow).
+
+The loop, once per camera frame::
+
+    measure (rig.read) → estimate (KalmanEstimator.update) → on the last frame before an SLM
+    tick: check the remaining path against the obstacle estimates (PathInvalidError → replan
+    from the current state) → controller.step → rig.set_traps → estimator.apply
+
+An episode ends when the cell is within ``goal_tolerance_um`` of the goal after the controller
+has reached the last waypoint (``goal_reached``), when the cell is farther than
+``cell_escape_um`` from the formation's centre for ``cell_escape_s`` (``cell_left_gripper``),
+when a bead is farther than ``bead_lost_um`` from its trap or unseen for ``bead_lost_frames``
+frames (``bead_lost``), at ``timeout``, or when no path is found (``no_path``). This module
+does not import the planners: the caller hands in a :class:`~cellgrip.planning.Planner`.
+
+The package's modules: :mod:`.config` (episode and world settings, manual waypoints),
+:mod:`.records` (log, record, result, config hash), :mod:`.pathcheck` (remaining-path checks),
+:mod:`.world` (simulated rig, scripted events, estimator noise models) and :mod:`.loop`
+(:func:`run_episode`). Every name is re-exported here.
+"""
+
+from .config import TABLE2_POWER_7UM_S_W, EpisodeConfig, ManualWaypoints, ScriptedEvent, WorldConfig
+from .loop import run_episode
+from .pathcheck import PathInvalidError, _CachedPathCheck, check_remaining_path, path_within, remaining_path_gap
+from .records import OUTCOMES, EpisodeLog, EpisodeRecord, EpisodeResult, config_hash
+from .world import _estimator_config_for, simulated_rig
+
+# path_within, _CachedPathCheck and _estimator_config_for are re-exported for the tests; __all__ is unchanged
+__all__ = [
+    "EpisodeConfig",
+    "EpisodeLog",
+    "EpisodeRecord",
+    "EpisodeResult",
+    "ManualWaypoints",
+    "OUTCOMES",
+    "PathInvalidError",
+    "ScriptedEvent",
+    "TABLE2_POWER_7UM_S_W",
+    "WorldConfig",
+    "check_remaining_path",
+    "config_hash",
+    "remaining_path_gap",
+    "run_episode",
+    "simulated_rig",
+]

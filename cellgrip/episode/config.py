@@ -1,0 +1,309 @@
+"""Episode and simulated-world settings: :class:`EpisodeConfig`, :data:`TABLE2_POWER_7UM_S_W`,
+:class:`ManualWaypoints` (a planner of hand-picked waypoints), :class:`ScriptedEvent`,
+:class:`WorldConfig` and the ``_pos`` validation helper.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from ..errors import OptionError
+from ..estimation import EstimatorConfig
+from ..hardware.base import RigLimits
+from ..physics import PhysicalParams
+from ..planning import Plan, PlanningProblem
+from ..units import wrap_angle
+
+TABLE2_POWER_7UM_S_W = {"G2": 0.2, "G3": 0.4, "G4": 0.6, "G6": 1.0}
+"""Total laser power (W) of Table II's 7 µm/s row: the default operating power per formation
+(the smallest powers the paper reports; transport at 1 µm/s needs less)."""
+
+
+# -- configuration ----------------------------------------------------------------------------
+def _pos(name: str, v, allow_none: bool = False, allow_zero: bool = False) -> None:
+    if v is None and allow_none:
+        return
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and (v >= 0 if allow_zero else v > 0)
+    if not ok:
+        raise OptionError(f"{name} must be a finite number {'>= 0' if allow_zero else '> 0'}{' or None' if allow_none else ''}; got {v!r}")
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """Settings of one closed-loop episode.
+
+    Parameters
+    ----------
+    controller
+        Controller registry name (``"rules"``).
+    controller_options
+        Extra options of the controller (for ``rules``: ``l_th_um``, ``w_th_um``, ...); speed,
+        angular speed, update rate, safe step and power are filled in from the scenario and rig.
+    planner_options
+        Options passed to the planner (resolution, headings, ...).
+    plan_clearance_um
+        Clearance every plan keeps from obstacles and walls, µm. 2 µm: obstacles diffuse (a bead
+        near the coverslip about 1.4 µm rms per axis in 20 s), and a path that hugs them lets
+        them close in on the formation until it can neither turn nor advance; a crowded start
+        falls back to smaller margins (see ``check_clearance_um``).
+    check_horizon_um
+        Only the next ``check_horizon_um`` of the remaining path (cell travel, µm) is checked each
+        cycle; farther conflicts are met when they come within it (obstacles diffuse, so a
+        distant conflict often dissolves). ``None``: the whole remaining path.
+    check_clearance_um
+        A remaining path with a smaller gap to the current obstacle estimates is invalid, µm
+        (≤ ``plan_clearance_um``; the difference is the hysteresis that keeps diffusing
+        obstacles from triggering a replan every tick). A plan that had to be made with a
+        smaller margin ``c`` (a crowded start) is held to ``min(check_clearance_um, c/2)``.
+    goal_tolerance_um
+        Success radius around the goal position, µm (the ``rules`` controller's
+        ``approach_um``: a G2/G3 turning in place at the goal lets the cell drift that far).
+    timeout_s
+        Simulated-time budget, s; ``None``: ``timeout_factor`` × the first plan's Eq. 6 time +
+        ``timeout_margin_s``.
+    timeout_factor, timeout_margin_s
+        See ``timeout_s``.
+    bead_lost_um
+        A bead farther than this from its trap is lost, µm; ``None``: the bead radius (past the
+        peak of the trap force).
+    bead_lost_frames
+        A bead unseen for this many consecutive frames is lost.
+    cell_escape_um
+        The cell has left the gripper when farther than this from the commanded formation
+        centre, µm; ``None``: the cell radius.
+    cell_escape_s
+        ... for at least this long, s.
+    min_replan_interval_s
+        Shortest simulated time between two replans, s (an invalid path found sooner is kept
+        until then).
+    max_replans
+        Replans allowed in one episode; one more ends it with ``no_path``.
+    push_through_um
+        When a replan finds no path even at zero clearance (diffusing obstacles closed every
+        passage), plan again with the obstacles' radii reduced by each of these amounts, µm: the
+        formation then pushes the free obstacles aside (a few tenths of a pN suffice at µm/s);
+        the path check uses the same reduced radii until the next replan. ``()`` disables it;
+        the first plan never uses it (a scenario without a path ends with ``no_path``).
+    push_gain_s
+        A replan also plans with ``check_clearance_um`` and with the first reduction of
+        ``push_through_um``, and takes the first of these paths that is this much faster (Eq. 6,
+        s) than the one found with the larger margin (a long detour). ``None``: smaller margins
+        and pushing only when there is no other way.
+    replan_retry_s
+        While no path is found the formation holds still and planning is retried this often, s.
+    no_path_patience_s
+        ... until no path has been found for this long, s; then the episode ends with ``no_path``.
+    laser_power_w
+        Total laser power, W, split equally over the traps; ``None``: Table II's 7 µm/s row
+        (:data:`TABLE2_POWER_7UM_S_W`).
+    trap_model
+        Estimate gripper beads with the trap (Ornstein–Uhlenbeck) model when the rig's physics
+        is known (simulated rig); otherwise random walks.
+    estimator_options
+        Overrides of :class:`~cellgrip.estimation.EstimatorConfig` fields.
+    log_every
+        Record the time series every this many control cycles (≥ 1).
+    """
+
+    controller: str = "rules"
+    controller_options: Mapping[str, Any] = field(default_factory=dict)
+    planner_options: Mapping[str, Any] = field(default_factory=dict)
+    plan_clearance_um: float = 2.0
+    check_clearance_um: float = 0.25
+    check_horizon_um: float | None = 20.0
+    goal_tolerance_um: float = 1.5
+    timeout_s: float | None = None
+    timeout_factor: float = 3.0
+    timeout_margin_s: float = 30.0
+    bead_lost_um: float | None = None
+    bead_lost_frames: int = 15
+    cell_escape_um: float | None = None
+    cell_escape_s: float = 1.0
+    min_replan_interval_s: float = 0.5
+    max_replans: int = 200
+    push_through_um: tuple[float, ...] = (1.0, 2.0)
+    push_gain_s: float | None = 15.0
+    replan_retry_s: float = 1.0
+    no_path_patience_s: float = 30.0
+    laser_power_w: float | None = None
+    trap_model: bool = True
+    estimator_options: Mapping[str, Any] = field(default_factory=dict)
+    log_every: int = 1
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.controller, str) or not self.controller:
+            raise OptionError(f"controller must be a registry name; got {self.controller!r}")
+        for name in ("controller_options", "planner_options", "estimator_options"):
+            v = getattr(self, name)
+            if not isinstance(v, Mapping):
+                raise OptionError(f"{name} must be a mapping of options; got {v!r}")
+            object.__setattr__(self, name, dict(v))
+        for name in ("goal_tolerance_um", "timeout_factor", "cell_escape_s", "replan_retry_s", "no_path_patience_s"):
+            _pos(name, getattr(self, name))
+        for name in ("plan_clearance_um", "check_clearance_um", "timeout_margin_s", "min_replan_interval_s"):
+            _pos(name, getattr(self, name), allow_zero=True)
+        for name in ("timeout_s", "bead_lost_um", "cell_escape_um", "laser_power_w", "check_horizon_um", "push_gain_s"):
+            _pos(name, getattr(self, name), allow_none=True)
+        if self.check_clearance_um > self.plan_clearance_um:
+            raise OptionError(f"check_clearance_um must be <= plan_clearance_um ({self.plan_clearance_um:g} µm); got {self.check_clearance_um:g}")
+        for name in ("bead_lost_frames", "log_every"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise OptionError(f"{name} must be an integer >= 1; got {v!r}")
+        if isinstance(self.max_replans, bool) or not isinstance(self.max_replans, int) or self.max_replans < 0:
+            raise OptionError(f"max_replans must be an integer >= 0; got {self.max_replans!r}")
+        push = tuple(float(v) for v in self.push_through_um)
+        if not all(math.isfinite(v) and v > 0 for v in push):
+            raise OptionError(f"push_through_um must be positive finite µm; got {self.push_through_um!r}")
+        object.__setattr__(self, "push_through_um", push)
+        valid = {f.name for f in dataclasses.fields(EstimatorConfig)}
+        unknown = sorted(set(self.estimator_options) - valid)
+        if unknown:
+            raise OptionError(f"unknown estimator option {unknown[0]!r}; valid: {', '.join(sorted(valid))}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-Python form."""
+        return {f.name: (dict(getattr(self, f.name)) if isinstance(getattr(self, f.name), Mapping) else getattr(self, f.name))
+                for f in dataclasses.fields(self)}
+
+
+# -- manual waypoints ---------------------------------------------------------------------------
+class ManualWaypoints:
+    """A :class:`~cellgrip.planning.Planner` serving hand-picked waypoints (Section VI, Figs. 6–7).
+
+    The paper demonstrates the formation controller "by inputting manually selected waypoints";
+    this planner turns positions ``W_1 … W_k`` into a path from the problem's start: for G2/G3 an
+    in-place rotation to face each next waypoint, then the translation to it (so the path is
+    executable and its Eq. 6 cost is the time of exactly these motions); for G4/G6 straight
+    translations at the start heading. It ignores obstacles: use it in open workspaces.
+
+    Parameters
+    ----------
+    positions_um
+        ``(k, 2)`` waypoint positions, µm.
+    final_heading_rad
+        G2/G3 heading at the last waypoint; ``None`` keeps the heading of the last translation.
+    """
+
+    name = "manual"
+
+    def __init__(self, positions_um, final_heading_rad: float | None = None):
+        p = np.asarray(positions_um, float).reshape(-1, 2)
+        if len(p) == 0 or not np.all(np.isfinite(p)):
+            raise OptionError(f"positions_um must be a non-empty (k, 2) array of finite µm; got {positions_um!r}")
+        self.positions_um = p
+        self.final_heading_rad = final_heading_rad
+
+    def plan(self, problem: PlanningProblem) -> Plan:
+        from ..planning import PlanStats
+
+        t0 = time.perf_counter()
+        x, y, th = problem.scenario.start
+        w = [(x, y, th)]
+        for px, py in self.positions_um:
+            if problem.heading_motion:
+                if math.hypot(px - x, py - y) > 1e-9:
+                    bearing = math.atan2(py - y, px - x)
+                    if abs(float(wrap_angle(bearing - th))) > 1e-12:
+                        th = bearing
+                        w.append((x, y, th))
+            x, y = float(px), float(py)
+            w.append((x, y, th))
+        if problem.heading_motion and self.final_heading_rad is not None and abs(float(wrap_angle(self.final_heading_rad - th))) > 1e-12:
+            w.append((x, y, float(self.final_heading_rad)))
+        return Plan.from_waypoints(problem, w, self.name, PlanStats(wall_time_s=time.perf_counter() - t0))
+
+
+# -- the simulated world ------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ScriptedEvent:
+    """A scripted change of the simulated world at a set time (for tests and figures).
+
+    Parameters
+    ----------
+    t_s
+        Simulated time at which it happens, s.
+    target
+        ``"cell"``, ``"bead:<i>"`` (gripper bead i, formation order) or ``"obstacle:<j>"``
+        (scenario obstacle j).
+    displacement_um
+        ``(dx, dy)`` added to the particle's position, µm (a push); or
+    position_um
+        ``(x, y)`` the particle is moved to, µm (a placement).
+    """
+
+    t_s: float
+    target: str
+    displacement_um: tuple[float, float] | None = None
+    position_um: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        _pos("t_s", self.t_s, allow_zero=True)
+        if (self.displacement_um is None) == (self.position_um is None):
+            raise OptionError("ScriptedEvent needs exactly one of displacement_um or position_um")
+        kind, _, idx = self.target.partition(":")
+        if kind not in ("cell", "bead", "obstacle") or (kind != "cell" and not idx.isdigit()):
+            raise OptionError(f"ScriptedEvent.target must be 'cell', 'bead:<i>' or 'obstacle:<j>'; got {self.target!r}")
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The simulated world around a scenario.
+
+    Parameters
+    ----------
+    physics
+        :class:`~cellgrip.physics.PhysicalParams` (default physics: Brownian motion at 20 °C).
+    limits
+        Rig limits (BioRyx 200 defaults).
+    camera
+        The camera (:class:`cellgrip.sim.Camera`); ``None``: its defaults.
+    flow_um_s
+        Uniform flow ``(vx, vy)`` advecting every particle, µm/s.
+    obstacle_kind
+        Particle kind of the scenario's obstacles in the simulator (``"bead"`` or ``"cell"``);
+        every obstacle diffuses freely.
+    events
+        :class:`ScriptedEvent` s.
+    dose_interval_s
+        Sampling interval of the rig's exposure-dose integral, s (one SLM tick by default: the
+        traps move only at ticks, and at µm/s the beads move little within one).
+    """
+
+    physics: PhysicalParams = field(default_factory=PhysicalParams)
+    limits: RigLimits = field(default_factory=RigLimits)
+    camera: Any = None
+    flow_um_s: tuple[float, float] = (0.0, 0.0)
+    obstacle_kind: str = "bead"
+    events: Sequence[ScriptedEvent] = ()
+    dose_interval_s: float = 1.0 / 15.0
+
+    def __post_init__(self) -> None:
+        _pos("dose_interval_s", self.dose_interval_s)
+        if self.obstacle_kind not in ("bead", "cell"):
+            raise OptionError(f"obstacle_kind must be 'bead' or 'cell'; got {self.obstacle_kind!r}")
+        flow = tuple(float(v) for v in self.flow_um_s)
+        if len(flow) != 2 or not all(math.isfinite(v) for v in flow):
+            raise OptionError(f"flow_um_s must be two finite numbers (vx, vy) µm/s; got {self.flow_um_s!r}")
+        object.__setattr__(self, "flow_um_s", flow)
+        object.__setattr__(self, "events", tuple(sorted(self.events, key=lambda e: e.t_s)))
+
+    def to_dict(self) -> dict[str, Any]:
+        from ..sim import Camera
+
+        cam = self.camera if self.camera is not None else Camera()
+        return {
+            "physics": dataclasses.asdict(self.physics),
+            "limits": dataclasses.asdict(self.limits),
+            "camera": dataclasses.asdict(cam),
+            "flow_um_s": list(self.flow_um_s),
+            "obstacle_kind": self.obstacle_kind,
+            "events": [dataclasses.asdict(e) for e in self.events],
+            "dose_interval_s": self.dose_interval_s,
+        }
