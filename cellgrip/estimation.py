@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -44,18 +44,9 @@ from scipy.optimize import linear_sum_assignment
 
 from .errors import OptionError
 from .measurement import Measurement
+from .validation import check_positive as _check_positive
 
 _BIG = 1e12
-
-
-def _check_positive(name: str, value, allow_zero: bool = False, allow_none: bool = False) -> None:
-    if value is None and allow_none:
-        return
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    ok = ok and (value >= 0 if allow_zero else value > 0)
-    if not ok:
-        bound = ">= 0" if allow_zero else "> 0"
-        raise OptionError(f"{name} must be a finite number {bound}{' or None' if allow_none else ''}; got {value!r}")
 
 
 @dataclass(frozen=True)

@@ -467,7 +467,6 @@ def shortcut_positions(points: np.ndarray, checker: MotionChecker, cost: CostMod
 
     # G2/G3: DP over directed edges (i -> j); turning at j from phi_ij to phi_jl
     edges = [(int(a), int(b)) for a, b, o in zip(ii, jj, ok) if o]
-    eidx = {e: n for n, e in enumerate(edges)}
     ephi = np.array([phi[(a * (2 * k - a - 1)) // 2 + (b - a - 1)] for a, b in edges]) if edges else np.zeros(0)
     elen = np.array([length[(a * (2 * k - a - 1)) // 2 + (b - a - 1)] for a, b in edges]) if edges else np.zeros(0)
     out_of = [[] for _ in range(k)]

@@ -19,6 +19,7 @@ from ..hardware.base import RigLimits
 from ..physics import PhysicalParams
 from ..planning import Plan, PlanningProblem
 from ..units import wrap_angle
+from ..validation import check_positive as _pos
 
 TABLE2_POWER_7UM_S_W = {"G2": 0.2, "G3": 0.4, "G4": 0.6, "G6": 1.0}
 """Total laser power (W) of Table II's 7 µm/s row: the default operating power per formation
@@ -26,14 +27,6 @@ TABLE2_POWER_7UM_S_W = {"G2": 0.2, "G3": 0.4, "G4": 0.6, "G6": 1.0}
 
 
 # -- configuration ----------------------------------------------------------------------------
-def _pos(name: str, v, allow_none: bool = False, allow_zero: bool = False) -> None:
-    if v is None and allow_none:
-        return
-    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and (v >= 0 if allow_zero else v > 0)
-    if not ok:
-        raise OptionError(f"{name} must be a finite number {'>= 0' if allow_zero else '> 0'}{' or None' if allow_none else ''}; got {v!r}")
-
-
 @dataclass(frozen=True)
 class EpisodeConfig:
     """Settings of one closed-loop episode.

@@ -169,7 +169,6 @@ def run_episode(
         ``push_through_um``. ``goal_heading`` overrides the goal's heading. Returns the plan and
         the track ids left out.
         """
-        nonlocal plan_cpu
         obs, ids = est.obstacles, est.obstacle_ids
         start_state = tuple(float(v) for v in start_state)
         gaps = obstacle_gaps(start_state, obs)

@@ -133,7 +133,7 @@ class SimulatedRig(TweezersRig):
         traps, sample_w = sim.traps
         if len(traps) == 0 or sim.n_particles == 0:
             return
-        pos, radii, kinds = sim.positions, sim.radii, sim.kinds
+        pos, radii = sim.positions, sim.radii
         d = np.hypot(pos[:, None, 0] - traps[None, :, 0], pos[:, None, 1] - traps[None, :, 1])
         rate = np.zeros(len(pos))
         for r in np.unique(radii):
