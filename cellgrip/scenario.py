@@ -11,6 +11,10 @@ A scenario file is flat TOML::
     omega_rad_s = 0.25                 # optional, ω of Eq. 6 (default 0.25)
     obstacles = [[30.0, 40.0, 2.5]]    # optional, [x, y, radius] (µm)
 
+    [dynamics]                         # optional, how obstacles move in closed loop
+    obstacle_kind = "bead"             # "bead" or "cell" (index contrast, density); all diffuse
+    flow_um_s = [0.0, 0.0]             # uniform drift of every particle, µm/s
+
     [random_obstacles]                 # optional, seeded generator; added to `obstacles`
     count = 40
     seed = 7
@@ -18,7 +22,8 @@ A scenario file is flat TOML::
     keep_clear_um = 12.0               # no obstacle centre this close to start or goal
     min_gap_um = 1.0                   # between random obstacles
 
-Obstacles are static here; their motion in closed loop is the simulator's business.
+Planners treat obstacles as static; in closed loop the simulator lets them diffuse (and drift
+with ``flow_um_s``), and the episode replans around where they went.
 """
 
 from __future__ import annotations
@@ -35,7 +40,9 @@ import tomli_w
 from .errors import ScenarioError
 
 _REQUIRED = ("workspace", "start", "goal")
-_OPTIONAL = ("name", "description", "obstacles", "speed_um_s", "omega_rad_s", "random_obstacles")
+_OPTIONAL = ("name", "description", "obstacles", "speed_um_s", "omega_rad_s", "dynamics", "random_obstacles")
+_DYNAMICS_KEYS = ("obstacle_kind", "flow_um_s")
+OBSTACLE_KINDS = ("bead", "cell")
 _RANDOM_KEYS = {"count": int, "seed": int, "radius": float, "keep_clear_um": float, "min_gap_um": float}
 _RANDOM_REQUIRED = ("count", "seed")
 
@@ -115,6 +122,10 @@ class Scenario:
         ``(x, y, θ)`` of the cell and formation heading (µm, rad).
     speed_um_s, omega_rad_s
         Linear and angular speed of the trap ensemble, the v and ω of Eq. 6.
+    obstacle_kind
+        What the obstacles are in closed loop, ``"bead"`` or ``"cell"`` (they diffuse freely).
+    flow_um_s
+        Uniform flow ``(vx, vy)`` drifting every particle in closed loop, µm/s.
     name, description
         Free text.
 
@@ -130,6 +141,8 @@ class Scenario:
     goal: tuple[float, float, float]
     speed_um_s: float = 1.0
     omega_rad_s: float = 0.25
+    obstacle_kind: str = "bead"
+    flow_um_s: tuple[float, float] = (0.0, 0.0)
     name: str = ""
     description: str = ""
 
@@ -162,6 +175,9 @@ class Scenario:
             if v <= 0:
                 raise ScenarioError(f"{key} must be > 0; got {v:g}")
             object.__setattr__(self, key, v)
+        if self.obstacle_kind not in OBSTACLE_KINDS:
+            raise ScenarioError(f"dynamics.obstacle_kind must be one of {', '.join(OBSTACLE_KINDS)}; got {self.obstacle_kind!r}")
+        object.__setattr__(self, "flow_um_s", _as_vector("dynamics.flow_um_s", self.flow_um_s, 2))
         for key in ("name", "description"):
             if not isinstance(getattr(self, key), str):
                 raise ScenarioError(f"{key} must be a string; got {getattr(self, key)!r}")
@@ -188,6 +204,7 @@ class Scenario:
             "speed_um_s": self.speed_um_s,
             "omega_rad_s": self.omega_rad_s,
             "obstacles": self.obstacles.tolist(),
+            "dynamics": {"obstacle_kind": self.obstacle_kind, "flow_um_s": list(self.flow_um_s)},
         }
 
     def to_toml(self) -> str:
@@ -202,6 +219,8 @@ class Scenario:
         lines += [f"speed_um_s = {d['speed_um_s']!r}", f"omega_rad_s = {d['omega_rad_s']!r}"]
         rows = [f"  [{', '.join(repr(float(v)) for v in row)}]," for row in d["obstacles"]]
         lines.append("obstacles = [" + ("\n" + "\n".join(rows) + "\n]" if rows else "]"))
+        lines += ["", "[dynamics]", f"obstacle_kind = {d['dynamics']['obstacle_kind']!r}".replace("'", '"'),
+                  f"flow_um_s = [{', '.join(repr(float(v)) for v in self.flow_um_s)}]"]
         return "\n".join(lines) + "\n"
 
     @classmethod
@@ -217,8 +236,9 @@ class Scenario:
         missing = [k for k in _REQUIRED if k not in data]
         if missing:
             raise ScenarioError(f"{source}: missing required key {missing[0]!r} (required: {', '.join(_REQUIRED)})")
-        kwargs = {k: data[k] for k in data if k != "random_obstacles"}
+        kwargs = {k: data[k] for k in data if k not in ("random_obstacles", "dynamics")}
         kwargs.setdefault("obstacles", [])
+        kwargs.update(_dynamics_spec(data.get("dynamics", {})))
         scenario = cls(**kwargs)  # validates everything but the random table
         if "random_obstacles" in data:
             spec = _random_spec(data["random_obstacles"])
@@ -234,6 +254,15 @@ class Scenario:
             )
             scenario = scenario.replace(obstacles=np.vstack([scenario.obstacles, extra]))
         return scenario
+
+
+def _dynamics_spec(spec: Any) -> dict[str, Any]:
+    if not isinstance(spec, dict):
+        raise ScenarioError("dynamics must be a table with keys obstacle_kind, flow_um_s")
+    unknown = sorted(set(spec) - set(_DYNAMICS_KEYS))
+    if unknown:
+        raise ScenarioError(f"dynamics: unknown key {unknown[0]!r}; allowed keys are {', '.join(_DYNAMICS_KEYS)}")
+    return dict(spec)
 
 
 def _random_spec(spec: Any) -> dict[str, Any]:

@@ -52,7 +52,8 @@ def run_episode(
         :class:`~cellgrip.episode.EpisodeConfig`; ``planner_options``/``controller_options``
         and ``controller`` update it.
     world
-        :class:`~cellgrip.episode.WorldConfig` (physics, rig limits, camera, flow); ``events``
+        :class:`~cellgrip.episode.WorldConfig` (physics, rig limits, camera, flow; by default the
+        scenario's ``[dynamics]``: obstacle kind and flow); ``events``
         are added to its scripted events.
     progress
         ``progress(t_elapsed_s, t_budget_s)`` after every control cycle.
@@ -70,7 +71,7 @@ def run_episode(
         changes["controller_options"] = {**cfg.controller_options, **controller_options}
     if changes:
         cfg = dataclasses.replace(cfg, **changes)
-    world = world or WorldConfig()
+    world = world or WorldConfig(flow_um_s=sc.flow_um_s, obstacle_kind=sc.obstacle_kind)
     if events:
         world = dataclasses.replace(world, events=tuple(world.events) + tuple(events))
     rig, hook = simulated_rig(sc, f, seed=seed, world=world)

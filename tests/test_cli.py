@@ -70,3 +70,15 @@ def test_figures_fig2(run_cli, tmp_path):
     assert set(data["formations"]) == {"G2", "G3", "G4", "G6"}
     assert (tmp_path / "figs" / "fig2.png").exists()
     assert "G3" in r.stdout
+
+
+def test_run_takes_the_flow_from_the_scenario_dynamics(run_cli, tmp_path):
+    """``[dynamics] flow_um_s`` is the default of ``--flow``: same configuration hash as passing it."""
+    s = load_scenario("open").replace(flow_um_s=(0.3, 0.0), name="openflow")
+    (tmp_path / "flow.toml").write_text(s.to_toml())
+    hashes = {}
+    for label, extra in (("scenario", []), ("explicit", ["--flow", "0.3", "0"]), ("none", ["--flow", "0", "0"])):
+        r = run_cli("run", "flow.toml", "-f", "G6", "--timeout", "2", "--quiet", "--json", f"{label}.json", *extra)
+        assert r.returncode == 1, r.stderr  # a 2 s budget ends in a timeout
+        hashes[label] = json.loads((tmp_path / f"{label}.json").read_text())["config_hash"]
+    assert hashes["scenario"] == hashes["explicit"] != hashes["none"]

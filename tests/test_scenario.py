@@ -129,3 +129,24 @@ def test_goal_where_the_formation_does_not_fit_is_outside_the_workspace():
     with pytest.raises(NoPathError) as exc:
         PlanningProblem(s, Formation("G6")).check_endpoints()
     assert exc.value.reason == "goal_outside_workspace"
+
+
+@pytest.mark.parametrize(
+    "table,match",
+    [
+        ('[dynamics]\nobstacle_kind = "rock"\n', "dynamics.obstacle_kind must be one of bead, cell"),
+        ("[dynamics]\nflow_um_s = [1.0]\n", r"dynamics.flow_um_s must be a list of 2 numbers"),
+        ("[dynamics]\nflow_um_s = [1.0, nan]\n", r"dynamics.flow_um_s\[1\] must be finite"),
+        ("[dynamics]\nwind = 3\n", "dynamics: unknown key 'wind'"),
+    ],
+)
+def test_bad_dynamics_table(tmp_path, table, match):
+    with pytest.raises(ScenarioError, match=match):
+        load_scenario(write(tmp_path, GOOD + table))
+
+
+def test_dynamics_table_round_trips(tmp_path):
+    s = load_scenario(write(tmp_path, GOOD + '[dynamics]\nobstacle_kind = "cell"\nflow_um_s = [0.2, -0.1]\n'))
+    assert s.obstacle_kind == "cell" and s.flow_um_s == (0.2, -0.1)
+    assert load_scenario(write(tmp_path, s.to_toml(), "again.toml")) == s
+    assert load_scenario("cluttered").obstacle_kind == "bead"

@@ -33,8 +33,8 @@ def add_parser(sub):
     p.add_argument("--seed", type=int, default=1, help="seed of the simulator and camera (default 1)")
     p.add_argument("--power", type=float, default=None, metavar="W",
                    help="total laser power in W (default: Table II's 7 µm/s row for the formation)")
-    p.add_argument("--flow", type=float, nargs=2, default=(0.0, 0.0), metavar=("VX", "VY"),
-                   help="uniform flow drifting every particle, µm/s (default 0 0)")
+    p.add_argument("--flow", type=float, nargs=2, default=None, metavar=("VX", "VY"),
+                   help="uniform flow drifting every particle, µm/s (default: the scenario's [dynamics] flow_um_s, else 0 0)")
     p.add_argument("--timeout", type=float, default=None, metavar="S", help="simulated-time budget in s (default 3× plan + 30 s)")
     p.add_argument("--option", "-O", action="append", metavar="KEY=VALUE", help="planner option, repeatable (e.g. -O headings=16)")
     p.add_argument("--controller-option", "-C", action="append", metavar="KEY=VALUE",
@@ -57,7 +57,8 @@ def run(args) -> int:
     cfg = EpisodeConfig(controller=args.controller, planner_options=parse_options(args.option),
                         controller_options=parse_options(args.controller_option), laser_power_w=args.power,
                         timeout_s=args.timeout)
-    world = WorldConfig(flow_um_s=tuple(args.flow))
+    flow = scenario.flow_um_s if args.flow is None else tuple(args.flow)
+    world = WorldConfig(flow_um_s=flow, obstacle_kind=scenario.obstacle_kind)
     bar = None if args.quiet else tqdm(total=1.0, unit="s", desc=f"{formation.kind} on {scenario.name}", leave=False,
                                        bar_format="{desc}: {n:.0f}/{total:.0f} s simulated |{bar}| {elapsed}")
 
