@@ -8,6 +8,8 @@ heading θ. Names carry the unit where it is not one of these (``power_w``, ``ra
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 BOLTZMANN_J_K = 1.380649e-23
@@ -25,3 +27,8 @@ def kt_pn_um(temperature_k: float) -> float:
 def wrap_angle(a):
     """Wrap angle(s) to [-π, π) rad."""
     return (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def wrap_angle_scalar(a: float) -> float:
+    """Wrap one angle to [-π, π) rad, as a plain float (cheap on per-motion hot paths)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi

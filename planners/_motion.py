@@ -34,6 +34,7 @@ from numba import njit
 
 from cellgrip.geometry import rotation_gap, state_gap, translation_gap
 from cellgrip.planning import PlanningProblem
+from cellgrip.units import wrap_angle_scalar as wrap
 from planners import astar_kernels as K
 
 
@@ -117,11 +118,6 @@ def _rotations_ok_nb(centre, theta0, theta1, rho, phi, radii, obs, ws, clearance
 
 _EPS_ACCEPT_UM = 1e-9
 """Extra margin the bounding-disc pre-test needs before it accepts without the exact check."""
-
-
-def wrap(a: float) -> float:
-    """Angle wrapped to [-π, π) rad (scalar version of :func:`cellgrip.units.wrap_angle`)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class MotionChecker:

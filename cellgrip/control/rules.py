@@ -52,12 +52,8 @@ import numpy as np
 
 from ..errors import OptionError
 from ..formations import Formation
-from ..units import wrap_angle
+from ..units import wrap_angle_scalar as _wrap
 from . import TrapCommand
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)
@@ -325,7 +321,7 @@ class RulesController:
         if cfg.max_step_um is not None and self._reach > 0:
             step = min(step, cfg.max_step_um / self._reach)
         err = _wrap(target - self._x[2])
-        self._x[2] = float(wrap_angle(self._x[2] + max(-step, min(step, err))))
+        self._x[2] = _wrap(float(self._x[2]) + max(-step, min(step, err)))
         return "rotate"
 
     def _translate_towards(self, cell: np.ndarray, wp: np.ndarray) -> str:
