@@ -80,6 +80,17 @@ def wall_drag_factor(radius_um: float, gap_um: float) -> float:
 # ray optics (Ashkin, Biophys. J. 61, 569 (1992))
 # -------------------------------------------------------------------------------------------
 
+PAPER_TABLE2_SPEEDS_UM_S = (7.0, 8.5, 10.0)
+"""Transport speeds of the paper's Table II, µm/s."""
+
+PAPER_TABLE2_MIN_POWER_W = {
+    "G2": (0.2, 0.3, 0.5),
+    "G3": (0.4, 0.5, 0.8),
+    "G4": (0.6, 0.8, 1.0),
+    "G6": (1.0, 1.5, 2.0),
+}
+"""Table II of the paper: minimum total laser power (W) per formation at each speed."""
+
 RAY_TABLE_MAX_U = 3.5
 """The lateral trap-force table covers offsets ``0 ≤ x/a ≤ RAY_TABLE_MAX_U`` (zero beyond)."""
 

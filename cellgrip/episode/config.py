@@ -16,12 +16,12 @@ import numpy as np
 from ..errors import OptionError
 from ..estimation import EstimatorConfig
 from ..hardware.base import RigLimits
-from ..physics import PhysicalParams
+from ..physics import PAPER_TABLE2_MIN_POWER_W, PhysicalParams
 from ..planning import Plan, PlanningProblem
 from ..units import wrap_angle
 from ..validation import check_positive as _pos
 
-TABLE2_POWER_7UM_S_W = {"G2": 0.2, "G3": 0.4, "G4": 0.6, "G6": 1.0}
+TABLE2_POWER_7UM_S_W = {kind: row[0] for kind, row in PAPER_TABLE2_MIN_POWER_W.items()}
 """Total laser power (W) of Table II's 7 µm/s row: the default operating power per formation
 (the smallest powers the paper reports; transport at 1 µm/s needs less)."""
 

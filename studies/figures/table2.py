@@ -22,18 +22,13 @@ import numpy as np
 from cellgrip.errors import OptionError
 from cellgrip.files import save_figure, write_json
 from cellgrip.formations import KINDS, Formation
-from cellgrip.physics import PhysicalParams, quasi_static_load_pn
+from cellgrip.physics import PAPER_TABLE2_MIN_POWER_W, PAPER_TABLE2_SPEEDS_UM_S, PhysicalParams, quasi_static_load_pn
 
 DESCRIPTION = "Table II: minimum laser power per formation and speed (bisection over seeded transports)"
 
-PAPER_SPEEDS_UM_S = [7.0, 8.5, 10.0]
-PAPER_MIN_POWER_W = {
-    "G2": [0.2, 0.3, 0.5],
-    "G3": [0.4, 0.5, 0.8],
-    "G4": [0.6, 0.8, 1.0],
-    "G6": [1.0, 1.5, 2.0],
-}
-"""Table II of the paper, W (total laser power)."""
+PAPER_SPEEDS_UM_S = list(PAPER_TABLE2_SPEEDS_UM_S)
+PAPER_MIN_POWER_W = {k: list(v) for k, v in PAPER_TABLE2_MIN_POWER_W.items()}
+"""Table II of the paper, W (total laser power), as lists for the JSON output."""
 
 BETA_GRID = np.linspace(0.0, 2.0, 401)
 """Values of the hologram loss per spot β searched by the calibration."""
