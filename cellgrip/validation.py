@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from .errors import OptionError
 
 
@@ -19,3 +21,23 @@ def check_positive(name: str, value, allow_zero: bool = False, allow_none: bool 
     if not ok:
         bound = ">= 0" if allow_zero else "> 0"
         raise OptionError(f"{name} must be a finite number {bound}{' or None' if allow_none else ''}; got {value!r}")
+
+
+def trap_arrays(positions_um, powers_w) -> tuple[np.ndarray, np.ndarray]:
+    """Trap positions ``(k, 2)`` (µm) and powers ``(k,)`` (W) as float arrays, checked.
+
+    Raises
+    ------
+    ValueError
+        For mismatched lengths, non-finite values or negative powers.
+    """
+    pos = np.asarray(positions_um, float)
+    pos = pos.reshape(-1, 2) if pos.size else np.zeros((0, 2))
+    pw = np.asarray(powers_w, float).reshape(-1)
+    if len(pw) != len(pos):
+        raise ValueError(f"powers_w must have one entry per trap ({len(pos)}); got {len(pw)}")
+    if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(pw))):
+        raise ValueError("trap positions_um and powers_w must be finite")
+    if np.any(pw < 0):
+        raise ValueError(f"powers_w must be ≥ 0 W; got min {pw.min():g} W")
+    return pos, pw

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..errors import RigLimitError
 from ..measurement import Measurement
+from ..validation import trap_arrays
 
 
 @dataclass(frozen=True)
@@ -164,16 +165,8 @@ class TweezersRig(ABC):
             For malformed input (shapes, non-finite values, negative powers).
         """
         self._check_open()
-        pos = np.asarray(positions_um, float)
-        pos = pos.reshape(-1, 2) if pos.size else np.zeros((0, 2))
-        pw = np.asarray(powers_w, float).reshape(-1)
+        pos, pw = trap_arrays(positions_um, powers_w)
         lim = self._limits
-        if len(pw) != len(pos):
-            raise ValueError(f"powers_w must have one entry per trap ({len(pos)}); got {len(pw)}")
-        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(pw))):
-            raise ValueError("positions_um and powers_w must be finite")
-        if np.any(pw < 0):
-            raise ValueError(f"powers_w must be ≥ 0 W; got {pw.min():g} W")
         if len(pos) > lim.max_traps:
             raise RigLimitError(f"max_traps: {len(pos)} traps requested; the rig holds at most {lim.max_traps}")
         x0, y0, x1, y1 = lim.field_of_view_um

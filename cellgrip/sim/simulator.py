@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..physics import PhysicalParams
+from ..validation import trap_arrays
 from . import _kernel
 
 KINDS = ("bead", "cell")
@@ -277,14 +278,7 @@ class Simulator:
             For wrong shapes, non-finite values, negative powers, or a trap too stiff for the
             time step (``dt ≤ τ/20``; the message gives the largest power allowed).
         """
-        pos = np.asarray(positions_um, float).reshape(-1, 2) if np.size(positions_um) else np.zeros((0, 2))
-        pw = np.asarray(powers_w, float).reshape(-1)
-        if len(pw) != len(pos):
-            raise ValueError(f"powers_w must have one entry per trap ({len(pos)}); got {len(pw)}")
-        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(pw))):
-            raise ValueError("trap positions_um and powers_w must be finite")
-        if np.any(pw < 0):
-            raise ValueError(f"powers_w must be ≥ 0 W; got min {pw.min():g}")
+        pos, pw = trap_arrays(positions_um, powers_w)
         if len(pw):
             k_max = self.params.trap_stiffness_pn_um(float(pw.max()))
             if k_max > self._max_stiffness_pn_um * (1 + 1e-9):
