@@ -40,6 +40,17 @@ def load(name: str):
         raise
 
 
+def write_outputs(out_dir, name: str, fig, result: dict) -> None:
+    """Write ``out_dir/<name>.png`` (then close ``fig``) and ``out_dir/<name>.json``, atomically."""
+    import matplotlib.pyplot as plt
+
+    from cellgrip.files import save_figure, write_json
+
+    save_figure(fig, out_dir / f"{name}.png", dpi=130)
+    plt.close(fig)
+    write_json(out_dir / f"{name}.json", result)
+
+
 def add_figure_parser(parser, name: str) -> None:
     """Options of figure ``name`` (``--out`` plus the module's own)."""
     module = load(name)

@@ -7,9 +7,9 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from cellgrip.files import save_figure, write_json
 from cellgrip.formations import KINDS, Formation
 from studies import plotting
+from studies.figures import write_outputs
 
 DESCRIPTION = "Fig. 2: the G2, G3, G4 and G6 gripper formations drawn by the Table I generator"
 
@@ -44,10 +44,7 @@ def make(out_dir: Path, theta: float = 0.0) -> dict:
             "footprint_radius_um": f.footprint_radius,
         }
     axes[0].set_ylabel("y (µm)")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    save_figure(fig, out_dir / "fig2.png", dpi=130)
-    plt.close(fig)
-    write_json(out_dir / "fig2.json", result)
+    write_outputs(out_dir, "fig2", fig, result)
     return result
 
 

@@ -12,15 +12,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib.pyplot as plt
-
 import planners
-from cellgrip.files import save_figure, write_json
 from cellgrip.formations import KINDS, Formation
 from cellgrip.geometry import Footprint
 from cellgrip.planning import eq6_cost_s
 from cellgrip.scenario import load_scenario
 from studies import plotting
+from studies.figures import write_outputs
 
 DESCRIPTION = "Fig. 5: A* path 1 (length only) vs path 2 (Eq. 6 with rotation) on the reconstructed layout"
 
@@ -92,10 +90,7 @@ def make(out_dir: Path, scenario: str = "fig5", headings: int = 8, resolution_um
     ax.set_title("Fig. 5 (reconstructed layout: the paper gives no coordinates)\n"
                  f"v = {sc.speed_um_s:g} µm/s, ω = {sc.omega_rad_s:g} rad/s; G3 drawn on path 2, G6 on path 1", fontsize=10)
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), fontsize=8, ncol=1, frameon=False)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    save_figure(fig, out_dir / "fig5.png", dpi=130)
-    plt.close(fig)
-    write_json(out_dir / "fig5.json", result)
+    write_outputs(out_dir, "fig5", fig, result)
     return result
 
 
