@@ -70,3 +70,15 @@ class Registry:
     def create(self, name: str, *args, **kwargs) -> Any:
         """Instantiate the factory registered as ``name``."""
         return self.get(name)(*args, **kwargs)
+
+    def settings(self, name: str) -> type:
+        """The settings class (declared options, :mod:`cellgrip.options`) of ``name``.
+
+        A component declares its options as a class attribute ``Settings``, a subclass of
+        :class:`cellgrip.options.Settings`.
+        """
+        factory = self.get(name)
+        settings = getattr(factory, "Settings", None)
+        if settings is None:
+            raise OptionError(f"{self.kind} {name!r} declares no options (no Settings attribute)")
+        return settings
