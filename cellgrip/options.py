@@ -25,12 +25,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass
-from typing import Any, ClassVar, Mapping
+from typing import Any, Callable, ClassVar, Mapping
 
 from .errors import OptionError
 
-_KINDS = (float, int, bool, str, tuple, dict)
+_KINDS = (float, int, bool, str, tuple, dict, object)
 
 
 @dataclass(frozen=True)
@@ -46,12 +47,16 @@ class Declaration:
     choices: tuple | None = None
     none_ok: bool = False
     length: int | None = None
+    test: Callable[[Any], bool] | None = None
+    valid: str | None = None
 
     def range_text(self) -> str:
         """The valid values in words: ``a number in (0, 3600]``, ``one of 4, 8, 16``, ..."""
         noun = {float: "a number", int: "an integer", bool: "true or false", str: "a string",
-                tuple: "a list of numbers", dict: "a table"}[self.kind]
-        if self.choices is not None:
+                tuple: "a list of numbers", dict: "a table"}.get(self.kind, "a value")
+        if self.valid is not None:
+            text = self.valid
+        elif self.choices is not None:
             text = "one of " + ", ".join(map(str, self.choices))
         elif self.kind in (float, int) and (self.lt, self.le) == (None, None) and (self.gt, self.ge) != (None, None):
             text = f"{noun} > {self.gt:g}" if self.gt is not None else f"{noun} >= {self.ge:g}"
@@ -73,18 +78,20 @@ class Declaration:
             if self.none_ok:
                 return None
             raise self._error(owner, name, value)
-        if self.kind is float:
-            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        if self.test is not None:
+            ok = bool(self.test(value))
+        elif self.kind is float:
+            ok = is_number(value)
             value = float(value) if ok else value
         elif self.kind is int:
-            ok = isinstance(value, int) and not isinstance(value, bool)
+            ok = is_integer(value)
+            value = int(value) if ok else value
         elif self.kind is bool:
             ok = isinstance(value, bool)
         elif self.kind is str:
             ok = isinstance(value, str)
         elif self.kind is tuple:
-            ok = isinstance(value, (list, tuple)) and all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+            ok = isinstance(value, (list, tuple)) and all(is_number(v) for v in value)
             ok = ok and (self.length is None or len(value) == self.length)
             value = tuple(float(v) for v in value) if ok else value
         else:
@@ -92,10 +99,10 @@ class Declaration:
             value = dict(value) if ok else value
         if ok and self.choices is not None:
             ok = value in self.choices
-        if ok and self.kind in (float, int):
+        if ok and self.test is None and self.kind in (float, int):
             ok = ((self.gt is None or value > self.gt) and (self.ge is None or value >= self.ge)
                   and (self.lt is None or value < self.lt) and (self.le is None or value <= self.le))
-        if ok and self.kind is tuple:
+        if ok and self.test is None and self.kind is tuple:
             ok = all((self.gt is None or v > self.gt) and (self.ge is None or v >= self.ge)
                      and (self.lt is None or v < self.lt) and (self.le is None or v <= self.le) for v in value)
         if not ok:
@@ -106,9 +113,20 @@ class Declaration:
         return OptionError(f"{owner}: option {name} must be {self.range_text()}; got {value!r}")
 
 
+def is_number(value: Any) -> bool:
+    """Whether ``value`` is a finite real number (``bool`` is not; numpy scalars are)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def is_integer(value: Any) -> bool:
+    """Whether ``value`` is an integer (``bool`` is not; numpy integers are)."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
 def option(default: Any, doc: str, *, kind: type | None = None, gt: float | None = None,
            ge: float | None = None, lt: float | None = None, le: float | None = None,
-           choices: tuple | None = None, none_ok: bool = False, length: int | None = None):
+           choices: tuple | None = None, none_ok: bool = False, length: int | None = None,
+           test: Callable[[Any], bool] | None = None, valid: str | None = None):
     """A dataclass field declaring one option.
 
     Parameters
@@ -118,8 +136,8 @@ def option(default: Any, doc: str, *, kind: type | None = None, gt: float | None
     doc
         One line saying what the option does, with its unit.
     kind
-        ``float``, ``int``, ``bool``, ``str``, ``tuple`` (of numbers) or ``dict``; inferred from
-        ``default`` when omitted.
+        ``float``, ``int``, ``bool``, ``str``, ``tuple`` (of numbers), ``dict``, or ``object``
+        (with ``test``); inferred from ``default`` when omitted.
     gt, ge, lt, le
         Bounds (exclusive / inclusive) for numbers, or for every element of a tuple.
     choices
@@ -128,14 +146,21 @@ def option(default: Any, doc: str, *, kind: type | None = None, gt: float | None
         ``None`` is allowed (usually meaning "no limit" or "derived").
     length
         Required length of a tuple.
+    test, valid
+        For values no kind above describes (``"astar"`` or a list of waypoints): a predicate
+        replacing the kind and range checks, and the words for the valid values (``valid`` is
+        required with ``test``). The value is kept as given.
     """
+    if test is not None and valid is None:
+        raise TypeError("option(test=...) needs valid=, the valid values in words")
     if kind is None:
         if default is None:
             raise TypeError("option(None, ...) needs an explicit kind")
         kind = tuple if isinstance(default, (list, tuple)) else type(default)
     if kind not in _KINDS:
         raise TypeError(f"option kind must be one of {_KINDS}; got {kind!r}")
-    decl = Declaration(kind, doc, gt, ge, lt, le, tuple(choices) if choices is not None else None, none_ok, length)
+    decl = Declaration(kind, doc, gt, ge, lt, le, tuple(choices) if choices is not None else None, none_ok, length,
+                       test, valid)
     if isinstance(default, (dict, list)):
         frozen = tuple(default) if isinstance(default, list) else None
         if frozen is not None:
@@ -212,4 +237,4 @@ def options_table(settings_cls: type[Settings]) -> str:
     return "\n".join(line.rstrip() for line in lines)
 
 
-__all__ = ["Declaration", "Settings", "option", "options_table"]
+__all__ = ["Declaration", "Settings", "is_integer", "is_number", "option", "options_table"]

@@ -40,12 +40,12 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any, Mapping
 
 import numpy as np
 
 from cellgrip.errors import NoPathError, OptionError
 from cellgrip.geometry import colliding_discs
+from cellgrip.options import Settings, option
 from cellgrip.planning import Plan, PlanningProblem, PlanStats
 
 from . import astar_kernels as K
@@ -89,45 +89,19 @@ def _lattice_directions(headings: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 
 @dataclass(frozen=True)
-class AStarOptions:
-    """Options of :class:`AStarPlanner`.
+class AStarSettings(Settings):
+    """Declared options of :class:`AStarPlanner` (``cellgrip options planner astar``)."""
 
-    Parameters
-    ----------
-    resolution_um
-        Lattice spacing, µm; finite and > 0 (default 1).
-    headings
-        Number of lattice headings (= translation directions): 4, 8 or 16 (default 8).
-    max_expansions
-        Give up with ``NoPathError("timeout")`` after this many node expansions; a positive
-        integer, or ``None`` for no limit (default).
-    """
+    component = "planner astar"
+    resolution_um: float = option(1.0, "lattice spacing, µm", gt=0)
+    headings: int = option(8, "lattice headings (= translation directions)", choices=HEADINGS)
+    max_iterations: int | None = option(
+        None, "give up with NoPathError('timeout') after this many node expansions; none: no limit",
+        kind=int, ge=1, none_ok=True)
 
-    resolution_um: float = 1.0
-    headings: int = 8
-    max_expansions: int | None = None
 
-    def __post_init__(self) -> None:
-        r = self.resolution_um
-        if isinstance(r, bool) or not isinstance(r, (int, float)) or not math.isfinite(r) or r <= 0:
-            raise OptionError(f"resolution_um must be a finite number > 0 µm; got {r!r}")
-        object.__setattr__(self, "resolution_um", float(r))
-        h = self.headings
-        if isinstance(h, bool) or not isinstance(h, (int, np.integer)) or int(h) not in HEADINGS:
-            raise OptionError(f"headings must be one of {', '.join(map(str, HEADINGS))}; got {h!r}")
-        object.__setattr__(self, "headings", int(h))
-        m = self.max_expansions
-        if m is not None and (isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 1):
-            raise OptionError(f"max_expansions must be a positive integer or None; got {m!r}")
-
-    @classmethod
-    def from_mapping(cls, options: Mapping[str, Any]) -> "AStarOptions":
-        """Validate a mapping of options; unknown keys raise :class:`OptionError` naming the valid ones."""
-        valid = tuple(cls.__dataclass_fields__)
-        unknown = sorted(set(options) - set(valid))
-        if unknown:
-            raise OptionError(f"unknown astar option {unknown[0]!r}; valid options are {', '.join(valid)}")
-        return cls(**options)
+AStarOptions = AStarSettings
+"""Former name of :class:`AStarSettings` (kept for scripts that build a :class:`Lattice`)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,7 +142,7 @@ class Lattice:
     hs: int
 
     @classmethod
-    def build(cls, problem: PlanningProblem, opts: AStarOptions) -> "Lattice":
+    def build(cls, problem: PlanningProblem, opts: AStarSettings) -> "Lattice":
         sc = problem.scenario
         xmin, ymin, xmax, ymax = sc.workspace
         sx, sy = sc.start[0], sc.start[1]
@@ -303,10 +277,11 @@ def _check_endpoint(problem: PlanningProblem, geo: _Geometry, which: str, state)
 class AStarPlanner:
     """A* over the ``(x, y, θ)`` lattice with the Eq. 6 cost (see the module docstring).
 
-    Options (``problem.options``): see :class:`AStarOptions`.
+    Options (``problem.options``): see :class:`AStarSettings`.
     """
 
     name = "astar"
+    Settings = AStarSettings
 
     def plan(self, problem: PlanningProblem) -> Plan:
         """Plan a path for ``problem``.
@@ -325,10 +300,10 @@ class AStarPlanner:
             ``start_outside_workspace``/``goal_outside_workspace`` (centre outside, or the
             footprint does not fit between the walls), ``start_in_collision``/
             ``goal_in_collision``, ``exhausted`` (no lattice path) or ``timeout``
-            (``max_expansions`` reached).
+            (``max_iterations`` expansions reached).
         """
         t0 = time.perf_counter()
-        opts = AStarOptions.from_mapping(problem.options)
+        opts = self.Settings.from_mapping(problem.options)
         sc = problem.scenario
         geo = _Geometry(problem)
         start = tuple(float(v) for v in sc.start)
@@ -345,7 +320,7 @@ class AStarPlanner:
 
         seeds = self._seeds(lat, geo, start, rot_w, heading_motion)
         goal_pos, goal_cost = self._goal_edges(lat, geo, off, goal, inv_v, rot_w, heading_motion)
-        max_exp = opts.max_expansions if opts.max_expansions is not None else np.iinfo(np.int64).max
+        max_exp = opts.max_iterations if opts.max_iterations is not None else np.iinfo(np.int64).max
         seed_nodes = np.array([s[0] for s in seeds], dtype=np.int64)
         seed_g = np.array([s[1] for s in seeds], dtype=np.float64)
         status, goal_parent, goal_g, parent, expansions = K.search(
@@ -357,7 +332,7 @@ class AStarPlanner:
         )
         states_total = lat.nx * lat.ny * hs
         if status == K.LIMIT:
-            raise NoPathError("timeout", f"max_expansions={opts.max_expansions} reached before the goal ({states_total:,} lattice states)")
+            raise NoPathError("timeout", f"max_iterations={opts.max_iterations} expansions reached before the goal ({states_total:,} lattice states)")
         if status != K.FOUND:
             detail = (
                 f"searched every reachable state of the {lat.nx}×{lat.ny}×{hs} lattice "

@@ -25,8 +25,8 @@ executable model (:func:`planners._motion.improve_path`); each step is kept only
 cost is lower. G2/G3 paths are finally written as rotate-in-place and translate-along-heading
 waypoints, and the Plan's cost is Eq. 6 recomputed on them.
 
-Options (``problem.options``)
------------------------------
+Options (``problem.options``, declared in :class:`OMPLSettings`; ``cellgrip options planner rrtstar``)
+-----------------------------------------------------------------------------------------------------
 ``time_limit_s`` (float, (0, 3600], default 1.0)
     Wall-clock budget of the OMPL solve, s (simplification comes on top).
 ``max_iterations`` (int ≥ 1, default none)
@@ -61,73 +61,41 @@ from __future__ import annotations
 import heapq
 import math
 import time
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
-from cellgrip.errors import NoPathError, OptionError
+from cellgrip.errors import NoPathError
+from cellgrip.options import Settings, option
 from cellgrip.planning import Plan, PlanningProblem, PlanStats, path_gap_for
 
 from ._motion import CostModel, MotionChecker, executable_waypoints, improve_path, wrap
 
-_OPTIONS: dict[str, tuple[Any, str]] = {
-    "time_limit_s": (1.0, "a number in (0, 3600] s"),
-    "max_iterations": (None, "an integer >= 1"),
-    "seed": (None, "an integer in [0, 4294967294]"),
-    "simplify": (True, "true or false"),
-    "range_um": (None, "a number > 0 µm"),
-    "goal_bias": (0.05, "a number in [0, 1]"),
-    "rewire_factor": (1.1, "a number in (0, 10]"),
-    "verbose": (False, "true or false"),
-}
+@dataclass(frozen=True)
+class OMPLSettings(Settings):
+    """Declared options of the OMPL planners (see the module docstring).
 
-
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _is_int(v) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
-
-
-def check_options(planner: str, options: dict, allowed: dict[str, tuple[Any, str]] = _OPTIONS) -> dict:
-    """Options merged over the defaults; :class:`OptionError` naming the field and its range.
-
-    Parameters
-    ----------
-    planner
-        Planner name for messages.
-    options
-        The user's options.
-    allowed
-        ``name → (default, description of the valid range)``.
+    ``range_um``, ``goal_bias`` and ``rewire_factor`` tune RRT* only; PRM and PRM* accept and
+    ignore them, so that one options table serves the three planners.
     """
-    unknown = sorted(set(options) - set(allowed))
-    if unknown:
-        raise OptionError(f"{planner}: unknown option {unknown[0]!r}; valid options are {', '.join(sorted(allowed))}")
-    out = {k: d for k, (d, _) in allowed.items()}
-    out.update(options)
 
-    def bad(key):
-        return OptionError(f"{planner}: option {key} must be {allowed[key][1]}; got {options[key]!r}")
+    component = "planner ompl"
+    time_limit_s: float = option(1.0, "wall-clock budget of the OMPL solve, s", gt=0, le=3600)
+    max_iterations: int | None = option(None, "budget in planner iterations (about one per sample); none: no limit",
+                                        kind=int, ge=1, none_ok=True)
+    seed: int | None = option(None, "seed of OMPL's random number generator; none: OMPL's own",
+                              kind=int, ge=0, le=2**32 - 2, none_ok=True)
+    simplify: bool = option(True, "shortcut the path in the executable model after solving")
+    range_um: float | None = option(None, "RRT* maximum extension per step, µm; none: OMPL's choice",
+                                    kind=float, gt=0, none_ok=True)
+    goal_bias: float = option(0.05, "RRT* probability of sampling the goal", ge=0, le=1)
+    rewire_factor: float = option(1.1, "RRT* rewiring radius factor", gt=0, le=10)
+    verbose: bool = option(False, "let OMPL print its Info lines")
 
-    for key in options:
-        v = out[key]
-        if key == "time_limit_s" and not (_is_number(v) and 0 < v <= 3600):
-            raise bad(key)
-        if key == "max_iterations" and v is not None and not (_is_int(v) and v >= 1):
-            raise bad(key)
-        if key == "seed" and v is not None and not (_is_int(v) and 0 <= v <= 2**32 - 2):
-            raise bad(key)
-        if key in ("simplify", "verbose") and not isinstance(v, bool):
-            raise bad(key)
-        if key == "range_um" and v is not None and not (_is_number(v) and v > 0):
-            raise bad(key)
-        if key == "goal_bias" and not (_is_number(v) and 0 <= v <= 1):
-            raise bad(key)
-        if key == "rewire_factor" and not (_is_number(v) and 0 < v <= 10):
-            raise bad(key)
-    return out
+
+def _settings_for(name: str) -> type[OMPLSettings]:
+    """A subclass of :class:`OMPLSettings` whose messages name ``planner <name>``."""
+    return dataclass(frozen=True)(type(f"{name.upper()}Settings", (OMPLSettings,), {"component": f"planner {name}"}))
 
 
 class _Budget:
@@ -175,6 +143,7 @@ class _OMPLPlanner:
 
     name = "ompl"
     algorithm = ""
+    Settings: type[OMPLSettings] = OMPLSettings
 
     def plan(self, problem: PlanningProblem) -> Plan:
         """Plan a path; see the module docstring for options and failures.
@@ -186,7 +155,7 @@ class _OMPLPlanner:
         NoPathError
             When the start or goal collides, or no path was found within the budget.
         """
-        opts = check_options(self.name, dict(problem.options))
+        opts = self.Settings.from_mapping(problem.options).to_dict()
         problem.check_endpoints()
         t0 = time.perf_counter()
         ob, og, ou = _ompl()
@@ -333,6 +302,7 @@ class RRTStarPlanner(_OMPLPlanner):
     """OMPL's RRT* with the Eq. 6 objective (registry name ``rrtstar``)."""
 
     name = "rrtstar"
+    Settings = _settings_for("rrtstar")
 
     def _solve(self, problem, opts, ob, og):
         si, pdef, objective, checker, keep, se2, theta0 = self._setup(problem, ob, symmetric_edges=False)
@@ -457,6 +427,7 @@ class PRMStarPlanner(_PRMBase):
 
     name = "prmstar"
     star = True
+    Settings = _settings_for("prmstar")
 
 
 class PRMPlanner(_PRMBase):
@@ -464,6 +435,7 @@ class PRMPlanner(_PRMBase):
 
     name = "prm"
     star = False
+    Settings = _settings_for("prm")
 
 
-__all__ = ["PRMPlanner", "PRMStarPlanner", "RRTStarPlanner", "check_options"]
+__all__ = ["OMPLSettings", "PRMPlanner", "PRMStarPlanner", "RRTStarPlanner"]

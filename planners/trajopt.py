@@ -48,8 +48,8 @@ step's direction, numerically equal to θ_k), translate, rotate to θ_{k+1}; zer
 (|Δp| < 1e-5 µm) become pure rotations. The Plan's cost is Eq. 6 recomputed on these
 waypoints (``stats.extra`` has the optimiser's objective, its ``T`` and the laser energy).
 
-Options (``problem.options``)
------------------------------
+Options (``problem.options``, declared in :class:`TrajOptSettings`; ``cellgrip options planner trajopt``)
+--------------------------------------------------------------------------------------------------------
 ``warm_start`` ("astar" or waypoints ``[[x, y, θ], ...]``, default "astar")
     The initial path; "astar" runs :class:`planners.astar.AStarPlanner` with ``astar_options``.
 ``astar_options`` (dict, default {})
@@ -72,8 +72,9 @@ Options (``problem.options``)
     Total laser power available; caps the speed at the escape-limited one.
 ``power_margin`` (float ≥ 1, default 1)
     Safety margin of the power model.
-``max_iter`` (int ≥ 1, default 300), ``tol`` (float in (0, 1e-2], default 1e-6)
-    IPOPT iteration limit and convergence tolerance.
+``max_iterations`` (int ≥ 1, default 300), ``tol_rel`` (float in (0, 1e-2], default 1e-6)
+    IPOPT iteration limit (its ``max_iter``) and convergence tolerance (its ``tol``, a
+    dimensionless scaled NLP error).
 ``time_limit_s`` (float in (0, 3600], default 30)
     IPOPT wall-time limit.
 ``verbose`` (bool, default False)
@@ -89,34 +90,17 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
-from cellgrip.errors import NoPathError, OptionError
+from cellgrip.errors import NoPathError
+from cellgrip.options import Settings, option
 from cellgrip.planning import Plan, PlanningProblem, PlanStats, path_gap_for, plan_cost_s
 
 from ._motion import CostModel, MotionChecker, executable_waypoints, improve_path
-
-_OPTIONS: dict[str, tuple[Any, str]] = {
-    "warm_start": ("astar", '"astar" or a list of at least two waypoints [x, y, θ]'),
-    "astar_options": ({}, "a table of A* options"),
-    "shortcut": (True, "true or false"),
-    "max_step_um": (1000.0, "a number > 0 µm"),
-    "shortcut_points": (28, "an integer in [2, 200]"),
-    "trust_um": (2.0, "a number in (0, 50] µm"),
-    "trust_rad": (0.4, "a number in (0, 3.15] rad"),
-    "samples": (2, "an integer in [1, 32]"),
-    "hessian": ("limited-memory", '"exact" or "limited-memory"'),
-    "energy_weight": (0.0, "a number >= 0 s/J"),
-    "laser_power_w": (None, "a number > 0 W"),
-    "power_margin": (1.0, "a number >= 1"),
-    "max_iter": (300, "an integer >= 1"),
-    "tol": (1e-6, "a number in (0, 0.01]"),
-    "time_limit_s": (30.0, "a number in (0, 3600] s"),
-    "verbose": (False, "true or false"),
-}
 
 _MARGIN_UM = 1e-3
 """Extra clearance the NLP keeps so that solver tolerance never eats into ``clearance_um``."""
@@ -133,51 +117,41 @@ _SYM = "SX"
 _OK_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
-def _num(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _int(v) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
-
-
-def check_options(options: dict) -> dict:
-    """Trajopt options merged over the defaults; :class:`OptionError` naming field and range."""
-    unknown = sorted(set(options) - set(_OPTIONS))
-    if unknown:
-        raise OptionError(f"trajopt: unknown option {unknown[0]!r}; valid options are {', '.join(sorted(_OPTIONS))}")
-    out = {k: d for k, (d, _) in _OPTIONS.items()}
-    out.update(options)
-    checks = {
-        "max_step_um": lambda v: _num(v) and v > 0,
-        "shortcut": lambda v: isinstance(v, bool),
-        "shortcut_points": lambda v: _int(v) and 2 <= v <= 200,
-        "hessian": lambda v: v in ("exact", "limited-memory"),
-        "trust_um": lambda v: _num(v) and 0 < v <= 50,
-        "trust_rad": lambda v: _num(v) and 0 < v <= 3.15,
-        "samples": lambda v: _int(v) and 1 <= v <= 32,
-        "energy_weight": lambda v: _num(v) and v >= 0,
-        "laser_power_w": lambda v: v is None or (_num(v) and v > 0),
-        "power_margin": lambda v: _num(v) and v >= 1,
-        "max_iter": lambda v: _int(v) and v >= 1,
-        "tol": lambda v: _num(v) and 0 < v <= 1e-2,
-        "time_limit_s": lambda v: _num(v) and 0 < v <= 3600,
-        "verbose": lambda v: isinstance(v, bool),
-        "astar_options": lambda v: isinstance(v, dict),
-        "warm_start": lambda v: v == "astar" or _is_waypoints(v),
-    }
-    for key in options:
-        if not checks[key](out[key]):
-            raise OptionError(f"trajopt: option {key} must be {_OPTIONS[key][1]}; got {options[key]!r}")
-    return out
-
-
 def _is_waypoints(v) -> bool:
     try:
         a = np.asarray(v, float)
     except (TypeError, ValueError):
         return False
     return a.ndim == 2 and a.shape[1] == 3 and len(a) >= 2 and bool(np.all(np.isfinite(a)))
+
+
+def _is_warm_start(v) -> bool:
+    return (isinstance(v, str) and v == "astar") or (not isinstance(v, str) and _is_waypoints(v))
+
+
+@dataclass(frozen=True)
+class TrajOptSettings(Settings):
+    """Declared options of :class:`TrajOptPlanner` (see the module docstring)."""
+
+    component = "planner trajopt"
+    warm_start: Any = option("astar", 'initial path: "astar" or waypoints [[x, y, θ], ...] (µm, rad)', kind=object,
+                             test=_is_warm_start, valid='"astar" or a list of at least two waypoints [x, y, θ]')
+    astar_options: dict = option({}, "options of the warm-start A* (cellgrip options planner astar)")
+    shortcut: bool = option(True, "shortcut the warm start before the NLP")
+    max_step_um: float = option(1000.0, "longest translation of one step, µm (sets the knots)", gt=0)
+    shortcut_points: int = option(28, "points along the warm start tried by the shortcut", ge=2, le=200)
+    trust_um: float = option(2.0, "how far a knot may move from the warm start, per axis, µm", gt=0, le=50)
+    trust_rad: float = option(0.4, "how far a knot may turn from the warm start, rad", gt=0, le=3.15)
+    samples: int = option(2, "sub-intervals per rotation for the clearance constraints", ge=1, le=32)
+    hessian: str = option("limited-memory", "IPOPT's Hessian", choices=("exact", "limited-memory"))
+    energy_weight: float = option(0.0, "weight of the laser energy in the cost, s/J", ge=0)
+    laser_power_w: float | None = option(None, "laser power available, W; caps the speed; none: no cap",
+                                         kind=float, gt=0, none_ok=True)
+    power_margin: float = option(1.0, "safety margin of the power model (dimensionless)", ge=1)
+    max_iterations: int = option(300, "IPOPT iteration limit", ge=1)
+    tol_rel: float = option(1e-6, "IPOPT convergence tolerance (its scaled NLP error, dimensionless)", gt=0, le=1e-2)
+    time_limit_s: float = option(30.0, "IPOPT wall-time limit, s", gt=0, le=3600)
+    verbose: bool = option(False, "print IPOPT's iteration log")
 
 
 # -- power model ------------------------------------------------------------------------------------
@@ -273,6 +247,7 @@ class TrajOptPlanner:
     """CasADi/IPOPT trajectory optimiser (registry name ``trajopt``); see the module docstring."""
 
     name = "trajopt"
+    Settings = TrajOptSettings
 
     def plan(self, problem: PlanningProblem) -> Plan:
         """Optimise a trajectory and return it as an executable waypoint plan.
@@ -285,7 +260,7 @@ class TrajOptPlanner:
             See the module docstring.
         """
         t0 = time.perf_counter()
-        opts = check_options(dict(problem.options))
+        opts = self.Settings.from_mapping(problem.options).to_dict()
         problem.check_endpoints()
         sc = problem.scenario
         warm_plan = None
@@ -618,9 +593,9 @@ def _solve_nlp(problem: PlanningProblem, knots: np.ndarray, v_max: float, opts: 
     ipopt = {
         "print_level": 5 if opts["verbose"] else 0,
         "sb": "yes",
-        "tol": float(opts["tol"]),
+        "tol": float(opts["tol_rel"]),
         "acceptable_tol": 1e-6,
-        "max_iter": int(opts["max_iter"]),
+        "max_iter": int(opts["max_iterations"]),
         "max_wall_time": float(opts["time_limit_s"]),
         "mu_strategy": "adaptive",
         "hessian_approximation": str(opts["hessian"]),
@@ -662,4 +637,4 @@ def _solve_nlp(problem: PlanningProblem, knots: np.ndarray, v_max: float, opts: 
     }
 
 
-__all__ = ["TrajOptPlanner", "check_options", "escape_limited_speed_um_s", "knots_from_waypoints", "laser_power_w"]
+__all__ = ["TrajOptPlanner", "TrajOptSettings", "escape_limited_speed_um_s", "knots_from_waypoints", "laser_power_w"]

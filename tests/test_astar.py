@@ -346,21 +346,21 @@ def test_goal_footprint_outside_the_workspace():
     assert e.value.reason == "goal_in_collision"
 
 
-def test_max_expansions_gives_timeout():
+def test_max_iterations_gives_timeout():
     with pytest.raises(NoPathError) as e:
-        plan(ON_LATTICE, "G3", max_expansions=5)
+        plan(ON_LATTICE, "G3", max_iterations=5)
     assert e.value.reason == "timeout"
 
 
 @pytest.mark.parametrize(
     "options, words",
     [
-        ({"resolution": 1.0}, ["resolution", "resolution_um", "headings", "max_expansions"]),
+        ({"resolution": 1.0}, ["resolution", "resolution_um", "headings", "max_iterations"]),
         ({"headings": 6}, ["headings", "4, 8, 16"]),
         ({"headings": True}, ["headings"]),
         ({"resolution_um": 0}, ["resolution_um", "> 0"]),
         ({"resolution_um": float("nan")}, ["resolution_um"]),
-        ({"max_expansions": 0}, ["max_expansions", "positive"]),
+        ({"max_iterations": 0}, ["max_iterations", ">= 1"]),
     ],
 )
 def test_bad_options_raise_option_error(options, words):
