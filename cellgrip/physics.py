@@ -24,6 +24,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from .errors import OptionError
+from .options import is_number
 from .units import kt_pn_um
 
 SPEED_OF_LIGHT_UM_S = 2.99792458e14
@@ -281,32 +283,32 @@ class PhysicalParams:
             v = getattr(self, f.name)
             if f.name in ("trap_profile", "dt_s"):
                 continue
-            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
-                raise ValueError(f"PhysicalParams.{f.name} must be a finite number; got {v!r}")
+            if not is_number(v):
+                raise OptionError(f"PhysicalParams.{f.name} must be a finite number; got {v!r}")
         for name in self._POSITIVE:
             if getattr(self, name) <= 0:
-                raise ValueError(f"PhysicalParams.{name} must be > 0; got {getattr(self, name)!r}")
+                raise OptionError(f"PhysicalParams.{name} must be > 0; got {getattr(self, name)!r}")
         if self.trap_profile not in TRAP_PROFILES:
-            raise ValueError(f"PhysicalParams.trap_profile must be one of {TRAP_PROFILES}; got {self.trap_profile!r}")
+            raise OptionError(f"PhysicalParams.trap_profile must be one of {TRAP_PROFILES}; got {self.trap_profile!r}")
         if not (0 < self.numerical_aperture < self.medium_index):
-            raise ValueError(
+            raise OptionError(
                 f"PhysicalParams.numerical_aperture must be in (0, medium_index={self.medium_index:g}); "
                 f"got {self.numerical_aperture!r}"
             )
         for name in ("sample_efficiency", "hologram_efficiency_1"):
             v = getattr(self, name)
             if not (0 < v <= 1):
-                raise ValueError(f"PhysicalParams.{name} must be in (0, 1]; got {v!r}")
+                raise OptionError(f"PhysicalParams.{name} must be in (0, 1]; got {v!r}")
         if self.hologram_loss_per_spot < 0:
-            raise ValueError(f"PhysicalParams.hologram_loss_per_spot must be ≥ 0; got {self.hologram_loss_per_spot!r}")
+            raise OptionError(f"PhysicalParams.hologram_loss_per_spot must be ≥ 0; got {self.hologram_loss_per_spot!r}")
         for name in ("bead_index", "cell_index"):
             if getattr(self, name) <= self.medium_index:
-                raise ValueError(
+                raise OptionError(
                     f"PhysicalParams.{name} must exceed medium_index={self.medium_index:g} (a trap must attract "
                     f"the particle); got {getattr(self, name)!r}"
                 )
         if self.dt_s is not None and not (isinstance(self.dt_s, (int, float)) and 0 < self.dt_s <= 1e-2):
-            raise ValueError(f"PhysicalParams.dt_s must be None or in (0, 0.01] s; got {self.dt_s!r}")
+            raise OptionError(f"PhysicalParams.dt_s must be None or in (0, 0.01] s; got {self.dt_s!r}")
 
     # -- thermal ------------------------------------------------------------------------------
     @property

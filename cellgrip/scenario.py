@@ -38,6 +38,7 @@ import numpy as np
 import tomli_w
 
 from .errors import ScenarioError
+from .options import is_integer, is_number
 
 _REQUIRED = ("workspace", "start", "goal")
 _OPTIONAL = ("name", "description", "obstacles", "speed_um_s", "omega_rad_s", "dynamics", "random_obstacles")
@@ -92,12 +93,10 @@ def random_obstacles(
 
 
 def _as_float(key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f"{key} must be a number; got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ScenarioError(f"{key} must be finite; got {value!r}")
-    return v
+    if not is_number(value):
+        what = "finite" if isinstance(value, float) else "a number"
+        raise ScenarioError(f"{key} must be {what}; got {value!r}")
+    return float(value)
 
 
 def _as_vector(key: str, value: Any, length: int) -> tuple[float, ...]:
@@ -277,7 +276,7 @@ def _random_spec(spec: Any) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k, v in spec.items():
         if _RANDOM_KEYS[k] is int:
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            if not is_integer(v) or v < 0:
                 raise ScenarioError(f"random_obstacles.{k} must be a non-negative integer; got {v!r}")
             out[k] = v
         else:
