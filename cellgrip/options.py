@@ -229,7 +229,7 @@ def options_table(settings_cls: type[Settings]) -> str:
     """The declared options of ``settings_cls`` as an aligned plain-text table."""
     rows = [("option", "type", "default", "valid", "description")]
     for name, default, decl in settings_cls.declared():
-        rows.append((name, decl.kind.__name__, repr(default) if not isinstance(default, str) else default,
+        rows.append((name, decl.kind.__name__, "none" if default is None else default if isinstance(default, str) else repr(default),
                      decl.range_text(), decl.doc))
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
     lines = ["  ".join(r[i].ljust(widths[i]) for i in range(4)) + "  " + r[4] for r in rows]

@@ -21,9 +21,17 @@ SUBCOMMANDS = {
     "figures": "reproduce a figure or table of the paper",
     "demo": "the main job: Fig. 2, Fig. 5 and one closed-loop episode per formation",
     "bench": "benchmark planners (OMPL benchmark log, summary, plot)",
+    "options": "list the options a planner, controller or estimator accepts",
 }
 """Modules of :mod:`studies.cli` that provide a sub-command, in ``--help`` order, with their
 one-line help. Only the module of the command being run is imported (start-up stays fast)."""
+
+OPTIONS_HINT = {
+    "plan": "Planner options (-O KEY=VALUE): see `cellgrip options planner NAME`.",
+    "run": "Planner options (-O KEY=VALUE): see `cellgrip options planner NAME`; controller options "
+           "(-C KEY=VALUE): see `cellgrip options controller NAME`.",
+}
+"""Closing line of the ``--help`` of the commands that take component options."""
 
 
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
@@ -39,6 +47,8 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
         if name == wanted:
             module = importlib.import_module(f"studies.cli.{name}")
             p = module.add_parser(sub)
+            if name in OPTIONS_HINT:
+                p.epilog = OPTIONS_HINT[name]
             p.set_defaults(_run=module.run)
         else:
             sub.add_parser(name, help=help_text)

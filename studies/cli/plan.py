@@ -24,7 +24,8 @@ def add_parser(sub):
     p.add_argument("--clearance", type=float, default=0.5, metavar="UM", help="clearance margin in µm (default 0.5)")
     p.add_argument("--no-rotation-cost", action="store_true", help="plan by length only (Eq. 6 without the Δθ/ω term)")
     p.add_argument("--option", "-O", action="append", metavar="KEY=VALUE",
-                   help="planner option, repeatable (e.g. -O headings=16 -O resolution_um=0.5)")
+                   help="planner option, repeatable (e.g. -O headings=16 -O resolution_um=0.5); "
+                        "list them with `cellgrip options planner NAME`")
     p.add_argument("--out", metavar="PLAN.json", help="write the plan as JSON")
     p.add_argument("--plot", metavar="PLAN.png", help="draw the scenario and the path")
     p.add_argument("--json", action="store_true", help="print the plan as JSON instead of a summary")
