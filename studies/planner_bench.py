@@ -1,8 +1,9 @@
 """Planner benchmark: every registered planner on scenario × formation problems, in OMPL's log format.
 
-:func:`run_benchmark` runs each planner ``runs`` times on each problem (OMPL planners with seeds
-``seed, seed + 1, …`` and the time limit of the configuration; A* and the trajectory optimiser
-are deterministic and are repeated for their timing), checks every returned plan with
+:func:`run_benchmark` runs each planner ``runs`` times on each problem (randomised planners,
+those whose declared settings have a ``seed`` — the OMPL ones —, with seeds ``seed, seed + 1, …``
+and the time limit of the configuration; A* and the trajectory optimiser are deterministic, keep
+their own time limits and are repeated for their timing), checks every returned plan with
 :func:`cellgrip.planning.validate_plan`, and returns a :class:`BenchResult` of plain records.
 
 A :class:`BenchResult` prints a summary table (median planning time, median Eq. 6 cost, success
@@ -37,11 +38,14 @@ import planners as planner_registry
 from cellgrip.errors import NoPathError, OptionError
 from cellgrip.files import save_figure, write_text
 from cellgrip.formations import KINDS, Formation
+from cellgrip.options import is_integer, is_number
 from cellgrip.planning import PlanningProblem, path_gap_for, validate_plan
 from cellgrip.scenario import load_scenario
 
-OMPL_PLANNERS = ("rrtstar", "prmstar", "prm")
-"""Registry names of the planners that take ``time_limit_s`` and ``seed``."""
+RANDOMISED_OPTIONS = ("seed", "time_limit_s")
+"""Options the bench sets on a randomised planner, one whose settings declare ``seed``
+(:meth:`cellgrip.registry.Registry.settings`): ``seed + run`` and the bench's time limit.
+Deterministic planners keep their own defaults."""
 
 STATUSES = ("solved", *NoPathError.REASONS, "invalid", "error")
 """Values of the ``status`` ENUM column, in order (the log stores the index)."""
@@ -78,7 +82,7 @@ class BenchConfig:
     runs
         Runs per planner and problem, ≥ 1.
     time_limit_s
-        ``time_limit_s`` given to the OMPL planners, s (> 0).
+        ``time_limit_s`` given to the randomised planners (see :data:`RANDOMISED_OPTIONS`), s (> 0).
     seed
         Seed of run 0; run ``r`` uses ``seed + r`` (≥ 0).
     clearance_um
@@ -108,13 +112,13 @@ class BenchConfig:
         for f in self.formations:
             if f not in KINDS:
                 raise OptionError(f"formations: {f!r} is not one of {', '.join(KINDS)}")
-        if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
+        if not is_integer(self.runs) or self.runs < 1:
             raise OptionError(f"runs must be an integer >= 1; got {self.runs!r}")
-        if not (isinstance(self.time_limit_s, (int, float)) and math.isfinite(self.time_limit_s) and self.time_limit_s > 0):
+        if not (is_number(self.time_limit_s) and self.time_limit_s > 0):
             raise OptionError(f"time_limit_s must be a number > 0 s; got {self.time_limit_s!r}")
-        if isinstance(self.warmup, bool) or not isinstance(self.warmup, int) or self.warmup < 0:
+        if not is_integer(self.warmup) or self.warmup < 0:
             raise OptionError(f"warmup must be an integer >= 0; got {self.warmup!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+        if not is_integer(self.seed) or self.seed < 0:
             raise OptionError(f"seed must be an integer >= 0; got {self.seed!r}")
         known = planner_registry.available()
         for p in (*self.planners, *self.planner_options):
@@ -128,8 +132,10 @@ class BenchConfig:
     def options_for(self, planner: str, run: int) -> dict:
         """Planner options of one run."""
         opts: dict[str, Any] = {}
-        if planner in OMPL_PLANNERS:
-            opts = {"time_limit_s": float(self.time_limit_s), "seed": self.seed + run}
+        declared = planner_registry.REGISTRY.settings(planner).names()
+        if "seed" in declared:
+            own = {"seed": self.seed + run, "time_limit_s": float(self.time_limit_s)}
+            opts = {k: v for k, v in own.items() if k in declared}
         opts.update(self.planner_options.get(planner, {}))
         return opts
 
@@ -326,7 +332,7 @@ class BenchResult:
             f"Running on {socket.gethostname() or 'localhost'}",
             f"Starting at {self.started.strftime('%Y-%m-%d %H:%M:%S')}",
             "<<<|",
-            f"cellgrip planner benchmark: problems {', '.join(probs)}; OMPL planners get time_limit_s = {cfg.time_limit_s:g} "
+            f"cellgrip planner benchmark: problems {', '.join(probs)}; randomised planners get time_limit_s = {cfg.time_limit_s:g} "
             f"and seed = {cfg.seed} + run; every plan is checked with cellgrip.planning.validate_plan; cost_s is Eq. 6.",
             "|>>>",
             "<<<|",

@@ -150,11 +150,27 @@ def test_cli_bad_input_is_one_line(run_cli, tmp_path, args, needle):
 
 
 def test_cli_option_parsing():
-    from studies.cli.bench import _planner_options
+    from studies.cli.bench import parse_planner_options
 
-    assert _planner_options(["rrtstar.range_um=40", "trajopt.hessian=exact", "rrtstar.seed=3"]) == {
+    assert parse_planner_options(["rrtstar.range_um=40", "trajopt.hessian=exact", "rrtstar.seed=3"]) == {
         "rrtstar": {"range_um": 40, "seed": 3}, "trajopt": {"hessian": "exact"}}
     for bad in ("novalue", "noplanner=3", ".key=1"):
         with pytest.raises(OptionError) as err:
-            _planner_options([bad])
+            parse_planner_options([bad])
         assert "PLANNER.KEY=VALUE" in str(err.value)
+
+
+def test_bench_asks_the_planner_settings_what_it_takes():
+    cfg = BenchConfig(scenarios=("open",), formations=("G6",), runs=1, time_limit_s=0.5, seed=7)
+    assert cfg.options_for("rrtstar", 2) == {"seed": 9, "time_limit_s": 0.5}
+    assert cfg.options_for("prm", 0) == {"seed": 7, "time_limit_s": 0.5}
+    assert cfg.options_for("astar", 2) == {} and cfg.options_for("trajopt", 2) == {}
+
+
+def test_cli_bench_writes_the_plot_into_out(run_cli, tmp_path):
+    r = run_cli("bench", "planners", "--scenarios", "open", "--formations", "G6", "--planners", "astar", "--runs", "1",
+                "--warmup", "0", "--out", "res", "--json", "runs.json", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "res" / "planner_bench.png").stat().st_size > 0
+    assert (tmp_path / "res" / "runs.json").stat().st_size > 0
+    assert not (tmp_path / "planner_bench.png").exists()

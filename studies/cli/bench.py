@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from collections import defaultdict
+from pathlib import Path
 
 from cellgrip.errors import OptionError
 from cellgrip.files import write_json
@@ -31,23 +32,29 @@ def add_parser(sub):
     q.add_argument("--planners", nargs="+", default=None, metavar="NAME", help="planners to run (default: all registered)")
     q.add_argument("--runs", type=int, default=20, help="runs per planner and problem (default 20)")
     q.add_argument("--time-limit", type=float, default=1.0, metavar="S",
-                   help="time_limit_s of the OMPL planners, s (default 1)")
+                   help="time_limit_s of the randomised (seeded) planners, s (default 1)")
     q.add_argument("--seed", type=int, default=0, help="seed of run 0; run r uses seed + r (default 0)")
     q.add_argument("--warmup", type=int, default=1, help="unrecorded warm-up runs per planner (default 1)")
     q.add_argument("--clearance", type=float, default=0.5, metavar="UM", help="clearance in µm (default 0.5)")
     q.add_argument("--option", "-O", action="append", metavar="PLANNER.KEY=VALUE",
-                   help="planner option, repeatable (e.g. -O rrtstar.range_um=40 -O trajopt.samples=4)")
+                   help="planner option, repeatable (e.g. -O rrtstar.range_um=40 -O trajopt.samples=4); "
+                        "list them with `cellgrip options planner NAME`")
+    q.add_argument("--out", default=".", metavar="DIR",
+                   help="output folder: the plot and relative --ompl-log/--ompl-log-dir/--json/--plot paths go here "
+                        "(created if missing; default the current folder)")
     q.add_argument("--ompl-log", metavar="OUT.log", help="write an OMPL benchmark log of all problems (one experiment)")
     q.add_argument("--ompl-log-dir", metavar="DIR", help="also write one OMPL log per problem into DIR (one experiment each)")
-    q.add_argument("--plot", default="planner_bench.png", metavar="PLOT.png", help="plot file (default planner_bench.png)")
+    q.add_argument("--plot", default="planner_bench.png", metavar="PLOT.png",
+                   help="plot file, relative to --out (default planner_bench.png)")
     q.add_argument("--no-plot", action="store_true", help="do not write the plot")
     q.add_argument("--json", metavar="OUT.json", help="write every run record and the summary as JSON")
     q.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 
-def _planner_options(items):
-    out = defaultdict(dict)
+def parse_planner_options(items: list[str] | None) -> dict[str, dict]:
+    """``["rrtstar.range_um=40"]`` → ``{"rrtstar": {"range_um": 40}}`` (JSON values, else strings)."""
+    out: defaultdict[str, dict] = defaultdict(dict)
     for item in items or []:
         key, sep, value = item.partition("=")
         planner, dot, name = key.partition(".")
@@ -66,10 +73,14 @@ def run(args) -> int:
     config = BenchConfig(
         scenarios=tuple(args.scenarios), formations=tuple(args.formations), planners=tuple(args.planners or ()),
         runs=args.runs, time_limit_s=args.time_limit, seed=args.seed, clearance_um=args.clearance,
-        planner_options=_planner_options(args.option), warmup=args.warmup,
+        planner_options=parse_planner_options(args.option), warmup=args.warmup,
     )
     if args.clearance < 0:
         raise OptionError(f"--clearance must be >= 0 µm; got {args.clearance:g}")
+    out = Path(args.out)
+    for name in ("ompl_log", "ompl_log_dir", "json", "plot"):
+        if getattr(args, name):
+            setattr(args, name, out / getattr(args, name))
     result = run_benchmark(config, progress=not args.no_progress)
     print(result.summary_table())
     if args.ompl_log:
