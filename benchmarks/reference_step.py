@@ -22,10 +22,10 @@ class ReferenceStepper:
         self.amp = np.sqrt(2.0 * sim.params.kt_pn_um * self.dt / self.gamma)
         self.traps, powers = sim.traps
         self.scale = powers * sim.params.force_per_w_pn()
-        self.tables, self.ds, self.u_max = sim._tables, sim._ds, sim._u_max
+        self.tables, self.ds, self.u_max = sim.force_table
         self.kc = sim.params.contact_stiffness_pn_um
         self.walls = None if sim.workspace_um is None else np.asarray(sim.workspace_um)
-        self.flow = np.asarray(sim._flow)
+        self.flow = sim.flow_um_s
         self.rng = np.random.default_rng(seed)
         self.s_grid = np.arange(self.tables.shape[1]) * self.ds
 

@@ -15,10 +15,10 @@ def test_transport_holds_with_power_and_fails_without():
     spec = TransportSpec("G2", 10.0, distance_um=30.0)
     strong = [run_transport(spec, 0.006, s, p) for s in range(3)]
     weak = [run_transport(spec, 0.0008, s, p) for s in range(3)]
-    assert all(r.success and r.outcome == "ok" for r in strong)
+    assert all(r.success and r.outcome == "goal_reached" for r in strong)
     assert all(r.distance_um == pytest.approx(30.0, abs=3.0) for r in strong)
     assert not any(r.success for r in weak)
-    assert {r.outcome for r in weak} <= {"bead_escaped", "cell_lost"}
+    assert {r.outcome for r in weak} <= {"bead_lost", "cell_left_gripper"}
 
 
 def test_bisection_brackets_the_threshold():

@@ -11,6 +11,6 @@ Rig limits (SLM rate, minimum step, field of view, power cap) are not here: the 
 
 from ..physics import PhysicalParams
 from .camera import Camera
-from .simulator import KINDS, Simulator, Trajectory
+from .simulator import PARTICLE_KINDS, Simulator, Trajectory
 
-__all__ = ["Camera", "KINDS", "PhysicalParams", "Simulator", "Trajectory"]
+__all__ = ["Camera", "PARTICLE_KINDS", "PhysicalParams", "Simulator", "Trajectory"]

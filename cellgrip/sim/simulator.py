@@ -18,8 +18,9 @@ from ..physics import PhysicalParams
 from ..validation import trap_arrays
 from . import _kernel
 
-KINDS = ("bead", "cell")
-"""Particle kinds; a trap pulls a cell more weakly (smaller index contrast)."""
+PARTICLE_KINDS = ("bead", "cell")
+"""Particle kinds; a trap pulls a cell more weakly (smaller index contrast). (Formation kinds
+are :data:`cellgrip.formations.KINDS`.)"""
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,14 +78,14 @@ def _force_tables(params: PhysicalParams) -> tuple[np.ndarray, float, float]:
     ub, qb = params.trap_profile_table("bead")
     peak = qb.max()
     u_max = 0.0
-    for kind in KINDS:
+    for kind in PARTICLE_KINDS:
         ut, qt = params.trap_profile_table(kind)
         beyond = np.flatnonzero((ut > ut[np.argmax(qt)]) & (qt < FORCE_TAIL_CUT * peak))
         u_max = max(u_max, float(ut[beyond[0]]) if len(beyond) else float(ut[-1]))
     s = np.linspace(0.0, u_max**2, FORCE_TABLE_POINTS)
     u = np.sqrt(s)
     rows = []
-    for kind in KINDS:
+    for kind in PARTICLE_KINDS:
         ut, qt = params.trap_profile_table(kind)
         q = np.interp(u, ut, qt, right=0.0)
         slope0 = qt[1] / ut[1]
@@ -197,8 +198,8 @@ class Simulator:
             Surface gap to the coverslip (sets the wall-corrected drag), µm; default
             ``params.bead_gap_um`` or ``params.cell_gap_um``.
         """
-        if kind not in KINDS:
-            raise ValueError(f"kind must be one of {KINDS}; got {kind!r}")
+        if kind not in PARTICLE_KINDS:
+            raise ValueError(f"kind must be one of {PARTICLE_KINDS}; got {kind!r}")
         p = self.params
         r = (p.cell_radius_um if kind == "cell" else p.bead_radius_um) if radius is None else float(radius)
         g = (p.cell_gap_um if kind == "cell" else p.bead_gap_um) if gap_um is None else float(gap_um)
@@ -217,7 +218,7 @@ class Simulator:
             )
         self._pos = np.vstack([self._pos, [[float(x), float(y)]]])
         self._radii = np.append(self._radii, r)
-        self._kind_codes = np.append(self._kind_codes, KINDS.index(kind)).astype(np.int64)
+        self._kind_codes = np.append(self._kind_codes, PARTICLE_KINDS.index(kind)).astype(np.int64)
         self._kinds.append(kind)
         self._gaps = np.append(self._gaps, g)
         self._drag = np.append(self._drag, gamma)
@@ -298,6 +299,18 @@ class Simulator:
     def traps(self) -> tuple[np.ndarray, np.ndarray]:
         """Current trap positions ``(k, 2)`` µm and powers at the sample ``(k,)`` W (copies)."""
         return self._traps.copy(), self._trap_powers.copy()
+
+    @property
+    def force_table(self) -> tuple[np.ndarray, float, float]:
+        """What the kernel uses for trap forces: the ``(2, M)`` table of ``Q(u)/u`` (rows in
+        :data:`PARTICLE_KINDS` order) on a grid uniform in ``s = u²``, its spacing in ``s``, and
+        the cut-off offset ``u_max`` (trap radii). Read-only copies; for reference models."""
+        return self._tables.copy(), self._ds, self._u_max
+
+    @property
+    def flow_um_s(self) -> np.ndarray:
+        """Uniform flow drifting every particle ``(2,)``, µm/s (a copy)."""
+        return np.array(self._flow, dtype=float)
 
     # -- dynamics ------------------------------------------------------------------------------
     def _advance(self, n_steps: int, record_every: int, out: np.ndarray | None, out_start: int = 0) -> int:

@@ -16,7 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..formations import Formation
+from ..outcomes import BEAD_LOST, CELL_LEFT_GRIPPER, GOAL_REACHED
 from ..physics import PhysicalParams
+from ..slm import SLM_RATE_HZ, SLM_STEP_UM
 from .simulator import Simulator
 
 
@@ -33,7 +35,8 @@ class TransportSpec:
     distance_um
         Length of the line, µm. 100 (Table II).
     update_rate_hz, min_step_um
-        SLM tick rate and position grid (BioRyx 200: 15 Hz, 0.15 µm).
+        SLM tick rate (Hz) and position grid (µm); default the paper's rig
+        (:data:`cellgrip.slm.SLM_RATE_HZ`, :data:`cellgrip.slm.SLM_STEP_UM`).
     settle_s
         Time at rest before the traps move, s. 0.5.
     grip_tolerance_um
@@ -46,8 +49,8 @@ class TransportSpec:
     kind: str
     speed_um_s: float
     distance_um: float = 100.0
-    update_rate_hz: float = 15.0
-    min_step_um: float = 0.15
+    update_rate_hz: float = SLM_RATE_HZ
+    min_step_um: float = SLM_STEP_UM
     settle_s: float = 0.5
     grip_tolerance_um: float = 1.25
 
@@ -70,7 +73,9 @@ class TransportResult:
     success
         Every bead trapped and the cell gripped at every SLM tick of the transport.
     outcome
-        ``"ok"``, ``"bead_escaped"`` or ``"cell_lost"``.
+        One of :data:`cellgrip.outcomes.TRANSPORT_OUTCOMES`: ``"goal_reached"``, ``"bead_lost"``
+        (a bead left its trap) or ``"cell_left_gripper"`` (the cell left its place), the words
+        of the episode records.
     time_s
         Transport time until the end or the failure, s.
     distance_um
@@ -127,7 +132,7 @@ def run_transport(spec: TransportSpec, per_trap_sample_w: float, seed: int,
     max_lag = 0.0
     max_dev = 0.0
     start_cell_x = sim.positions[cell, 0]
-    outcome = "ok"
+    outcome = GOAL_REACHED
     k_done = 0
     for k in range(1, n_ticks + 1):
         shift = min(spec.speed_um_s * k * tick, spec.distance_um)
@@ -141,13 +146,13 @@ def run_transport(spec: TransportSpec, per_trap_sample_w: float, seed: int,
         max_lag, max_dev = max(max_lag, lag), max(max_dev, dev)
         k_done = k
         if lag > escape_um:
-            outcome = "bead_escaped"
+            outcome = BEAD_LOST
             break
         if dev > spec.grip_tolerance_um or behind > escape_um + spec.grip_tolerance_um:
-            outcome = "cell_lost"
+            outcome = CELL_LEFT_GRIPPER
             break
     return TransportResult(
-        success=outcome == "ok",
+        success=outcome == GOAL_REACHED,
         outcome=outcome,
         time_s=k_done * tick,
         distance_um=float(sim.positions[cell, 0] - start_cell_x),

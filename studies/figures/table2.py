@@ -22,7 +22,9 @@ import numpy as np
 from cellgrip.errors import OptionError
 from cellgrip.files import save_figure, write_json
 from cellgrip.formations import KINDS, Formation
+from cellgrip.outcomes import GOAL_REACHED
 from cellgrip.physics import PAPER_TABLE2_MIN_POWER_W, PAPER_TABLE2_SPEEDS_UM_S, PhysicalParams, quasi_static_load_pn
+from cellgrip.slm import SLM_RATE_HZ, SLM_STEP_UM
 
 DESCRIPTION = "Table II: minimum laser power per formation and speed (bisection over seeded transports)"
 
@@ -196,7 +198,7 @@ def make(out_dir: Path, formations=",".join(KINDS), speeds="7,8.5,10", seeds: in
         "within_2x": {k: [None if r is None else (0.5 <= r <= 2.0) for r in ratio[k]] for k in kinds},
         "ordering": {"rises_with_speed": rises_with_speed, "rises_with_bead_count": rises_with_beads},
         "protocol": {"seeds": seeds, "required": required, "distance_um": distance_um, "rel_tol": rel_tol,
-                     "update_rate_hz": 15.0, "min_step_um": 0.15},
+                     "update_rate_hz": SLM_RATE_HZ, "min_step_um": SLM_STEP_UM},
         "runs": int(sum(r[4] for r in results.values())),
         "wall_time_s": wall,
         "workers": workers,
@@ -263,7 +265,7 @@ def format_table(result: dict) -> str:
     for key, counts in result.get("outcomes_below_threshold", {}).items():
         kind = key.split("@")[0]
         for outcome, c in counts.items():
-            if outcome != "ok":
+            if outcome != GOAL_REACHED:
                 modes.setdefault(kind, Counter())[outcome] += c
     if modes:
         lines.append("failure just below the threshold: " + "; ".join(

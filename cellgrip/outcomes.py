@@ -1,0 +1,31 @@
+"""How a transport ends: one vocabulary for closed-loop episodes and open-loop runs.
+
+The closed-loop episode (:mod:`cellgrip.episode`) ends in any of :data:`OUTCOMES`; the
+open-loop straight-line transport of Table II (:mod:`cellgrip.sim.transport`) ends in one of
+:data:`TRANSPORT_OUTCOMES`, a subset (it neither plans nor has a time budget).
+"""
+
+from __future__ import annotations
+
+GOAL_REACHED = "goal_reached"
+"""The cell arrived (the only success)."""
+
+CELL_LEFT_GRIPPER = "cell_left_gripper"
+"""The cell slipped out of the formation (off its place by more than the grip tolerance)."""
+
+BEAD_LOST = "bead_lost"
+"""A bead left its trap (farther from the trap centre than the trap's force peak)."""
+
+TIMEOUT = "timeout"
+"""The time budget ran out first."""
+
+NO_PATH = "no_path"
+"""The planner found no path (at the start or on a replan)."""
+
+OUTCOMES = (GOAL_REACHED, CELL_LEFT_GRIPPER, BEAD_LOST, TIMEOUT, NO_PATH)
+"""Ways an episode ends, in the order of :data:`cellgrip.episode.records.OUTCOMES`."""
+
+TRANSPORT_OUTCOMES = (GOAL_REACHED, BEAD_LOST, CELL_LEFT_GRIPPER)
+"""Ways an open-loop straight-line transport ends."""
+
+__all__ = ["BEAD_LOST", "CELL_LEFT_GRIPPER", "GOAL_REACHED", "NO_PATH", "OUTCOMES", "TIMEOUT", "TRANSPORT_OUTCOMES"]
