@@ -9,7 +9,7 @@ Deviation from the printed Table I
 Read literally, Table I puts ``D1 = √(4r² − d²)/4 · [cos θ, sin θ]`` and
 ``D3 = √3·d/2 · [sin θ, −cos θ]``. For r = 2.5 µm that places the bead centres 1.6–2.5 µm
 from the cell centre, i.e. *inside* the cell. We use the reading that satisfies contact
-(see ``shared/DESIGN.md``), generalised from ``2r`` to the contact distance
+(see ``docs/design.md``), generalised from ``2r`` to the contact distance
 ``c = bead_radius + cell_radius``:
 
 * heading ``h = [cos θ, sin θ]``, lateral ``p = [sin θ, −cos θ]``;

@@ -1,4 +1,4 @@
-"""Physical parameters and models of the trapped-bead world (see ``shared/PHYSICS.md``).
+"""Physical parameters and models of the trapped-bead world (see ``docs/physics.md``).
 
 This module holds :class:`PhysicalParams` — every physical value the simulator uses, each a
 documented default with its source — and the models built on them:
@@ -176,7 +176,7 @@ TRAP_PROFILES = ("ray_optics", "gaussian")
 
 @dataclass(frozen=True)
 class PhysicalParams:
-    """Every physical value of the simulator, with its source (``shared/PHYSICS.md``).
+    """Every physical value of the simulator, with its source (``docs/physics.md``).
 
     Units: µm, s, pN, W unless a name says otherwise. Edit with :func:`dataclasses.replace`.
 
@@ -201,10 +201,10 @@ class PhysicalParams:
         one focal plane).
     cell_gap_um
         Surface gap of a cell, µm. 0.06: a yeast cell is denser than water and rests on the
-        glass at its gravitational height (≈ 60 nm, PHYSICS.md); drag factor 2.95
+        glass at its gravitational height (≈ 60 nm, docs/physics.md); drag factor 2.95
         (Goldman–Cox–Brenner).
     numerical_aperture
-        Effective NA of the trapping beam in water. 1.25 (PHYSICS.md; a 1.4 NA oil objective
+        Effective NA of the trapping beam in water. 1.25 (docs/physics.md; a 1.4 NA oil objective
         focusing into water).
     wavelength_um
         Trapping laser vacuum wavelength, µm. 0.532 (Nd:YAG, the paper). Used by the beam model
@@ -213,14 +213,14 @@ class PhysicalParams:
         ``"ray_optics"`` (default: tabulated Ashkin ray-optics lateral force, scaled by power)
         or ``"gaussian"`` (``F = −A·x·exp(−x²/2σ²)``, a rough fit).
     gaussian_sigma_over_radius
-        σ/a of the Gaussian-derivative profile. 0.8 (PHYSICS.md).
+        σ/a of the Gaussian-derivative profile. 0.8 (docs/physics.md).
     gaussian_peak_q
         Peak lateral efficiency Q of the Gaussian-derivative profile on a bead. 0.22 (ray-optics
-        range 0.21–0.27, PHYSICS.md). On a cell it is scaled by the ray-optics ratio of the two
+        range 0.21–0.27, docs/physics.md). On a cell it is scaled by the ray-optics ratio of the two
         index contrasts.
     sample_efficiency
         η_sample: fraction of the laser power that reaches the sample (SLM, relay optics,
-        objective transmission and overfilling). Not found in any source (PHYSICS.md):
+        objective transmission and overfilling). Not found in any source (docs/physics.md):
         **calibrated**, 0.046, the least-squares (log power) fit of the simulated Table II to
         the paper's 12 entries together with ``hologram_loss_per_spot``
         (``studies/figures/table2.py``; the fit with β = 0 gives 0.0244).
@@ -234,15 +234,15 @@ class PhysicalParams:
         0.49 / 0.37 for 2 / 3 / 4 / 6 spots). 0 is an ideal hologram.
     contact_stiffness_pn_um
         Harmonic overlap stiffness of the soft contact between discs and with walls, pN/µm.
-        100 (the low end of 100–500, PHYSICS.md): overlap 0.02 µm at a 2 pN push.
+        100 (the low end of 100–500, docs/physics.md): overlap 0.02 µm at a 2 pN push.
     max_trap_power_w
         Largest per-trap power at the sample the default time step must resolve, W. 0.05
         (k ≈ 10 pN/µm on a bead; Table II needs less than 10 mW).
     dt_s
-        Time step, s. ``None``: by the rules of PHYSICS.md (:meth:`default_dt_s`).
+        Time step, s. ``None``: by the rules of docs/physics.md (:meth:`default_dt_s`).
     camera_noise_um
         Default rms position noise of a detection, µm. 0.02 (10–50 nm with sub-pixel
-        tracking at ≈ 107 nm/px; PHYSICS.md).
+        tracking at ≈ 107 nm/px; docs/physics.md).
     """
 
     temperature_k: float = 293.15
@@ -464,7 +464,7 @@ class PhysicalParams:
 
     # -- time step ----------------------------------------------------------------------------
     def default_dt_s(self) -> float:
-        """Time step by the rules of PHYSICS.md, s.
+        """Time step by the rules of docs/physics.md, s.
 
         ``dt ≤ 0.1·γ_min/k_contact`` and ``dt ≤ τ/20`` with ``τ = γ_min/k`` for the stiffest trap
         (:attr:`max_trap_power_w` on a bead), rounded down to two significant digits; 80 µs

@@ -25,7 +25,7 @@ class Camera:
     frame_rate_hz
         Frames per second. 30 (a uEye USB camera at full frame; the paper does not say).
     noise_um
-        rms Gaussian error of each detected coordinate, µm. 0.02 (PHYSICS.md: 10–50 nm with
+        rms Gaussian error of each detected coordinate, µm. 0.02 (docs/physics.md: 10–50 nm with
         sub-pixel tracking at ≈ 107 nm/px).
     latency_s
         Delay from exposure to delivery, s. 0.02 (readout + tracking; an assumption).

@@ -105,7 +105,7 @@ class Simulator:
     seed
         Seed of the random stream (same seed and same calls → identical trajectory).
     dt_s
-        Time step, s; default ``params.default_dt_s()`` (the rules of PHYSICS.md).
+        Time step, s; default ``params.default_dt_s()`` (the rules of docs/physics.md).
     workspace_um
         ``(xmin, ymin, xmax, ymax)`` µm of hard-ish walls (soft contact on each disc's rim), or
         ``None`` for an unbounded plane.

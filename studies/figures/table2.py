@@ -3,7 +3,7 @@
 For each formation and speed, bisection (:func:`cellgrip.sim.transport.min_sample_power_w`) finds
 the least per-trap power at the sample with which the formation carries the cell 100 µm open loop
 (traps stepping at the SLM rate, Brownian motion on) with every bead trapped and the cell gripped
-in at least 9 of 10 seeds. The total laser power is then the power split of PHYSICS.md,
+in at least 9 of 10 seeds. The total laser power is then the power split of docs/physics.md,
 ``P = n · p_trap / (η_sample · η_hologram(n))`` with
 ``η_hologram(n) = 1 / (1 + β·(n − 1))``; the two global constants ``η_sample`` and β are fitted
 once to the paper's 12 entries (least squares in log power; no per-formation or per-speed
