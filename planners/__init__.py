@@ -2,7 +2,9 @@
 
 ``planners.plan(scenario, formation, planner="astar", **options)`` is the short way in;
 :data:`REGISTRY` finds planners by name (built-ins below, plus the ``cellgrip.planners``
-entry-point group for plug-ins). Imports cellgrip only.
+entry-point group for plug-ins). Each planner class declares its options as the class attribute
+``Settings`` (:mod:`cellgrip.options`); ``REGISTRY.settings(name)`` returns it, and
+``cellgrip options planner NAME`` prints it. Imports cellgrip only.
 """
 
 from __future__ import annotations

@@ -15,7 +15,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import OptionError
 from ..formations import Formation
+from ..options import is_number
 from ..outcomes import BEAD_LOST, CELL_LEFT_GRIPPER, GOAL_REACHED
 from ..physics import PhysicalParams
 from ..slm import SLM_RATE_HZ, SLM_STEP_UM
@@ -58,10 +60,10 @@ class TransportSpec:
         Formation(self.kind)
         for name in ("speed_um_s", "distance_um", "update_rate_hz", "min_step_um", "grip_tolerance_um"):
             v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"TransportSpec.{name} must be a positive finite number; got {v!r}")
+            if not (is_number(v) and v > 0):
+                raise OptionError(f"TransportSpec.{name} must be a positive finite number; got {v!r}")
         if not (math.isfinite(self.settle_s) and self.settle_s >= 0):
-            raise ValueError(f"TransportSpec.settle_s must be ≥ 0 s; got {self.settle_s!r}")
+            raise OptionError(f"TransportSpec.settle_s must be ≥ 0 s; got {self.settle_s!r}")
 
 
 @dataclass(frozen=True)
