@@ -62,5 +62,26 @@ class NoPathError(CellgripError):
         super().__init__(msg)
 
 
+class PlanValidationError(CellgripError):
+    """A plan that is not a valid solution of its planning problem (:func:`cellgrip.planning.validate_plan`).
+
+    Parameters
+    ----------
+    check
+        Which check failed: one of :attr:`CHECKS`.
+    detail
+        What was found against what was required (positions in µm, angles in rad, cost in s).
+    """
+
+    CHECKS = ("start", "goal", "heading", "clearance", "cost", "motion_model")
+
+    def __init__(self, check: str, detail: str):
+        if check not in self.CHECKS:
+            raise ValueError(f"PlanValidationError check must be one of {self.CHECKS}, got {check!r}")
+        self.check = check
+        self.detail = detail
+        super().__init__(f"invalid plan ({check}): {detail}")
+
+
 class RigLimitError(CellgripError, ValueError):
     """A trap command refused by the rig because it breaks one of its limits."""

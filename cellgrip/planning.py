@@ -19,9 +19,10 @@ from typing import Any, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
-from .errors import NoPathError, OptionError
+from .errors import NoPathError, OptionError, PlanValidationError
 from .formations import Formation
-from .geometry import Footprint, colliding_discs, path_gap, segment_gap, state_gap
+from .geometry import Footprint, colliding_discs
+from .motion import path_gap, segment_gap, state_gap
 from .scenario import Scenario
 from .units import wrap_angle
 
@@ -226,34 +227,42 @@ def path_gap_for(problem: PlanningProblem, waypoints, max_step_um: float = 0.05)
 
 
 def validate_plan(problem: PlanningProblem, plan: Plan, atol_um: float = 1e-6, tol_rad: float = 1e-6) -> None:
-    """Raise ``AssertionError`` unless ``plan`` is a valid solution of ``problem``.
+    """Raise :class:`cellgrip.errors.PlanValidationError` unless ``plan`` is a valid solution of ``problem``.
 
-    Checks: start and goal match, every motion keeps ``clearance_um`` (up to ``atol_um``), the
-    reported cost equals Eq. 6 recomputed, and for G2/G3 that each motion is a pure rotation or
-    a translation along the current heading.
+    Checks: start and goal match (1e-6 µm), for G2/G3 the start and goal headings (``tol_rad``),
+    every motion keeps ``clearance_um`` (up to ``atol_um``), the reported cost equals Eq. 6
+    recomputed, and for G2/G3 that each motion is a pure rotation or a translation along the
+    current heading (G4/G6: that the heading never changes). The error's ``check`` names the
+    first check that failed.
     """
     w = np.asarray(plan.waypoints, float)
     sc = problem.scenario
-    assert np.allclose(w[0, :2], sc.start[:2], atol=1e-6), f"plan starts at {w[0]}, not {sc.start}"
-    assert np.allclose(w[-1, :2], sc.goal[:2], atol=1e-6), f"plan ends at {w[-1]}, not {sc.goal}"
+    if not np.allclose(w[0, :2], sc.start[:2], atol=1e-6):
+        raise PlanValidationError("start", f"plan starts at {w[0]}, not at the scenario start {sc.start}")
+    if not np.allclose(w[-1, :2], sc.goal[:2], atol=1e-6):
+        raise PlanValidationError("goal", f"plan ends at {w[-1]}, not at the scenario goal {sc.goal}")
     if problem.heading_motion:
-        for a, b in ((w[0], sc.start), (w[-1], sc.goal)):
-            assert abs(wrap_angle(a[2] - b[2])) < tol_rad, "plan heading at start/goal differs from the scenario"
+        for which, a, b in (("start", w[0], sc.start), ("goal", w[-1], sc.goal)):
+            if not abs(wrap_angle(a[2] - b[2])) < tol_rad:
+                raise PlanValidationError("heading", f"plan heading {a[2]:.6f} rad at the {which} differs from the "
+                                                     f"scenario's {b[2]:.6f} rad by more than {tol_rad:g} rad")
     gap = path_gap_for(problem, w)
-    assert gap >= problem.clearance_um - atol_um, f"path gap {gap:.4f} µm < clearance {problem.clearance_um} µm"
+    if not gap >= problem.clearance_um - atol_um:
+        raise PlanValidationError("clearance", f"path gap {gap:.4f} µm < clearance {problem.clearance_um} µm")
     recomputed = plan_cost_s(problem, w)
-    assert math.isclose(recomputed, plan.cost_s, rel_tol=1e-9, abs_tol=1e-9), f"cost {plan.cost_s} != Eq. 6 {recomputed}"
+    if not math.isclose(recomputed, plan.cost_s, rel_tol=1e-9, abs_tol=1e-9):
+        raise PlanValidationError("cost", f"reported cost {plan.cost_s} s != Eq. 6 {recomputed} s")
     if problem.heading_motion:
         for a, b in zip(w[:-1], w[1:]):
             d = b[:2] - a[:2]
             moved = np.hypot(*d) > 1e-9
             turned = abs(wrap_angle(b[2] - a[2])) > tol_rad
-            assert not (moved and turned), f"motion {a} -> {b} both rotates and translates"
-            if moved:
-                along = abs(wrap_angle(np.arctan2(d[1], d[0]) - a[2]))
-                assert along < 1e-6, f"motion {a} -> {b} is not along the heading"
-    else:
-        assert np.allclose(w[:, 2], w[0, 2]), "G4/G6 plans must keep their heading"
+            if moved and turned:
+                raise PlanValidationError("motion_model", f"motion {a} -> {b} both rotates and translates")
+            if moved and not abs(wrap_angle(np.arctan2(d[1], d[0]) - a[2])) < 1e-6:
+                raise PlanValidationError("motion_model", f"motion {a} -> {b} is not along the heading")
+    elif not np.allclose(w[:, 2], w[0, 2]):
+        raise PlanValidationError("motion_model", "G4/G6 plans must keep their heading")
 
 
 def motion_gap(problem: PlanningProblem, s0, s1) -> float:

@@ -1,24 +1,16 @@
-"""Executable motions of a formation, their Eq. 6 cost, their collision check, and shortcutting.
+"""Collision checks of executable motions for the sampling planners and trajopt, and shortcutting.
 
 Shared by the sampling-based planners (:mod:`planners.ompl_planners`) and the trajectory
-optimiser (:mod:`planners.trajopt`). Holds no OMPL or CasADi objects.
+optimiser (:mod:`planners.trajopt`). Holds no OMPL or CasADi objects. The motion model itself
+(the executable moves, their Eq. 6 cost :class:`CostModel`, :func:`executable_waypoints`) and
+the exact sweeps live in :mod:`cellgrip.motion`; this module re-exports the former.
 
-The motion model (Section IV of the paper):
-
-* G2/G3 (``heading_motion``) push along their heading, so a move from state
-  ``(x0, y0, θ0)`` to ``(x1, y1, θ1)`` is executed as *rotate in place* from ``θ0`` to the
-  direction of travel ``φ = atan2(y1 − y0, x1 − x0)`` (the shortest way), *translate* along
-  ``φ``, and *rotate in place* from ``φ`` to ``θ1``. Its Eq. 6 cost is
-  ``L/v + (|wrap(φ − θ0)| + |wrap(θ1 − φ)|)/ω`` (the rotation term only when it counts).
-  The cost is not symmetric: the reverse move faces ``φ + π``.
-* G4/G6 translate in any direction at a fixed heading; the cost is ``L/v``.
-
-:class:`MotionChecker` decides whether such motions keep the clearance. A sound bounding-disc
-pre-test settles motions that are clearly free (the disc of radius ``footprint.radius`` about
-the cell stays clear along the whole segment) or clearly blocked (the cell disc itself
-collides, which is exact because the cell sits at the formation origin and does not move
-when the formation rotates); every other motion goes to the exact sweeps of
-:mod:`cellgrip.geometry`, the checker every plan is finally held to by
+:class:`MotionChecker` decides whether executable moves keep the clearance. A sound
+bounding-disc pre-test settles motions that are clearly free (the disc of radius
+``footprint.radius`` about the cell stays clear along the whole segment) or clearly blocked
+(the cell disc itself collides, which is exact because the cell sits at the formation origin
+and does not move when the formation rotates); every other motion goes to the compiled exact
+sweeps of :mod:`cellgrip.motion_kernels`, the checker every plan is finally held to by
 :func:`cellgrip.planning.validate_plan`.
 
 Units: µm, rad, s.
@@ -27,93 +19,13 @@ Units: µm, rad, s.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
-from cellgrip.geometry import rotation_gap, state_gap, translation_gap
+from cellgrip import motion_kernels as MK
+from cellgrip.motion import CostModel, KernelFootprint, executable_waypoints, obstacle_array, workspace_array
 from cellgrip.planning import PlanningProblem
 from cellgrip.units import wrap_angle_scalar as wrap
-from planners import astar_kernels as K
-
-
-@njit(cache=True)
-def _segment_clearance_nb(x0, y0, x1, y1, obs, ws):
-    """Distance (µm) from the segment ``(x0, y0)–(x1, y1)`` to the nearest obstacle surface or wall."""
-    c = min(min(x0, x1) - ws[0], ws[2] - max(x0, x1), min(y0, y1) - ws[1], ws[3] - max(y0, y1))
-    dx = x1 - x0
-    dy = y1 - y0
-    l2 = dx * dx + dy * dy
-    for j in range(obs.shape[0]):
-        t = 0.0
-        if l2 > 0.0:
-            t = ((obs[j, 0] - x0) * dx + (obs[j, 1] - y0) * dy) / l2
-            t = min(max(t, 0.0), 1.0)
-        d = math.hypot(x0 + t * dx - obs[j, 0], y0 + t * dy - obs[j, 1]) - obs[j, 2]
-        if d < c:
-            c = d
-    return c
-
-
-@njit(cache=True)
-def _translation_gap_nb(px, py, dx, dy, off, radii, obs, ws):
-    """Exact gap (µm) of a translation by ``(dx, dy)``; ``off`` the rotated disc offsets ``(k, 2)``.
-
-    The capsule sweep of A*'s compiled kernel (:func:`planners.astar_kernels.translation_gap`),
-    one motion at a time, exact minimum.
-    """
-    reach = 0.0
-    for i in range(off.shape[0]):
-        reach = max(reach, math.hypot(off[i, 0], off[i, 1]) + radii[i])
-    return K.translation_gap(px, py, dx, dy, off.reshape(1, off.shape[0], 2), 0, radii, reach, obs, ws, -np.inf)
-
-
-@njit(cache=True)
-def _rotation_gap_nb(px, py, th0, dth, rho, phi, radii, obs, ws):
-    """Exact gap (µm) of an in-place rotation from ``th0`` by the signed ``dth`` (rad, |dth| ≤ π).
-
-    The arc sweep of A*'s compiled kernel (:func:`planners.astar_kernels.rotation_gap`); a zero
-    rotation is the gap at the state.
-    """
-    k = rho.shape[0]
-    local = np.empty((k, 2))
-    reach = 0.0
-    for i in range(k):
-        local[i, 0] = rho[i] * math.cos(phi[i])
-        local[i, 1] = rho[i] * math.sin(phi[i])
-        reach = max(reach, rho[i] + radii[i])
-    if dth == 0.0:
-        return K.translation_gap(px, py, 0.0, 0.0, K.offsets_at(local, th0), 0, radii, reach, obs, ws, -np.inf)
-    return K.rotation_gap(px, py, th0, dth, local, rho, radii, reach, obs, ws, -np.inf)
-
-
-@njit(cache=True)
-def _translations_ok_nb(p0, p1, theta, local, radii, obs, ws, clearance):
-    """Exact check of many translations ``p0[i] → p1[i]`` at headings ``theta[i]`` (bool array)."""
-    out = np.empty(p0.shape[0], np.bool_)
-    off = np.empty_like(local)
-    for i in range(p0.shape[0]):
-        c = math.cos(theta[i])
-        s = math.sin(theta[i])
-        for k in range(local.shape[0]):
-            off[k, 0] = c * local[k, 0] - s * local[k, 1]
-            off[k, 1] = s * local[k, 0] + c * local[k, 1]
-        g = _translation_gap_nb(p0[i, 0], p0[i, 1], p1[i, 0] - p0[i, 0], p1[i, 1] - p0[i, 1], off, radii, obs, ws)
-        out[i] = g >= clearance
-    return out
-
-
-@njit(cache=True)
-def _rotations_ok_nb(centre, theta0, theta1, rho, phi, radii, obs, ws, clearance):
-    """Exact check of many in-place rotations, each the shortest way (bool array)."""
-    out = np.empty(centre.shape[0], np.bool_)
-    two_pi = 2.0 * math.pi
-    for i in range(centre.shape[0]):
-        d = (theta1[i] - theta0[i] + math.pi) % two_pi - math.pi
-        g = _rotation_gap_nb(centre[i, 0], centre[i, 1], theta0[i], d, rho, phi, radii, obs, ws)
-        out[i] = g >= clearance
-    return out
 
 
 _EPS_ACCEPT_UM = 1e-9
@@ -128,63 +40,54 @@ class MotionChecker:
     problem
         The planning problem (footprint, obstacles, workspace, clearance).
 
-    backend
-        ``"compiled"`` (default): A*'s compiled exact sweeps (:mod:`planners.astar_kernels`,
-        one motion in microseconds; tests compare them with :mod:`cellgrip.geometry`); ``"geometry"``: the
-        numpy sweeps of :mod:`cellgrip.geometry` themselves. Both sit behind the bounding-disc
-        pre-test and agree up to rounding.
-
     Notes
     -----
     ``state_ok``, ``translation_ok`` and ``rotation_ok`` return ``True`` when the footprint
     keeps at least ``problem.clearance_um`` from every obstacle and wall; ``edge_ok`` checks
-    a whole executable move (see the module docstring). Counters ``n_exact`` and
+    a whole executable move (see :mod:`cellgrip.motion`). Counters ``n_exact`` and
     ``n_quick`` record how many checks needed the exact sweep.
     """
 
-    def __init__(self, problem: PlanningProblem, backend: str = "compiled"):
+    def __init__(self, problem: PlanningProblem):
         sc = problem.scenario
         fp = problem.footprint
         self.footprint = fp
-        self.obstacles = np.asarray(sc.obstacles, float).reshape(-1, 3)
+        self.obstacles = obstacle_array(sc.obstacles)
         self.workspace = tuple(float(v) for v in sc.workspace)
         self.clearance = float(problem.clearance_um)
-        rho = np.hypot(fp.discs[:, 0], fp.discs[:, 1])
-        self.reach = float((rho + fp.discs[:, 2]).max())
-        centred = fp.discs[rho < 1e-12]
+        kf = KernelFootprint.of(fp)
+        self.reach = kf.reach
+        centred = fp.discs[kf.rho < 1e-12]
         self.core = float(centred[:, 2].max()) if len(centred) else 0.0
         self.rotation_invariant = fp.rotation_invariant
-        self._ox = self.obstacles[:, 0].copy()
-        self._oy = self.obstacles[:, 1].copy()
-        self._or = self.obstacles[:, 2].copy()
         self.n_exact = 0
         self.n_quick = 0
-        if backend not in ("compiled", "geometry"):
-            raise ValueError(f"backend must be 'compiled' or 'geometry'; got {backend!r}")
-        self.backend = backend
-        self._local = np.ascontiguousarray(fp.discs[:, :2], dtype=np.float64)
-        self._radii = np.ascontiguousarray(fp.discs[:, 2], dtype=np.float64)
-        self._rho = np.ascontiguousarray(rho, dtype=np.float64)
-        self._phi = np.ascontiguousarray(np.arctan2(fp.discs[:, 1], fp.discs[:, 0]), dtype=np.float64)
-        self._obs = np.ascontiguousarray(self.obstacles, dtype=np.float64)
-        self._ws = np.array(self.workspace, dtype=np.float64)
-        if backend == "compiled":  # compile (or load from numba's cache) now, not inside a planner's budget
-            _segment_clearance_nb(0.0, 0.0, 1.0, 0.0, self._obs, self._ws)
-            _translation_gap_nb(0.0, 0.0, 1.0, 0.0, self._local, self._radii, self._obs, self._ws)
-            _rotation_gap_nb(0.0, 0.0, 0.0, 0.1, self._rho, self._phi, self._radii, self._obs, self._ws)
-            one = np.zeros((1, 2))
-            _translations_ok_nb(one, one + 1.0, np.zeros(1), self._local, self._radii, self._obs, self._ws, self.clearance)
-            _rotations_ok_nb(one, np.zeros(1), np.ones(1), self._rho, self._phi, self._radii, self._obs, self._ws, self.clearance)
+        self._local, self._radii, self._rho = kf.local, kf.radii, kf.rho
+        self._obs = self.obstacles
+        self._ws = workspace_array(self.workspace)
+        # compile (or load from numba's cache) now, not inside a planner's budget
+        one = np.zeros((1, 2))
+        self._translation_gap(0.0, 0.0, 1.0, 0.0, 0.0)
+        self._turn_gap(0.0, 0.0, 0.0, 0.1)
+        self.translations_ok(one, one + 1.0, np.zeros(1))
+        self.rotations_ok(one, np.zeros(1), np.ones(1))
+        self._segment_clearance(0.0, 0.0, 1.0, 0.0)
 
-    def _offsets(self, theta: float) -> np.ndarray:
-        c, s = math.cos(theta), math.sin(theta)
-        x, y = self._local[:, 0], self._local[:, 1]
-        return np.ascontiguousarray(np.column_stack([c * x - s * y, s * x + c * y]))
+    # -- kernels --------------------------------------------------------------------------------
+    def _translation_gap(self, x: float, y: float, dx: float, dy: float, theta: float) -> float:
+        """Gap (µm) of the translation by ``(dx, dy)`` at heading ``theta``, exact below the clearance."""
+        return MK.translation_gap_at(x, y, dx, dy, theta, self._local, self._radii, self.reach, self._obs, self._ws,
+                                     self.clearance)
+
+    def _turn_gap(self, x: float, y: float, theta0: float, dth: float) -> float:
+        """Gap (µm) of the turn from ``theta0`` by the signed ``dth`` (rad), exact below the clearance."""
+        return MK.turn_gap(x, y, theta0, dth, self._local, self._rho, self._radii, self.reach, self._obs, self._ws,
+                           self.clearance)
 
     # -- bounding-disc pre-test -------------------------------------------------------------
     def _segment_clearance(self, x0: float, y0: float, x1: float, y1: float) -> float:
         """Distance (µm) from the segment of the cell centre to the nearest obstacle surface or wall."""
-        return _segment_clearance_nb(float(x0), float(y0), float(x1), float(y1), self._obs, self._ws)
+        return MK.segment_clearance(float(x0), float(y0), float(x1), float(y1), self._obs, self._ws)
 
     def _pretest(self, x0: float, y0: float, x1: float, y1: float) -> bool | None:
         """``True``/``False`` when the bounding discs decide the motion, else ``None``."""
@@ -204,10 +107,7 @@ class MotionChecker:
         if quick is not None:
             return quick
         self.n_exact += 1
-        if self.backend == "compiled":
-            return bool(_translation_gap_nb(x, y, 0.0, 0.0, self._offsets(theta), self._radii, self._obs, self._ws) >= self.clearance)
-        g = state_gap(self.footprint, np.array([[x, y, theta]]), self.obstacles, self.workspace)[0]
-        return bool(g >= self.clearance)
+        return bool(self._translation_gap(x, y, 0.0, 0.0, theta) >= self.clearance)
 
     def translation_ok(self, x0: float, y0: float, x1: float, y1: float, theta: float) -> bool:
         """Whether translating from ``(x0, y0)`` to ``(x1, y1)`` at heading ``θ`` keeps the clearance."""
@@ -215,11 +115,7 @@ class MotionChecker:
         if quick is not None:
             return quick
         self.n_exact += 1
-        if self.backend == "compiled":
-            g = _translation_gap_nb(x0, y0, x1 - x0, y1 - y0, self._offsets(theta), self._radii, self._obs, self._ws)
-            return bool(g >= self.clearance)
-        g = translation_gap(self.footprint, theta, np.array([[x0, y0]]), np.array([[x1, y1]]), self.obstacles, self.workspace)[0]
-        return bool(g >= self.clearance)
+        return bool(self._translation_gap(x0, y0, x1 - x0, y1 - y0, theta) >= self.clearance)
 
     def rotation_ok(self, x: float, y: float, theta0: float, theta1: float) -> bool:
         """Whether rotating in place at ``(x, y)`` from ``θ0`` to ``θ1`` (shortest way) keeps the clearance."""
@@ -229,14 +125,10 @@ class MotionChecker:
         if quick is not None:
             return quick
         self.n_exact += 1
-        if self.backend == "compiled":
-            g = _rotation_gap_nb(x, y, theta0, wrap(theta1 - theta0), self._rho, self._phi, self._radii, self._obs, self._ws)
-            return bool(g >= self.clearance)
-        g = rotation_gap(self.footprint, np.array([[x, y]]), theta0, theta1, self.obstacles, self.workspace)[0]
-        return bool(g >= self.clearance)
+        return bool(self._turn_gap(x, y, theta0, wrap(theta1 - theta0)) >= self.clearance)
 
     def edge_ok(self, s0, s1, heading_motion: bool) -> bool:
-        """Whether the executable move ``s0 → s1`` keeps the clearance (see the module docstring)."""
+        """Whether the executable move ``s0 → s1`` keeps the clearance (see :mod:`cellgrip.motion`)."""
         x0, y0, t0 = s0
         x1, y1, t1 = s1
         if not heading_motion:
@@ -257,11 +149,9 @@ class MotionChecker:
         """Exact check of many translations ``p0[i] → p1[i]`` at headings ``theta[i]``."""
         if len(p0) == 0:
             return np.zeros(0, bool)
-        theta = np.broadcast_to(np.asarray(theta, float), (len(p0),))
-        if self.backend == "compiled":
-            return _translations_ok_nb(np.ascontiguousarray(p0, dtype=np.float64), np.ascontiguousarray(p1, dtype=np.float64),
-                                       np.ascontiguousarray(theta), self._local, self._radii, self._obs, self._ws, self.clearance)
-        g = translation_gap(self.footprint, theta, p0, p1, self.obstacles, self.workspace)
+        theta = np.ascontiguousarray(np.broadcast_to(np.asarray(theta, dtype=np.float64), (len(p0),)))
+        g = MK.translation_gaps(np.ascontiguousarray(p0, dtype=np.float64), np.ascontiguousarray(p1, dtype=np.float64),
+                                theta, self._local, self._radii, self.reach, self._obs, self._ws, self.clearance)
         return g >= self.clearance
 
     def rotations_ok(self, centre: np.ndarray, theta0: np.ndarray, theta1: np.ndarray) -> np.ndarray:
@@ -269,122 +159,11 @@ class MotionChecker:
         if len(centre) == 0:
             return np.zeros(0, bool)
         n = len(centre)
-        theta0 = np.broadcast_to(np.asarray(theta0, float), (n,))
-        theta1 = np.broadcast_to(np.asarray(theta1, float), (n,))
-        if self.backend == "compiled":
-            return _rotations_ok_nb(np.ascontiguousarray(centre, dtype=np.float64), np.ascontiguousarray(theta0),
-                                    np.ascontiguousarray(theta1), self._rho, self._phi, self._radii, self._obs, self._ws, self.clearance)
-        g = rotation_gap(self.footprint, centre, theta0, theta1, self.obstacles, self.workspace)
+        theta0 = np.ascontiguousarray(np.broadcast_to(np.asarray(theta0, dtype=np.float64), (n,)))
+        theta1 = np.ascontiguousarray(np.broadcast_to(np.asarray(theta1, dtype=np.float64), (n,)))
+        g = MK.rotation_gaps(np.ascontiguousarray(centre, dtype=np.float64), theta0, theta1, self._local, self._rho,
+                             self._radii, self.reach, self._obs, self._ws, self.clearance)
         return g >= self.clearance
-
-
-# -- cost ---------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class CostModel:
-    """Eq. 6 of one problem: speeds and which motion model applies.
-
-    Attributes
-    ----------
-    speed_um_s, omega_rad_s
-        v and ω of Eq. 6.
-    heading_motion
-        G2/G3 motion model (rotate, then translate along the heading).
-    rotation_counts
-        Whether ``|Δθ|/ω`` enters the cost.
-    """
-
-    speed_um_s: float
-    omega_rad_s: float
-    heading_motion: bool
-    rotation_counts: bool
-
-    @classmethod
-    def of(cls, problem: PlanningProblem) -> "CostModel":
-        sc = problem.scenario
-        return cls(sc.speed_um_s, sc.omega_rad_s, problem.heading_motion, problem.counts_rotation)
-
-    def turn_s(self, theta0: float, theta1: float) -> float:
-        """Cost of an in-place rotation (shortest way), s."""
-        return abs(wrap(theta1 - theta0)) / self.omega_rad_s if self.rotation_counts else 0.0
-
-    def edge_s(self, s0, s1) -> float:
-        """Eq. 6 cost of the executable move ``s0 → s1``, s."""
-        dx, dy = s1[0] - s0[0], s1[1] - s0[1]
-        length = math.hypot(dx, dy)
-        cost = length / self.speed_um_s
-        if self.heading_motion and self.rotation_counts:
-            if length == 0.0:
-                cost += self.turn_s(s0[2], s1[2])
-            else:
-                phi = math.atan2(dy, dx)
-                cost += self.turn_s(s0[2], phi) + self.turn_s(phi, s1[2])
-        return cost
-
-    def edge_lower_bound_s(self, s0, s1) -> float:
-        """A lower bound of :meth:`edge_s` (straight-line time plus the net heading change)."""
-        cost = math.hypot(s1[0] - s0[0], s1[1] - s0[1]) / self.speed_um_s
-        if self.heading_motion and self.rotation_counts:
-            cost += self.turn_s(s0[2], s1[2])
-        return cost
-
-    def path_s(self, states) -> float:
-        """Eq. 6 cost of a sequence of executable moves through ``states`` ``(m, 3)``, s."""
-        s = np.asarray(states, float)
-        return float(sum(self.edge_s(a, b) for a, b in zip(s[:-1], s[1:])))
-
-
-# -- waypoints ------------------------------------------------------------------------------------
-def executable_waypoints(states, heading_motion: bool, start, goal) -> np.ndarray:
-    """Turn a state sequence into waypoints a controller executes, ``(m, 3)``.
-
-    For G2/G3 each move ``s_i → s_{i+1}`` becomes rotate-in-place to the travel direction,
-    translate along it, and rotate to ``θ_{i+1}``; consecutive duplicates are dropped and no
-    waypoint both rotates and translates. The first and last waypoints are the scenario's
-    start and goal (for G4/G6 at the start heading, which they keep throughout).
-
-    Parameters
-    ----------
-    states
-        ``(n, 3)`` states, ``states[0]`` at the start position and ``states[-1]`` at the goal
-        position (µm, rad).
-    heading_motion
-        G2/G3 motion model.
-    start, goal
-        Scenario start and goal ``(x, y, θ)``.
-    """
-    s = np.array(states, float).reshape(-1, 3)
-    s[0, :2] = start[:2]
-    s[-1, :2] = goal[:2]
-    if not heading_motion:
-        out = s.copy()
-        out[:, 2] = start[2]
-        keep = np.ones(len(out), bool)
-        keep[1:] = np.any(out[1:, :2] != out[:-1, :2], axis=1)
-        keep[-1] = True
-        out = out[keep]
-        if len(out) == 1:
-            out = np.vstack([out, out])
-        return out
-    s[0, 2] = start[2]
-    s[-1, 2] = goal[2]
-    out = [tuple(s[0])]
-
-    def push(x, y, th):
-        if (x, y, th) != out[-1]:
-            out.append((x, y, th))
-
-    for a, b in zip(s[:-1], s[1:]):
-        x, y, th = out[-1]
-        if a[2] != th:
-            push(x, y, float(a[2]))
-        if b[0] != a[0] or b[1] != a[1]:
-            phi = math.atan2(b[1] - a[1], b[0] - a[0])
-            push(float(a[0]), float(a[1]), phi)
-            push(float(b[0]), float(b[1]), phi)
-        push(float(b[0]), float(b[1]), float(b[2]))
-    if len(out) == 1:
-        out.append(out[0])
-    return np.array(out, float)
 
 
 # -- shortcutting ----------------------------------------------------------------------------------

@@ -44,6 +44,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from cellgrip import motion_kernels as MK
 from cellgrip.errors import NoPathError, OptionError
 from cellgrip.geometry import colliding_discs
 from cellgrip.planning import Plan, PlanningProblem, PlanStats
@@ -219,18 +220,18 @@ class _Geometry:
 
     def offsets(self, thetas) -> np.ndarray:
         """Disc offsets ``(n, k, 2)`` in the workspace frame at headings ``thetas`` ``(n,)``."""
-        return K.offsets_many(self.local, np.asarray(thetas, dtype=np.float64).reshape(-1))
+        return MK.offsets_many(self.local, np.asarray(thetas, dtype=np.float64).reshape(-1))
 
     def state_gap(self, x: float, y: float, theta: float, obstacles: bool = True) -> float:
         """Exact gap (µm) at one state; walls only when ``obstacles`` is False."""
         obs = self.obs if obstacles else self.obs[:0]
-        return K.state_gap(x, y, theta, self.local, self.radii, self.reach, obs, self.ws)
+        return MK.state_gap(x, y, theta, self.local, self.radii, self.reach, obs, self.ws)
 
     def rotation_free(self, x: float, y: float, th0: float, dth: float) -> bool:
         """Whether turning in place from ``th0`` by ``dth`` (``|dth| ≤ π`` rad) keeps the clearance."""
         if dth == 0.0:
             return True
-        g = K.rotation_gap(x, y, th0, dth, self.local, self.rho, self.radii, self.reach, self.obs, self.ws, self.clearance)
+        g = MK.rotation_gap(x, y, th0, dth, self.local, self.rho, self.radii, self.reach, self.obs, self.ws, self.clearance)
         return g >= self.clearance
 
 

@@ -1,14 +1,14 @@
 """Compiled hot path of the lattice A* planner (:mod:`planners.astar`).
 
-Holds numba kernels only: exact sweep gaps of a disc footprint (translation capsules,
-in-place rotation arcs), obstacle binning, the Eq. 6 heuristic, the goal connections, the A*
-search with its bucket-queue open list, and the path reconstruction. They take plain arrays;
+Holds the search-specific numba kernels only: obstacle binning, the Eq. 6 heuristic, the goal
+connections, the A* search with its bucket-queue open list, and the path reconstruction. The
+exact sweep gaps of the footprint (translation capsules, in-place rotation arcs) are those of
+:mod:`cellgrip.motion_kernels`, inlined into the search. They take plain arrays;
 :mod:`planners.astar` builds the lattice and the :class:`cellgrip.planning.Plan`. Nothing
 computed is kept between calls.
 
-The gap formulas are those of :mod:`cellgrip.geometry` (the tests compare them), written as
-scalar loops with a broad phase and early exits so that one motion check costs a few hundred
-nanoseconds at most.
+numba's cache does not notice edits to :mod:`cellgrip.motion_kernels`: after changing a sweep
+kernel there, clear ``planners/__pycache__`` (or touch this file) so that the search recompiles.
 
 Units: µm, rad, s. Footprint offsets ``off`` are ``(n, k, 2)`` arrays: the ``k`` disc centres
 relative to the cell centre in the workspace frame, for ``n`` headings. Lattice nodes are
@@ -23,6 +23,17 @@ import math
 import numpy as np
 from numba import njit
 
+from cellgrip.motion_kernels import (
+    arc_obstacles_gap,
+    arc_walls_gap,
+    norm,
+    offsets_at,
+    rotation_gap,
+    translation_gap,
+    translation_obstacles_gap,
+    translation_walls_gap,
+)
+
 TWO_PI = 2.0 * math.pi
 
 FOUND = 0
@@ -31,212 +42,6 @@ LIMIT = 2
 
 AT_GOAL = 10.0
 """Sentinel goal direction of a position at the goal (no translation left)."""
-
-
-@njit(cache=True, inline="always")
-def _norm(x, y):
-    return math.sqrt(x * x + y * y)
-
-
-@njit(cache=True, inline="always")
-def _cross(ax, ay, bx, by):
-    return ax * by - ay * bx
-
-
-@njit(cache=True, inline="always")
-def _far(d2, gap, orad, reach):
-    """True when a centre at squared distance ``d2`` cannot bring any disc below ``gap``."""
-    thr = gap + orad + reach
-    return thr <= 0.0 or d2 >= thr * thr
-
-
-# -- exact sweep gaps ---------------------------------------------------------------------------
-@njit(cache=True, inline="always")
-def _translation_walls(px, py, dx, dy, off, ko, radii, ws, gap, stop_below):
-    for i in range(radii.shape[0]):
-        ax = px + off[ko, i, 0]
-        ay = py + off[ko, i, 1]
-        bx = ax + dx
-        by = ay + dy
-        r = radii[i]
-        g = min(min(ax, bx) - r - ws[0], ws[2] - (max(ax, bx) + r), min(ay, by) - r - ws[1], ws[3] - (max(ay, by) + r))
-        if g < gap:
-            gap = g
-            if gap < stop_below:
-                return gap
-    return gap
-
-
-@njit(cache=True, inline="always")
-def _translation_obstacles(px, py, dx, dy, off, ko, radii, reach, obs, idx, lo, hi, gap, stop_below):
-    k = radii.shape[0]
-    l2 = dx * dx + dy * dy
-    inv = 1.0 / l2 if l2 > 0.0 else 0.0
-    for jj in range(lo, hi):
-        j = idx[jj]
-        ox = obs[j, 0]
-        oy = obs[j, 1]
-        orad = obs[j, 2]
-        t = min(max(((ox - px) * dx + (oy - py) * dy) * inv, 0.0), 1.0)
-        cx = px + t * dx - ox
-        cy = py + t * dy - oy
-        if _far(cx * cx + cy * cy, gap, orad, reach):
-            continue  # no disc can come closer to this obstacle than the gap so far
-        for i in range(k):
-            ax = px + off[ko, i, 0]
-            ay = py + off[ko, i, 1]
-            t = min(max(((ox - ax) * dx + (oy - ay) * dy) * inv, 0.0), 1.0)
-            d = _norm(ax + t * dx - ox, ay + t * dy - oy) - radii[i] - orad
-            if d < gap:
-                gap = d
-                if gap < stop_below:
-                    return gap
-    return gap
-
-
-@njit(cache=True)
-def translation_gap(px, py, dx, dy, off, ko, radii, reach, obs, ws, stop_below):
-    """Smallest surface gap (µm) while the footprint translates by ``(dx, dy)``.
-
-    Parameters
-    ----------
-    px, py
-        Start of the cell centre, µm.
-    dx, dy
-        Displacement, µm (zero gives the gap at the state).
-    off, ko
-        Offsets ``(n, k, 2)`` (µm) and the heading index used.
-    radii
-        ``(k,)`` disc radii, µm.
-    reach
-        ``max(|offset| + radius)`` over the discs, µm (broad phase).
-    obs
-        ``(m, 3)`` obstacles ``[x, y, radius]``, µm.
-    ws
-        ``(4,)`` workspace ``[xmin, ymin, xmax, ymax]``, µm.
-    stop_below
-        Return as soon as a gap below this is found, µm; ``-inf`` gives the exact minimum.
-
-    Returns
-    -------
-    float
-        The exact minimum gap over the swept capsules (and the walls), or the first value found
-        below ``stop_below``.
-    """
-    gap = _translation_walls(px, py, dx, dy, off, ko, radii, ws, np.inf, stop_below)
-    if gap < stop_below:
-        return gap
-    idx = np.arange(obs.shape[0])
-    return _translation_obstacles(px, py, dx, dy, off, ko, radii, reach, obs, idx, 0, obs.shape[0], gap, stop_below)
-
-
-@njit(cache=True, inline="always")
-def _arc_walls(px, py, off, ku, kw, rho, radii, ws, gap, stop_below):
-    for i in range(rho.shape[0]):
-        ri = rho[i]
-        ux = off[ku, i, 0]
-        uy = off[ku, i, 1]
-        wx = off[kw, i, 0]
-        wy = off[kw, i, 1]
-        # the axis direction a lies on the arc iff u × a >= 0 and a × w >= 0
-        xmax = px + ri if (-uy >= 0.0 and wy >= 0.0) else px + max(ux, wx)  # a = (1, 0)
-        xmin = px - ri if (uy >= 0.0 and -wy >= 0.0) else px + min(ux, wx)  # a = (-1, 0)
-        ymax = py + ri if (ux >= 0.0 and -wx >= 0.0) else py + max(uy, wy)  # a = (0, 1)
-        ymin = py - ri if (-ux >= 0.0 and wx >= 0.0) else py + min(uy, wy)  # a = (0, -1)
-        r = radii[i]
-        g = min(xmin - r - ws[0], ws[2] - (xmax + r), ymin - r - ws[1], ws[3] - (ymax + r))
-        if g < gap:
-            gap = g
-            if gap < stop_below:
-                return gap
-    return gap
-
-
-@njit(cache=True, inline="always")
-def _arc_obstacles(px, py, off, ku, kw, rho, radii, reach, obs, idx, lo, hi, gap, stop_below):
-    k = rho.shape[0]
-    for jj in range(lo, hi):
-        j = idx[jj]
-        ox = obs[j, 0]
-        oy = obs[j, 1]
-        orad = obs[j, 2]
-        qx = ox - px
-        qy = oy - py
-        q2 = qx * qx + qy * qy
-        if _far(q2, gap, orad, reach):
-            continue
-        qd = math.sqrt(q2)
-        for i in range(k):
-            ux = off[ku, i, 0]
-            uy = off[ku, i, 1]
-            wx = off[kw, i, 0]
-            wy = off[kw, i, 1]
-            if _cross(ux, uy, qx, qy) >= 0.0 and _cross(qx, qy, wx, wy) >= 0.0:
-                d = abs(qd - rho[i])
-            else:
-                d = min(_norm(ux - qx, uy - qy), _norm(wx - qx, wy - qy))
-            d -= radii[i] + orad
-            if d < gap:
-                gap = d
-                if gap < stop_below:
-                    return gap
-    return gap
-
-
-@njit(cache=True)
-def arc_gap(px, py, off, ku, kw, rho, radii, reach, obs, ws, stop_below):
-    """Smallest surface gap (µm) while every disc turns counter-clockwise about ``(px, py)``.
-
-    Disc ``i`` moves on its circle of radius ``rho[i]`` from offset ``off[ku, i]`` to
-    ``off[kw, i]``, counter-clockwise through an angle in ``(0, π]``. Trigonometry-free: a
-    direction ``q`` lies on such an arc iff ``u × q ≥ 0`` and ``q × w ≥ 0``.
-
-    Parameters
-    ----------
-    px, py
-        Centre of rotation (the cell centre), µm.
-    off, ku, kw
-        Offsets ``(n, k, 2)`` (µm) and the heading indices at the start and end of the
-        counter-clockwise sweep.
-    rho, radii
-        ``(k,)`` distances of the disc centres from the cell centre and their radii, µm.
-    reach, obs, ws, stop_below
-        As for :func:`translation_gap`.
-    """
-    gap = _arc_walls(px, py, off, ku, kw, rho, radii, ws, np.inf, stop_below)
-    if gap < stop_below:
-        return gap
-    idx = np.arange(obs.shape[0])
-    return _arc_obstacles(px, py, off, ku, kw, rho, radii, reach, obs, idx, 0, obs.shape[0], gap, stop_below)
-
-
-@njit(cache=True)
-def offsets_at(local, theta):
-    """Offsets ``(1, k, 2)`` of the formation-frame disc centres ``local`` at heading ``theta``."""
-    k = local.shape[0]
-    out = np.empty((1, k, 2))
-    c = math.cos(theta)
-    s = math.sin(theta)
-    for i in range(k):
-        out[0, i, 0] = c * local[i, 0] - s * local[i, 1]
-        out[0, i, 1] = s * local[i, 0] + c * local[i, 1]
-    return out
-
-
-@njit(cache=True)
-def rotation_gap(px, py, th0, dth, local, rho, radii, reach, obs, ws, stop_below):
-    """Smallest surface gap (µm) while the footprint rotates in place from ``th0`` by ``dth``.
-
-    ``dth`` is signed (positive counter-clockwise) with ``0 < |dth| ≤ π`` rad; unlike
-    :func:`cellgrip.geometry.rotation_gap` the sense is taken as given. ``local`` holds the
-    ``(k, 2)`` disc centres in the formation frame (µm); the rest is as for :func:`arc_gap`.
-    """
-    lo = th0 if dth >= 0.0 else th0 + dth
-    k = local.shape[0]
-    off = np.empty((2, k, 2))
-    off[0] = offsets_at(local, lo)[0]
-    off[1] = offsets_at(local, lo + abs(dth))[0]
-    return arc_gap(px, py, off, 0, 1, rho, radii, reach, obs, ws, stop_below)
 
 
 @njit(cache=True)
@@ -320,7 +125,7 @@ def heading_lower_bound(px, py, th, gx, gy, gth):
 @njit(cache=True)
 def heuristic(px, py, th, gx, gy, gth, inv_v, rot_w):
     """Eq. 6 heuristic (s): Euclidean distance · ``inv_v`` + rotation lower bound · ``rot_w``."""
-    h = _norm(gx - px, gy - py) * inv_v
+    h = norm(gx - px, gy - py) * inv_v
     if rot_w > 0.0:
         h += rot_w * _rotation_bound(th % TWO_PI, _goal_direction(px, py, gx, gy), gth % TWO_PI)
     return h
@@ -334,7 +139,7 @@ def _h_cached(pos, th, hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w):
         iy = pos // nx
         px = x0 + (pos - iy * nx) * res
         py = y0 + iy * res
-        hd = _norm(gx - px, gy - py) * inv_v
+        hd = norm(gx - px, gy - py) * inv_v
         hdist[pos] = hd
         hdir[pos] = _goal_direction(px, py, gx, gy)
     if rot_w > 0.0:
@@ -381,7 +186,7 @@ def goal_costs(
         y = cand_y[q]
         ex = gx - x
         ey = gy - y
-        dist = _norm(ex, ey)
+        dist = norm(ex, ey)
         at_goal = dist <= at_goal_tol
         if not heading_motion:
             if at_goal or translation_gap(x, y, ex, ey, off, 0, radii, reach, obs, ws, clearance) >= clearance:
@@ -614,7 +419,7 @@ def search(
             fo = far_clear
             for jj in range(blo, bhi):
                 j = bidx[jj]
-                fo = min(fo, _norm(px - obs[j, 0], py - obs[j, 1]) - obs[j, 2])
+                fo = min(fo, norm(px - obs[j, 0], py - obs[j, 1]) - obs[j, 2])
             fo -= reach
             free_o[pos] = fo
         fw = min(px - ws[0], ws[2] - px, py - ws[1], ws[3] - py) - reach
@@ -638,9 +443,9 @@ def search(
                     if state == 0:
                         gap = np.inf
                         if fw < clearance:
-                            gap = _arc_walls(px, py, off, ka, kb, rho, radii, ws, gap, clearance)
+                            gap = arc_walls_gap(px, py, off, ka, kb, rho, radii, ws, gap, clearance)
                         if gap >= clearance and fo < clearance:
-                            gap = _arc_obstacles(px, py, off, ka, kb, rho, radii, reach, obs, bidx, blo, bhi, gap, clearance)
+                            gap = arc_obstacles_gap(px, py, off, ka, kb, rho, radii, reach, obs, bidx, blo, bhi, gap, clearance)
                         state = 1 if gap >= clearance else 2
                         arc[ai] = state
                     if state == 2:
@@ -660,9 +465,9 @@ def search(
                 if fo - step < clearance or fw - step < clearance:
                     gap = np.inf
                     if fw - step < clearance:
-                        gap = _translation_walls(px, py, ddx[d] * res, ddy[d] * res, off, kk, radii, ws, gap, clearance)
+                        gap = translation_walls_gap(px, py, ddx[d] * res, ddy[d] * res, off, kk, radii, ws, gap, clearance)
                     if gap >= clearance and fo - step < clearance:
-                        gap = _translation_obstacles(
+                        gap = translation_obstacles_gap(
                             px, py, ddx[d] * res, ddy[d] * res, off, kk, radii, reach, obs, bidx, blo, bhi, gap, clearance
                         )
                     if gap < clearance:
@@ -677,27 +482,6 @@ def search(
             npend += 1
     return status, goal_parent, best_goal, parent, expansions
 
-
-# -- geometry helpers used outside the search ---------------------------------------------------
-@njit(cache=True)
-def offsets_many(local, thetas):
-    """Offsets ``(n, k, 2)`` of the formation-frame disc centres ``local`` at headings ``thetas``."""
-    n = thetas.shape[0]
-    k = local.shape[0]
-    out = np.empty((n, k, 2))
-    for j in range(n):
-        c = math.cos(thetas[j])
-        s = math.sin(thetas[j])
-        for i in range(k):
-            out[j, i, 0] = c * local[i, 0] - s * local[i, 1]
-            out[j, i, 1] = s * local[i, 0] + c * local[i, 1]
-    return out
-
-
-@njit(cache=True)
-def state_gap(px, py, theta, local, radii, reach, obs, ws):
-    """Exact gap (µm) of the footprint at one state (walls and obstacles)."""
-    return translation_gap(px, py, 0.0, 0.0, offsets_at(local, theta), 0, radii, reach, obs, ws, -np.inf)
 
 
 # -- path reconstruction ------------------------------------------------------------------------
@@ -736,7 +520,7 @@ def trace(parent, goal_parent, hs, nx, x0, y0, res, head_th, heading_motion, sta
     m = count + 1
     lx = out[count, 0]
     ly = out[count, 1]
-    if heading_motion and _norm(goal[0] - lx, goal[1] - ly) > at_goal_tol:
+    if heading_motion and norm(goal[0] - lx, goal[1] - ly) > at_goal_tol:
         face = math.atan2(goal[1] - ly, goal[0] - lx)
         out[m, 0] = lx
         out[m, 1] = ly
@@ -784,7 +568,7 @@ def corners(states, heading_motion):
     for j in range(1, m):
         dx = states[j, 0] - states[j - 1, 0]
         dy = states[j, 1] - states[j - 1, 1]
-        dist = _norm(dx, dy)
+        dist = norm(dx, dy)
         dth = _wrap(states[j, 2] - states[j - 1, 2]) if heading_motion else 0.0
         if dist > 1e-12:
             vx = dx / dist

@@ -34,7 +34,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 import planners as planner_registry
-from cellgrip.errors import NoPathError, OptionError
+from cellgrip.errors import NoPathError, OptionError, PlanValidationError
 from cellgrip.files import save_figure, write_text
 from cellgrip.formations import KINDS, Formation
 from cellgrip.planning import PlanningProblem, path_gap_for, validate_plan
@@ -189,7 +189,7 @@ def _run_one(problem: PlanningProblem, scenario_name: str, planner: str, run: in
     status, detail = "solved", ""
     try:
         validate_plan(problem, plan)
-    except AssertionError as exc:
+    except PlanValidationError as exc:
         status, detail = "invalid", str(exc)
     return RunRecord(**base, solved=status == "solved", status=status, time_s=elapsed, cpu_s=cpu, cost_s=plan.cost_s,
                      length_um=plan.length_um, rotation_rad=plan.rotation_rad, waypoints=len(plan.waypoints),

@@ -3,8 +3,8 @@
 The oracle is a networkx graph of the same lattice built here from its definition (positions
 ``start + res·(i, j)`` in the workspace, the lattice headings, G2/G3 stepping along their
 heading or turning to a neighbouring heading, G4/G6 stepping in every direction, the start and
-goal connections), with every motion checked by the vectorised sweeps of
-:mod:`cellgrip.geometry`, and Dijkstra over it.
+goal connections), with every motion checked by the vectorised numpy sweeps of
+the test oracle ``oracle_geometry``, and Dijkstra over it.
 """
 
 import math
@@ -15,7 +15,9 @@ import pytest
 
 import planners
 from cellgrip import Formation, NoPathError, OptionError, PlanningProblem, Scenario, validate_plan
-from cellgrip.geometry import Footprint, rotation_gap, state_gap, translation_gap
+from cellgrip import motion_kernels as MK
+from cellgrip.geometry import Footprint
+from oracle_geometry import rotation_gap, state_gap, translation_gap
 from planners import astar_kernels as K
 from planners.astar import AStarPlanner, heuristic_s, lattice_directions
 
@@ -283,7 +285,7 @@ def test_corners_merges_runs_and_keeps_turns_below_pi():
     assert np.allclose(w[-1], st[-1])
 
 
-def test_compiled_sweeps_match_cellgrip_geometry():
+def test_compiled_sweeps_match_the_numpy_oracle():
     rng = np.random.default_rng(11)
     for _ in range(200):
         k = int(rng.integers(1, 6))
@@ -298,14 +300,14 @@ def test_compiled_sweeps_match_cellgrip_geometry():
         x, y, th = *rng.uniform([8, 8], [36, 28]), rng.uniform(-4, 4)
         dx, dy = rng.uniform(-3, 3, 2)
         dth = rng.uniform(-math.pi, math.pi)
-        off = K.offsets_many(local, np.array([th]))
-        ours = K.translation_gap(x, y, dx, dy, off, 0, radii, reach, obs, ws, -np.inf)
+        off = MK.offsets_many(local, np.array([th]))
+        ours = MK.translation_gap(x, y, dx, dy, off, 0, radii, reach, obs, ws, -np.inf)
         theirs = translation_gap(fp, th, [[x, y]], [[x + dx, y + dy]], obs, WS)[0]
         assert ours == pytest.approx(theirs, abs=1e-9)
-        ours = K.rotation_gap(x, y, th, dth, local, rho, radii, reach, obs, ws, -np.inf)
+        ours = MK.rotation_gap(x, y, th, dth, local, rho, radii, reach, obs, ws, -np.inf)
         theirs = rotation_gap(fp, [[x, y]], th, th + dth, obs, WS)[0]
         assert ours == pytest.approx(theirs, abs=1e-9)
-        assert K.state_gap(x, y, th, local, radii, reach, obs, ws) == pytest.approx(state_gap(fp, [[x, y, th]], obs, WS)[0], abs=1e-9)
+        assert MK.state_gap(x, y, th, local, radii, reach, obs, ws) == pytest.approx(state_gap(fp, [[x, y, th]], obs, WS)[0], abs=1e-9)
 
 
 def walled_goal(goal=(40.0, 30.0, 0.0)):

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from cellgrip import KINDS, Formation, PlanningProblem, validate_plan
-from cellgrip.geometry import Footprint, path_gap
+from cellgrip.geometry import Footprint
+from cellgrip.motion import path_gap
 from studies.figures import fig5
 
 

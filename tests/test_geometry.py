@@ -1,4 +1,5 @@
-"""cellgrip.geometry: exact capsule and arc gaps against dense sampling, walls, and the state gap.
+"""cellgrip.motion: exact capsule and arc gaps against dense sampling, walls, the state gap, and
+the compiled kernels against the plain numpy oracle (``oracle_geometry``) on random cases.
 
 Every check compares the exact sweep against an independent sampler (disc centres computed
 here with cos/sin). Exact gap ``e`` and the sampled minimum ``s`` over samples ``δ`` µm apart
@@ -12,9 +13,11 @@ import numpy as np
 import pytest
 
 from cellgrip import Formation
-from cellgrip.geometry import (
-    Footprint,
-    colliding_discs,
+import oracle_geometry as oracle
+from cellgrip.geometry import Footprint, colliding_discs
+from cellgrip.motion import (
+    discs_gap,
+    obstacle_gaps,
     path_gap,
     rotation_gap,
     segment_gap,
@@ -195,3 +198,44 @@ def test_path_gap_is_the_minimum_over_its_segments():
     w[3, :2] = w[2, :2] + 12.0 * np.array([math.cos(1.2), math.sin(1.2)])
     per_segment = [segment_gap(fp, a, b, obstacles, WS) for a, b in zip(w[:-1], w[1:])]
     assert path_gap(fp, w, obstacles, WS) == pytest.approx(min(per_segment))
+
+
+# -- compiled kernels against the numpy oracle --------------------------------------------------
+def random_case(rng, n):
+    discs = random_footprint(rng, int(rng.integers(1, 7)))
+    obstacles = np.column_stack([rng.uniform(0, 60, 8), rng.uniform(0, 50, 8), rng.uniform(0.5, 4, 8)])
+    return Footprint(discs), obstacles, rng.uniform([5, 5], [55, 45], (n, 2)), rng.uniform(-4, 4, n)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_compiled_gaps_match_the_numpy_oracle(seed):
+    rng = np.random.default_rng(300 + seed)
+    fp, obs, p0, th0 = random_case(rng, 60)
+    p1 = p0 + rng.uniform(-12, 12, p0.shape)
+    th1 = th0 + rng.uniform(-math.pi, math.pi, len(th0))
+    th1[:5] = th0[:5]  # zero rotations are the state gap
+    th1[5:8] = th0[5:8] + math.pi  # half turns, the sense fixed by the wrap
+    states = np.column_stack([p0, th0])
+    np.testing.assert_allclose(state_gap(fp, states, obs, WS), oracle.state_gap(fp, states, obs, WS), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(translation_gap(fp, th0, p0, p1, obs, WS), oracle.translation_gap(fp, th0, p0, p1, obs, WS),
+                               rtol=0, atol=1e-9)
+    np.testing.assert_allclose(rotation_gap(fp, p0, th0, th1, obs, WS), oracle.rotation_gap(fp, p0, th0, th1, obs, WS),
+                               rtol=0, atol=1e-9)
+    assert translation_gap(fp, 0.3, p0[0], p1[0], None, WS)[0] == pytest.approx(
+        oracle.translation_gap(fp, 0.3, p0[:1], p1[:1], None, WS)[0], abs=1e-9)
+    for i in range(10):
+        s0, s1 = states[i], np.array([*p1[i], th1[i]])
+        assert segment_gap(fp, s0, s1, obs, WS) == pytest.approx(oracle.segment_gap(fp, s0, s1, obs, WS), abs=1e-9)
+        np.testing.assert_allclose(obstacle_gaps(fp, s0, obs), oracle.obstacle_gaps(fp, s0, obs), rtol=0, atol=1e-9)
+        centres = fp.at(s0[None])[0] + rng.uniform(-1, 1, (len(fp.discs), 2))
+        assert discs_gap(centres, fp.discs[:, 2], obs, WS) == pytest.approx(
+            oracle.discs_gap(centres, fp.discs[:, 2], obs, WS), abs=1e-9)
+    assert path_gap(fp, states[:6], obs, WS) == pytest.approx(oracle.path_gap(fp, states[:6], obs, WS), abs=1e-9)
+
+
+def test_obstacle_and_disc_gaps_without_obstacles():
+    fp = Formation("G3").footprint()
+    assert obstacle_gaps(fp, (30.0, 25.0, 0.4), np.zeros((0, 3))).shape == (0,)
+    centres = fp.at(np.array([[30.0, 25.0, 0.4]]))[0]
+    walls = float(state_gap(fp, [[30.0, 25.0, 0.4]], None, WS)[0])
+    assert discs_gap(centres, fp.discs[:, 2], None, WS) == pytest.approx(walls, abs=1e-12)

@@ -12,9 +12,9 @@ import pytest
 import planners
 from cellgrip.errors import NoPathError, OptionError
 from cellgrip.formations import Formation
-from cellgrip.geometry import rotation_gap, translation_gap
 from cellgrip.planning import PlanningProblem, path_gap_for, plan_cost_s, validate_plan
 from cellgrip.scenario import Scenario, load_scenario
+from oracle_geometry import rotation_gap, translation_gap
 from planners._motion import CostModel, MotionChecker, executable_waypoints, improve_path
 
 OMPL = ("rrtstar", "prmstar", "prm")
@@ -133,11 +133,10 @@ def _random_edges(pr, n, rng):
 
 
 @pytest.mark.parametrize("kind", ["G2", "G3", "G6"])
-@pytest.mark.parametrize("backend", ["compiled", "geometry"])
-def test_checker_matches_exact_sweeps(kind, backend):
-    """edge_ok is the conjunction of cellgrip.geometry's exact sweeps of the executed motions."""
+def test_checker_matches_exact_sweeps(kind):
+    """edge_ok is the conjunction of the exact sweeps (numpy oracle) of the executed motions."""
     pr = problem("cluttered", kind)
-    chk = MotionChecker(pr, backend)
+    chk = MotionChecker(pr)
     sc, fp, c = pr.scenario, pr.footprint, pr.clearance_um
     rng = np.random.default_rng(4)
     agree = 0

@@ -1,6 +1,6 @@
 """Checks of the remaining path against the obstacle estimates: :class:`PathInvalidError`,
-:func:`remaining_path_gap`, :func:`path_within`, :func:`check_remaining_path`, the cached
-per-cycle check ``_CachedPathCheck`` and the disc-gap helper ``_discs_gap``.
+:func:`remaining_path_gap`, :func:`path_within`, :func:`check_remaining_path` and the cached
+per-cycle check ``_CachedPathCheck``. The footprint gaps are those of :mod:`cellgrip.motion`.
 """
 
 from __future__ import annotations
@@ -10,8 +10,10 @@ import math
 import numpy as np
 
 from ..errors import CellgripError
-from ..geometry import Footprint, rotation_gap, segment_gap, state_gap, translation_gap
+from ..geometry import Footprint
+from ..motion import discs_gap, rotation_gap, segment_gap, state_gap, translation_gap
 from ..units import wrap_angle
+
 
 class PathInvalidError(CellgripError):
     """The remaining path is no longer collision-free (the exception of Section III-B).
@@ -37,7 +39,7 @@ def remaining_path_gap(footprint: Footprint, state, waypoints, obstacles, worksp
     Pure translations and in-place rotations are checked exactly and vectorised. A first segment
     that both turns and moves (a formation slightly off its path mid-turn) is checked as the
     controller executes it, a turn in place and then the translation; any later segment that does
-    both (an SE(2) planner's interpolation) goes through :func:`cellgrip.geometry.segment_gap`. A cheap bound comes first: the whole footprint stays
+    both (an SE(2) planner's interpolation) goes through :func:`cellgrip.motion.segment_gap`. A cheap bound comes first: the whole footprint stays
     within ``footprint.radius`` of the cell centre, so an obstacle (or wall) farther than that
     from a segment of the centre path cannot come closer than the difference. With ``floor_um``
     given, pairs whose bound is at least ``floor_um`` are skipped and the result is exact only
@@ -194,14 +196,5 @@ class _CachedPathCheck:
         raise PathInvalidError(gap, required_um)
 
 
-def _discs_gap(centres: np.ndarray, radii: np.ndarray, obstacles: np.ndarray, workspace) -> float:
-    """Smallest surface gap of discs to obstacles and walls, µm."""
-    x0, y0, x1, y1 = workspace
-    lo = (centres - radii[:, None]).min(axis=0)
-    hi = (centres + radii[:, None]).max(axis=0)
-    g = min(lo[0] - x0, lo[1] - y0, x1 - hi[0], y1 - hi[1])
-    if len(obstacles):
-        diff = centres[:, None, :] - obstacles[None, :, :2]
-        d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-        g = min(g, float((d - radii[:, None] - obstacles[None, :, 2]).min()))
-    return float(g)
+_discs_gap = discs_gap
+"""Kept for :mod:`cellgrip.episode.loop` until it calls :func:`cellgrip.motion.discs_gap`."""
