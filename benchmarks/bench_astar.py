@@ -37,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from reference_astar import reference_astar  # noqa: E402
 
 from cellgrip import Formation, PlanningProblem, load_scenario  # noqa: E402
-from cellgrip.geometry import state_gap  # noqa: E402
+from cellgrip.motion import state_gap  # noqa: E402
 from planners.astar import AStarOptions, AStarPlanner, Lattice  # noqa: E402
 
 
@@ -125,7 +125,7 @@ def main(argv=None) -> int:
         f"(of its last run's {ref['wall_time_s'] * 1e3:.0f} ms, {ref['cspace_s'] * 1e3:.0f} ms were the numpy C-space); "
         f"G4 {g4_plan.stats.expansions} expansions, goal snapped to the lattice node {tuple(round(v, 3) for v in g4.scenario.goal[:2])} "
         f"for both G4 planners. MCP time = MCP_Geometric() + find_costs + traceback on a "
-        f"precomputed cost grid (grid build with cellgrip.geometry.state_gap took {grid_t * 1e3:.1f} ms, not timed).",
+        f"precomputed cost grid (grid build with cellgrip.motion.state_gap took {grid_t * 1e3:.1f} ms, not timed).",
         file=sys.stderr,
     )
     print(json.dumps(out))

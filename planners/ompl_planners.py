@@ -16,7 +16,7 @@ State spaces and cost
 * G4/G6 plan in R² at the start heading; the objective is ``L/v``.
 
 Every state and motion is checked with :class:`planners._motion.MotionChecker`: exact footprint
-sweeps from :mod:`cellgrip.geometry` (behind a sound bounding-disc pre-test), the same footprint
+sweeps from :mod:`cellgrip.motion` (behind a sound bounding-disc pre-test), the same footprint
 model A* uses, so the tree or roadmap contains executable edges only.
 
 After solving, the path is simplified: for RRT* OMPL's ``PathSimplifier`` (vertex reduction,

@@ -38,7 +38,7 @@ arc (``ρ_i·(1 − cos(|Δθ_k|/(2·samples)))`` for a bead at ``ρ_i``), which
 rotations are sampled the same way. Knots may move at most ``trust_um`` (per axis) and turn
 at most ``trust_rad`` from the warm start; only constraints that can become active within
 that trust region are kept (the rest are provably slack there). The result is checked again
-with the exact sweeps of :mod:`cellgrip.geometry`; if that check fails (it should not), the
+with the exact sweeps of :mod:`cellgrip.motion`; if that check fails (it should not), the
 NLP is rebuilt with every obstacle, every wall and twice the samples once.
 
 Output
