@@ -2,7 +2,7 @@
 
 Straightforward Python and numpy, written from the lattice definition rather than from the
 compiled planner: the C-space of every lattice motion is computed up front with the
-exact sweeps of :mod:`cellgrip.motion` (compiled, called on arrays) (one call per motion type over all
+exact sweeps of :mod:`cellgrip.motion` (compiled; one call per motion type over all
 states), then a textbook A* with ``heapq``, the same Eq. 6 costs, the same heuristic (Euclidean
 distance / v + the admissible "face the goal" rotation bound / ω) and the same start and goal
 connections. It must find the same cost as ``planners.astar``; it does not build waypoints.
