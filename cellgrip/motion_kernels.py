@@ -46,6 +46,12 @@ def far(d2, gap, orad, reach):
     return thr <= 0.0 or d2 >= thr * thr
 
 
+@njit(cache=True, inline="always")
+def box_walls_gap(xmin, xmax, ymin, ymax, r, ws):
+    """Gap (µm) to the walls of a disc of radius ``r`` whose centre spans ``[xmin, xmax] × [ymin, ymax]``."""
+    return min(xmin - r - ws[0], ws[2] - (xmax + r), ymin - r - ws[1], ws[3] - (ymax + r))
+
+
 # -- exact sweep gaps ---------------------------------------------------------------------------
 @njit(cache=True, inline="always")
 def translation_walls_gap(px, py, dx, dy, off, ko, radii, ws, gap, stop_below):
@@ -54,12 +60,9 @@ def translation_walls_gap(px, py, dx, dy, off, ko, radii, ws, gap, stop_below):
         ay = py + off[ko, i, 1]
         bx = ax + dx
         by = ay + dy
-        r = radii[i]
-        g = min(min(ax, bx) - r - ws[0], ws[2] - (max(ax, bx) + r), min(ay, by) - r - ws[1], ws[3] - (max(ay, by) + r))
-        if g < gap:
-            gap = g
-            if gap < stop_below:
-                return gap
+        gap = min(gap, box_walls_gap(min(ax, bx), max(ax, bx), min(ay, by), max(ay, by), radii[i], ws))
+        if gap < stop_below:
+            return gap
     return gap
 
 
@@ -139,12 +142,9 @@ def arc_walls_gap(px, py, off, ku, kw, rho, radii, ws, gap, stop_below):
         xmin = px - ri if (uy >= 0.0 and -wy >= 0.0) else px + min(ux, wx)  # a = (-1, 0)
         ymax = py + ri if (ux >= 0.0 and -wx >= 0.0) else py + max(uy, wy)  # a = (0, 1)
         ymin = py - ri if (-ux >= 0.0 and wx >= 0.0) else py + min(uy, wy)  # a = (0, -1)
-        r = radii[i]
-        g = min(xmin - r - ws[0], ws[2] - (xmax + r), ymin - r - ws[1], ws[3] - (ymax + r))
-        if g < gap:
-            gap = g
-            if gap < stop_below:
-                return gap
+        gap = min(gap, box_walls_gap(xmin, xmax, ymin, ymax, radii[i], ws))
+        if gap < stop_below:
+            return gap
     return gap
 
 
@@ -339,7 +339,7 @@ def discs_gap(centres, radii, obs, ws):
         x = centres[i, 0]
         y = centres[i, 1]
         r = radii[i]
-        g = min(g, x - r - ws[0], y - r - ws[1], ws[2] - (x + r), ws[3] - (y + r))
+        g = min(g, box_walls_gap(x, x, y, y, r, ws))
         for j in range(obs.shape[0]):
             dx = x - obs[j, 0]
             dy = y - obs[j, 1]

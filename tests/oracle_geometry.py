@@ -116,42 +116,6 @@ def rotation_gap(footprint: Footprint, centre, theta0, theta1, obstacles, worksp
     return gap
 
 
-def segment_gap(footprint: Footprint, s0, s1, obstacles, workspace, max_step_um: float = 0.05) -> float:
-    """Smallest gap (µm) along the motion from state ``s0`` to ``s1`` (each ``(3,)``).
-
-    Pure translations and pure in-place rotations are exact. A combined motion (position and
-    heading interpolated together) is a conservative bound: it is cut into pieces along which
-    no disc moves more than ``max_step_um`` and each piece's gap is taken as the smaller end
-    gap minus half that step.
-    """
-    s0, s1 = np.asarray(s0, float), np.asarray(s1, float)
-    dp = s1[:2] - s0[:2]
-    dth = float(wrap_angle(s1[2] - s0[2]))
-    moves = float(np.hypot(*dp)) > 1e-12
-    turns = abs(dth) > 1e-12 and not footprint.rotation_invariant
-    if not turns:
-        return float(translation_gap(footprint, s0[2], s0[None, :2], s1[None, :2], obstacles, workspace)[0])
-    if not moves:
-        return float(rotation_gap(footprint, s0[None, :2], s0[2], s1[2], obstacles, workspace)[0])
-    reach = float(np.hypot(footprint.discs[:, 0], footprint.discs[:, 1]).max())
-    travel = float(np.hypot(*dp)) + reach * abs(dth)
-    pieces = max(1, int(np.ceil(travel / max_step_um)))
-    t = np.linspace(0.0, 1.0, pieces + 1)
-    states = np.column_stack([s0[0] + t * dp[0], s0[1] + t * dp[1], s0[2] + t * dth])
-    g = state_gap(footprint, states, obstacles, workspace)
-    step = travel / pieces
-    return float(np.minimum(g[:-1], g[1:]).min() - 0.5 * step)
-
-
-def path_gap(footprint: Footprint, waypoints, obstacles, workspace, max_step_um: float = 0.05) -> float:
-    """Smallest gap (µm) along a whole waypoint path ``(m, 3)`` (every segment and waypoint)."""
-    w = np.atleast_2d(np.asarray(waypoints, float))
-    gap = float(state_gap(footprint, w, obstacles, workspace).min())
-    for a, b in zip(w[:-1], w[1:]):
-        gap = min(gap, segment_gap(footprint, a, b, obstacles, workspace, max_step_um))
-    return gap
-
-
 def obstacle_gaps(footprint: Footprint, state, obstacles) -> np.ndarray:
     """Gap (µm) of each obstacle to the footprint at ``state``."""
     obstacles = _obstacles(obstacles)

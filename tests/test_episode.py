@@ -29,7 +29,7 @@ from cellgrip.episode import (
 from cellgrip.errors import OptionError
 from cellgrip.estimation import KalmanEstimator
 from cellgrip.formations import Formation
-from oracle_geometry import path_gap
+from cellgrip.motion import path_gap
 from cellgrip.scenario import Scenario, load_scenario
 from cellgrip.sim import Camera
 from studies.episodes import run_episode

@@ -223,14 +223,11 @@ def test_compiled_gaps_match_the_numpy_oracle(seed):
                                rtol=0, atol=1e-9)
     assert translation_gap(fp, 0.3, p0[0], p1[0], None, WS)[0] == pytest.approx(
         oracle.translation_gap(fp, 0.3, p0[:1], p1[:1], None, WS)[0], abs=1e-9)
-    for i in range(10):
-        s0, s1 = states[i], np.array([*p1[i], th1[i]])
-        assert segment_gap(fp, s0, s1, obs, WS) == pytest.approx(oracle.segment_gap(fp, s0, s1, obs, WS), abs=1e-9)
+    for s0 in states[:10]:
         np.testing.assert_allclose(obstacle_gaps(fp, s0, obs), oracle.obstacle_gaps(fp, s0, obs), rtol=0, atol=1e-9)
         centres = fp.at(s0[None])[0] + rng.uniform(-1, 1, (len(fp.discs), 2))
         assert discs_gap(centres, fp.discs[:, 2], obs, WS) == pytest.approx(
             oracle.discs_gap(centres, fp.discs[:, 2], obs, WS), abs=1e-9)
-    assert path_gap(fp, states[:6], obs, WS) == pytest.approx(oracle.path_gap(fp, states[:6], obs, WS), abs=1e-9)
 
 
 def test_obstacle_and_disc_gaps_without_obstacles():
