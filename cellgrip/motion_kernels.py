@@ -85,11 +85,9 @@ def translation_obstacles_gap(px, py, dx, dy, off, ko, radii, reach, obs, idx, l
             ax = px + off[ko, i, 0]
             ay = py + off[ko, i, 1]
             t = min(max(((ox - ax) * dx + (oy - ay) * dy) * inv, 0.0), 1.0)
-            d = norm(ax + t * dx - ox, ay + t * dy - oy) - radii[i] - orad
-            if d < gap:
-                gap = d
-                if gap < stop_below:
-                    return gap
+            gap = min(gap, norm(ax + t * dx - ox, ay + t * dy - oy) - radii[i] - orad)
+            if gap < stop_below:
+                return gap
     return gap
 
 
@@ -171,11 +169,9 @@ def arc_obstacles_gap(px, py, off, ku, kw, rho, radii, reach, obs, idx, lo, hi, 
                 d = abs(qd - rho[i])
             else:
                 d = min(norm(ux - qx, uy - qy), norm(wx - qx, wy - qy))
-            d -= radii[i] + orad
-            if d < gap:
-                gap = d
-                if gap < stop_below:
-                    return gap
+            gap = min(gap, d - (radii[i] + orad))
+            if gap < stop_below:
+                return gap
     return gap
 
 
