@@ -421,3 +421,23 @@ def test_scratch_reuse_carries_nothing_over():
     again = [plan(sc, k)[1] for sc, k in ((OFF_LATTICE, "G3"), (ON_LATTICE, "G6"))]
     for a, b in zip(fresh, again):
         assert np.array_equal(a.waypoints, b.waypoints) and a.stats.expansions == b.stats.expansions
+
+
+def test_validate_plan_names_the_failed_check():
+    """validate_plan raises PlanValidationError (not assert, so python -O cannot skip it)."""
+    import dataclasses
+
+    from cellgrip.errors import PlanValidationError
+    from cellgrip.scenario import load_scenario
+
+    pr = PlanningProblem(load_scenario("open"), Formation("G4"))
+    plan = planners.plan(pr.scenario, pr.formation, planner="astar")
+    validate_plan(pr, plan)
+    with pytest.raises(PlanValidationError) as exc:
+        validate_plan(pr, dataclasses.replace(plan, cost_s=plan.cost_s + 1.0))
+    assert exc.value.check == "cost"
+    moved = np.array(plan.waypoints)
+    moved[-1, :2] += 1.0
+    with pytest.raises(PlanValidationError) as exc:
+        validate_plan(pr, dataclasses.replace(plan, waypoints=moved))
+    assert exc.value.check == "goal"
