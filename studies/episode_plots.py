@@ -7,6 +7,7 @@ helpers of :mod:`studies.plotting`; files are written atomically through
 
 from __future__ import annotations
 
+import zlib
 from pathlib import Path
 
 import matplotlib
@@ -24,24 +25,49 @@ from cellgrip.scenario import Scenario  # noqa: E402
 from studies import plotting  # noqa: E402
 
 MANEUVER_COLORS = {"retain": "#d1495b", "rotate": "#edae49", "translate": "#00798c", "hold": "#9a9a9a"}
+"""Colours of the ``rules`` controller's maneuvers; other labels get one of :data:`EXTRA_COLORS`."""
+
+EXTRA_COLORS = ("#6a4c93", "#1982c4", "#8ac926", "#ff595e", "#4d908e", "#b5838d", "#3d405b", "#f3722c")
+"""Colours of maneuver labels other controllers report (``track``), picked by :func:`maneuver_color`."""
+
+RARE = ("retain", "rotate")
+"""Maneuvers drawn on top of the timeline and at least 0.4 % of it wide (one-tick retains stay visible)."""
+
+
+def maneuver_color(label: str) -> str:
+    """The colour of a maneuver label: :data:`MANEUVER_COLORS`, else a stable pick of :data:`EXTRA_COLORS`."""
+    if label in MANEUVER_COLORS:
+        return MANEUVER_COLORS[label]
+    return EXTRA_COLORS[zlib.crc32(str(label).encode()) % len(EXTRA_COLORS)]
+
+
+def legend_labels(labels) -> list[str]:
+    """The paper's four maneuvers, then every other label of ``labels`` in order of appearance."""
+    out = list(MANEUVER_COLORS)
+    for label in labels:
+        if label not in out:
+            out.append(label)
+    return out
 
 
 def draw_maneuver_timeline(ax, sequence, t_end: float | None = None, labels: bool = True):
-    """Coloured bars of the maneuver runs ``[[name, start_s, end_s], ...]`` on one row.
+    """Coloured bars of the maneuver runs ``[[label, start_s, end_s], ...]`` on one row.
 
-    Each run is drawn at least 0.4 % of the time axis wide so that one-tick retains stay visible.
+    Any label is drawn (:func:`maneuver_color`); :data:`RARE` runs are drawn on top and at least
+    0.4 % of the time axis wide so that one-tick retains stay visible.
     """
     span = t_end if t_end else (max((s[2] for s in sequence), default=1.0) or 1.0)
     for name, t0, t1 in sequence:
-        if name == "translate" or name == "hold":
-            ax.barh(0, max(t1 - t0, 1 / 15), left=t0, height=0.8, color=MANEUVER_COLORS.get(name, "k"), lw=0, zorder=1)
+        if name not in RARE:
+            ax.barh(0, max(t1 - t0, 1 / 15), left=t0, height=0.8, color=maneuver_color(name), lw=0, zorder=1)
     for name, t0, t1 in sequence:  # the rarer maneuvers on top
-        if name not in ("translate", "hold"):
-            ax.barh(0, max(t1 - t0, 1 / 15, 0.004 * span), left=t0, height=0.8, color=MANEUVER_COLORS.get(name, "k"),
+        if name in RARE:
+            ax.barh(0, max(t1 - t0, 1 / 15, 0.004 * span), left=t0, height=0.8, color=maneuver_color(name),
                     lw=0, zorder=2)
-    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in MANEUVER_COLORS.values()]
+    names = legend_labels(s[0] for s in sequence)
+    handles = [plt.Rectangle((0, 0), 1, 1, color=maneuver_color(n)) for n in names]
     if labels:
-        ax.legend(handles, list(MANEUVER_COLORS), ncol=4, fontsize=7, loc="lower right", bbox_to_anchor=(1.0, 1.0),
+        ax.legend(handles, names, ncol=min(len(names), 6), fontsize=7, loc="lower right", bbox_to_anchor=(1.0, 1.0),
                   frameon=False, borderaxespad=0.1)
     ax.set_yticks([])
     ax.set_xlabel("time (s)")
@@ -60,7 +86,7 @@ def draw_cell_trace(ax, log, lw: float = 1.4):
     for i in range(1, len(man) + 1):
         if i == len(man) or man[i] != man[start]:
             seg = cell[start:min(i + 1, len(cell))]
-            ax.plot(seg[:, 0], seg[:, 1], color=MANEUVER_COLORS.get(man[start], "k"), lw=lw, zorder=4)
+            ax.plot(seg[:, 0], seg[:, 1], color=maneuver_color(man[start]), lw=lw, zorder=4)
             start = i
     return ax
 
@@ -136,7 +162,7 @@ def animate_episode(result: EpisodeResult, scenario: Scenario, formation: Format
         ax.plot(cell[:, 0], cell[:, 1], color="C3", lw=1.0)
         draw_snapshot(ax, formation, log, i, alpha=0.9)
         ax.set_title(f"{rec.formation}  t = {t_log[i]:6.1f} s  {log.maneuver[i]}", fontsize=9,
-                     color=MANEUVER_COLORS.get(log.maneuver[i], "k"))
+                     color=maneuver_color(log.maneuver[i]))
         return []
 
     anim = FuncAnimation(fig, frame, frames=len(rows), blit=False)
@@ -146,4 +172,4 @@ def animate_episode(result: EpisodeResult, scenario: Scenario, formation: Format
     return Path(path)
 
 
-__all__ = ["MANEUVER_COLORS", "animate_episode", "draw_cell_trace", "draw_maneuver_timeline", "draw_snapshot", "plot_episode"]
+__all__ = ["EXTRA_COLORS", "MANEUVER_COLORS", "RARE", "animate_episode", "legend_labels", "maneuver_color", "draw_cell_trace", "draw_maneuver_timeline", "draw_snapshot", "plot_episode"]

@@ -39,3 +39,10 @@ def test_run_prints_json_and_rejects_bad_input(run_cli, tmp_path):
     bad = run_cli("run", "small.toml", "-C", "l_th_um=-1", "--quiet")
     assert bad.returncode == 2 and "l_th_um" in bad.stderr
     assert run_cli("run", "--help").returncode == 0
+
+
+def test_progress_bar_stays_off_when_stderr_is_not_a_terminal(run_cli, tmp_path):
+    (tmp_path / "small.toml").write_text(SMALL.to_toml(), encoding="utf-8")
+    r = run_cli("run", "small.toml", "-f", "G4", "--seed", "2", "--timeout", "3")  # no --quiet; stderr is a pipe
+    assert r.returncode == 1
+    assert "\r" not in r.stderr and "simulated" not in r.stderr

@@ -44,13 +44,37 @@ def add_parser(sub):
     p.add_argument("--plot", metavar="OUT.png", help="draw paths, the executed trace by maneuver and the maneuver timeline")
     p.add_argument("--animate", metavar="OUT.gif", help="write a GIF animation of the episode")
     p.add_argument("--frames", type=int, default=120, help="frames of the animation (default 120)")
-    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar (there is none when stderr is not a terminal)")
     return p
 
 
-def run(args) -> int:
-    from tqdm import tqdm
+class _Progress:
+    """The progress bar of an episode on stderr: simulated seconds against the time budget.
 
+    Silent with ``quiet`` or when stderr is not a terminal (no carriage returns in log files).
+    """
+
+    def __init__(self, desc: str, quiet: bool):
+        from tqdm import tqdm
+
+        enabled = not quiet and sys.stderr.isatty()
+        self.bar = tqdm(total=1.0, unit="s", desc=desc, leave=False, file=sys.stderr,
+                        bar_format="{desc}: {n:.0f}/{total:.0f} s simulated |{bar}| {elapsed}") if enabled else None
+        self.calls = 0
+
+    def __call__(self, t: float, budget: float) -> None:
+        self.calls += 1
+        if self.bar is not None and self.calls % 15 == 0:  # about once per simulated second
+            self.bar.total = round(budget, 1)
+            self.bar.n = min(round(t, 1), self.bar.total)
+            self.bar.refresh()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def run(args) -> int:
     from studies import episodes
 
     scenario, formation = episodes.resolve(args.scenario, args.formation)
@@ -59,24 +83,12 @@ def run(args) -> int:
                         timeout_s=args.timeout)
     flow = scenario.flow_um_s if args.flow is None else tuple(args.flow)
     world = WorldConfig(flow_um_s=flow, obstacle_kind=scenario.obstacle_kind)
-    bar = None if args.quiet else tqdm(total=1.0, unit="s", desc=f"{formation.kind} on {scenario.name}", leave=False,
-                                       bar_format="{desc}: {n:.0f}/{total:.0f} s simulated |{bar}| {elapsed}")
-
-    calls = [0]
-
-    def progress(t: float, budget: float) -> None:
-        calls[0] += 1
-        if bar is not None and calls[0] % 15 == 0:  # about once per simulated second
-            bar.total = round(budget, 1)
-            bar.n = min(round(t, 1), bar.total)
-            bar.refresh()
-
+    progress = _Progress(f"{formation.kind} on {scenario.name}", args.quiet)
     try:
         result = episodes.run_episode(scenario, formation, planner=args.planner, controller=args.controller, seed=args.seed,
                                       config=cfg, world=world, progress=progress)
     finally:
-        if bar is not None:
-            bar.close()
+        progress.close()
     rec = result.record
     if args.json == "-":
         print(json.dumps(rec.to_dict(), indent=2))

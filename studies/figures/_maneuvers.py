@@ -17,11 +17,11 @@ from cellgrip.episode import EpisodeConfig, ManualWaypoints, ScriptedEvent, Worl
 from cellgrip.files import save_figure, write_json
 from cellgrip.formations import Formation
 from cellgrip.scenario import Scenario
-from studies.episode_plots import MANEUVER_COLORS, draw_maneuver_timeline, draw_snapshot
+from studies.episode_plots import draw_maneuver_timeline, draw_snapshot, maneuver_color
 
 
 def runs(sequence) -> list[str]:
-    """Maneuver names of the runs, in order, without the final ``hold``."""
+    """Maneuver labels of the runs, in order, without the final ``hold`` (any label passes through)."""
     names = [s[0] for s in sequence]
     while names and names[-1] == "hold":
         names.pop()
@@ -86,7 +86,7 @@ def make_figure(out_dir: Path, name: str, title: str, sc: Scenario, f: Formation
             ax.annotate(f"W{j}", (wx, wy), xytext=(4, 4), textcoords="offset points", fontsize=9)
         draw_snapshot(ax, f, log, int(i), alpha=0.85)
         ax.set_title(f"({'abcd'[k]}) t = {t_log[i]:.1f} s: {log.maneuver[i]}\n{cap}", fontsize=8,
-                     color=MANEUVER_COLORS.get(log.maneuver[i], "k"))
+                     color=maneuver_color(log.maneuver[i]))
         ax.set_xlabel("x (µm)")
         if k == 0:
             ax.set_ylabel("y (µm)")
