@@ -1,11 +1,15 @@
 """State estimation for closed-loop transport: Kalman filters over camera detections.
 
-Holds :class:`EstimatorConfig` (noise models, gates, track management), :class:`Estimate` (what
-the controller and the replanning check read: positions and covariances of the gripped cell,
-the gripper beads and every obstacle), the :class:`Estimator` protocol (one verb,
-``update(measurement) -> Estimate``) and :class:`KalmanEstimator`, its implementation. It does
-not know the simulator: it reads :class:`cellgrip.measurement.Measurement` and, optionally, the
-trap commands (:meth:`KalmanEstimator.apply`) that drive the gripper.
+Holds :class:`EstimatorConfig` (the declared options of the Kalman estimator: noise models,
+gates, track management), :class:`EstimatorContext` (what an estimator is told about the rig and
+the formation), :class:`Estimate` (what the controller and the replanning check read: positions
+and covariances of the gripped cell, the gripper beads and every obstacle), the
+:class:`Estimator` protocol (``reset``, ``apply``, ``update(measurement) -> Estimate``), its
+implementation :class:`KalmanEstimator`, and :data:`REGISTRY`, which finds estimators by name
+(``"kalman"``; plug-ins through the ``cellgrip.estimators`` entry-point group; every estimator
+is built as ``cls(context, **options)``, see :func:`make_estimator`). It does not know the
+simulator: it reads :class:`cellgrip.measurement.Measurement` and, optionally, the trap commands
+(:meth:`KalmanEstimator.apply`) that drive the gripper.
 
 Models (position-only states, µm; every covariance here is isotropic because every noise is)
 
@@ -36,7 +40,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -44,14 +48,17 @@ from scipy.optimize import linear_sum_assignment
 
 from .errors import OptionError
 from .measurement import Measurement
+from .options import Settings, option
+from .physics import PhysicalParams
+from .registry import Registry
 from .validation import check_positive as _check_positive
 
 _BIG = 1e12
 
 
 @dataclass(frozen=True)
-class EstimatorConfig:
-    """Noise models, gates and track management of :class:`KalmanEstimator`.
+class EstimatorConfig(Settings):
+    """Noise models, gates and track management of :class:`KalmanEstimator` (its ``Settings``).
 
     Parameters
     ----------
@@ -92,49 +99,96 @@ class EstimatorConfig:
         Naming the field and its valid range.
     """
 
-    measurement_noise_um: float = 0.03
-    cell_diffusion_um2_s: float = 0.08
-    bead_diffusion_um2_s: float = 0.08
-    obstacle_diffusion_um2_s: float = 0.08
-    trap_relaxation_s: float | None = None
-    trap_variance_um2: float | None = None
-    drive_noise: float = 0.5
-    flow_um_s: tuple[float, float] = (0.0, 0.0)
-    gate_sigmas: float = 5.0
-    gate_min_um: float = 1.0
-    radius_gate_um: float = 1.0
-    max_missed_frames: int = 5
-    confirm_hits: int = 1
-    field_of_view_um: tuple[float, float, float, float] | None = None
-    initial_sigma_um: float = 0.5
+    component: ClassVar[str] = "estimator kalman"
 
-    def __post_init__(self) -> None:
-        for name in ("measurement_noise_um", "gate_sigmas", "gate_min_um", "radius_gate_um", "initial_sigma_um"):
-            _check_positive(name, getattr(self, name))
-        for name in ("cell_diffusion_um2_s", "bead_diffusion_um2_s", "obstacle_diffusion_um2_s", "drive_noise"):
-            _check_positive(name, getattr(self, name), allow_zero=True)
-        _check_positive("trap_relaxation_s", self.trap_relaxation_s, allow_none=True)
-        _check_positive("trap_variance_um2", self.trap_variance_um2, allow_none=True)
+    measurement_noise_um: float = option(0.03, "standard deviation of a detected centre per axis, µm", gt=0)
+    cell_diffusion_um2_s: float = option(0.08, "diffusion coefficient of the gripped cell, µm²/s", ge=0)
+    bead_diffusion_um2_s: float = option(0.08, "diffusion coefficient of a gripper bead without a trap model, µm²/s",
+                                         ge=0)
+    obstacle_diffusion_um2_s: float = option(0.08, "diffusion coefficient of an obstacle, µm²/s", ge=0)
+    trap_relaxation_s: float | None = option(None, "trap relaxation time γ/k of a gripper bead, s (none: random walk)",
+                                             kind=float, gt=0, none_ok=True)
+    trap_variance_um2: float | None = option(None, "equilibrium variance kT/k of a bead in its trap per axis, µm²",
+                                             kind=float, gt=0, none_ok=True)
+    drive_noise: float = option(0.5, "relative uncertainty of how far the cell follows the formation (1)", ge=0)
+    flow_um_s: tuple[float, float] = option((0.0, 0.0), "known uniform flow (vx, vy) advecting the obstacles, µm/s",
+                                            length=2)
+    gate_sigmas: float = option(5.0, "gate half-width in innovation standard deviations (1)", gt=0)
+    gate_min_um: float = option(1.0, "smallest gate radius, µm", gt=0)
+    radius_gate_um: float = option(1.0, "largest detection-to-track radius difference, µm", gt=0)
+    max_missed_frames: int = option(5, "an obstacle track ends after this many missed frames in a row", ge=1)
+    confirm_hits: int = option(1, "detections a new obstacle track needs before it is reported", ge=1)
+    field_of_view_um: tuple[float, float, float, float] | None = option(
+        None, "camera field of view (xmin, ymin, xmax, ymax), µm; tracks leaving it end (none: no test)",
+        kind=tuple, length=4, none_ok=True)
+    initial_sigma_um: float = option(0.5, "standard deviation of a new track and of reset priors, µm", gt=0)
+
+    def check(self) -> None:
         if (self.trap_relaxation_s is None) != (self.trap_variance_um2 is None):
-            raise OptionError("trap_relaxation_s and trap_variance_um2 must be given together (or both None)")
-        for name in ("max_missed_frames", "confirm_hits"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise OptionError(f"{name} must be an integer >= 1; got {v!r}")
-        flow = tuple(float(v) for v in self.flow_um_s)
-        if len(flow) != 2 or not all(math.isfinite(v) for v in flow):
-            raise OptionError(f"flow_um_s must be two finite numbers (vx, vy) in µm/s; got {self.flow_um_s!r}")
-        object.__setattr__(self, "flow_um_s", flow)
-        if self.field_of_view_um is not None:
-            fov = tuple(float(v) for v in self.field_of_view_um)
-            if len(fov) != 4 or not (fov[0] < fov[2] and fov[1] < fov[3]):
-                raise OptionError(f"field_of_view_um must be (xmin, ymin, xmax, ymax) with xmin < xmax, ymin < ymax; got {self.field_of_view_um!r}")
-            object.__setattr__(self, "field_of_view_um", fov)
+            raise OptionError(f"{self.component}: options trap_relaxation_s and trap_variance_um2 must be given "
+                              "together (or both none)")
+        fov = self.field_of_view_um
+        if fov is not None and not (fov[0] < fov[2] and fov[1] < fov[3]):
+            raise OptionError(f"{self.component}: option field_of_view_um must be (xmin, ymin, xmax, ymax) with "
+                              f"xmin < xmax, ymin < ymax; got {fov!r}")
 
     @property
     def measurement_variance_um2(self) -> float:
         """σ² of one detected coordinate, µm²."""
         return self.measurement_noise_um**2
+
+
+@dataclass(frozen=True, eq=False)
+class EstimatorContext:
+    """What an estimator is told about the gripper and the rig (facts, not tuning).
+
+    An estimator turns these into its own model (:meth:`KalmanEstimator.defaults_for`); its
+    options then override what it derived.
+
+    Attributes
+    ----------
+    n_beads
+        Number of gripper beads (formation order).
+    cell_radius_um, bead_radius_um
+        Radii of the gripped cell and of the beads, µm.
+    field_of_view_um
+        ``(xmin, ymin, xmax, ymax)`` the camera sees, µm; ``None``: unknown.
+    measurement_noise_um
+        The camera's noise per axis of a detected centre, µm; ``None``: unknown.
+    physics
+        The physics of the sample when known (a simulated rig), else ``None``.
+    flow_um_s
+        Known uniform flow ``(vx, vy)``, µm/s; ``None``: none known.
+    power_per_trap_w
+        Laser power of each gripper trap, W (with ``physics``, the trap stiffness).
+    trap_model
+        Model the gripper beads as held by their traps when the physics allows it.
+    """
+
+    n_beads: int = 3
+    cell_radius_um: float = 2.5
+    bead_radius_um: float = 2.5
+    field_of_view_um: tuple[float, float, float, float] | None = None
+    measurement_noise_um: float | None = None
+    physics: PhysicalParams | None = None
+    flow_um_s: tuple[float, float] | None = None
+    power_per_trap_w: float | None = None
+    trap_model: bool = True
+
+    def __post_init__(self) -> None:
+        if isinstance(self.n_beads, bool) or not isinstance(self.n_beads, int) or self.n_beads < 0:
+            raise OptionError(f"EstimatorContext.n_beads must be an integer >= 0; got {self.n_beads!r}")
+        _check_positive("EstimatorContext.cell_radius_um", self.cell_radius_um)
+        _check_positive("EstimatorContext.bead_radius_um", self.bead_radius_um)
+        _check_positive("EstimatorContext.measurement_noise_um", self.measurement_noise_um, allow_none=True,
+                        allow_zero=True)
+        _check_positive("EstimatorContext.power_per_trap_w", self.power_per_trap_w, allow_none=True)
+
+    @classmethod
+    def for_formation(cls, formation, **facts: Any) -> "EstimatorContext":
+        """The context of a :class:`~cellgrip.formations.Formation` (beads and radii) plus ``facts``."""
+        return cls(n_beads=formation.n, cell_radius_um=formation.cell_radius, bead_radius_um=formation.bead_radius,
+                   **facts)
 
 
 @dataclass(frozen=True, eq=False)
@@ -192,9 +246,32 @@ class Estimate:
 
 @runtime_checkable
 class Estimator(Protocol):
-    """An estimator: one verb, ``update(measurement) -> Estimate``."""
+    """An estimator: what the episode loop uses of one.
 
-    def update(self, measurement: Measurement) -> Estimate: ...
+    Built as ``cls(context, **options)`` (:func:`make_estimator`) with ``options`` validated by
+    the class attribute ``Settings``. Per episode: ``reset`` once with the gripper where it was
+    built, then per frame ``update`` with the measurement and, after each trap command,
+    ``apply``.
+
+    Attributes
+    ----------
+    name
+        Registry name.
+    context
+        The :class:`EstimatorContext` it was built for.
+    """
+
+    name: str
+    context: EstimatorContext
+
+    def reset(self, cell_xy, bead_xy, t_s: float = 0.0) -> None:
+        """Start tracking with the cell at ``cell_xy`` ``(2,)`` and beads at ``bead_xy`` ``(n, 2)``, µm."""
+
+    def apply(self, traps_um, applied_at_s: float, centre_um=None) -> None:
+        """A trap command ``(n, 2)`` µm that takes effect at rig time ``applied_at_s``, s."""
+
+    def update(self, measurement: Measurement) -> Estimate:
+        """The estimate at the measurement's frame."""
 
 
 def _inv2(S: np.ndarray) -> np.ndarray:
@@ -279,12 +356,12 @@ class KalmanEstimator:
 
     Parameters
     ----------
-    config
-        :class:`EstimatorConfig`.
-    n_beads
-        Number of gripper beads (2, 3, 4 or 6 for the paper's formations).
-    cell_radius, bead_radius
-        Radii in µm of the gripped cell and the beads (for the radius gate).
+    context
+        :class:`EstimatorContext`: number of gripper beads (2, 3, 4 or 6 for the paper's
+        formations), radii (for the radius gate) and what is known of the rig, from which
+        :meth:`defaults_for` derives the noise models.
+    options
+        :class:`EstimatorConfig` options; they override the derived defaults.
 
     Notes
     -----
@@ -299,17 +376,54 @@ class KalmanEstimator:
     would exceed the 66 ms SLM period budget of a study by far.
     """
 
-    def __init__(self, config: EstimatorConfig | None = None, n_beads: int = 3, cell_radius: float = 2.5, bead_radius: float = 2.5):
-        self.config = config or EstimatorConfig()
-        if isinstance(n_beads, bool) or not isinstance(n_beads, int) or n_beads < 0:
-            raise OptionError(f"n_beads must be an integer >= 0; got {n_beads!r}")
-        _check_positive("cell_radius", cell_radius)
-        _check_positive("bead_radius", bead_radius)
-        self.n_beads = n_beads
-        self.cell_radius = float(cell_radius)
-        self.bead_radius = float(bead_radius)
+    name = "kalman"
+    Settings = EstimatorConfig
+
+    def __init__(self, context: EstimatorContext | None = None, **options: Any):
+        context = EstimatorContext() if context is None else context
+        if not isinstance(context, EstimatorContext):
+            raise OptionError(f"KalmanEstimator needs an EstimatorContext; got {type(context).__name__}")
+        self.context = context
+        self.config = EstimatorConfig.from_mapping({**self.defaults_for(context), **options})
+        self.n_beads = context.n_beads
+        self.cell_radius = float(context.cell_radius_um)
+        self.bead_radius = float(context.bead_radius_um)
         self._commands: deque[_Command] = deque(maxlen=64)
         self._ready = False
+
+    @property
+    def settings(self) -> EstimatorConfig:
+        """The options in force (derived defaults with the given options on top)."""
+        return self.config
+
+    @staticmethod
+    def defaults_for(context: EstimatorContext) -> dict[str, Any]:
+        """Noise models from what is known of the rig: camera noise, field of view and the physics.
+
+        With ``context.physics``: the diffusion coefficients of cell, beads and obstacles
+        (wall-corrected drag at the physics' gaps) and, with ``trap_model`` and the trap power,
+        the beads' trap relaxation time γ/k and variance kT/k at the sample power of one trap.
+        """
+        kw: dict[str, Any] = {}
+        if context.field_of_view_um is not None:
+            kw["field_of_view_um"] = context.field_of_view_um
+        if context.measurement_noise_um is not None:
+            kw["measurement_noise_um"] = max(float(context.measurement_noise_um), 1e-3)
+        p = context.physics
+        if p is None:
+            return kw
+        kw["cell_diffusion_um2_s"] = p.diffusion_um2_s(context.cell_radius_um, p.cell_gap_um)
+        kw["bead_diffusion_um2_s"] = p.diffusion_um2_s(context.bead_radius_um, p.bead_gap_um)
+        kw["obstacle_diffusion_um2_s"] = max(p.diffusion_um2_s(p.bead_radius_um, p.bead_gap_um),
+                                             p.diffusion_um2_s(p.cell_radius_um, p.cell_gap_um))
+        if context.flow_um_s is not None:
+            kw["flow_um_s"] = tuple(float(v) for v in context.flow_um_s)
+        if context.trap_model and context.power_per_trap_w is not None:
+            sample_w = float(p.sample_power_w(np.full(context.n_beads, context.power_per_trap_w))[0])
+            k = p.trap_stiffness_pn_um(sample_w)
+            kw["trap_relaxation_s"] = p.drag_pn_s_um(context.bead_radius_um, p.bead_gap_um) / k
+            kw["trap_variance_um2"] = p.kt_pn_um / k
+        return kw
 
     # -- set-up ------------------------------------------------------------------------------
     def reset(self, cell_xy, bead_xy, t_s: float = 0.0, sigma_um: float | None = None) -> None:
@@ -572,4 +686,27 @@ class KalmanEstimator:
         )
 
 
-__all__ = ["Estimate", "Estimator", "EstimatorConfig", "KalmanEstimator"]
+REGISTRY = Registry("estimator", "cellgrip.estimators")
+REGISTRY.register("kalman", KalmanEstimator)
+
+
+def available() -> list[str]:
+    """Names of the registered estimators."""
+    return REGISTRY.names()
+
+
+def make_estimator(name: str, context: EstimatorContext, **options: Any) -> Estimator:
+    """The estimator registered as ``name`` for ``context``, with its own ``options``.
+
+    Raises
+    ------
+    OptionError
+        For an unknown name or an unknown or invalid option.
+    """
+    if not isinstance(context, EstimatorContext):
+        raise OptionError(f"estimator {name!r} needs an EstimatorContext; got {type(context).__name__}")
+    return REGISTRY.create(name, context, **options)
+
+
+__all__ = ["Estimate", "Estimator", "EstimatorConfig", "EstimatorContext", "KalmanEstimator", "REGISTRY",
+           "available", "make_estimator"]

@@ -43,6 +43,10 @@ class Registry:
         self._items[name] = factory
         return factory
 
+    def unregister(self, name: str) -> None:
+        """Forget ``name`` (a plug-in registered at run time, e.g. by a test); no error if absent."""
+        self._items.pop(name, None)
+
     def _scan(self) -> None:
         if self._scanned:
             return

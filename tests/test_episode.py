@@ -27,7 +27,7 @@ from cellgrip.episode import (
     simulated_rig,
 )
 from cellgrip.errors import OptionError
-from cellgrip.estimation import KalmanEstimator
+from cellgrip.estimation import make_estimator
 from cellgrip.formations import Formation
 from cellgrip.geometry import path_gap
 from cellgrip.scenario import Scenario, load_scenario
@@ -168,10 +168,10 @@ def test_filter_error_below_raw_measurement_error_in_simulation(with_ids):
     f = Formation("G6")
     world = WorldConfig(camera=_RecordingCamera(with_ids=with_ids))
     rig, _ = simulated_rig(sc, f, seed=7, world=world)
-    from cellgrip.episode import _estimator_config_for
+    from cellgrip.episode import estimator_context
 
     power = 1.0 / f.n
-    est = KalmanEstimator(_estimator_config_for(rig, f, power, EpisodeConfig()), n_beads=f.n)
+    est = make_estimator("kalman", estimator_context(rig, f, power, EpisodeConfig().trap_model))
     traps = f.beads(*sc.start)
     applied = rig.set_traps(traps, np.full(f.n, power))
     est.reset(sc.start[:2], traps, t_s=0.0)
@@ -236,7 +236,7 @@ def test_planner_is_resolved_by_name_outside_cellgrip():
 
 def test_cached_path_check_decides_like_the_exact_check():
     """The Lipschitz cache never changes a validity decision (random walks of obstacles and state)."""
-    from cellgrip.episode import _CachedPathCheck
+    from cellgrip.episode import CachedPathCheck
 
     rng = np.random.default_rng(11)
     ws = (0.0, 0.0, 100.0, 60.0)
@@ -245,7 +245,7 @@ def test_cached_path_check_decides_like_the_exact_check():
     path = np.array([[10, 30, 0], [40, 30, 0], [40, 30, 0.7], [70, 51.0, 0.7]], float)
     obs = np.array([[25, 41, 2.5], [40, 18.5, 2.5], [55, 35, 2.5], [60, 55, 2.5], [80, 20, 2.5]], float)
     ids = np.arange(len(obs))
-    chk = _CachedPathCheck(fp, ws, horizon_um=20.0)
+    chk = CachedPathCheck(fp, ws, horizon_um=20.0)
     state = path[0].copy()
     p = 1
     decisions = 0
@@ -278,3 +278,75 @@ def test_a_bead_knocked_out_of_its_trap_ends_the_episode_as_bead_lost():
     assert rec.outcome == "bead_lost" and not rec.success
     assert 1.9 <= rec.transport_time_s < 3.0
     assert "bead 0" in rec.detail
+
+
+class _Tracker:
+    """A plug-in controller that does not think in maneuvers: it glides to the last waypoint ("track")."""
+
+    name = "tracker"
+
+    def __init__(self, context, **options):
+        self.context = context
+        self._w = np.zeros((0, 3))
+        self._x = np.zeros(3)
+        self._done = False
+
+    formation = property(lambda self: self.context.formation)
+    waypoints = property(lambda self: self._w.copy())
+    waypoint_index = property(lambda self: len(self._w) if self._done else len(self._w) - 1)
+    finished = property(lambda self: self._done)
+    state = property(lambda self: self._x.copy())
+
+    def reset(self, waypoints, state):
+        self._x = np.asarray(state, float).copy()
+        self.set_waypoints(waypoints)
+
+    def set_waypoints(self, waypoints):
+        self._w = np.asarray(waypoints, float).reshape(-1, 3)
+        self._done = False
+
+    def step(self, estimate, t_s):
+        from cellgrip.control import TrapCommand
+
+        d = self._w[-1, :2] - self._x[:2]
+        dist = float(np.hypot(*d))
+        step = min(dist, self.context.step_um)
+        if dist > 0:
+            self._x[:2] += d * step / dist
+        self._done = dist - step <= 1e-9
+        f = self.formation
+        label = "settle" if self._done else "track"
+        return TrapCommand(f.beads(*self._x), np.full(f.n, self.context.power_per_trap_w), label, self._x.copy(),
+                           self.waypoint_index, self._done)
+
+
+def test_a_custom_maneuver_label_flows_through_records_and_plots(tmp_path):
+    from cellgrip.control import REGISTRY
+
+    from studies import episode_plots
+
+    REGISTRY.register("tracker", _Tracker)
+    try:
+        sc = Scenario(workspace=(0.0, 0.0, 50.0, 40.0), obstacles=[], start=(15.0, 20.0, 0.0), goal=(20.0, 20.0, 0.0),
+                      name="short")
+        res = run_episode(sc, "G4", controller="tracker", seed=4)
+    finally:
+        REGISTRY.unregister("tracker")
+    rec = res.record
+    assert rec.success, rec.detail
+    assert rec.controller == "tracker"
+    assert {"retain", "rotate", "translate", "hold", "track", "settle"} <= set(rec.maneuvers)
+    assert rec.maneuvers["track"] == 1 and rec.maneuver_ticks["track"] >= 70  # 5 µm at 1 µm/s and 15 Hz
+    assert sum(rec.maneuver_ticks.values()) == rec.cycles and rec.maneuvers["translate"] == 0
+    assert rec.maneuver_sequence[0][0] == "track" and set(res.log.maneuver) == {"track", "settle"}
+    assert isinstance(EpisodeRecord(**json.loads(json.dumps(rec.to_dict()))), EpisodeRecord)
+    colours = {episode_plots.maneuver_color(m) for m in ("retain", "rotate", "translate", "hold", "track")}
+    assert len(colours) == 5 and episode_plots.maneuver_color("track") == episode_plots.maneuver_color("track")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots()
+    episode_plots.draw_maneuver_timeline(ax, rec.maneuver_sequence, t_end=rec.transport_time_s)
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["retain", "rotate", "translate", "hold", "track", "settle"]
+    plt.close(fig)
+    out = episode_plots.plot_episode(res, sc, Formation("G4"), tmp_path / "ep.png")
+    assert out.stat().st_size > 10_000

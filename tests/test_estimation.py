@@ -9,7 +9,16 @@ import pytest
 from filterpy.kalman import KalmanFilter
 
 from cellgrip.errors import OptionError
-from cellgrip.estimation import Estimate, Estimator, EstimatorConfig, KalmanEstimator
+from cellgrip.estimation import (
+    REGISTRY,
+    Estimate,
+    Estimator,
+    EstimatorConfig,
+    EstimatorContext,
+    KalmanEstimator,
+    available,
+    make_estimator,
+)
 from cellgrip.estimation import _Bank
 from cellgrip.measurement import Measurement
 
@@ -25,8 +34,13 @@ def _scene(rng, n_obs=20):
     return cell, beads, obs
 
 
+def _kalman(cfg: EstimatorConfig, n_beads: int) -> KalmanEstimator:
+    """A Kalman estimator of ``n_beads`` beads (radii 2.5 µm) with the options of ``cfg``."""
+    return KalmanEstimator(EstimatorContext(n_beads=n_beads), **cfg.to_dict())
+
+
 def test_protocol_and_validation():
-    est = KalmanEstimator(EstimatorConfig(), n_beads=2)
+    est = _kalman(EstimatorConfig(), 2)
     assert isinstance(est, Estimator)
     with pytest.raises(OptionError, match="measurement_noise_um"):
         EstimatorConfig(measurement_noise_um=0)
@@ -70,7 +84,7 @@ def test_filter_error_below_measurement_error_free_diffusion():
     D, sig = 0.08, 0.1
     cfg = EstimatorConfig(measurement_noise_um=sig, cell_diffusion_um2_s=D, bead_diffusion_um2_s=D,
                           obstacle_diffusion_um2_s=D)
-    est = KalmanEstimator(cfg, n_beads=3)
+    est = _kalman(cfg, 3)
     cell, beads, obs = _scene(rng)
     est.reset(cell, beads)
     err_f, err_z = [], []
@@ -100,7 +114,7 @@ def test_trapped_beads_ou_model_beats_measurements():
     rng = np.random.default_rng(1)
     tau, var_trap, sig = 0.02, 0.0008, 0.03
     cfg = EstimatorConfig(measurement_noise_um=sig, trap_relaxation_s=tau, trap_variance_um2=var_trap)
-    est = KalmanEstimator(cfg, n_beads=2)
+    est = _kalman(cfg, 2)
     traps = np.array([[0.0, 0.0], [5.0, 0.0]])
     cell = np.array([2.5, 4.33])
     est.reset(cell, traps)
@@ -120,7 +134,7 @@ def test_trapped_beads_ou_model_beats_measurements():
 
 def test_birth_and_death_at_the_field_of_view():
     cfg = EstimatorConfig(field_of_view_um=(0.0, 0.0, 100.0, 100.0), max_missed_frames=3, confirm_hits=2)
-    est = KalmanEstimator(cfg, n_beads=0)
+    est = _kalman(cfg, 0)
     est.reset([50.0, 50.0], np.zeros((0, 2)))
     x = 95.0
     seen_ids = set()
@@ -140,7 +154,7 @@ def test_birth_and_death_at_the_field_of_view():
 
 
 def test_missed_frames_coast_then_end():
-    est = KalmanEstimator(EstimatorConfig(max_missed_frames=4), n_beads=0)
+    est = _kalman(EstimatorConfig(max_missed_frames=4), 0)
     est.reset([10.0, 10.0], np.zeros((0, 2)))
     e = est.update(Measurement(DT, np.array([[10.0, 10.0], [40.0, 40.0]]), [2.5, 2.5]))
     assert len(e.obstacles) == 1
@@ -154,7 +168,7 @@ def test_missed_frames_coast_then_end():
 
 
 def test_labelled_detections_keep_identity_through_a_swap_of_order():
-    est = KalmanEstimator(EstimatorConfig(), n_beads=1)
+    est = _kalman(EstimatorConfig(), 1)
     est.reset([0.0, 0.0], [[-5.0, 0.0]])
     pts = np.array([[0.0, 0.0], [-5.0, 0.0], [20.0, 0.0]])
     ids = np.array([7, 3, 11])
@@ -166,7 +180,7 @@ def test_labelled_detections_keep_identity_through_a_swap_of_order():
 
 
 def test_estimate_shapes():
-    est = KalmanEstimator(EstimatorConfig(), n_beads=3)
+    est = _kalman(EstimatorConfig(), 3)
     cell, beads = np.array([0.0, 0.0]), np.array([[-5.0, 0.0], [5.0, 0.0], [0.0, 5.0]])
     est.reset(cell, beads)
     e = est.update(Measurement(DT, np.vstack([cell, beads, [[30.0, 30.0]]]), np.full(5, 2.5)))
@@ -175,3 +189,67 @@ def test_estimate_shapes():
     assert e.beads.shape == (3, 2) and e.bead_covs.shape == (3, 2, 2)
     assert e.obstacles.shape == (1, 3) and e.obstacle_covs.shape == (1, 2, 2)
     assert e.cell_sigma_um > 0
+
+
+def test_registry_builds_the_kalman_estimator_with_options_over_derived_defaults():
+    assert "kalman" in available() and REGISTRY.settings("kalman") is EstimatorConfig
+    ctx = EstimatorContext(n_beads=2, measurement_noise_um=0.05, field_of_view_um=(0.0, 0.0, 80.0, 60.0))
+    est = make_estimator("kalman", ctx, gate_sigmas=4.0)
+    assert isinstance(est, Estimator) and est.context is ctx
+    assert est.config.measurement_noise_um == 0.05 and est.config.field_of_view_um == (0.0, 0.0, 80.0, 60.0)
+    assert est.config.gate_sigmas == 4.0
+    assert make_estimator("kalman", ctx, measurement_noise_um=0.1).config.measurement_noise_um == 0.1
+    with pytest.raises(OptionError, match="estimator kalman: unknown option 'gate'"):
+        make_estimator("kalman", ctx, gate=4.0)
+    with pytest.raises(OptionError, match=r"option gate_sigmas must be a number > 0; got -1"):
+        make_estimator("kalman", ctx, gate_sigmas=-1.0)
+    with pytest.raises(OptionError, match="unknown estimator 'nope'"):
+        make_estimator("nope", ctx)
+
+
+class _Oracle:
+    """A plug-in estimator: the detections nearest the last commanded centre and traps, as they are."""
+
+    name = "oracle"
+
+    def __init__(self, context: EstimatorContext, **options):
+        self.context = context
+        self.cell = np.zeros(2)
+        self.traps = np.zeros((context.n_beads, 2))
+
+    def reset(self, cell_xy, bead_xy, t_s: float = 0.0) -> None:
+        self.cell, self.traps = np.asarray(cell_xy, float), np.asarray(bead_xy, float)
+
+    def apply(self, traps_um, applied_at_s: float, centre_um=None) -> None:
+        self.traps = np.asarray(traps_um, float)
+        if centre_um is not None:
+            self.cell = np.asarray(centre_um, float)
+
+    def update(self, measurement) -> Estimate:
+        n = self.context.n_beads
+        return Estimate(t_s=measurement.t_s, received_s=measurement.received_s, cell=self.cell.copy(),
+                        cell_cov=np.eye(2) * 1e-4, cell_missed=0, beads=self.traps.copy(),
+                        bead_covs=np.zeros((n, 2, 2)), bead_missed=np.zeros(n, int), obstacles=np.zeros((0, 3)),
+                        obstacle_vars=np.zeros(0), obstacle_ids=np.zeros(0, int))
+
+
+def test_a_plug_in_estimator_registered_in_the_test_runs_an_episode():
+    from cellgrip.episode import EpisodeConfig, ManualWaypoints, run_episode, simulated_rig
+    from cellgrip.formations import Formation
+    from cellgrip.scenario import Scenario
+
+    REGISTRY.register("oracle", _Oracle)
+    try:
+        assert "oracle" in available()
+        assert isinstance(make_estimator("oracle", EstimatorContext(n_beads=4)), Estimator)
+        sc = Scenario(workspace=(0.0, 0.0, 40.0, 30.0), obstacles=[], start=(10.0, 15.0, 0.0), goal=(14.0, 15.0, 0.0))
+        f = Formation("G4")
+        rig, hook = simulated_rig(sc, f, seed=1)
+        cfg = EpisodeConfig(estimator="oracle")
+        res = run_episode(rig, sc, f, ManualWaypoints([[14.0, 15.0]]), cfg, seed=1, on_frame=hook)
+        # the oracle reports the commanded centre: the episode ends at the goal on its word
+        assert res.record.outcome == "goal_reached" and res.record.final_cell_error_um <= 1.5
+        with pytest.raises(OptionError, match="unknown estimator 'nope'"):
+            run_episode(rig, sc, f, ManualWaypoints([[14.0, 15.0]]), EpisodeConfig(estimator="nope"))
+    finally:
+        REGISTRY.unregister("oracle")

@@ -187,3 +187,45 @@ def test_next_tick_and_quantise_helpers():
     assert lim.next_tick_s(1 / 15) == pytest.approx(2 / 15)
     assert lim.next_tick_s(0.07) == pytest.approx(2 / 15)
     assert math.isclose(lim.quantise(0.224), 0.15) and math.isclose(lim.quantise(0.226), 0.3)
+
+
+class _FakeRig(TweezersRig):
+    """A plug-in backend: a clock that advances one frame per read and no particles."""
+
+    def __init__(self, limits=None):
+        super().__init__(limits)
+        self.t = 0.0
+        self.shown = []
+
+    def _now_hw(self):
+        return self.t
+
+    def _set_traps_hw(self, positions_um, powers_w, apply_at_s):
+        self.shown.append((apply_at_s, positions_um.copy()))
+
+    def _read_hw(self):
+        self.t += 1.0 / 30.0
+        return Measurement(self.t, np.zeros((0, 2)), np.zeros(0))
+
+
+def test_rig_backends_by_name_and_serial_only():
+    from cellgrip.errors import OptionError
+    from cellgrip.hardware import REGISTRY, available, make_rig as make_named_rig, rig_class
+
+    assert "simulated" in available() and rig_class("simulated") is SimulatedRig
+    assert SimulatedRig.serial_only is False and TweezersRig.serial_only is True and TemplateRig.serial_only is True
+    sim = Simulator(PhysicalParams(), seed=0)
+    sim.add_particle(20.0, 20.0, kind="cell")
+    rig = make_named_rig("simulated", sim, seed=0)
+    assert isinstance(rig, SimulatedRig) and not rig.serial_only
+    REGISTRY.register("fake", _FakeRig)
+    try:
+        fake = make_named_rig("fake", limits=RigLimits(update_rate_hz=10.0))
+        assert fake.serial_only and fake.limits.update_rate_hz == 10.0
+        t = fake.set_traps([[10.0, 10.0]], [0.1])  # validated and scheduled by the base class
+        assert t == pytest.approx(0.1) and len(fake.shown) == 1
+        assert fake.read().t_s == pytest.approx(1 / 30)
+    finally:
+        REGISTRY.unregister("fake")
+    with pytest.raises(OptionError, match="unknown rig 'fake'; available: simulated"):
+        make_named_rig("fake")

@@ -64,6 +64,16 @@ class ControllerContext:
         return self.limits.tick_period_s
 
     @property
+    def step_um(self) -> float:
+        """Translation of the formation per SLM tick at Eq. 6's speed, ``v/f``, µm."""
+        return self.speed_um_s / self.update_rate_hz
+
+    @property
+    def step_rad(self) -> float:
+        """Rotation of the formation per SLM tick at Eq. 6's angular speed, ``ω/f``, rad."""
+        return self.omega_rad_s / self.update_rate_hz
+
+    @property
     def safe_step_um(self) -> float:
         """Largest commanded move of one trap per tick, µm.
 

@@ -44,77 +44,40 @@ in one sense, are merged (:func:`compress_waypoints`): the library describes the
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from ..errors import OptionError
-from ..formations import Formation
+from ..options import Settings, option
 from ..units import wrap_angle_scalar as _wrap
 from . import TrapCommand
+from .context import ControllerContext
 
 
 @dataclass(frozen=True)
-class RulesConfig:
-    """Settings of :class:`RulesController`.
+class RulesSettings(Settings):
+    """The options of :class:`RulesController` (its ``Settings``).
 
-    Parameters
-    ----------
-    speed_um_s
-        Linear speed v of the trap ensemble, µm/s (Eq. 6's v).
-    omega_rad_s
-        Angular speed ω of the ensemble, rad/s (Eq. 6's ω).
-    update_rate_hz
-        Rig update rate f (SLM ticks per second); per-tick increments are ``v/f`` and ``ω/f``.
-    l_th_um
-        Bead deviation threshold of step (iii), µm.
-    w_th_um
-        Waypoint-reached threshold of step (ii), µm.
-    heading_tol_rad
-        Heading tolerance, rad: a G2/G3 translation needs a rotation first when its bearing is
-        farther than this from the heading, and an intermediate translation target counts as
-        reached with the heading this close to its own.
-    approach_um
-        Within this distance of the waypoint G2/G3 correct by translating without re-aiming, µm
-        (≥ ``w_th_um``).
-    max_step_um
-        Largest move of any trap per tick, µm (the rig's safe step); ``None``: no cap.
-    power_w
-        Power of every trap, W, passed through to the rig.
+    The rig's rate and safe step, Eq. 6's speeds and the power come from the
+    :class:`~cellgrip.control.context.ControllerContext`; these are the algorithm's own.
     """
 
-    speed_um_s: float = 1.0
-    omega_rad_s: float = 0.25
-    update_rate_hz: float = 15.0
-    l_th_um: float = 0.75
-    w_th_um: float = 0.5
-    heading_tol_rad: float = 0.1
-    approach_um: float = 1.5
-    max_step_um: float | None = None
-    power_w: float = 0.1
+    component: ClassVar[str] = "controller rules"
 
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if v is None and f.name == "max_step_um":
-                continue
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise OptionError(f"{f.name} must be a finite number > 0; got {v!r}")
-            object.__setattr__(self, f.name, float(v))
+    l_th_um: float = option(0.75, "bead deviation threshold of step (iii), µm", gt=0)
+    w_th_um: float = option(0.5, "waypoint-reached threshold of step (ii), µm", gt=0)
+    heading_tol_rad: float = option(0.1, "G2/G3 heading tolerance before a translation needs a rotation first, rad",
+                                    gt=0, le=math.pi)
+    approach_um: float = option(1.5, "within this distance of the waypoint G2/G3 translate without re-aiming, µm "
+                                     "(>= w_th_um)", gt=0)
+
+    def check(self) -> None:
         if self.approach_um < self.w_th_um:
-            raise OptionError(f"approach_um must be >= w_th_um ({self.w_th_um:g} µm); got {self.approach_um:g}")
-
-    @property
-    def step_um(self) -> float:
-        """Translation per tick ``v/f``, µm."""
-        return self.speed_um_s / self.update_rate_hz
-
-    @property
-    def step_rad(self) -> float:
-        """Rotation per tick ``ω/f``, rad."""
-        return self.omega_rad_s / self.update_rate_hz
+            raise OptionError(f"{self.component}: option approach_um must be >= w_th_um ({self.w_th_um:g} µm); "
+                              f"got {self.approach_um:g}")
 
 
 def compress_waypoints(waypoints, needs_rotation: bool, tol: float = 1e-9) -> np.ndarray:
@@ -170,43 +133,47 @@ class RulesController:
 
     Parameters
     ----------
-    formation
-        The gripper formation (its generator is the inverse kinematics).
-    config
-        :class:`RulesConfig`; or give its fields as keyword ``options``.
+    context
+        The world it acts in: the formation (its generator is the inverse kinematics), the
+        rig's update rate f and safe step, Eq. 6's v and ω (per-tick increments ``v/f``, ``ω/f``)
+        and the power budget (split equally over the traps).
+    options
+        :class:`RulesSettings` (``l_th_um``, ``w_th_um``, ``heading_tol_rad``, ``approach_um``).
 
     Raises
     ------
     OptionError
-        For an unknown option or an invalid value.
+        For an unknown option or an invalid value (naming the option and its range).
     """
 
     name = "rules"
+    Settings = RulesSettings
 
-    def __init__(self, formation: Formation, config: RulesConfig | None = None, **options):
-        if not isinstance(formation, Formation):
-            raise OptionError(f"formation must be a cellgrip Formation; got {type(formation).__name__}")
-        if config is None:
-            valid = [f.name for f in dataclasses.fields(RulesConfig)]
-            unknown = sorted(set(options) - set(valid))
-            if unknown:
-                raise OptionError(f"unknown option {unknown[0]!r} of the rules controller; valid: {', '.join(valid)}")
-            config = RulesConfig(**options)
-        elif options:
-            raise OptionError("give either config or keyword options to RulesController, not both")
-        self.formation = formation
-        self.config = config
+    def __init__(self, context: ControllerContext, **options):
+        if not isinstance(context, ControllerContext):
+            raise OptionError(f"RulesController needs a ControllerContext; got {type(context).__name__}")
+        self.context = context
+        self.settings = RulesSettings.from_mapping(options)
+        formation = context.formation
+        self._step_um = context.step_um
+        self._step_rad = context.step_rad
+        self._max_step_um = context.safe_step_um
         self._turns = formation.needs_rotation
         self._can_back = formation.kind != "G2"  # G2's beads only push
         offsets = formation.body_offsets()
         self._reach = float(np.hypot(offsets[:, 0], offsets[:, 1]).max())
-        self._powers = np.full(formation.n, config.power_w)
+        self._powers = np.full(formation.n, context.power_per_trap_w)
         self._waypoints = np.zeros((0, 3))
         self._x = np.zeros(3)
         self._p = 0
         self._t = 0
         self._prev_cell: np.ndarray | None = None
         self._rotating_to: float | None = None
+
+    @property
+    def formation(self):
+        """The gripper formation (the context's)."""
+        return self.context.formation
 
     # -- path -----------------------------------------------------------------------------
     @property
@@ -248,7 +215,7 @@ class RulesController:
     # -- the verb ---------------------------------------------------------------------------
     def _reached(self, cell: np.ndarray, p: int) -> bool:
         """Step (ii) for waypoint ``p`` (see the module docstring for the G2/G3 details)."""
-        cfg = self.config
+        cfg = self.settings
         w = self._waypoints
         wp = w[p]
         dist = math.hypot(cell[0] - wp[0], cell[1] - wp[1])
@@ -263,15 +230,15 @@ class RulesController:
             # an in-place rotation is done when the heading is (rotations land exactly on their
             # target); it does not move the cell, whose drift meanwhile the next translation
             # takes up (or, after the last waypoint, the episode's goal test)
-            return dth <= 0.5 * cfg.step_rad
-        if dist <= cfg.w_th_um and dth <= (0.5 * cfg.step_rad if last else cfg.heading_tol_rad):
+            return dth <= 0.5 * self._step_rad
+        if dist <= cfg.w_th_um and dth <= (0.5 * self._step_rad if last else cfg.heading_tol_rad):
             return True
         # a translation target the cell has already passed, close to its line (the last one
         # also within approach_um)
         u = seg / seg_len
         rel = cell - wp[:2]
         passed = float(rel @ u) >= 0.0 and abs(rel[0] * u[1] - rel[1] * u[0]) <= cfg.w_th_um
-        return passed and (not last or (dist <= cfg.approach_um and dth <= 0.5 * cfg.step_rad))
+        return passed and (not last or (dist <= cfg.approach_um and dth <= 0.5 * self._step_rad))
 
     def bead_deviation(self, estimate, cell_xy=None) -> np.ndarray:
         """Deviation (µm) of each estimated bead from the generator's place around ``cell_xy``."""
@@ -282,7 +249,7 @@ class RulesController:
 
     def step(self, estimate, t_s: float) -> TrapCommand:
         """One tick of the algorithm: the next trap positions for the estimate at ``t_s``."""
-        cfg = self.config
+        cfg = self.settings
         cell = np.asarray(estimate.cell, float)
         prev = cell if self._prev_cell is None else self._prev_cell
         w = self._waypoints
@@ -308,37 +275,33 @@ class RulesController:
         """(iv) formation state re-centred on the cell (at most one safe step per tick)."""
         d = cell - self._x[:2]
         dist = float(math.hypot(d[0], d[1]))
-        cap = self.config.max_step_um
-        if cap is not None and dist > cap:
+        cap = self._max_step_um
+        if dist > cap:
             d *= cap / dist
         self._x[:2] += d
         self._rotating_to = None
         return "retain"
 
     def _rotate_towards(self, target: float) -> str:
-        cfg = self.config
-        step = cfg.step_rad
-        if cfg.max_step_um is not None and self._reach > 0:
-            step = min(step, cfg.max_step_um / self._reach)
+        step = self._step_rad
+        if self._reach > 0:
+            step = min(step, self._max_step_um / self._reach)
         err = _wrap(target - self._x[2])
         self._x[2] = _wrap(float(self._x[2]) + max(-step, min(step, err)))
         return "rotate"
 
     def _translate_towards(self, cell: np.ndarray, wp: np.ndarray) -> str:
-        cfg = self.config
         d = wp[:2] - cell
         dist = float(math.hypot(d[0], d[1]))
         if dist <= 0:
             return "translate"
-        step = min(cfg.step_um, dist)
-        if cfg.max_step_um is not None:
-            step = min(step, cfg.max_step_um)
+        step = min(self._step_um, dist, self._max_step_um)
         self._x[:2] += d * (step / dist)
         return "translate"
 
     def _act(self, cell: np.ndarray, wp: np.ndarray) -> str:
         """(v) the action towards ``W_p``: rotate first when both are needed (G2/G3)."""
-        cfg = self.config
+        cfg = self.settings
         if not self._turns:
             return self._translate_towards(cell, wp)
         if self._rotating_to is not None:
@@ -360,4 +323,4 @@ class RulesController:
         return self._translate_towards(cell, wp)
 
 
-__all__ = ["RulesConfig", "RulesController", "compress_waypoints"]
+__all__ = ["RulesController", "RulesSettings", "compress_waypoints"]

@@ -9,9 +9,14 @@ scenario obstacle as a freely diffusing particle, optionally advected by a flow)
 
 The loop, once per camera frame::
 
-    measure (rig.read) → estimate (KalmanEstimator.update) → on the last frame before an SLM
-    tick: check the remaining path against the obstacle estimates (PathInvalidError → replan
-    from the current state) → controller.step → rig.set_traps → estimator.apply
+    measure (rig.read) → estimate (estimator.update) → on the last frame before an SLM tick:
+    check the remaining path against the obstacle estimates (PathInvalidError → replan from
+    the current state) → control (controller.step) → actuate (rig.set_traps, estimator.apply)
+    → book-keep → decide the outcome
+
+The controller and the estimator are found by name (``EpisodeConfig.controller``,
+``EpisodeConfig.estimator``) and built from a context: :func:`controller_context` (formation,
+rig limits, Eq. 6 speeds, power) and :func:`estimator_context` (what is known of the rig).
 
 An episode ends when the cell is within ``goal_tolerance_um`` of the goal after the controller
 has reached the last waypoint (``goal_reached``), when the cell is farther than
@@ -22,22 +27,25 @@ does not import the planners: the caller hands in a :class:`~cellgrip.planning.P
 
 The package's modules: :mod:`.config` (episode and world settings, manual waypoints),
 :mod:`.records` (log, record, result, config hash), :mod:`.pathcheck` (remaining-path checks),
-:mod:`.world` (simulated rig, scripted events, estimator noise models) and :mod:`.loop`
-(:func:`run_episode`). Every name is re-exported here.
+:mod:`.gaps` (gripper–obstacle gaps), :mod:`.replan` (planning with its ladder of clearances),
+:mod:`.state` (the running state and books of an episode), :mod:`.world` (simulated rig,
+scripted events, estimator context) and :mod:`.loop` (:func:`run_episode`, one step of Fig. 4
+per method of :class:`~cellgrip.episode.loop.EpisodeRunner`). The public names are re-exported here.
 """
 
 from .config import TABLE2_POWER_7UM_S_W, EpisodeConfig, ManualWaypoints, ScriptedEvent, WorldConfig
-from .loop import run_episode
-from .pathcheck import PathInvalidError, _CachedPathCheck, check_remaining_path, path_within, remaining_path_gap
+from .loop import EpisodeRunner, controller_context, run_episode
+from .pathcheck import CachedPathCheck, PathInvalidError, check_remaining_path, path_within, remaining_path_gap
 from .records import OUTCOMES, EpisodeLog, EpisodeRecord, EpisodeResult, config_hash
-from .world import _estimator_config_for, simulated_rig
+from .world import estimator_context, simulated_rig
 
-# path_within, _CachedPathCheck and _estimator_config_for are re-exported for the tests; __all__ is unchanged
 __all__ = [
+    "CachedPathCheck",
     "EpisodeConfig",
     "EpisodeLog",
     "EpisodeRecord",
     "EpisodeResult",
+    "EpisodeRunner",
     "ManualWaypoints",
     "OUTCOMES",
     "PathInvalidError",
@@ -46,6 +54,9 @@ __all__ = [
     "WorldConfig",
     "check_remaining_path",
     "config_hash",
+    "controller_context",
+    "estimator_context",
+    "path_within",
     "remaining_path_gap",
     "run_episode",
     "simulated_rig",

@@ -14,7 +14,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ..errors import OptionError
-from ..estimation import EstimatorConfig
+from .. import estimation
 from ..hardware.base import RigLimits
 from ..physics import PAPER_TABLE2_MIN_POWER_W, PhysicalParams
 from ..planning import Plan, PlanningProblem
@@ -36,8 +36,9 @@ class EpisodeConfig:
     controller
         Controller registry name (``"rules"``).
     controller_options
-        Extra options of the controller (for ``rules``: ``l_th_um``, ``w_th_um``, ...); speed,
-        angular speed, update rate, safe step and power are filled in from the scenario and rig.
+        The controller's own options (for ``rules``: ``l_th_um``, ``w_th_um``, ...); speed,
+        angular speed, update rate, safe step and power reach it through its
+        :class:`~cellgrip.control.context.ControllerContext`.
     planner_options
         Options passed to the planner (resolution, headings, ...).
     plan_clearance_um
@@ -98,8 +99,11 @@ class EpisodeConfig:
     trap_model
         Estimate gripper beads with the trap (Ornstein–Uhlenbeck) model when the rig's physics
         is known (simulated rig); otherwise random walks.
+    estimator
+        Estimator registry name (``"kalman"``; :data:`cellgrip.estimation.REGISTRY`).
     estimator_options
-        Overrides of :class:`~cellgrip.estimation.EstimatorConfig` fields.
+        The estimator's options (for ``kalman``: :class:`~cellgrip.estimation.EstimatorConfig`
+        fields), on top of what it derives from the rig.
     log_every
         Record the time series every this many control cycles (≥ 1).
     """
@@ -126,12 +130,15 @@ class EpisodeConfig:
     no_path_patience_s: float = 30.0
     laser_power_w: float | None = None
     trap_model: bool = True
+    estimator: str = "kalman"
     estimator_options: Mapping[str, Any] = field(default_factory=dict)
     log_every: int = 1
 
     def __post_init__(self) -> None:
-        if not isinstance(self.controller, str) or not self.controller:
-            raise OptionError(f"controller must be a registry name; got {self.controller!r}")
+        for name in ("controller", "estimator"):
+            v = getattr(self, name)
+            if not isinstance(v, str) or not v:
+                raise OptionError(f"{name} must be a registry name; got {v!r}")
         for name in ("controller_options", "planner_options", "estimator_options"):
             v = getattr(self, name)
             if not isinstance(v, Mapping):
@@ -155,10 +162,13 @@ class EpisodeConfig:
         if not all(math.isfinite(v) and v > 0 for v in push):
             raise OptionError(f"push_through_um must be positive finite µm; got {self.push_through_um!r}")
         object.__setattr__(self, "push_through_um", push)
-        valid = {f.name for f in dataclasses.fields(EstimatorConfig)}
-        unknown = sorted(set(self.estimator_options) - valid)
+        try:
+            valid = estimation.REGISTRY.settings(self.estimator).names()
+        except OptionError:
+            valid = None  # an estimator without declared options checks its own when built
+        unknown = sorted(set(self.estimator_options) - set(valid)) if valid is not None else []
         if unknown:
-            raise OptionError(f"unknown estimator option {unknown[0]!r}; valid: {', '.join(sorted(valid))}")
+            raise OptionError(f"unknown estimator option {unknown[0]!r} of {self.estimator}; valid: {', '.join(sorted(valid))}")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-Python form."""

@@ -1,30 +1,38 @@
-"""The closed loop itself: :func:`run_episode` (measure → estimate → check/replan → control, once
-per camera frame) and ``_record``, which builds the :class:`~cellgrip.episode.EpisodeRecord`.
+"""The closed loop itself: :func:`run_episode`, one :class:`EpisodeRunner` per episode.
+
+Each step of the loop of Fig. 4 is one method of the runner: :meth:`~EpisodeRunner.measure`
+(rig frame), :meth:`~EpisodeRunner.estimate`, :meth:`~EpisodeRunner.check_path`,
+:meth:`~EpisodeRunner.replan`, :meth:`~EpisodeRunner.control`, :meth:`~EpisodeRunner.actuate`,
+:meth:`~EpisodeRunner.book_keep` and :meth:`~EpisodeRunner.decide_outcome`. What they share
+from frame to frame is one :class:`~cellgrip.episode.state.EpisodeState`; what the record is
+made from, one :class:`~cellgrip.episode.state.EpisodeBooks`. Planning with its ladder of
+clearances is :class:`~cellgrip.episode.replan.Replanner`.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from typing import Callable
 
 import numpy as np
 
-from ..control import MANEUVERS, Controller, TrapCommand, make_controller
+from ..control import Controller, ControllerContext, TrapCommand, make_controller
 from ..errors import NoPathError
-from ..estimation import Estimate, KalmanEstimator
+from ..estimation import Estimator, make_estimator
 from ..formations import Formation
-from ..geometry import state_gap
 from ..hardware.base import TweezersRig
-from ..planning import Plan, Planner, PlanningProblem, path_length_um, path_rotation_rad
+from ..planning import Planner, path_length_um, path_rotation_rad
 from ..scenario import Scenario
 from .config import TABLE2_POWER_7UM_S_W, EpisodeConfig, WorldConfig
-from .pathcheck import PathInvalidError, _CachedPathCheck, _discs_gap
+from .gaps import discs_gap, obstacle_gaps
+from .pathcheck import CachedPathCheck, PathInvalidError
 from .records import EpisodeLog, EpisodeRecord, EpisodeResult, config_hash
-from .world import _estimator_config_for
+from .replan import PlanChoice, Replanner
+from .state import EpisodeBooks, EpisodeState, GroundTruth
+from .world import estimator_context
 
-# -- the loop ---------------------------------------------------------------------------------
+
 def run_episode(
     rig: TweezersRig,
     scenario: Scenario,
@@ -61,410 +69,346 @@ def run_episode(
     world
         The simulated world's configuration, recorded in the config hash.
     """
-    cfg = config or EpisodeConfig()
-    lim = rig.limits
-    n = formation.n
-    power_total = cfg.laser_power_w if cfg.laser_power_w is not None else TABLE2_POWER_7UM_S_W[formation.kind]
-    power_per_trap = power_total / n
-    # the rig quantises old and new positions to its grid: keep √2·min_step for that
-    safe_step = max(lim.max_step_um - math.sqrt(2.0) * lim.min_step_um, lim.min_step_um)
-    ctrl_opts = {"speed_um_s": scenario.speed_um_s, "omega_rad_s": scenario.omega_rad_s,
-                 "update_rate_hz": lim.update_rate_hz, "max_step_um": safe_step, "power_w": power_per_trap}
-    ctrl_opts.update(cfg.controller_options)
-    controller: Controller = make_controller(cfg.controller, formation, **ctrl_opts)
-    est_cfg = _estimator_config_for(rig, formation, power_per_trap, cfg)
-    estimator = KalmanEstimator(est_cfg, n_beads=n, cell_radius=formation.cell_radius, bead_radius=formation.bead_radius)
-    footprint = formation.footprint()
-    ws = scenario.workspace
-    bead_lost_um = cfg.bead_lost_um if cfg.bead_lost_um is not None else formation.bead_radius
-    cell_escape_um = cfg.cell_escape_um if cfg.cell_escape_um is not None else formation.cell_radius
-    planner_name = getattr(planner, "name", type(planner).__name__)
-    payload = {
-        "scenario": scenario.to_dict(),
-        "formation": {"kind": formation.kind, "spacing": formation.spacing, "bead_radius": formation.bead_radius,
-                      "cell_radius": formation.cell_radius},
-        "planner": planner_name,
-        "episode": cfg.to_dict(),
-        "controller_options": ctrl_opts,
-        "estimator": dataclasses.asdict(est_cfg),
-        "limits": dataclasses.asdict(lim),
-        "world": world.to_dict() if world is not None else None,
-        "seed": seed,
-    }
-    chash = config_hash(payload)
+    runner = EpisodeRunner(rig, scenario, formation, planner, config or EpisodeConfig(), seed=seed,
+                           on_frame=on_frame, progress=progress, world=world)
+    return runner.run()
 
-    # ground truth, where the rig is a simulated world laid out by simulated_rig
-    layout = getattr(rig, "particle_index", None)
-    sim = getattr(rig, "simulator", None) if layout is not None else None
-    if sim is not None:
-        cell_index = layout["cell"]
-        grip_index = np.array([cell_index] + [layout[f"bead:{i}"] for i in range(n)])
-        obs_index = np.array([v for k, v in layout.items() if k.startswith("obstacle:")], dtype=int)
-    log = EpisodeLog(true_cell=[] if sim is not None else None)
-    plan_cpu = 0.0
-    ctrl_cpu = 0.0
-    est_cpu = 0.0
-    ctrl_ms: list[float] = []
-    est_ms: list[float] = []
-    counts_ticks = {m: 0 for m in MANEUVERS}
-    sequence: list[list] = []
-    min_gap = math.inf
-    true_min_gap = math.inf if sim is not None else None
-    max_dev = 0.0
-    replans = 0
-    frames = 0
-    cycles = 0
-    outcome, detail = None, ""
 
-    # -- start: initial traps, first frame, first estimate, first plan
-    x0 = np.asarray(scenario.start, float)
-    traps0 = formation.beads(*x0)
-    applied = rig.set_traps(traps0, np.full(n, power_per_trap))
-    estimator.reset(x0[:2], traps0, t_s=rig.time_s)
-    estimator.apply(traps0, applied, centre_um=x0[:2])
-    commands = [(applied, traps0, x0.copy())]
-    m = rig.read()
-    if on_frame is not None:
-        on_frame(m.t_s)
-    t_start = m.t_s
-    t0 = time.perf_counter()
-    estimate = estimator.update(m)
-    est_ms.append((time.perf_counter() - t0) * 1e3)
-    frames += 1
+def controller_context(rig: TweezersRig, scenario: Scenario, formation: Formation, cfg: EpisodeConfig) -> ControllerContext:
+    """The :class:`~cellgrip.control.ControllerContext` of an episode: the rig's limits, the
+    scenario's Eq. 6 speeds and workspace, the episode's power (default Table II's 7 µm/s row)."""
+    power = cfg.laser_power_w if cfg.laser_power_w is not None else TABLE2_POWER_7UM_S_W[formation.kind]
+    sim = getattr(rig, "simulator", None)
+    return ControllerContext(formation, rig.limits, speed_um_s=scenario.speed_um_s, omega_rad_s=scenario.omega_rad_s,
+                             power_w=power, workspace=tuple(scenario.workspace),
+                             params=getattr(sim, "params", None))
 
-    def obstacle_gaps(state, obstacles) -> np.ndarray:
-        """Gap (µm) of each obstacle to the footprint at ``state``."""
-        if len(obstacles) == 0:
-            return np.zeros(0)
-        c = footprint.at(np.asarray(state, float)[None])[0]
-        d = np.hypot(c[:, None, 0] - obstacles[None, :, 0], c[:, None, 1] - obstacles[None, :, 1])
-        return (d - footprint.discs[:, 2][:, None] - obstacles[None, :, 2]).min(axis=0)
 
-    plan_clearance = [cfg.plan_clearance_um]  # the clearance the current plan was made with
-    plan_shrink = [0.0]  # and how much it shrank the obstacles (pushing through)
+def _settings_of(component) -> dict | None:
+    settings = getattr(component, "settings", None)
+    return settings.to_dict() if hasattr(settings, "to_dict") else None
 
-    def make_plan(start_state, est: Estimate, push: bool = True, goal_heading: float | None = None) -> tuple[Plan, set]:
-        """:func:`plan_once`; a G2/G3 whose goal pose an obstacle has taken (replans only) may
-        arrive at the goal position with another heading, the free one with the largest gap."""
+
+class EpisodeRunner:
+    """One episode: the parts it is made of, its state, and the steps of Fig. 4 as methods."""
+
+    def __init__(self, rig: TweezersRig, scenario: Scenario, formation: Formation, planner: Planner,
+                 cfg: EpisodeConfig, *, seed=None, on_frame=None, progress=None, world: WorldConfig | None = None):
+        self.rig, self.scenario, self.formation, self.cfg = rig, scenario, formation, cfg
+        self.seed, self.on_frame, self.progress, self.world = seed, on_frame, progress, world
+        self.context = controller_context(rig, scenario, formation, cfg)
+        self.controller: Controller = make_controller(cfg.controller, self.context, **cfg.controller_options)
+        est_ctx = estimator_context(rig, formation, self.context.power_per_trap_w, cfg.trap_model)
+        self.estimator: Estimator = make_estimator(cfg.estimator, est_ctx, **cfg.estimator_options)
+        self.planner_name = getattr(planner, "name", type(planner).__name__)
+        self.replanner = Replanner(planner, scenario, formation, cfg)
+        self.footprint = formation.footprint()
+        self.workspace = scenario.workspace
+        self.goal = np.asarray(scenario.goal[:2], float)
+        self.grip_radii = np.concatenate([[formation.cell_radius], np.full(formation.n, formation.bead_radius)])
+        self.bead_lost_um = cfg.bead_lost_um if cfg.bead_lost_um is not None else formation.bead_radius
+        self.cell_escape_um = cfg.cell_escape_um if cfg.cell_escape_um is not None else formation.cell_radius
+        self.truth = GroundTruth.of(rig, formation.n)
+        self.checker = CachedPathCheck(self.footprint, self.workspace, cfg.check_horizon_um)
+        self.log = EpisodeLog(true_cell=[] if self.truth is not None else None)
+        self.books = EpisodeBooks(true_min_gap_um=math.inf if self.truth is not None else None)
+        self.config_hash = config_hash(self.payload())
+        self.state: EpisodeState | None = None
+
+    def payload(self) -> dict:
+        """Everything that configures the episode (hashed into the record's ``config_hash``)."""
+        import dataclasses
+
+        f, ctx = self.formation, self.context
+        return {
+            "scenario": self.scenario.to_dict(),
+            "formation": {"kind": f.kind, "spacing": f.spacing, "bead_radius": f.bead_radius, "cell_radius": f.cell_radius},
+            "planner": self.planner_name,
+            "episode": self.cfg.to_dict(),
+            "controller": {"speed_um_s": ctx.speed_um_s, "omega_rad_s": ctx.omega_rad_s, "power_w": ctx.power_w,
+                           "settings": _settings_of(self.controller)},
+            "estimator": _settings_of(self.estimator),
+            "limits": dataclasses.asdict(self.rig.limits),
+            "world": self.world.to_dict() if self.world is not None else None,
+            "seed": self.seed,
+        }
+
+    # -- the episode --------------------------------------------------------------------------
+    def run(self) -> EpisodeResult:
+        """Start, loop until an outcome, and make the record."""
+        self.start()
+        st = self.state
         try:
-            return plan_once(start_state, est, push, goal_heading)
+            self.first_plan()
         except NoPathError as exc:
-            if not (push and exc.reason == "goal_in_collision" and formation.needs_rotation):
-                raise
-            gx, gy = scenario.goal[0], scenario.goal[1]
-            headings = np.linspace(-math.pi, math.pi, 16, endpoint=False)
-            g = state_gap(footprint, np.column_stack([np.full(16, gx), np.full(16, gy), headings]), est.obstacles, ws)
-            if g.max() < 0.0:
-                raise
-            return plan_once(start_state, est, push, float(headings[int(np.argmax(g))]))
-
-    def plan_once(start_state, est: Estimate, push: bool = True, goal_heading: float | None = None) -> tuple[Plan, set]:
-        """Plan from ``start_state`` among the estimated obstacles; fall back to smaller margins.
-
-        Tries the full ``plan_clearance_um``; then, if the start is closer than that or the search
-        failed, halves of it down to ``check_clearance_um``, half of that and 0 (each as far as the
-        start allows); then,
-        if an obstacle touches the formation now (it is being pushed), without the touching
-        obstacles; then (``push``, replans only) with the obstacles' radii reduced by each of
-        ``push_through_um``. ``goal_heading`` overrides the goal's heading. Returns the plan and
-        the track ids left out.
-        """
-        obs, ids = est.obstacles, est.obstacle_ids
-        start_state = tuple(float(v) for v in start_state)
-        gaps = obstacle_gaps(start_state, obs)
-        wall = float(state_gap(footprint, np.asarray(start_state)[None], np.zeros((0, 3)), ws)[0])
-        g_all = min(wall, float(gaps.min()) if len(gaps) else math.inf)
-        touching = gaps < cfg.check_clearance_um
-        g_rest = min(wall, float(gaps[~touching].min()) if (~touching).any() else math.inf)
-        every = np.ones(len(obs), bool)
-        attempts = [(cfg.plan_clearance_um, every, 0.0)]
-        ladder = [cfg.plan_clearance_um / 2 ** k for k in range(1, 8) if cfg.plan_clearance_um / 2 ** k > cfg.check_clearance_um]
-        for c in (*ladder, cfg.check_clearance_um, 0.5 * cfg.check_clearance_um, 0.0):
-            c2 = min(c, g_all - 0.05)
-            if c2 >= 0 and all(abs(c2 - a[0]) > 1e-9 for a in attempts):
-                attempts.append((c2, every, 0.0))
-        if touching.any():
-            attempts.append((max(0.0, min(cfg.check_clearance_um, g_rest - 0.05)), ~touching, 0.0))
-        if push:
-            attempts += [(0.0, every, float(sh)) for sh in cfg.push_through_um]
-        last: NoPathError | None = None
-
-        def attempt(c, keep, shrink) -> Plan:
-            nonlocal plan_cpu
-            o = obs[keep].copy()
-            if shrink:
-                o[:, 2] = np.maximum(o[:, 2] - shrink, 0.1)
-            sc = scenario.replace(start=start_state, obstacles=o)
-            if goal_heading is not None:
-                sc = sc.replace(goal=(sc.goal[0], sc.goal[1], float(goal_heading)))
-            problem = PlanningProblem(sc, formation, options=cfg.planner_options, clearance_um=c)
-            c0 = time.process_time()
-            try:
-                return planner.plan(problem)
-            finally:
-                plan_cpu += time.process_time() - c0
-
-        for c, keep, shrink in attempts:
-            try:
-                plan = attempt(c, keep, shrink)
-            except NoPathError as exc:
-                last = exc
-                if exc.reason not in ("start_in_collision", "goal_in_collision", "exhausted", "timeout"):
+            st.end("no_path", str(exc))
+            return EpisodeResult(self.record(0.0), self.log, None, None)
+        while st.outcome is None:
+            if self.control_due():
+                self.control_cycle()
+                if st.outcome is not None:
                     break
-                continue
-            if push and shrink == 0.0 and cfg.push_gain_s is not None:
-                # a long detour: a path with the check's margin, or one pushing through obstacles
-                # that closed a passage, may be much faster
-                alternatives = []
-                if c > cfg.check_clearance_um and g_all - 0.05 >= cfg.check_clearance_um:
-                    alternatives.append((cfg.check_clearance_um, every, 0.0))
-                if cfg.push_through_um:
-                    alternatives.append((0.0, every, float(cfg.push_through_um[0])))
-                for alt in alternatives:
-                    try:
-                        short = attempt(*alt)
-                    except NoPathError:
-                        continue
-                    if plan.cost_s - short.cost_s > cfg.push_gain_s:
-                        plan, (c, keep, shrink) = short, alt
-                        break
-            plan_clearance[0] = c
-            plan_shrink[0] = shrink
-            return plan, set(ids[~keep].tolist())
-        assert last is not None
-        raise last
+            self.measure()
+            self.estimate()
+            self.decide_outcome()
+        return EpisodeResult(self.record(st.elapsed_s), self.log, st.first_plan, st.last_plan)
 
-    try:
-        plan, ignored = make_plan(x0, estimate, push=False)
-    except NoPathError as exc:
-        rec = _record(
-            outcome="no_path", detail=str(exc), t_elapsed=0.0, plan=None, log=log, formation=formation,
-            planner_name=planner_name, cfg=cfg, scenario=scenario, seed=seed, chash=chash, rig=rig, estimate=estimate,
-            counts_ticks=counts_ticks, sequence=sequence, replans=0, min_gap=min_gap, true_min_gap=true_min_gap,
-            max_dev=max_dev, plan_cpu=plan_cpu, ctrl_cpu=ctrl_cpu, est_cpu=est_cpu, ctrl_ms=ctrl_ms, est_ms=est_ms,
-            cycles=0, frames=frames, sim=sim,
-        )
-        return EpisodeResult(rec, log, None, None)
-    first_plan = last_plan = plan
-    log.plans.append((m.t_s - t_start, plan.waypoints.copy()))
-    controller.reset(plan.waypoints, x0)
-    budget = cfg.timeout_s if cfg.timeout_s is not None else cfg.timeout_factor * plan.cost_s + cfg.timeout_margin_s
-    last_replan_t = m.t_s
-    escape_since: float | None = None
-    checker = _CachedPathCheck(footprint, ws, cfg.check_horizon_um)
-    path_version = [0]
-    blocked_since: float | None = None
-    last_try_t = m.t_s
-    period = None
-    prev_t = m.t_s
-    committed_tick = applied  # the tick the latest command lands on
-    goal = np.asarray(scenario.goal[:2], float)
-    grip_radii = np.concatenate([[formation.cell_radius], np.full(n, formation.bead_radius)])
-
-    while outcome is None:
-        now = rig.time_s
-        # -- control on the last frame before the next SLM tick
-        next_tick = lim.next_tick_s(now)
-        frame_period = period if period is not None else 0.0
-        if next_tick > committed_tick + 1e-9 and (period is None or now + frame_period >= next_tick - 1e-9):
-            c0 = time.process_time()
-            remaining = controller.waypoints[controller.waypoint_index:]
-            obs_check = estimate.obstacles
-            obs_check_ids = estimate.obstacle_ids
-            if ignored:
-                # obstacles left out of the last plan stay out of the check while they touch
-                mine = np.isin(estimate.obstacle_ids, list(ignored))
-                g = obstacle_gaps(controller.state, obs_check)
-                ignored -= set(estimate.obstacle_ids[mine & (g > cfg.plan_clearance_um)].tolist())
-                ignored &= set(estimate.obstacle_ids.tolist())
-                keep = ~np.isin(estimate.obstacle_ids, list(ignored))
-                obs_check, obs_check_ids = obs_check[keep], obs_check_ids[keep]
-            if plan_shrink[0] > 0:
-                obs_check = obs_check.copy()
-                obs_check[:, 2] = np.maximum(obs_check[:, 2] - plan_shrink[0], 0.1)
-            why = None
-            goal_heading = None
-            if blocked_since is not None:
-                if m.t_s - last_try_t >= cfg.replan_retry_s:
-                    why = "blocked"
-            elif controller.finished and float(np.hypot(*(estimate.cell - goal))) > cfg.goal_tolerance_um:
-                # the goal heading was reached once; the correction need not turn back to it
-                why = "the path is done but the cell is not at the goal"
-                if formation.needs_rotation:  # arrive facing the way it pushes: no turn back
-                    goal_heading = float(math.atan2(goal[1] - estimate.cell[1], goal[0] - estimate.cell[0]))
-            elif len(remaining):
-                # a plan made with a reduced margin (a crowded start) is held to half of it
-                required = min(cfg.check_clearance_um, 0.5 * plan_clearance[0])
-                try:
-                    checker.check(controller.state, remaining, obs_check, obs_check_ids, required, path_version[0])
-                except PathInvalidError as exc:
-                    if m.t_s - last_replan_t >= cfg.min_replan_interval_s:
-                        why = str(exc)
-            ctrl_cpu += time.process_time() - c0
-            if why is not None:
-                if replans >= cfg.max_replans:
-                    outcome, detail = "no_path", f"{why}; replan limit of {cfg.max_replans} reached"
-                    break
-                start_state = controller.state.copy()
-                start_state[:2] = estimate.cell
-                last_try_t = m.t_s
-                try:
-                    plan, ignored = make_plan(start_state, estimate, goal_heading=goal_heading)
-                except NoPathError as nexc:
-                    # hold where we are and try again: diffusing obstacles may open the way
-                    if blocked_since is None:
-                        blocked_since = m.t_s
-                        controller.set_waypoints(controller.state[None, :])
-                        path_version[0] += 1
-                    if m.t_s - blocked_since >= cfg.no_path_patience_s:
-                        outcome = "no_path"
-                        detail = f"no path for {cfg.no_path_patience_s:g} s from t={blocked_since - t_start:.2f} s: {nexc}"
-                        break
-                else:
-                    blocked_since = None
-                    replans += 1
-                    last_replan_t = m.t_s
-                    last_plan = plan
-                    log.plans.append((m.t_s - t_start, plan.waypoints.copy()))
-                    controller.set_waypoints(plan.waypoints)
-                    path_version[0] += 1
-            c0 = time.process_time()
-            w0 = time.perf_counter()
-            cmd: TrapCommand = controller.step(estimate, m.t_s)
-            ctrl_ms.append((time.perf_counter() - w0) * 1e3)
-            ctrl_cpu += time.process_time() - c0
-            applied = rig.set_traps(cmd.positions_um, cmd.powers_w)
-            estimator.apply(cmd.positions_um, applied, centre_um=cmd.state[:2])
-            commands.append((applied, cmd.positions_um, cmd.state.copy()))
-            if len(commands) > 8:
-                del commands[0]
-            committed_tick = applied
-            counts_ticks[cmd.maneuver] += 1
-            if sequence and sequence[-1][0] == cmd.maneuver:
-                sequence[-1][2] = m.t_s - t_start
-            else:
-                sequence.append([cmd.maneuver, m.t_s - t_start, m.t_s - t_start])
-            if cmd.bead_deviation_um is not None and len(cmd.bead_deviation_um):
-                max_dev = max(max_dev, float(np.max(cmd.bead_deviation_um)))
-            if cycles % cfg.log_every == 0:
-                log.t_s.append(m.t_s - t_start)
-                log.cell.append(estimate.cell.copy())
-                log.beads.append(estimate.beads.copy())
-                log.traps.append(cmd.positions_um.copy())
-                log.state.append(cmd.state.copy())
-                log.maneuver.append(cmd.maneuver)
-                log.waypoint_index.append(cmd.waypoint_index)
-                log.obstacles.append(estimate.obstacles.copy())
-                log.bead_deviation.append(np.zeros(n) if cmd.bead_deviation_um is None else np.asarray(cmd.bead_deviation_um, float))
-                if sim is not None:
-                    log.true_cell.append(sim.positions[cell_index].copy())
-            # clearance books at the control rate
-            centres = np.vstack([estimate.cell[None], estimate.beads])
-            min_gap = min(min_gap, _discs_gap(centres, grip_radii, estimate.obstacles, ws))
-            if sim is not None:
-                tp, tr = sim.positions, sim.radii
-                true_obs = np.column_stack([tp[obs_index], tr[obs_index]]) if len(obs_index) else np.zeros((0, 3))
-                true_min_gap = min(true_min_gap, _discs_gap(tp[grip_index], tr[grip_index], true_obs, ws))
-            cycles += 1
-            if progress is not None:
-                progress(m.t_s - t_start, budget)
-
-        # -- next frame
+    def start(self) -> None:
+        """Traps at the start, the estimator told so, the first frame and its estimate."""
+        rig, f = self.rig, self.formation
+        x0 = np.asarray(self.scenario.start, float)
+        traps0 = f.beads(*x0)
+        applied = rig.set_traps(traps0, np.full(f.n, self.context.power_per_trap_w))
+        self.estimator.reset(x0[:2], traps0, t_s=rig.time_s)
+        self.estimator.apply(traps0, applied, centre_um=x0[:2])
         m = rig.read()
-        if on_frame is not None:
-            on_frame(m.t_s)
-        period = m.t_s - prev_t if m.t_s > prev_t else period
-        prev_t = m.t_s
-        frames += 1
+        if self.on_frame is not None:
+            self.on_frame(m.t_s)
+        t0 = time.perf_counter()
+        estimate = self.estimator.update(m)
+        self.books.estimator_ms.append((time.perf_counter() - t0) * 1e3)
+        self.books.frames += 1
+        self.state = EpisodeState(measurement=m, estimate=estimate, t_start_s=m.t_s,
+                                  plan_clearance_um=self.cfg.plan_clearance_um, commands=[(applied, traps0, x0.copy())],
+                                  committed_tick_s=applied, last_replan_s=m.t_s, last_try_s=m.t_s, prev_frame_s=m.t_s)
+
+    def first_plan(self) -> None:
+        """The first plan (no pushing through), handed to the controller; sets the time budget."""
+        st, cfg = self.state, self.cfg
+        x0 = np.asarray(self.scenario.start, float)
+        choice = self.replanner.plan(x0, st.estimate, push=False)
+        self._adopt(choice)
+        st.first_plan = choice.plan
+        self.controller.reset(choice.plan.waypoints, x0)
+        st.budget_s = cfg.timeout_s if cfg.timeout_s is not None else cfg.timeout_factor * choice.plan.cost_s + cfg.timeout_margin_s
+
+    def _adopt(self, choice: PlanChoice) -> None:
+        st = self.state
+        st.ignored = choice.ignored
+        st.plan_clearance_um, st.plan_shrink_um = choice.clearance_um, choice.shrink_um
+        st.last_plan = choice.plan
+        self.log.plans.append((st.elapsed_s, choice.plan.waypoints.copy()))
+
+    def control_due(self) -> bool:
+        """Control on the last frame before the next SLM tick that has no command yet."""
+        st = self.state
+        now = self.rig.time_s
+        next_tick = self.rig.limits.next_tick_s(now)
+        period = st.frame_period_s
+        frame_period = period if period is not None else 0.0
+        return next_tick > st.committed_tick_s + 1e-9 and (period is None or now + frame_period >= next_tick - 1e-9)
+
+    def control_cycle(self) -> None:
+        """Check the path (and replan), then control, actuate and keep the books."""
+        c0 = time.process_time()
+        why, goal_heading = self.check_path()
+        self.books.control_cpu_s += time.process_time() - c0
+        if why is not None:
+            self.replan(why, goal_heading)
+            if self.state.outcome is not None:
+                return
+        cmd = self.control()
+        self.actuate(cmd)
+        self.book_keep(cmd)
+        if self.progress is not None:
+            self.progress(self.state.elapsed_s, self.state.budget_s)
+
+    # -- check the path -----------------------------------------------------------------------------
+    def _obstacles_to_check(self) -> tuple[np.ndarray, np.ndarray]:
+        """The obstacle estimates the path is checked against, and their track ids.
+
+        Obstacles left out of the last plan stay out while they touch the formation; a plan that
+        pushes through is checked with the same reduced radii.
+        """
+        st, est = self.state, self.state.estimate
+        obs, ids = est.obstacles, est.obstacle_ids
+        if st.ignored:
+            mine = np.isin(ids, list(st.ignored))
+            g = obstacle_gaps(self.footprint, self.controller.state, obs)
+            st.ignored -= set(ids[mine & (g > self.cfg.plan_clearance_um)].tolist())
+            st.ignored &= set(ids.tolist())
+            keep = ~np.isin(ids, list(st.ignored))
+            obs, ids = obs[keep], ids[keep]
+        if st.plan_shrink_um > 0:
+            obs = obs.copy()
+            obs[:, 2] = np.maximum(obs[:, 2] - st.plan_shrink_um, 0.1)
+        return obs, ids
+
+    def check_path(self) -> tuple[str | None, float | None]:
+        """Why a replan is needed now (``None``: it is not), and the goal heading it should use."""
+        st, cfg, ctrl = self.state, self.cfg, self.controller
+        remaining = ctrl.waypoints[ctrl.waypoint_index:]
+        obs, ids = self._obstacles_to_check()
+        cell = st.estimate.cell
+        if st.blocked_since_s is not None:
+            return ("blocked" if st.t_s - st.last_try_s >= cfg.replan_retry_s else None), None
+        if ctrl.finished and float(np.hypot(*(cell - self.goal))) > cfg.goal_tolerance_um:
+            # the goal heading was reached once; the correction need not turn back to it: a G2/G3
+            # arrives facing the way it pushes
+            heading = (float(math.atan2(self.goal[1] - cell[1], self.goal[0] - cell[0]))
+                       if self.formation.needs_rotation else None)
+            return "the path is done but the cell is not at the goal", heading
+        if len(remaining):
+            # a plan made with a reduced margin (a crowded start) is held to half of it
+            required = min(cfg.check_clearance_um, 0.5 * st.plan_clearance_um)
+            try:
+                self.checker.check(ctrl.state, remaining, obs, ids, required, st.path_version)
+            except PathInvalidError as exc:
+                if st.t_s - st.last_replan_s >= cfg.min_replan_interval_s:
+                    return str(exc), None
+        return None, None
+
+    # -- replan -------------------------------------------------------------------------------------
+    def replan(self, why: str, goal_heading: float | None) -> None:
+        """A new plan from the current state; while none is found, hold and retry until patience ends."""
+        st, cfg, ctrl = self.state, self.cfg, self.controller
+        if self.books.replans >= cfg.max_replans:
+            st.end("no_path", f"{why}; replan limit of {cfg.max_replans} reached")
+            return
+        start_state = ctrl.state.copy()
+        start_state[:2] = st.estimate.cell
+        st.last_try_s = st.t_s
+        try:
+            choice = self.replanner.plan(start_state, st.estimate, goal_heading=goal_heading)
+        except NoPathError as exc:
+            # hold where we are and try again: diffusing obstacles may open the way
+            if st.blocked_since_s is None:
+                st.blocked_since_s = st.t_s
+                ctrl.set_waypoints(ctrl.state[None, :])
+                st.path_version += 1
+            if st.t_s - st.blocked_since_s >= cfg.no_path_patience_s:
+                st.end("no_path", f"no path for {cfg.no_path_patience_s:g} s from "
+                                  f"t={st.blocked_since_s - st.t_start_s:.2f} s: {exc}")
+            return
+        st.blocked_since_s = None
+        self.books.replans += 1
+        st.last_replan_s = st.t_s
+        self._adopt(choice)
+        ctrl.set_waypoints(choice.plan.waypoints)
+        st.path_version += 1
+
+    # -- control, actuate, book-keep ----------------------------------------------------------------
+    def control(self) -> TrapCommand:
+        """The controller's command for the latest estimate."""
         c0 = time.process_time()
         w0 = time.perf_counter()
-        estimate = estimator.update(m)
-        est_ms.append((time.perf_counter() - w0) * 1e3)
-        est_cpu += time.process_time() - c0
+        cmd = self.controller.step(self.state.estimate, self.state.t_s)
+        self.books.controller_ms.append((time.perf_counter() - w0) * 1e3)
+        self.books.control_cpu_s += time.process_time() - c0
+        return cmd
 
-        # -- books and termination
-        in_force = commands[0]
-        for c in commands:
-            if c[0] <= m.t_s + 1e-12:
-                in_force = c
-        traps_now, state_now = in_force[1], in_force[2]
-        elapsed = m.t_s - t_start
-        bead_off = np.hypot(*(estimate.beads - traps_now).T)
-        cell_off = float(np.hypot(*(estimate.cell - state_now[:2])))
-        if controller.finished and blocked_since is None and float(np.hypot(*(estimate.cell - goal))) <= cfg.goal_tolerance_um:
-            outcome, detail = "goal_reached", f"cell within {cfg.goal_tolerance_um:g} µm of the goal"
-        elif np.any(bead_off > bead_lost_um) or np.any(estimate.bead_missed >= cfg.bead_lost_frames):
+    def actuate(self, cmd: TrapCommand) -> None:
+        """Send the command to the rig and tell the estimator when it lands."""
+        applied = self.rig.set_traps(cmd.positions_um, cmd.powers_w)
+        self.estimator.apply(cmd.positions_um, applied, centre_um=cmd.state[:2])
+        self.state.remember_command(applied, cmd.positions_um, cmd.state)
+
+    def book_keep(self, cmd: TrapCommand) -> None:
+        """Maneuver counts, the time series row, and the clearance books at the control rate."""
+        st, books, est = self.state, self.books, self.state.estimate
+        books.count_maneuver(cmd.maneuver, st.elapsed_s)
+        if cmd.bead_deviation_um is not None and len(cmd.bead_deviation_um):
+            books.max_deviation_um = max(books.max_deviation_um, float(np.max(cmd.bead_deviation_um)))
+        if books.cycles % self.cfg.log_every == 0:
+            self._log_row(cmd)
+        centres = np.vstack([est.cell[None], est.beads])
+        books.min_gap_um = min(books.min_gap_um, discs_gap(centres, self.grip_radii, est.obstacles, self.workspace))
+        if self.truth is not None:
+            books.true_min_gap_um = min(books.true_min_gap_um, self.truth.min_gap_um(self.workspace))
+        books.cycles += 1
+
+    def _log_row(self, cmd: TrapCommand) -> None:
+        log, est = self.log, self.state.estimate
+        log.t_s.append(self.state.elapsed_s)
+        log.cell.append(est.cell.copy())
+        log.beads.append(est.beads.copy())
+        log.traps.append(cmd.positions_um.copy())
+        log.state.append(cmd.state.copy())
+        log.maneuver.append(cmd.maneuver)
+        log.waypoint_index.append(cmd.waypoint_index)
+        log.obstacles.append(est.obstacles.copy())
+        dev = cmd.bead_deviation_um
+        log.bead_deviation.append(np.zeros(self.formation.n) if dev is None else np.asarray(dev, float))
+        if self.truth is not None:
+            log.true_cell.append(self.truth.cell())
+
+    # -- measure, estimate --------------------------------------------------------------------------
+    def measure(self) -> None:
+        """The next camera frame (and the frame period)."""
+        st = self.state
+        m = self.rig.read()
+        if self.on_frame is not None:
+            self.on_frame(m.t_s)
+        st.frame_period_s = m.t_s - st.prev_frame_s if m.t_s > st.prev_frame_s else st.frame_period_s
+        st.prev_frame_s = m.t_s
+        st.measurement = m
+        self.books.frames += 1
+
+    def estimate(self) -> None:
+        """The estimate of the latest frame."""
+        c0 = time.process_time()
+        w0 = time.perf_counter()
+        self.state.estimate = self.estimator.update(self.state.measurement)
+        self.books.estimator_ms.append((time.perf_counter() - w0) * 1e3)
+        self.books.estimator_cpu_s += time.process_time() - c0
+
+    # -- decide the outcome -------------------------------------------------------------------------
+    def decide_outcome(self) -> None:
+        """Goal reached, bead lost, cell escaped (for ``cell_escape_s``) or out of time."""
+        st, cfg, est = self.state, self.cfg, self.state.estimate
+        _, traps_now, state_now = st.command_in_force()
+        bead_off = np.hypot(*(est.beads - traps_now).T)
+        cell_off = float(np.hypot(*(est.cell - state_now[:2])))
+        if (self.controller.finished and st.blocked_since_s is None
+                and float(np.hypot(*(est.cell - self.goal))) <= cfg.goal_tolerance_um):
+            st.end("goal_reached", f"cell within {cfg.goal_tolerance_um:g} µm of the goal")
+        elif np.any(bead_off > self.bead_lost_um) or np.any(est.bead_missed >= cfg.bead_lost_frames):
             i = int(np.argmax(bead_off))
-            outcome = "bead_lost"
-            detail = (f"bead {i} {bead_off[i]:.2f} µm from its trap (limit {bead_lost_um:g} µm)" if bead_off[i] > bead_lost_um
-                      else f"a bead unseen for {cfg.bead_lost_frames} frames")
+            st.end("bead_lost", f"bead {i} {bead_off[i]:.2f} µm from its trap (limit {self.bead_lost_um:g} µm)"
+                   if bead_off[i] > self.bead_lost_um else f"a bead unseen for {cfg.bead_lost_frames} frames")
         else:
-            if cell_off > cell_escape_um or estimate.cell_missed >= cfg.bead_lost_frames:
-                escape_since = m.t_s if escape_since is None else escape_since
-                if m.t_s - escape_since >= cfg.cell_escape_s:
-                    outcome = "cell_left_gripper"
-                    detail = f"cell {cell_off:.2f} µm from the formation centre for {cfg.cell_escape_s:g} s (limit {cell_escape_um:g} µm)"
+            if cell_off > self.cell_escape_um or est.cell_missed >= cfg.bead_lost_frames:
+                st.escape_since_s = st.t_s if st.escape_since_s is None else st.escape_since_s
+                if st.t_s - st.escape_since_s >= cfg.cell_escape_s:
+                    st.end("cell_left_gripper", f"cell {cell_off:.2f} µm from the formation centre for "
+                                                f"{cfg.cell_escape_s:g} s (limit {self.cell_escape_um:g} µm)")
             else:
-                escape_since = None
-            if outcome is None and elapsed > budget:
-                outcome, detail = "timeout", f"no arrival within {budget:.1f} s"
+                st.escape_since_s = None
+            if st.outcome is None and st.elapsed_s > st.budget_s:
+                st.end("timeout", f"no arrival within {st.budget_s:.1f} s")
 
-    rec = _record(
-        outcome=outcome, detail=detail, t_elapsed=m.t_s - t_start, plan=first_plan, log=log, formation=formation,
-        planner_name=planner_name, cfg=cfg, scenario=scenario, seed=seed, chash=chash, rig=rig, estimate=estimate,
-        counts_ticks=counts_ticks, sequence=sequence, replans=replans, min_gap=min_gap, true_min_gap=true_min_gap,
-        max_dev=max_dev, plan_cpu=plan_cpu, ctrl_cpu=ctrl_cpu, est_cpu=est_cpu, ctrl_ms=ctrl_ms, est_ms=est_ms,
-        cycles=cycles, frames=frames, sim=sim,
-    )
-    return EpisodeResult(rec, log, first_plan, last_plan)
+    # -- the record -----------------------------------------------------------------------------------
+    def record(self, t_elapsed: float) -> EpisodeRecord:
+        """The plain-number record of the episode so far."""
+        st, books, rig, plan = self.state, self.books, self.rig, self.state.first_plan
+        states = np.asarray(self.log.state) if len(self.log.state) else np.zeros((0, 3))
+        dose = getattr(rig, "cell_dose_j_um2", None)
+        true_err = float(np.hypot(*(self.truth.cell() - self.goal))) if self.truth is not None else None
+        planned = float(plan.cost_s) if plan is not None else 0.0
+        true_gap = books.true_min_gap_um
+        return EpisodeRecord(
+            success=st.outcome == "goal_reached", outcome=st.outcome, transport_time_s=float(t_elapsed),
+            planned_time_s=planned, time_ratio=float(t_elapsed / planned) if planned > 0 else float("nan"),
+            path_length_um=path_length_um(states) if len(states) > 1 else 0.0,
+            rotation_rad=path_rotation_rad(states) if len(states) > 1 else 0.0,
+            planned_length_um=float(plan.length_um) if plan is not None else 0.0,
+            planned_rotation_rad=float(plan.rotation_rad) if plan is not None else 0.0,
+            maneuvers=books.maneuver_runs(), maneuver_ticks=dict(books.maneuver_ticks),
+            maneuver_sequence=[[s[0], round(float(s[1]), 4), round(float(s[2]), 4)] for s in books.sequence],
+            replans=int(books.replans),
+            min_clearance_um=float(books.min_gap_um) if math.isfinite(books.min_gap_um) else float("nan"),
+            max_bead_deviation_um=float(books.max_deviation_um), laser_energy_j=float(rig.laser_energy_j),
+            exposure_dose_j_um2=None if dose is None else float(dose),
+            planning_cpu_s=float(self.replanner.cpu_s), control_cpu_s=float(books.control_cpu_s),
+            estimator_cpu_s=float(books.estimator_cpu_s),
+            controller_median_ms=float(np.median(books.controller_ms)) if books.controller_ms else 0.0,
+            estimator_median_ms=float(np.median(books.estimator_ms)) if books.estimator_ms else 0.0,
+            cycles=int(books.cycles), frames=int(books.frames),
+            final_cell_error_um=float(np.hypot(*(st.estimate.cell - self.goal))), true_final_cell_error_um=true_err,
+            true_min_clearance_um=None if true_gap is None or not math.isfinite(true_gap) else float(true_gap),
+            formation=self.formation.kind, planner=self.planner_name, controller=self.cfg.controller,
+            scenario=self.scenario.name, seed=self.seed, config_hash=self.config_hash, detail=st.detail,
+        )
 
 
-def _record(*, outcome, detail, t_elapsed, plan, log, formation, planner_name, cfg, scenario, seed, chash, rig,
-            estimate: Estimate, counts_ticks, sequence, replans, min_gap, true_min_gap, max_dev, plan_cpu, ctrl_cpu,
-            est_cpu, ctrl_ms, est_ms, cycles, frames, sim) -> EpisodeRecord:
-    states = np.asarray(log.state) if len(log.state) else np.zeros((0, 3))
-    runs = {m: 0 for m in MANEUVERS}
-    for name, *_ in sequence:
-        runs[name] += 1
-    goal = np.asarray(scenario.goal[:2], float)
-    dose = getattr(rig, "cell_dose_j_um2", None)
-    true_err = None
-    if sim is not None:
-        true_err = float(np.hypot(*(sim.positions[rig.particle_index["cell"]] - goal)))
-    planned = float(plan.cost_s) if plan is not None else 0.0
-    return EpisodeRecord(
-        success=outcome == "goal_reached",
-        outcome=outcome,
-        transport_time_s=float(t_elapsed),
-        planned_time_s=planned,
-        time_ratio=float(t_elapsed / planned) if planned > 0 else float("nan"),
-        path_length_um=path_length_um(states) if len(states) > 1 else 0.0,
-        rotation_rad=path_rotation_rad(states) if len(states) > 1 else 0.0,
-        planned_length_um=float(plan.length_um) if plan is not None else 0.0,
-        planned_rotation_rad=float(plan.rotation_rad) if plan is not None else 0.0,
-        maneuvers=runs,
-        maneuver_ticks=dict(counts_ticks),
-        maneuver_sequence=[[s[0], round(float(s[1]), 4), round(float(s[2]), 4)] for s in sequence],
-        replans=int(replans),
-        min_clearance_um=float(min_gap) if math.isfinite(min_gap) else float("nan"),
-        max_bead_deviation_um=float(max_dev),
-        laser_energy_j=float(rig.laser_energy_j),
-        exposure_dose_j_um2=None if dose is None else float(dose),
-        planning_cpu_s=float(plan_cpu),
-        control_cpu_s=float(ctrl_cpu),
-        estimator_cpu_s=float(est_cpu),
-        controller_median_ms=float(np.median(ctrl_ms)) if ctrl_ms else 0.0,
-        estimator_median_ms=float(np.median(est_ms)) if est_ms else 0.0,
-        cycles=int(cycles),
-        frames=int(frames),
-        final_cell_error_um=float(np.hypot(*(estimate.cell - goal))),
-        true_final_cell_error_um=true_err,
-        true_min_clearance_um=None if true_min_gap is None or not math.isfinite(true_min_gap) else float(true_min_gap),
-        formation=formation.kind,
-        planner=planner_name,
-        controller=cfg.controller,
-        scenario=scenario.name,
-        seed=seed,
-        config_hash=chash,
-        detail=detail,
-    )
+__all__ = ["EpisodeRunner", "controller_context", "run_episode"]

@@ -1,6 +1,6 @@
 """Checks of the remaining path against the obstacle estimates: :class:`PathInvalidError`,
 :func:`remaining_path_gap`, :func:`path_within`, :func:`check_remaining_path`, the cached
-per-cycle check ``_CachedPathCheck`` and the disc-gap helper ``_discs_gap``.
+per-cycle check :class:`CachedPathCheck` and the disc-gap helper ``_discs_gap``.
 """
 
 from __future__ import annotations
@@ -137,7 +137,7 @@ def check_remaining_path(footprint: Footprint, state, waypoints, obstacles, work
     return gap
 
 
-class _CachedPathCheck:
+class CachedPathCheck:
     """The per-cycle validity check of the remaining path, with a Lipschitz cache.
 
     A footprint gap moves by at most the displacement of any disc: an obstacle that moved by

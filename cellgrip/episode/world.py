@@ -1,20 +1,20 @@
 """Setting up the rig for an episode: :func:`simulated_rig` (the scenario as a simulated world),
-the scripted-event hook ``_EventHook`` and ``_estimator_config_for`` (estimator noise models
-from the rig).
+the scripted-event hook ``_EventHook`` and :func:`estimator_context` (what the estimator is told
+about the rig).
 """
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from ..errors import OptionError
-from ..estimation import EstimatorConfig
+from ..estimation import EstimatorContext
 from ..formations import Formation
 from ..hardware.base import TweezersRig
 from ..scenario import Scenario
-from .config import EpisodeConfig, ScriptedEvent, WorldConfig
+from .config import ScriptedEvent, WorldConfig
 
 class _EventHook:
     """Applies scripted events to the rig's simulator as frames pass."""
@@ -67,26 +67,32 @@ def simulated_rig(scenario: Scenario, formation: Formation, seed: int = 0, world
     return rig, _EventHook(rig, index, world.events)
 
 
-def _estimator_config_for(rig: TweezersRig, formation: Formation, power_per_trap_w: float, cfg: EpisodeConfig) -> EstimatorConfig:
-    """Noise models from the rig: camera noise and, for a simulated rig, the physics."""
-    kw: dict[str, Any] = {"field_of_view_um": rig.limits.field_of_view_um}
+def estimator_context(rig: TweezersRig, formation: Formation, power_per_trap_w: float | None = None,
+                      trap_model: bool = True) -> EstimatorContext:
+    """What an estimator can know of ``rig``: field of view, camera noise and, for a simulated
+    rig, the physics and flow of its simulator.
+
+    Parameters
+    ----------
+    rig
+        The rig (a :class:`~cellgrip.hardware.SimulatedRig` exposes its ``camera`` and
+        ``simulator``; a real rig only its limits).
+    formation
+        The gripper formation (number of beads, radii).
+    power_per_trap_w
+        Laser power of each gripper trap, W.
+    trap_model
+        Let the estimator model the gripper beads as held by their traps when the physics is known.
+    """
     sim = getattr(rig, "simulator", None)
     cam = getattr(rig, "camera", None)
-    if cam is not None:
-        kw["measurement_noise_um"] = max(float(cam.noise_um), 1e-3)
-    if sim is not None:
-        p = sim.params
-        kw["cell_diffusion_um2_s"] = p.diffusion_um2_s(formation.cell_radius, p.cell_gap_um)
-        kw["bead_diffusion_um2_s"] = p.diffusion_um2_s(formation.bead_radius, p.bead_gap_um)
-        kw["obstacle_diffusion_um2_s"] = max(p.diffusion_um2_s(p.bead_radius_um, p.bead_gap_um),
-                                             p.diffusion_um2_s(p.cell_radius_um, p.cell_gap_um))
-        flow = getattr(sim, "_flow", None)
-        if flow is not None:
-            kw["flow_um_s"] = tuple(float(v) for v in flow)
-        if cfg.trap_model:
-            sample_w = float(p.sample_power_w(np.full(formation.n, power_per_trap_w))[0])
-            k = p.trap_stiffness_pn_um(sample_w)
-            kw["trap_relaxation_s"] = p.drag_pn_s_um(formation.bead_radius, p.bead_gap_um) / k
-            kw["trap_variance_um2"] = p.kt_pn_um / k
-    kw.update(cfg.estimator_options)
-    return EstimatorConfig(**kw)
+    flow = getattr(sim, "_flow", None) if sim is not None else None  # the simulator has no public accessor
+    return EstimatorContext.for_formation(
+        formation,
+        field_of_view_um=rig.limits.field_of_view_um,
+        measurement_noise_um=float(cam.noise_um) if cam is not None else None,
+        physics=sim.params if sim is not None else None,
+        flow_um_s=tuple(float(v) for v in flow) if flow is not None else None,
+        power_per_trap_w=power_per_trap_w,
+        trap_model=trap_model,
+    )

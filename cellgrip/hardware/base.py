@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -112,7 +113,16 @@ class TweezersRig(ABC):
     ----------
     limits
         The rig's :class:`RigLimits`.
+
+    Attributes
+    ----------
+    serial_only
+        Class attribute: True (the default) for a backend that drives one piece of hardware, so
+        that a study runs its trials on it one at a time; False for a backend of which many
+        independent instances can run at once (:class:`~cellgrip.hardware.SimulatedRig`).
     """
+
+    serial_only: ClassVar[bool] = True
 
     def __init__(self, limits: RigLimits | None = None):
         self._limits = limits if limits is not None else RigLimits()

@@ -48,6 +48,8 @@ class SimulatedRig(TweezersRig):
     cell sits in the focus; a gripped one only sees the flanks of the bead traps' beams.
     """
 
+    serial_only = False  # every instance is its own simulated world: trials may run in parallel
+
     def __init__(self, simulator: Simulator, limits: RigLimits | None = None, camera: Camera | None = None,
                  seed: int | None = None, dose_interval_s: float = 0.005):
         super().__init__(limits)

@@ -5,6 +5,15 @@
 the laser-energy books. A backend only talks to the hardware. Nothing here is imported by
 cellgrip; the class below raises until it is filled in.
 
+A backend can live in a package of its own: register it under the entry-point group
+``cellgrip.rigs`` (in that package's ``pyproject.toml``)::
+
+    [project.entry-points."cellgrip.rigs"]
+    bioryx = "my_rig_package:MyRig"
+
+and ``cellgrip.hardware.make_rig("bioryx", ...)`` builds it. Keep ``serial_only = True``: a study
+then runs its trials on the rig one at a time.
+
 Example of use once filled in::
 
     rig = MyRig(limits=RigLimits(field_of_view_um=(0, 0, 137, 110)))
@@ -33,6 +42,8 @@ class TemplateRig(TweezersRig):
     slm, camera, tracker
         Whatever driver objects the vendor SDK gives you (placeholders here).
     """
+
+    serial_only = True  # one physical rig: a study runs its trials on it one at a time
 
     def __init__(self, limits: RigLimits | None = None, slm=None, camera=None, tracker=None):
         super().__init__(limits)

@@ -1,0 +1,193 @@
+"""The running state of one episode: :class:`EpisodeState`, its :class:`EpisodeBooks` and the
+simulator's :class:`GroundTruth`.
+
+:class:`EpisodeState` is what changes from frame to frame (the latest measurement and
+estimate, the plan's margins, the replanning clocks, the commands in flight, the outcome);
+:class:`EpisodeBooks` is what the record is made from (counts, extremes, CPU times).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..control import MANEUVERS
+from ..estimation import Estimate
+from ..measurement import Measurement
+from ..planning import Plan
+from .gaps import discs_gap
+
+
+@dataclass
+class EpisodeBooks:
+    """What an episode counts while it runs.
+
+    Attributes
+    ----------
+    control_cpu_s, estimator_cpu_s
+        CPU time of the controller with the path checks, and of the estimator, s.
+    controller_ms, estimator_ms
+        Wall time of every controller step and estimator update, ms.
+    maneuver_ticks
+        Control ticks per maneuver label (the paper's four always present, others as seen).
+    sequence
+        Maneuver runs in order, ``[[label, start_s, end_s], ...]`` (s from the first frame).
+    min_gap_um, true_min_gap_um
+        Smallest gap of the estimated (true: simulated, ``None`` on a real rig) cell and beads
+        to the obstacles and walls, µm.
+    max_deviation_um
+        Largest bead deviation reported by the controller, µm.
+    replans, frames, cycles
+        Plans after the first, camera frames processed, control cycles commanded.
+    """
+
+    control_cpu_s: float = 0.0
+    estimator_cpu_s: float = 0.0
+    controller_ms: list = field(default_factory=list)
+    estimator_ms: list = field(default_factory=list)
+    maneuver_ticks: dict = field(default_factory=lambda: {m: 0 for m in MANEUVERS})
+    sequence: list = field(default_factory=list)
+    min_gap_um: float = math.inf
+    true_min_gap_um: float | None = None
+    max_deviation_um: float = 0.0
+    replans: int = 0
+    frames: int = 0
+    cycles: int = 0
+
+    def count_maneuver(self, label: str, t_s: float) -> None:
+        """One tick of ``label`` at ``t_s`` (s from the first frame): ticks and runs."""
+        self.maneuver_ticks[label] = self.maneuver_ticks.get(label, 0) + 1
+        if self.sequence and self.sequence[-1][0] == label:
+            self.sequence[-1][2] = t_s
+        else:
+            self.sequence.append([label, t_s, t_s])
+
+    def maneuver_runs(self) -> dict:
+        """Number of runs per maneuver label (the paper's four always present)."""
+        runs = {m: 0 for m in MANEUVERS}
+        for label, *_ in self.sequence:
+            runs[label] = runs.get(label, 0) + 1
+        return runs
+
+
+class GroundTruth:
+    """The simulator behind a rig laid out by :func:`~cellgrip.episode.simulated_rig`.
+
+    :meth:`of` returns ``None`` for a rig without a simulator (a real rig).
+    """
+
+    def __init__(self, simulator, layout: dict, n_beads: int):
+        self.simulator = simulator
+        self.cell_index = layout["cell"]
+        self.grip_index = np.array([self.cell_index] + [layout[f"bead:{i}"] for i in range(n_beads)])
+        self.obstacle_index = np.array([v for k, v in layout.items() if k.startswith("obstacle:")], dtype=int)
+
+    @classmethod
+    def of(cls, rig, n_beads: int) -> "GroundTruth | None":
+        layout = getattr(rig, "particle_index", None)
+        sim = getattr(rig, "simulator", None) if layout is not None else None
+        return None if sim is None else cls(sim, layout, n_beads)
+
+    def cell(self) -> np.ndarray:
+        """The true cell centre ``(2,)``, µm (a copy)."""
+        return self.simulator.positions[self.cell_index].copy()
+
+    def min_gap_um(self, workspace) -> float:
+        """The true gap of the cell and beads to the obstacles and walls now, µm."""
+        tp, tr = self.simulator.positions, self.simulator.radii
+        oi = self.obstacle_index
+        true_obs = np.column_stack([tp[oi], tr[oi]]) if len(oi) else np.zeros((0, 3))
+        return discs_gap(tp[self.grip_index], tr[self.grip_index], true_obs, workspace)
+
+
+@dataclass
+class EpisodeState:
+    """What changes from frame to frame of an episode.
+
+    Attributes
+    ----------
+    measurement, estimate
+        The latest frame and the estimate made from it.
+    t_start_s
+        Rig time of the first frame, s.
+    plan_clearance_um, plan_shrink_um
+        The clearance the current plan was made with, and how much it shrank the obstacles
+        (pushing through), µm.
+    ignored
+        Track ids left out of the current plan (they touched the formation).
+    first_plan, last_plan
+        The first plan and the latest one.
+    budget_s
+        Time budget of the episode, s.
+    last_replan_s, last_try_s
+        Rig time of the latest replan and the latest planning attempt, s.
+    blocked_since_s
+        Since when no path has been found (the formation holds), s; ``None``: not blocked.
+    escape_since_s
+        Since when the cell has been too far from the formation centre, s; ``None``: it is not.
+    path_version
+        Bumped whenever the controller gets new waypoints (invalidates the path-check cache).
+    frame_period_s, prev_frame_s
+        Measured period of the camera frames and time of the previous frame, s.
+    committed_tick_s
+        The SLM tick the latest command lands on, s.
+    commands
+        The latest trap commands ``(applied_at_s, traps_um, state)``, oldest first (at most 8).
+    outcome, detail
+        How the episode ended (``None`` while it runs) and in words.
+    """
+
+    measurement: Measurement
+    estimate: Estimate
+    t_start_s: float
+    plan_clearance_um: float
+    commands: list
+    committed_tick_s: float
+    plan_shrink_um: float = 0.0
+    ignored: set = field(default_factory=set)
+    first_plan: Plan | None = None
+    last_plan: Plan | None = None
+    budget_s: float = math.inf
+    last_replan_s: float = 0.0
+    last_try_s: float = 0.0
+    blocked_since_s: float | None = None
+    escape_since_s: float | None = None
+    path_version: int = 0
+    frame_period_s: float | None = None
+    prev_frame_s: float = 0.0
+    outcome: str | None = None
+    detail: str = ""
+
+    @property
+    def t_s(self) -> float:
+        """Rig time of the latest frame, s."""
+        return self.measurement.t_s
+
+    @property
+    def elapsed_s(self) -> float:
+        """Time since the first frame, s."""
+        return self.measurement.t_s - self.t_start_s
+
+    def end(self, outcome: str, detail: str) -> None:
+        """Set the outcome."""
+        self.outcome, self.detail = outcome, detail
+
+    def remember_command(self, applied_at_s: float, traps_um: np.ndarray, state: np.ndarray) -> None:
+        """Keep a command (the last 8) to know which one is in force at a frame."""
+        self.commands.append((applied_at_s, traps_um, state.copy()))
+        if len(self.commands) > 8:
+            del self.commands[0]
+        self.committed_tick_s = applied_at_s
+
+    def command_in_force(self) -> tuple:
+        """``(applied_at_s, traps_um, state)`` of the command in force at the latest frame."""
+        in_force = self.commands[0]
+        for c in self.commands:
+            if c[0] <= self.measurement.t_s + 1e-12:
+                in_force = c
+        return in_force
+
+
+__all__ = ["EpisodeBooks", "EpisodeState", "GroundTruth"]
