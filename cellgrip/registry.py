@@ -1,9 +1,10 @@
-"""Name → implementation registries (planners, controllers), with entry-point plug-ins.
+"""Name → implementation registries (planners, controllers, estimators, rigs), with entry-point plug-ins.
 
 A registry maps a name to a factory, given directly or lazily as ``"module:attribute"`` so that
 heavy optional back-ends (OMPL, CasADi) are imported only when used. Third-party packages plug
 in through the entry-point group of the registry (``cellgrip.planners``,
-``cellgrip.controllers``) without editing cellgrip.
+``cellgrip.controllers``, ``cellgrip.estimators``, ``cellgrip.rigs``; see ``docs/plugins.md``)
+without editing cellgrip.
 """
 
 from __future__ import annotations

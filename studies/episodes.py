@@ -35,6 +35,8 @@ def run_episode(
     world: WorldConfig | None = None,
     planner_options: Mapping[str, Any] | None = None,
     controller_options: Mapping[str, Any] | None = None,
+    estimator: str | None = None,
+    estimator_options: Mapping[str, Any] | None = None,
     events: Sequence[ScriptedEvent] = (),
     progress: Callable[[float, float], None] | None = None,
 ) -> EpisodeResult:
@@ -49,8 +51,8 @@ def run_episode(
     seed
         Seed of the simulator and camera.
     config
-        :class:`~cellgrip.episode.EpisodeConfig`; ``planner_options``/``controller_options``
-        and ``controller`` update it.
+        :class:`~cellgrip.episode.EpisodeConfig`; ``planner_options``/``controller_options``/
+        ``estimator_options``, ``controller`` and ``estimator`` update it.
     world
         :class:`~cellgrip.episode.WorldConfig` (physics, rig limits, camera, flow; by default the
         scenario's ``[dynamics]``: obstacle kind and flow); ``events``
@@ -69,6 +71,10 @@ def run_episode(
         changes["planner_options"] = {**cfg.planner_options, **planner_options}
     if controller_options:
         changes["controller_options"] = {**cfg.controller_options, **controller_options}
+    if estimator is not None and estimator != cfg.estimator:
+        changes["estimator"] = estimator
+    if estimator_options:
+        changes["estimator_options"] = {**cfg.estimator_options, **estimator_options}
     if changes:
         cfg = dataclasses.replace(cfg, **changes)
     world = world or WorldConfig(flow_um_s=sc.flow_um_s, obstacle_kind=sc.obstacle_kind)
