@@ -11,6 +11,7 @@ clearances is :class:`~cellgrip.episode.replan.Replanner`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from typing import Callable
@@ -116,9 +117,11 @@ class EpisodeRunner:
         self.state: EpisodeState | None = None
 
     def payload(self) -> dict:
-        """Everything that configures the episode (hashed into the record's ``config_hash``)."""
-        import dataclasses
+        """Everything that configures the episode (hashed into the record's ``config_hash``).
 
+        The controller enters as the context values not already in the payload (Eq. 6 speeds,
+        total power) and its resolved settings; the estimator as its resolved settings.
+        """
         f, ctx = self.formation, self.context
         return {
             "scenario": self.scenario.to_dict(),
