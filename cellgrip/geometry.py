@@ -15,7 +15,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .motion import obstacle_array
-from .motion import state_gap  # noqa: F401  re-exported for cellgrip.episode.loop until it imports cellgrip.motion
 
 
 @dataclass(frozen=True, eq=False)

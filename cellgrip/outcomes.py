@@ -23,7 +23,7 @@ NO_PATH = "no_path"
 """The planner found no path (at the start or on a replan)."""
 
 OUTCOMES = (GOAL_REACHED, CELL_LEFT_GRIPPER, BEAD_LOST, TIMEOUT, NO_PATH)
-"""Ways an episode ends, in the order of :data:`cellgrip.episode.records.OUTCOMES`."""
+"""Ways an episode ends (re-exported as :data:`cellgrip.episode.OUTCOMES`)."""
 
 TRANSPORT_OUTCOMES = (GOAL_REACHED, BEAD_LOST, CELL_LEFT_GRIPPER)
 """Ways an open-loop straight-line transport ends."""

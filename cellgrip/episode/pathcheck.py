@@ -1,6 +1,6 @@
 """Checks of the remaining path against the obstacle estimates: :class:`PathInvalidError`,
 :func:`remaining_path_gap`, :func:`path_within`, :func:`check_remaining_path` and the cached
-per-cycle check ``_CachedPathCheck``. The footprint gaps are those of :mod:`cellgrip.motion`.
+per-cycle check :class:`CachedPathCheck`. The footprint gaps are those of :mod:`cellgrip.motion`.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import numpy as np
 
 from ..errors import CellgripError
 from ..geometry import Footprint
-from ..motion import discs_gap, rotation_gap, segment_gap, state_gap, translation_gap
+from ..motion import rotation_gap, segment_gap, state_gap, translation_gap
 from ..units import wrap_angle
 
 
@@ -139,7 +139,7 @@ def check_remaining_path(footprint: Footprint, state, waypoints, obstacles, work
     return gap
 
 
-class _CachedPathCheck:
+class CachedPathCheck:
     """The per-cycle validity check of the remaining path, with a Lipschitz cache.
 
     A footprint gap moves by at most the displacement of any disc: an obstacle that moved by
@@ -194,7 +194,3 @@ class _CachedPathCheck:
             if gap >= required_um:
                 return gap
         raise PathInvalidError(gap, required_um)
-
-
-_discs_gap = discs_gap
-"""Kept for :mod:`cellgrip.episode.loop` until it calls :func:`cellgrip.motion.discs_gap`."""

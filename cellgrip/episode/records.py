@@ -15,8 +15,6 @@ import numpy as np
 
 from ..planning import Plan
 
-OUTCOMES = ("goal_reached", "cell_left_gripper", "bead_lost", "timeout", "no_path")
-"""Ways an episode ends; only ``goal_reached`` is a success."""
 
 
 # -- results ---------------------------------------------------------------------------------
@@ -86,7 +84,7 @@ class EpisodeLog:
 
 @dataclass
 class EpisodeRecord:
-    """The result of one episode: plain numbers (DESIGN.md "Results"), JSON-serialisable.
+    """The result of one episode: plain numbers (docs/design.md, "Results"), JSON-serialisable.
 
     Attributes
     ----------

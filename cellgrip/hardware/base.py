@@ -21,11 +21,13 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from ..errors import RigLimitError
 from ..measurement import Measurement
+from ..slm import SLM_RATE_HZ, SLM_STEP_UM
 from ..validation import trap_arrays
 
 
@@ -56,8 +58,8 @@ class RigLimits:
         Most traps one hologram may hold. 200 (the BioRyx 200's name).
     """
 
-    update_rate_hz: float = 15.0
-    min_step_um: float = 0.15
+    update_rate_hz: float = SLM_RATE_HZ
+    min_step_um: float = SLM_STEP_UM
     max_step_um: float = 1.0
     field_of_view_um: tuple[float, float, float, float] = (0.0, 0.0, 150.0, 120.0)
     max_total_power_w: float = 2.0
@@ -112,7 +114,16 @@ class TweezersRig(ABC):
     ----------
     limits
         The rig's :class:`RigLimits`.
+
+    Attributes
+    ----------
+    serial_only
+        Class attribute: True (the default) for a backend that drives one piece of hardware, so
+        that a study runs its trials on it one at a time; False for a backend of which many
+        independent instances can run at once (:class:`~cellgrip.hardware.SimulatedRig`).
     """
+
+    serial_only: ClassVar[bool] = True
 
     def __init__(self, limits: RigLimits | None = None):
         self._limits = limits if limits is not None else RigLimits()
