@@ -22,6 +22,7 @@ SUBCOMMANDS = {
     "demo": "the main job: Fig. 2, Fig. 5 and one closed-loop episode per formation",
     "bench": "benchmark planners (OMPL benchmark log, summary, plot)",
     "options": "list the options a planner, controller or estimator accepts",
+    "study": "run and report declared studies (resumable store, local or Dask execution)",
 }
 """Modules of :mod:`studies.cli` that provide a sub-command, in ``--help`` order, with their
 one-line help. Only the module of the command being run is imported (start-up stays fast)."""
