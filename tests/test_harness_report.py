@@ -86,7 +86,7 @@ def test_report_files_and_tables(store, tmp_path):
     assert names >= {"report.md", "summary.csv", "comparisons.csv", "trials.csv", "success.png", "time_cost.png"}
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "(n = 12 runs)" in md and "3/3 = 1 [0.439, 1]" in md
-    assert "planner astar vs rrtstar" in md
+    assert "planner: astar vs rrtstar" in md
     rows = list(csv.DictReader(open(tmp_path / "rep" / "summary.csv")))
     assert len(rows) == 4 and {r["runs"] for r in rows} == {"3"}
     lo = float(rows[0]["success_lo"])
@@ -131,3 +131,15 @@ def test_studies_load_gives_a_dataframe(store):
     df = studies.load(store)
     assert len(df) == 12 and df["cost_s"].notna().all()
     assert set(df["planner"]) == {"astar", "rrtstar"}
+
+
+def test_store_query_finds_trials_by_parameters(store):
+    from studies.harness import Store
+
+    with Store(store) as s:
+        assert len(s.query("plan", planner="astar")) == 6
+        assert len(s.query("plan", planner="astar", formation="G6", seed=1)) == 1
+        assert len(s.query("plan", time_limit_s=0.1)) == 12  # an int or a float: the same number
+        assert s.query("plan", planner="prm") == []
+        row = s.query("plan", planner="astar", formation="G6", seed=1)[0]
+        assert row["status"] == "done" and row["result"]["cost_s"] == pytest.approx(80.0)

@@ -174,10 +174,12 @@ def markdown(store: Store) -> tuple[str, list[dict], list]:
     text += [_md_table(head, body), ""]
     comps = comparisons(recs, kind, keys)
     if comps:
-        text += [f"## Paired comparisons (same seeds; lower is better; Wilcoxon signed-rank)", ""]
-        for comp, label, res, unit in comps:
-            text.append(f"- {comp} {res.a} vs {res.b}" + (f" ({label})" if label else "") + f": {res.verdict(' ' + unit if unit else '')}")
-        text.append("")
+        text += ["## Paired comparisons (same seeds; lower is better; two-sided Wilcoxon signed-rank, 5 %)", ""]
+        head = ["compared", "within", "metric", "pairs", "median a", "median b", "median b − a", "p", "verdict"]
+        body = [[f"{comp}: {res.a} vs {res.b}", label or "—", res.metric, str(res.n), _fmt(res.median_a),
+                 _fmt(res.median_b), _fmt(res.median_diff), f"{res.p_value:.3g}", res.short(" " + unit if unit else "")]
+                for comp, label, res, unit in comps]
+        text += [_md_table(head, body), ""]
     if spec.bisection is not None:
         text += _bisection_md(store, spec)
     failed = [r for r in recs if r["status"] == "failed"]

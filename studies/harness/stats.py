@@ -81,13 +81,23 @@ class Paired:
     p_value: float
     better: str | None
 
+    def short(self, unit: str = "") -> str:
+        """A few words: ``rules better by 3.2 s (12 %)`` or ``no significant difference``."""
+        if self.better is None:
+            return "no significant difference" + (" (too few pairs)" if 2.0 / 2**self.n >= 0.05 else "")
+        m_best, m_worse = (self.median_a, self.median_b) if self.better == self.a else (self.median_b, self.median_a)
+        pct = f" ({100 * (m_worse / m_best - 1):.0f} %)" if m_best else ""
+        return f"**{self.better}** better by {abs(self.median_diff):.3g}{unit}{pct}"
+
     def verdict(self, unit: str = "") -> str:
         """One sentence: which is better and by how much."""
         if self.n == 0:
             return f"{self.metric}: no pairs to compare"
         if self.better is None:
+            floor = 2.0 / 2**self.n
+            why = f"; {self.n} pairs cannot reach p < 0.05 (smallest p {floor:.3g})" if floor >= 0.05 else ""
             return (f"{self.metric}: no significant difference between {self.a} and {self.b} "
-                    f"(n = {self.n} pairs, p = {self.p_value:.3g})")
+                    f"(n = {self.n} pairs, p = {self.p_value:.3g}{why})")
         worse = self.b if self.better == self.a else self.a
         m_best, m_worse = (self.median_a, self.median_b) if self.better == self.a else (self.median_b, self.median_a)
         pct = f"{100 * (m_worse / m_best - 1):.0f} %" if m_best else "n/a"

@@ -360,6 +360,26 @@ class Store:
             r["result"] = results.get(r["key"])
         return rows
 
+    def query(self, kind: str | None = None, status: str | None = "done", **where: Any) -> list[dict[str, Any]]:
+        """Every trial of the store (any study) whose parameters equal ``where``.
+
+        Parameter names with a dot or a component option are given as a mapping:
+        ``store.query("transport", formation="G4", **{"physics.cell_radius_um": 3.0})``.
+        Rows as in :meth:`rows`.
+        """
+        sql, args = "SELECT key FROM trials WHERE 1", []
+        if kind is not None:
+            sql += " AND kind = ?"
+            args.append(kind)
+        if status is not None:
+            sql += " AND status = ?"
+            args.append(status)
+        for name, value in where.items():
+            sql += " AND json_extract(params, ?) IS ?"
+            args += ['$."' + name.replace('"', '\\"') + '"', json.loads(canonical_json({"v": value}))["v"]]
+        keys = [r[0] for r in self.con.execute(sql, args)]
+        return self.rows(keys=keys) if keys else []
+
     def _results(self, kinds: Iterable[str]) -> dict[str, dict]:
         out = {}
         for kind in kinds:
