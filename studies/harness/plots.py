@@ -32,7 +32,7 @@ def success_plot(rows: list[dict], keys: list[str], path: Path, what: str) -> Pa
     p = np.array([r["success_rate"] for r in rows], float)
     lo = np.array([r["success_lo"] for r in rows], float)
     hi = np.array([r["success_hi"] for r in rows], float)
-    ax.errorbar(p, y, xerr=[np.nan_to_num(p - lo), np.nan_to_num(hi - p)], fmt="o", capsize=3)
+    ax.errorbar(p, y, xerr=[np.clip(np.nan_to_num(p - lo), 0, None), np.clip(np.nan_to_num(hi - p), 0, None)], fmt="o", capsize=3)
     ax.set_yticks(y)
     ax.set_yticklabels([f"{_label(r, keys)}  (n={r['runs']})" for r in rows], fontsize=7)
     ax.set_xlim(-0.03, 1.03)

@@ -86,8 +86,8 @@ class Paired:
         if self.better is None:
             return "no significant difference" + (" (too few pairs)" if 2.0 / 2**self.n >= 0.05 else "")
         m_best, m_worse = (self.median_a, self.median_b) if self.better == self.a else (self.median_b, self.median_a)
-        pct = f" ({100 * (m_worse / m_best - 1):.0f} %)" if m_best else ""
-        return f"**{self.better}** better by {abs(self.median_diff):.3g}{unit}{pct}"
+        worse = self.b if self.better == self.a else self.a
+        return f"**{self.better}** better by {abs(self.median_diff):.3g}{unit} ({worse} {_relative(m_best, m_worse)})"
 
     def verdict(self, unit: str = "") -> str:
         """One sentence: which is better and by how much."""
@@ -100,10 +100,17 @@ class Paired:
                     f"(n = {self.n} pairs, p = {self.p_value:.3g}{why})")
         worse = self.b if self.better == self.a else self.a
         m_best, m_worse = (self.median_a, self.median_b) if self.better == self.a else (self.median_b, self.median_a)
-        pct = f"{100 * (m_worse / m_best - 1):.0f} %" if m_best else "n/a"
         return (f"{self.metric}: {self.better} is better than {worse} by {abs(self.median_diff):.3g}{unit} per run "
-                f"(median paired difference; {worse}'s median is {pct} higher), n = {self.n} pairs, "
+                f"(median paired difference; {worse}'s median is {_relative(m_best, m_worse)}), n = {self.n} pairs, "
                 f"Wilcoxon p = {self.p_value:.3g}")
+
+
+def _relative(best: float, worse: float) -> str:
+    """``12 % higher`` or ``38× higher`` (medians)."""
+    if not best or not math.isfinite(best) or not math.isfinite(worse):
+        return "n/a"
+    r = worse / best
+    return f"{r:.3g}× higher" if r >= 2 else f"{100 * (r - 1):.2g} % higher"
 
 
 def paired(metric: str, a: str, b: str, values_a: Sequence[float], values_b: Sequence[float],
