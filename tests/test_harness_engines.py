@@ -97,3 +97,15 @@ def test_table2_spec_points():
 
     spec = load_spec(Path(__file__).resolve().parent.parent / "studies" / "specs" / "table2.toml")
     assert len(spec.points()) == 12 and spec.bisection.required == 9 and len(spec.bisection.seeds) == 10
+
+
+def test_planner_bench_preset_gives_the_bench_records():
+    from studies.harness.presets import bench_result
+    from studies.planner_bench import BenchConfig, run_benchmark
+
+    cfg = BenchConfig(scenarios=("open", "blocked"), formations=("G6",), planners=("astar", "rrtstar"), runs=2,
+                      time_limit_s=0.1, warmup=1)
+    direct, study = run_benchmark(cfg, progress=False), bench_result(cfg, progress=False)
+    what = lambda res: [(r.problem, r.planner, r.run, r.seed, r.status, r.cost_s if r.solved else None) for r in res.records]  # noqa: E731
+    assert what(study) == what(direct)
+    assert study.problems() == direct.problems() and study.config is cfg
