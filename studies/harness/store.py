@@ -336,25 +336,26 @@ class Store:
         ``study_id`` selects a study's trials (default: the current study, or every trial of
         the store when ``keys`` is given); ``keys`` a set of trials; ``status`` one status.
         """
-        sql = "SELECT t.* FROM trials t"
-        args: list[Any] = []
-        where = []
-        if keys is None:
-            sid = self.study()["id"] if study_id is None else study_id
-            sql += " JOIN study_trials s ON s.key = t.key"
-            where.append("s.study_id = ?")
-            args.append(sid)
-        if status is not None:
-            where.append("t.status = ?")
-            args.append(status)
-        if where:
-            sql += " WHERE " + " AND ".join(where)
-        sql += " ORDER BY s.seq" if keys is None else ""
-        rows = [dict(r) for r in self.con.execute(sql, args)]
         if keys is not None:
-            wanted = set(keys)
-            rows = [r for r in rows if r["key"] in wanted]
-        results = self._results({r["kind"] for r in rows})
+            wanted = list(dict.fromkeys(keys))
+            rows = []
+            for i in range(0, len(wanted), 500):
+                chunk = wanted[i:i + 500]
+                sql = f"SELECT * FROM trials WHERE key IN ({', '.join('?' * len(chunk))})"
+                args: list[Any] = list(chunk)
+                if status is not None:
+                    sql += " AND status = ?"
+                    args.append(status)
+                rows += [dict(r) for r in self.con.execute(sql, args)]
+        else:
+            sid = self.study()["id"] if study_id is None else study_id
+            sql = "SELECT t.* FROM trials t JOIN study_trials s ON s.key = t.key WHERE s.study_id = ?"
+            args = [sid]
+            if status is not None:
+                sql += " AND t.status = ?"
+                args.append(status)
+            rows = [dict(r) for r in self.con.execute(sql + " ORDER BY s.seq", args)]
+        results = self._results({r["kind"] for r in rows}, [r["key"] for r in rows] if keys is not None else None)
         for r in rows:
             r["params"] = json.loads(r["params"])
             r["result"] = results.get(r["key"])
@@ -380,7 +381,8 @@ class Store:
         keys = [r[0] for r in self.con.execute(sql, args)]
         return self.rows(keys=keys) if keys else []
 
-    def _results(self, kinds: Iterable[str]) -> dict[str, dict]:
+    def _results(self, kinds: Iterable[str], keys: Sequence[str] | None = None) -> dict[str, dict]:
+        """Result rows by key (of ``keys`` only, when given)."""
         out = {}
         for kind in kinds:
             if kind not in KINDS:
@@ -389,12 +391,18 @@ class Store:
             if not self.con.execute("SELECT 1 FROM sqlite_master WHERE name = ?", (table,)).fetchone():
                 continue
             types = {r[1]: r[2] for r in self.con.execute(f"PRAGMA table_info({table})")}
-            for r in self.con.execute(f"SELECT * FROM {table}"):
-                d = dict(r)
-                for k, t in types.items():
-                    if t == "BOOLEAN" and d.get(k) is not None:
-                        d[k] = bool(d[k])
-                out[d.pop("key")] = d
+            if keys is None:
+                cursors = [self.con.execute(f"SELECT * FROM {table}")]
+            else:
+                cursors = [self.con.execute(f"SELECT * FROM {table} WHERE key IN ({', '.join('?' * len(keys[i:i + 500]))})",
+                                            keys[i:i + 500]) for i in range(0, len(keys), 500)]
+            for cur in cursors:
+                for r in cur:
+                    d = dict(r)
+                    for k, t in types.items():
+                        if t == "BOOLEAN" and d.get(k) is not None:
+                            d[k] = bool(d[k])
+                    out[d.pop("key")] = d
         return out
 
     def write_log(self, key: str, log: Any) -> Path:
