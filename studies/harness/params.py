@@ -131,7 +131,7 @@ def declared(kind: str) -> dict[str, Param]:
             "scenario": Param("scenario", str, doc="shipped scenario name or TOML file (relative to the spec)"),
             "clearance_um": Param("clearance_um", float, doc="clearance of the problem, µm"),
             "rotation_cost": Param("rotation_cost", bool, doc="Eq. 6 counts rotation for G2/G3"),
-            "time_limit_s": Param("time_limit_s", float, doc="time limit of planners that declare one, s"),
+            "time_limit_s": Param("time_limit_s", float, doc="time limit of the randomised planners (those with a seed), s"),
         }
     if kind == "episode":
         from cellgrip.episode import EpisodeConfig
@@ -145,7 +145,7 @@ def declared(kind: str) -> dict[str, Param]:
             "rig": Param("rig", str, doc="rig registry name (default simulated)"),
             "speed_um_s": Param("speed_um_s", float, doc="transport speed v of Eq. 6, µm/s (default: the scenario's)"),
             "omega_rad_s": Param("omega_rad_s", float, doc="angular speed ω of Eq. 6, rad/s (default: the scenario's)"),
-            "time_limit_s": Param("time_limit_s", float, doc="time limit of planners that declare one, s"),
+            "time_limit_s": Param("time_limit_s", float, doc="time limit of the randomised planners (those with a seed), s"),
             "flow_um_s": Param("flow_um_s", list, doc="uniform flow (vx, vy), µm/s"),
             "obstacle_kind": Param("obstacle_kind", str, doc="bead or cell"),
             "dose_interval_s": Param("dose_interval_s", float, doc="dose sampling interval, s"),
@@ -264,14 +264,15 @@ def planner_takes(name: str, option_name: str) -> bool:
 
 
 def planner_options(params: Mapping[str, Any]) -> dict:
-    """The planner options of a plan or episode trial: the spec's, plus the trial's ``seed``
-    and ``time_limit_s`` for a planner that declares them."""
+    """The planner options of a plan or episode trial: the spec's, plus, for a randomised planner
+    (one that declares a ``seed``, as in the planner bench), the trial's ``seed`` and
+    ``time_limit_s``. Deterministic planners keep their own time limits."""
     name = params["planner"]
     opts = dict(params.get("planner_options", {}))
-    if "seed" not in opts and planner_takes(name, "seed"):
-        opts["seed"] = int(params.get("seed", 0))
-    if "time_limit_s" not in opts and "time_limit_s" in params and planner_takes(name, "time_limit_s"):
-        opts["time_limit_s"] = float(params["time_limit_s"])
+    if planner_takes(name, "seed"):
+        opts.setdefault("seed", int(params.get("seed", 0)))
+        if "time_limit_s" in params and planner_takes(name, "time_limit_s"):
+            opts.setdefault("time_limit_s", float(params["time_limit_s"]))
     return opts
 
 
