@@ -111,13 +111,17 @@ class ProcessEngine:
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
-class _ThreadLimit:
-    """Dask worker plugin: one numeric thread in every worker of a cluster."""
+def _thread_limit_plugin():
+    """A Dask worker plugin setting one numeric thread in every worker of a cluster."""
+    from distributed.diagnostics.plugin import WorkerPlugin
 
-    name = "cellgrip-thread-limit"
+    class ThreadLimit(WorkerPlugin):
+        name = "cellgrip-thread-limit"
 
-    def setup(self, worker) -> None:
-        limit_threads()
+        def setup(self, worker) -> None:
+            limit_threads()
+
+    return ThreadLimit()
 
 
 class DaskEngine:
@@ -146,8 +150,8 @@ class DaskEngine:
                                              dashboard_address=None, silence_logs=logging.ERROR)
             self.client = Client(self._cluster)
         try:
-            self.client.register_plugin(_ThreadLimit())
-        except Exception:  # noqa: BLE001 - older clusters: the environment variables still apply
+            self.client.register_plugin(_thread_limit_plugin())
+        except Exception:  # noqa: BLE001 - a cluster refusing plugins: the environment variables still apply
             pass
         self.slots = max(1, sum(self.client.nthreads().values()))
 
