@@ -36,11 +36,15 @@ def _engine(workers: int) -> str:
 
 # -- Table II -----------------------------------------------------------------------------------
 def table2_spec_text(kinds: Sequence[str], speeds: Sequence[float], seeds: int, required: int,
-                     distance_um: float, rel_tol: float, params=None) -> str:
-    """The spec of a Table II run (``studies/specs/table2.toml`` is the default one)."""
+                     distance_um: float, rel_tol: float, params=None, transport: Mapping[str, Any] | None = None) -> str:
+    """The spec of a Table II run (``studies/specs/table2.toml`` is the default one).
+
+    ``params``: physical parameters (those differing from the defaults become ``physics.*``
+    settings); ``transport``: further :class:`~cellgrip.sim.transport.TransportSpec` fields.
+    """
     from cellgrip.physics import PhysicalParams
 
-    fixed: dict[str, Any] = {"distance_um": float(distance_um)}
+    fixed: dict[str, Any] = {"distance_um": float(distance_um), **dict(transport or {})}
     if params is not None:
         default = PhysicalParams()
         for f in dataclasses.fields(params):
@@ -57,14 +61,19 @@ def table2_spec_text(kinds: Sequence[str], speeds: Sequence[float], seeds: int, 
 
 
 def table2_points(kinds, speeds, seeds: int, required: int, distance_um: float, rel_tol: float, workers: int = 2,
-                  progress: bool = True, params=None, store: str | Path | None = None) -> dict:
-    """Run the Table II study; ``{(kind, speed): PointResult}`` (:mod:`studies.harness.bisection`)."""
+                  progress: bool = True, params=None, store: str | Path | None = None,
+                  transport: Mapping[str, Any] | None = None) -> dict:
+    """Run the Table II study; ``{(kind, speed): PointResult}`` (:mod:`studies.harness.bisection`).
+
+    The transports run on ``workers`` processes (serially for 1), every point's search at once.
+    """
     from .bisection import points
     from .runner import run_study
     from .spec import parse_spec
     from .store import Store
 
-    spec = parse_spec(table2_spec_text(kinds, speeds, seeds, required, distance_um, rel_tol, params), source="table2")
+    spec = parse_spec(table2_spec_text(kinds, speeds, seeds, required, distance_um, rel_tol, params, transport),
+                      source="table2")
     with _store_path(store) as path:
         run_study(spec, path, engine=_engine(workers), workers=workers, progress=progress)
         with Store(path) as st:
