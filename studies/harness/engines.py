@@ -108,7 +108,11 @@ class ProcessEngine:
         self._pool = self._new_pool()
 
     def close(self) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        """Stop the pool; a trial still running (after Ctrl-C) is killed, not waited for."""
+        for p in list(getattr(self._pool, "_processes", {}).values()):
+            if p.is_alive():
+                p.kill()
+        self._pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _thread_limit_plugin():
