@@ -86,7 +86,9 @@ def test_bisection_study_finds_the_direct_search_minimum(tmp_path):
     assert p.per_trap_sample_w == direct.per_trap_sample_w and p.lower_w == direct.lower_w
     assert p.evaluations == direct.evaluations
     assert p.runs == direct.runs + 3  # plus every seed just below the threshold
-    assert sum(p.failures.values()) == 3 and "ok" not in p.failures
+    from cellgrip.outcomes import GOAL_REACHED
+
+    assert sum(p.failures.values()) == 3 and GOAL_REACHED not in p.failures
     # resuming a finished search runs nothing; every trial is stored once
     assert run_study(spec, tmp_path / "b.db").done == 0
     assert n_trials <= direct.runs + 3 + 2
