@@ -1,7 +1,8 @@
 """Planner benchmark: every registered planner on scenario × formation problems, in OMPL's log format.
 
-:func:`run_benchmark` runs each planner ``runs`` times on each problem (randomised planners,
-those whose declared settings have a ``seed`` — the OMPL ones —, with seeds ``seed, seed + 1, …``
+:func:`run_benchmark` runs, as a study of the harness (:mod:`studies.harness`), each planner
+``runs`` times on each problem (randomised planners, those whose declared settings have a
+``seed`` — the OMPL ones —, with seeds ``seed, seed + 1, …``
 and the time limit of the configuration; A* and the trajectory optimiser are deterministic, keep
 their own time limits and are repeated for their timing), checks every returned plan with
 :func:`cellgrip.planning.validate_plan`, and returns a :class:`BenchResult` of plain records.
@@ -37,10 +38,9 @@ import numpy as np
 import planners as planner_registry
 from cellgrip.errors import NoPathError, OptionError, PlanValidationError
 from cellgrip.files import save_figure, write_text
-from cellgrip.formations import KINDS, Formation
+from cellgrip.formations import KINDS
 from cellgrip.options import is_integer, is_number
 from cellgrip.planning import PlanningProblem, path_gap_for, validate_plan
-from cellgrip.scenario import load_scenario
 
 RANDOMISED_OPTIONS = ("seed", "time_limit_s")
 """Options the bench sets on a randomised planner, one whose settings declare ``seed``
@@ -203,34 +203,17 @@ def _run_one(problem: PlanningProblem, scenario_name: str, planner: str, run: in
                      detail=detail)
 
 
-def run_benchmark(config: BenchConfig, progress: bool = True) -> "BenchResult":
-    """Run the benchmark of ``config``; a tqdm progress bar when ``progress``."""
-    from tqdm import tqdm
+def run_benchmark(config: BenchConfig, progress: bool = True, store=None) -> "BenchResult":
+    """Run the benchmark of ``config`` as a study of the harness (:mod:`studies.harness.presets`).
 
-    scenarios = {name: load_scenario(name) for name in config.scenarios}
-    total = len(scenarios) * len(config.formations) * len(config.planners) * config.runs
-    records: list[RunRecord] = []
-    started = datetime.now()
-    t0 = time.perf_counter()
-    warmed: set[str] = set()
-    with tqdm(total=total, disable=not progress, unit="run", dynamic_ncols=True) as bar:
-        for sname, scenario in scenarios.items():
-            label = scenario.name or sname
-            for kind in config.formations:
-                formation = Formation(kind)
-                for planner in config.planners:
-                    bar.set_description(f"{label}/{kind} {planner}")
-                    if planner not in warmed:
-                        warmed.add(planner)
-                        for w in range(config.warmup):
-                            opts = config.options_for(planner, w)
-                            _run_one(PlanningProblem(scenario, formation, options=opts, clearance_um=config.clearance_um), label, planner, -1, 0)
-                    for run in range(config.runs):
-                        opts = config.options_for(planner, run)
-                        problem = PlanningProblem(scenario, formation, options=opts, clearance_um=config.clearance_um)
-                        records.append(_run_one(problem, label, planner, run, int(opts.get("seed", config.seed + run))))
-                        bar.update(1)
-    return BenchResult(config, records, started, time.perf_counter() - t0)
+    Every run is one ``plan`` trial (:func:`_run_one`); each planner's first call in the process is
+    an unrecorded warm-up (``config.warmup`` > 0; the harness warms once). ``store``: keep the
+    trials in this study store (a rerun resumes), else a temporary one. A progress bar when
+    ``progress`` and stderr is a terminal.
+    """
+    from studies.harness.presets import bench_result
+
+    return bench_result(config, progress=progress, store=store)
 
 
 @dataclass

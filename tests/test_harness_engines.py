@@ -101,13 +101,15 @@ def test_table2_spec_points():
     assert len(spec.points()) == 12 and spec.bisection.required == 9 and len(spec.bisection.seeds) == 10
 
 
-def test_planner_bench_preset_gives_the_bench_records():
-    from studies.harness.presets import bench_result
+def test_planner_bench_is_a_study_that_resumes(tmp_path):
     from studies.planner_bench import BenchConfig, run_benchmark
 
     cfg = BenchConfig(scenarios=("open", "blocked"), formations=("G6",), planners=("astar", "rrtstar"), runs=2,
                       time_limit_s=0.1, warmup=1)
-    direct, study = run_benchmark(cfg, progress=False), bench_result(cfg, progress=False)
+    first = run_benchmark(cfg, progress=False, store=tmp_path / "bench.db")
     what = lambda res: [(r.problem, r.planner, r.run, r.seed, r.status, r.cost_s if r.solved else None) for r in res.records]  # noqa: E731
-    assert what(study) == what(direct)
-    assert study.problems() == direct.problems() and study.config is cfg
+    assert [(r[0], r[1], r[2], r[3]) for r in what(first)] == [
+        (p, pl, run, run) for p in ("open/G6", "blocked/G6") for pl in ("astar", "rrtstar") for run in (0, 1)]
+    assert [r[4] for r in what(first)][:4] == ["solved"] * 4
+    again = run_benchmark(cfg, progress=False, store=tmp_path / "bench.db")  # every trial is in the store
+    assert what(again) == what(first) and again.config is cfg

@@ -49,6 +49,7 @@ def add_parser(sub):
     q.add_argument("--no-plot", action="store_true", help="do not write the plot")
     q.add_argument("--json", metavar="OUT.json", help="write every run record and the summary as JSON")
     q.add_argument("--no-progress", action="store_true", help="no progress bar")
+    q.add_argument("--store", metavar="STORE.db", help="keep the runs in this study store (a rerun resumes; default: a temporary one)")
     return p
 
 
@@ -81,7 +82,7 @@ def run(args) -> int:
     for name in ("ompl_log", "ompl_log_dir", "json", "plot"):
         if getattr(args, name):
             setattr(args, name, out / getattr(args, name))
-    result = run_benchmark(config, progress=not args.no_progress)
+    result = run_benchmark(config, progress=not args.no_progress, store=args.store)
     print(result.summary_table())
     if args.ompl_log:
         result.write_ompl_log(args.ompl_log)

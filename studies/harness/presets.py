@@ -100,6 +100,8 @@ def bench_spec_text(config) -> str:
 def bench_result(config, progress: bool = True, store: str | Path | None = None, engine: str = "serial",
                  workers: int | None = None):
     """Run a planner bench as a study; the :class:`studies.planner_bench.BenchResult`."""
+    from cellgrip.scenario import load_scenario
+
     from .export import bench_result as from_store
     from .runner import run_study
     from .spec import parse_spec
@@ -110,6 +112,8 @@ def bench_result(config, progress: bool = True, store: str | Path | None = None,
         run_study(spec, path, engine=engine, workers=workers, progress=progress)
         with Store(path) as st:
             result = from_store(st)
+    labels = {name: load_scenario(name).name or name for name in config.scenarios}
+    result.records = [dataclasses.replace(r, scenario=labels.get(r.scenario, r.scenario)) for r in result.records]
     result.config = config
     return result
 
