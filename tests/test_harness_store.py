@@ -195,3 +195,22 @@ def test_kill_9_of_a_pool_worker_requeues_its_trial(tmp_path):
     assert proc.returncode == 0, err
     trials, results = _db_rows(db)
     assert {s for _, s, _ in trials} == {"done"} and len(results) == len(set(results)) == 300
+
+
+def test_run_trials_reuses_the_store_and_runs_only_missing_ones(tmp_path):
+    from studies.harness import Trial, run_trials
+
+    db = tmp_path / "s.db"
+    spec = _spec(2)
+    run_study(spec, db)
+    base = {"planner": "astar", "scenario": "open", "formation": "G4"}
+    wanted = [Trial("plan", {**base, "seed": s}) for s in (0, 1, 5)]  # seeds 0 and 1 are in the store
+    with Store(db) as store:
+        sid = store.study()["id"]
+        before = {r["key"]: r["finished"] for r in store.rows(keys=[t.key for t in wanted[:2]])}
+        rows = run_trials(store, sid, wanted, progress=False)
+        assert [r["key"] for r in rows] == [t.key for t in wanted]
+        assert all(r["status"] == "done" and r["result"]["solved"] for r in rows)
+        assert {r["key"]: r["finished"] for r in rows[:2]} == before  # reused, not rerun
+        assert sum(r["attempts"] for r in rows) == 3
+        assert len(store.query("plan", formation="G4")) == 3
