@@ -209,9 +209,6 @@ def _bisection_md(store: Store, spec) -> list[str]:
 
 def write_report(store_path: str | Path, out_dir: str | Path, plots: bool = True) -> list[Path]:
     """Write ``report.md``, the CSV tables and the plots into ``out_dir``; the paths written."""
-    import csv
-    import io
-
     from cellgrip.files import write_text
 
     out = Path(out_dir)
