@@ -143,6 +143,7 @@ def declared(kind: str) -> dict[str, Param]:
             "controller": Param("controller", str, doc="controller registry name"),
             "scenario": Param("scenario", str, doc="shipped scenario name or TOML file (relative to the spec)"),
             "rig": Param("rig", str, doc="rig registry name (default simulated)"),
+            "rig_options": Param("rig_options", dict, doc="keyword arguments building a rig other than the simulated one"),
             "speed_um_s": Param("speed_um_s", float, doc="transport speed v of Eq. 6, µm/s (default: the scenario's)"),
             "omega_rad_s": Param("omega_rad_s", float, doc="angular speed ω of Eq. 6, rad/s (default: the scenario's)"),
             "time_limit_s": Param("time_limit_s", float, doc="time limit of the randomised planners (those with a seed), s"),

@@ -101,9 +101,27 @@ def run_episode(params: Mapping[str, Any], base_dir: str = "", save_log: bool = 
 
     from .params import episode_inputs
 
-    result = episodes.run_episode(**episode_inputs(params, base_dir))
+    inputs = episode_inputs(params, base_dir)
+    if params.get("rig", "simulated") != "simulated":
+        result = _run_on_rig(params, inputs)
+    else:
+        result = episodes.run_episode(**inputs)
     rec = {k: v for k, v in result.record.to_dict().items() if k not in _PARAM_FIELDS}
     return flatten(rec), (result.log.to_dict() if save_log else None)
+
+
+def _run_on_rig(params: Mapping[str, Any], inputs: Mapping[str, Any]):
+    """An episode on a registered rig other than the simulated one (``rig_options`` build it)."""
+    import planners
+    from cellgrip.episode import run_episode as loop
+    from cellgrip.hardware import make_rig
+
+    rig = make_rig(params["rig"], **dict(params.get("rig_options", {})))
+    try:
+        return loop(rig, inputs["scenario"], inputs["formation"], planners.get_planner(inputs["planner"]),
+                    inputs["config"], seed=inputs["seed"])
+    finally:
+        rig.close()
 
 
 def run_transport(params: Mapping[str, Any]) -> dict:
