@@ -36,3 +36,25 @@ def test_episode_trials_store_flat_records_and_logs(tmp_path):
     for key in df["key"]:
         log = json.loads((tmp_path / "e.db.logs" / f"{key}.json").read_text())
         assert len(log["t_s"]) > 10
+
+
+def test_a_rig_that_runs_one_trial_at_a_time_runs_serially(tmp_path, monkeypatch):
+    import pytest
+
+    hardware = pytest.importorskip("cellgrip.hardware")
+    if not hasattr(hardware, "REGISTRY"):
+        pytest.skip("no rig registry")
+
+    class BenchRig(hardware.SimulatedRig):
+        serial_only = True
+
+        def __init__(self, **kwargs):
+            raise RuntimeError("no rig connected")
+
+    monkeypatch.setitem(hardware.REGISTRY._items, "bench-rig", BenchRig)
+    spec = parse_spec(SPEC.replace("save_logs = true", "").replace('scenario = "open"', 'scenario = "open"\nrig = "bench-rig"'))
+    said = []
+    out = run_study(spec, tmp_path / "r.db", engine="process", workers=2, echo=said.append)
+    assert out.engine == "serial" and any("one trial at a time" in s for s in said)
+    df = load(tmp_path / "r.db")
+    assert set(df["status"]) == {"failed"} and all("no rig connected" in e for e in df["error"])
