@@ -120,6 +120,8 @@ scenario = "open"
 """
     with pytest.raises(SpecError, match="options.controller.rules"):
         parse_spec(text % "[options.controller.rules]\nl_th_um = -1.0")
+    with pytest.raises(SpecError, match="options.estimator.kalman"):
+        parse_spec(text % "[options.estimator.kalman]\nnonsense = 1.0")
     with pytest.raises(SpecError, match="camera.noise_um"):
         parse_spec(text % '"camera.noise_um" = "loud"')
     with pytest.raises(SpecError, match="grid.controller: unknown controller"):
