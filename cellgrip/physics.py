@@ -9,7 +9,8 @@ documented default with its source — and the models built on them:
   falls off, and it acts on every dielectric sphere under the beam (weaker on a cell, whose index
   contrast is smaller);
 * the power split of a holographic tweezers: per-trap power at the sample
-  ``η_sample · η_hologram(n) · P / n``;
+  ``η_sample · η_hologram(n) · P / n``, with ``η_hologram`` computed from the trap pattern's
+  spot hologram (:mod:`cellgrip.hologram`, values in :mod:`cellgrip.hologram_table`);
 * the Gaussian-beam intensity model behind the exposure dose at a cell;
 * :func:`min_power_w`, a smooth quasi-static laser-power law ``P(v, n)`` for planners.
 
@@ -171,6 +172,8 @@ def _gaussian_table(peak_q: float, sigma_over_radius: float):
 
 TRAP_PROFILES = ("ray_optics", "gaussian")
 
+HOLOGRAM_MODELS = ("computed", "per_spot_loss")
+
 
 @dataclass(frozen=True)
 class PhysicalParams:
@@ -216,20 +219,28 @@ class PhysicalParams:
         Peak lateral efficiency Q of the Gaussian-derivative profile on a bead. 0.22 (ray-optics
         range 0.21–0.27, PHYSICS.md). On a cell it is scaled by the ray-optics ratio of the two
         index contrasts.
+    resting_bead_gap_um
+        Surface gap of a free (untrapped) silica bead resting on the coverslip, µm. 0.0063: its
+        gravitational height kT/(Δρ·V·g) (:meth:`gravitational_height_um`; the rule
+        ``cell_gap_um`` follows for the cell); drag factor 4.2 (Goldman–Cox–Brenner). The
+        gripped object of the paper's Table II is such a bead.
     sample_efficiency
         η_sample: fraction of the laser power that reaches the sample (SLM, relay optics,
         objective transmission and overfilling). Not found in any source (PHYSICS.md):
-        **calibrated**, 0.046, the least-squares (log power) fit of the simulated Table II to
-        the paper's 12 entries together with ``hologram_loss_per_spot``
-        (``studies/figures/table2.py``; the fit with β = 0 gives 0.0244).
+        **calibrated**, the one global constant of the least-squares (log power) fit of the
+        simulated Table II to the paper's 12 entries (``studies/figures/table2.py``,
+        ``docs/table2.md``).
+    hologram
+        How ``η_hologram`` is found: ``"computed"`` (default: the weakest-spot efficiency of
+        the pattern's WGS spot hologram on a 512² SLM, :mod:`cellgrip.hologram_table`) or
+        ``"per_spot_loss"`` (the former fitted law ``hologram_efficiency_1 / (1 + β·(n − 1))``).
     hologram_efficiency_1
-        Diffraction efficiency of a one-spot hologram into its spot. 1.0 (losses of the first
-        order are lumped into ``sample_efficiency``).
+        Diffraction efficiency of a one-spot hologram into its spot for ``"per_spot_loss"``.
+        1.0 (losses of the first order are lumped into ``sample_efficiency``).
     hologram_loss_per_spot
-        β of ``η_hologram(n) = hologram_efficiency_1 / (1 + β·(n − 1))``: the share of light a
-        phase-only hologram sends into ghost orders grows with the number of spots.
-        **Calibrated** with ``sample_efficiency`` on Table II: 0.345 (η_hologram = 0.74 / 0.59 /
-        0.49 / 0.37 for 2 / 3 / 4 / 6 spots). 0 is an ideal hologram.
+        β of the ``"per_spot_loss"`` law, the former second calibrated constant (0.345 was the
+        fit of the cell-transport Table II; PHYSICS.md finds no physical cause for a loss that
+        steep). Unused with ``hologram="computed"``.
     contact_stiffness_pn_um
         Harmonic overlap stiffness of the soft contact between discs and with walls, pN/µm.
         100 (the low end of 100–500, PHYSICS.md): overlap 0.02 µm at a 2 pN push.
@@ -255,12 +266,14 @@ class PhysicalParams:
     medium_density_kg_m3: float = 998.0
     bead_gap_um: float = 1.0
     cell_gap_um: float = 0.06
+    resting_bead_gap_um: float = 0.0063
     numerical_aperture: float = 1.25
     wavelength_um: float = 0.532
     trap_profile: str = "ray_optics"
     gaussian_sigma_over_radius: float = 0.8
     gaussian_peak_q: float = 0.22
     sample_efficiency: float = 0.046
+    hologram: str = "computed"
     hologram_efficiency_1: float = 1.0
     hologram_loss_per_spot: float = 0.345
     contact_stiffness_pn_um: float = 100.0
@@ -271,7 +284,7 @@ class PhysicalParams:
     _POSITIVE = (
         "temperature_k", "viscosity_pa_s", "bead_radius_um", "cell_radius_um", "bead_index",
         "cell_index", "medium_index", "bead_density_kg_m3", "cell_density_kg_m3",
-        "medium_density_kg_m3", "bead_gap_um", "cell_gap_um", "wavelength_um",
+        "medium_density_kg_m3", "bead_gap_um", "cell_gap_um", "resting_bead_gap_um", "wavelength_um",
         "gaussian_sigma_over_radius", "gaussian_peak_q", "contact_stiffness_pn_um",
         "max_trap_power_w",
     )
@@ -279,13 +292,15 @@ class PhysicalParams:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.name in ("trap_profile", "dt_s"):
+            if f.name in ("trap_profile", "dt_s", "hologram"):
                 continue
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
                 raise ValueError(f"PhysicalParams.{f.name} must be a finite number; got {v!r}")
         for name in self._POSITIVE:
             if getattr(self, name) <= 0:
                 raise ValueError(f"PhysicalParams.{name} must be > 0; got {getattr(self, name)!r}")
+        if self.hologram not in HOLOGRAM_MODELS:
+            raise ValueError(f"PhysicalParams.hologram must be one of {HOLOGRAM_MODELS}; got {self.hologram!r}")
         if self.trap_profile not in TRAP_PROFILES:
             raise ValueError(f"PhysicalParams.trap_profile must be one of {TRAP_PROFILES}; got {self.trap_profile!r}")
         if not (0 < self.numerical_aperture < self.medium_index):
@@ -341,6 +356,15 @@ class PhysicalParams:
     def diffusion_um2_s(self, radius_um: float | None = None, gap_um: float | None = None) -> float:
         """In-plane diffusion coefficient kT/γ∥, µm²/s."""
         return self.kt_pn_um / self.drag_pn_s_um(radius_um, gap_um)
+
+    def resting_gap_um(self, kind: str) -> float:
+        """Surface gap of an untrapped object of ``kind`` on the coverslip, µm.
+
+        ``cell_gap_um`` for a cell, ``resting_bead_gap_um`` for a bead.
+        """
+        if kind not in ("bead", "cell"):
+            raise ValueError(f"kind must be 'bead' or 'cell'; got {kind!r}")
+        return self.cell_gap_um if kind == "cell" else self.resting_bead_gap_um
 
     def gravitational_height_um(self, kind: str = "cell") -> float:
         """kT / buoyant weight of a bead or cell, µm (≈ 6 nm for silica, ≈ 70 nm for yeast)."""
@@ -439,26 +463,40 @@ class PhysicalParams:
         return self.cell_radius_um if kind == "cell" else self.bead_radius_um
 
     # -- power split --------------------------------------------------------------------------
-    def hologram_efficiency(self, n_traps: int) -> float:
-        """η_hologram(n) = hologram_efficiency_1 / (1 + hologram_loss_per_spot · (n − 1))."""
+    def hologram_efficiency(self, n_traps: int, kind: str | None = None) -> float:
+        """η_hologram: the share of the light an equal split of ``n_traps`` gives its weakest trap, × n.
+
+        ``hologram="computed"``: the computed WGS value (:mod:`cellgrip.hologram_table`) of the
+        formation ``kind`` when given and of ``n_traps`` spots, else of ``n_traps`` spots on a
+        ring (the largest ring computed for more spots: the efficiency barely depends on n).
+        ``"per_spot_loss"``: ``hologram_efficiency_1 / (1 + hologram_loss_per_spot · (n − 1))``.
+        """
         if n_traps < 1:
             raise ValueError(f"n_traps must be ≥ 1; got {n_traps!r}")
-        return self.hologram_efficiency_1 / (1.0 + self.hologram_loss_per_spot * (n_traps - 1))
+        if self.hologram == "per_spot_loss":
+            return self.hologram_efficiency_1 / (1.0 + self.hologram_loss_per_spot * (n_traps - 1))
+        from .hologram_table import TABLE
 
-    def per_trap_power_w(self, total_laser_power_w: float, n_traps: int) -> float:
+        form = TABLE["formations"].get(kind) if kind is not None else None
+        if form is not None and form["n"] == n_traps:
+            return float(form["weakest_efficiency"])
+        rings = TABLE["rings"]
+        return float(rings[min(int(n_traps), max(rings))]["weakest_efficiency"])
+
+    def per_trap_power_w(self, total_laser_power_w: float, n_traps: int, kind: str | None = None) -> float:
         """Per-trap power at the sample for an equal split: η_sample · η_hologram(n) · P / n, W."""
-        return self.sample_efficiency * self.hologram_efficiency(n_traps) * total_laser_power_w / n_traps
+        return self.sample_efficiency * self.hologram_efficiency(n_traps, kind) * total_laser_power_w / n_traps
 
-    def sample_power_w(self, laser_powers_w) -> np.ndarray:
+    def sample_power_w(self, laser_powers_w, kind: str | None = None) -> np.ndarray:
         """Power at the sample of each trap given the laser power assigned to each, W.
 
-        ``η_sample · η_hologram(n) · P_i`` with ``n`` the number of traps; the laser powers sum to
-        the total laser power.
+        ``η_sample · η_hologram(n) · P_i`` with ``n`` the number of traps (``kind``: the formation
+        the pattern is, if known); the laser powers sum to the total laser power.
         """
         p = np.asarray(laser_powers_w, float)
         if p.size == 0:
             return p.copy()
-        return self.sample_efficiency * self.hologram_efficiency(p.size) * p
+        return self.sample_efficiency * self.hologram_efficiency(p.size, kind) * p
 
     # -- time step ----------------------------------------------------------------------------
     def default_dt_s(self) -> float:
@@ -532,13 +570,14 @@ _KIND_OF_N = {2: "G2", 3: "G3", 4: "G4", 6: "G6"}
 
 
 def quasi_static_load_pn(speed_um_s: float, kind: str, params: PhysicalParams | None = None,
-                         heading_rad: float = 0.0) -> float:
-    """Largest force one trap must supply to carry a gripped cell at ``speed_um_s``, pN.
+                         heading_rad: float = 0.0, object_kind: str = "cell") -> float:
+    """Largest force one trap must supply to carry a gripped object at ``speed_um_s``, pN.
 
-    Quasi-static, noise-free balance: every bead needs ``γ_bead·v`` to follow its trap; the cell's
-    drag ``γ_cell·v`` is shared by the beads behind it, each pushing along its contact normal
-    with one common normal force ``f = γ_cell·v / Σ n̂_i·ĥ`` (beads with ``n̂_i·ĥ > 0.05``). The
-    result is the largest ``|γ_bead·v·ĥ + f·n̂_i|``.
+    Quasi-static, noise-free balance: every bead needs ``γ_bead·v`` to follow its trap; the
+    object's drag ``γ_obj·v`` (a cell, or a bead resting on the coverslip: ``object_kind``) is
+    shared by the beads behind it, each pushing along its contact normal with one common normal
+    force ``f = γ_obj·v / Σ n̂_i·ĥ`` (beads with ``n̂_i·ĥ > 0.05``). The result is the largest
+    ``|γ_bead·v·ĥ + f·n̂_i|``.
     """
     from .formations import Formation
 
@@ -551,7 +590,8 @@ def quasi_static_load_pn(speed_um_s: float, kind: str, params: PhysicalParams | 
     proj = normals @ h
     pushers = proj > 0.05
     gb = p.drag_pn_s_um(p.bead_radius_um, p.bead_gap_um)
-    gc = p.drag_pn_s_um(p.cell_radius_um, p.cell_gap_um)
+    obj_radius = p.cell_radius_um if object_kind == "cell" else p.bead_radius_um
+    gc = p.drag_pn_s_um(obj_radius, p.resting_gap_um(object_kind))
     fn = gc / proj[pushers].sum()
     vec = gb * h[None, :] + fn * pushers[:, None] * normals
     loads = np.linalg.norm(vec, axis=1)
@@ -567,7 +607,7 @@ def power_per_speed_w_s_um(n_beads: int | str, params: PhysicalParams | None = N
     n = int(kind[1:])
     load_per_speed = quasi_static_load_pn(1.0, kind, p)
     per_trap_sample_w = load_per_speed / p.trap_max_force_pn(1.0, "bead")
-    return n * per_trap_sample_w / (p.sample_efficiency * p.hologram_efficiency(n))
+    return n * per_trap_sample_w / (p.sample_efficiency * p.hologram_efficiency(n, kind))
 
 
 def min_power_w(speed_um_s, n_beads: int | str, params: PhysicalParams | None = None, margin: float = 1.0):

@@ -187,3 +187,42 @@ def test_next_tick_and_quantise_helpers():
     assert lim.next_tick_s(1 / 15) == pytest.approx(2 / 15)
     assert lim.next_tick_s(0.07) == pytest.approx(2 / 15)
     assert math.isclose(lim.quantise(0.224), 0.15) and math.isclose(lim.quantise(0.226), 0.3)
+
+
+def test_slm_switching_dims_the_traps_and_moves_them_through_the_jump():
+    from cellgrip.sim.slm import SlmSwitching
+
+    sim = Simulator(PhysicalParams(), seed=0)
+    sim.add_particle(20.0, 20.0)
+    sw = SlmSwitching(0.010)
+    rig = SimulatedRig(sim, slm_switching=sw)
+    t0 = rig.set_traps([[20.0, 20.0]], [0.5])
+    rig.advance_to(t0 + 0.03)
+    full = float(rig.sample_powers_w[0])
+    t1 = rig.set_traps([[20.6, 20.0]], [0.5])
+    seen = []
+    t = t1
+    while t < t1 + sw.duration_s + 0.002:
+        t += 0.001
+        rig.advance_to(t)
+        q, pw = sim.traps
+        seen.append((float(q[0, 0]), float(pw[0])))
+    xs = np.array([s[0] for s in seen])
+    pws = np.array([s[1] for s in seen])
+    assert pws.min() < 0.6 * full  # dimmed mid-switch (computed profile: ≈ 0.34 at its deepest)
+    assert pws[-1] == pytest.approx(full)  # and back to full power once the LC has settled
+    target = float(rig.limits.quantise(np.array([[20.6, 20.0]]))[0, 0])
+    assert np.all(np.diff(xs) >= -1e-12) and 20.0 < xs[len(xs) // 3] < target  # moves in between
+    assert xs[-1] == pytest.approx(target)
+    assert len(rig.trap_log) == 2  # intermediate patterns are not commands
+    assert rig.total_power_w == pytest.approx(0.5)  # the laser draws the same power throughout
+
+
+def test_slm_switching_must_end_within_a_tick():
+    from cellgrip.sim.slm import SlmSwitching
+
+    sim = Simulator(PhysicalParams(), seed=0)
+    with pytest.raises(ValueError, match="response_time_s"):
+        SimulatedRig(sim, slm_switching=SlmSwitching(0.05))
+    with pytest.raises(TypeError, match="slm_switching"):
+        SimulatedRig(sim, slm_switching=0.01)

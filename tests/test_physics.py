@@ -101,13 +101,36 @@ def test_gaussian_profile_option():
 
 
 def test_power_split(p):
-    pp = dataclasses.replace(p, sample_efficiency=0.05, hologram_loss_per_spot=0.25)
+    pp = dataclasses.replace(p, sample_efficiency=0.05, hologram="per_spot_loss", hologram_loss_per_spot=0.25)
     assert pp.hologram_efficiency(1) == 1.0
     assert pp.hologram_efficiency(6) == pytest.approx(1 / (1 + 0.25 * 5))
     assert pp.per_trap_power_w(2.0, 6) == pytest.approx(0.05 * pp.hologram_efficiency(6) * 2.0 / 6)
     np.testing.assert_allclose(pp.sample_power_w([0.5, 0.5]), 0.05 * pp.hologram_efficiency(2) * 0.5)
     effs = [pp.hologram_efficiency(n) for n in range(1, 10)]
     assert np.all(np.diff(effs) < 0)
+
+
+def test_computed_hologram_efficiency(p):
+    from cellgrip.hologram_table import TABLE
+
+    assert p.hologram == "computed"
+    for kind, n in (("G2", 2), ("G3", 3), ("G4", 4), ("G6", 6)):
+        eff = p.hologram_efficiency(n, kind)
+        assert eff == TABLE["formations"][kind]["weakest_efficiency"]
+        # ideal-optics WGS: 0.8-0.92 for every pattern, nothing like a steep loss per spot
+        assert 0.75 < eff <= TABLE["formations"][kind]["efficiency"] <= 0.95
+    assert p.hologram_efficiency(1) == pytest.approx(1.0, abs=1e-6)
+    assert p.hologram_efficiency(40) == p.hologram_efficiency(12)  # beyond the table: the largest ring
+    assert p.per_trap_power_w(1.0, 4, "G4") == pytest.approx(p.sample_efficiency * p.hologram_efficiency(4, "G4") / 4)
+    with pytest.raises(ValueError, match="hologram"):
+        PhysicalParams(hologram="ideal")
+
+
+def test_resting_bead_gap_is_its_gravitational_height(p):
+    assert p.resting_gap_um("bead") == pytest.approx(p.gravitational_height_um("bead"), rel=0.02)
+    assert p.resting_gap_um("cell") == p.cell_gap_um
+    with pytest.raises(ValueError, match="kind"):
+        p.resting_gap_um("obstacle")
 
 
 def test_default_time_step_follows_the_rules(p):

@@ -21,6 +21,21 @@ def test_transport_holds_with_power_and_fails_without():
     assert {r.outcome for r in weak} <= {"bead_escaped", "cell_lost"}
 
 
+def test_transported_object_kind_and_slm_switching():
+    p = PhysicalParams()
+    bead = run_transport(TransportSpec("G2", 10.0, distance_um=15.0, object_kind="bead"), 0.006, 0, p)
+    cell = run_transport(TransportSpec("G2", 10.0, distance_um=15.0, object_kind="cell"), 0.006, 0, p)
+    switched = run_transport(TransportSpec("G2", 10.0, distance_um=15.0, slm_response_s=0.010), 0.006, 0, p)
+    assert bead.success and cell.success and switched.success
+    assert TransportSpec("G2", 7.0).object_kind == "bead"  # the paper's Table II object
+    # the same seed, a different world: the object's drag and the traps' dips change the path
+    assert len({round(r.max_bead_lag_um, 9) for r in (bead, cell, switched)}) == 3
+    with pytest.raises(ValueError, match="object_kind"):
+        TransportSpec("G2", 7.0, object_kind="yeast")
+    with pytest.raises(ValueError, match="slm_response_s"):
+        TransportSpec("G2", 7.0, slm_response_s=0.06)
+
+
 def test_bisection_brackets_the_threshold():
     spec = TransportSpec("G2", 7.0, distance_um=20.0)
     res = min_sample_power_w(spec, seeds=range(3), required=3, rel_tol=0.05)

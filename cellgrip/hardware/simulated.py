@@ -4,7 +4,10 @@
 effect at SLM ticks; :meth:`read` advances the simulator to the next camera frame's delivery and
 returns its detections. It keeps the laser books: laser power per trap → power at the sample
 (``η_sample · η_hologram(n) · P_i``), laser energy, and the exposure dose of every particle from the
-Gaussian-beam model of :meth:`cellgrip.physics.PhysicalParams.mean_intensity_per_w`.
+Gaussian-beam model of :meth:`cellgrip.physics.PhysicalParams.mean_intensity_per_w`. With
+``slm_switching`` (:class:`~cellgrip.sim.slm.SlmSwitching`) each new hologram is shown through the
+liquid crystal's switch: the traps dim and pass through intermediate positions for ~1.4 response
+times after the tick.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import numpy as np
 
 from ..measurement import Measurement
 from ..sim import Camera, Simulator
+from ..sim.slm import SlmSwitching
 from .base import RigLimits, TweezersRig
 
 
@@ -34,6 +38,9 @@ class SimulatedRig(TweezersRig):
         Seed of the camera's noise; default the simulator's seed.
     dose_interval_s
         Sampling interval of the exposure-dose integral, s (0.005).
+    slm_switching
+        The LC switch of each hologram change (default ``None``: holograms change at once).
+        Its duration must end within one SLM tick.
 
     Notes
     -----
@@ -49,8 +56,19 @@ class SimulatedRig(TweezersRig):
     """
 
     def __init__(self, simulator: Simulator, limits: RigLimits | None = None, camera: Camera | None = None,
-                 seed: int | None = None, dose_interval_s: float = 0.005):
+                 seed: int | None = None, dose_interval_s: float = 0.005,
+                 slm_switching: SlmSwitching | None = None):
         super().__init__(limits)
+        if slm_switching is not None:
+            if not isinstance(slm_switching, SlmSwitching):
+                raise TypeError(f"slm_switching must be a SlmSwitching or None; got {type(slm_switching).__name__}")
+            if slm_switching.duration_s >= 1.0 / self.limits.update_rate_hz:
+                raise ValueError(
+                    f"slm_switching.response_time_s={slm_switching.response_time_s:g} s: the switch "
+                    f"({slm_switching.duration_s:.3g} s) must end within one SLM tick "
+                    f"({1.0 / self.limits.update_rate_hz:.3g} s)")
+        self.slm_switching = slm_switching
+        self._shown_positions: np.ndarray | None = None
         if not isinstance(simulator, Simulator):
             raise TypeError(f"simulator must be a Simulator; got {type(simulator).__name__}")
         self.simulator = simulator
@@ -62,7 +80,8 @@ class SimulatedRig(TweezersRig):
         self.dose_interval_s = float(dose_interval_s)
         self._rng = np.random.default_rng(np.random.SeedSequence([simulator.seed if seed is None else int(seed), 0xCA3]))
         self._clock = simulator.t
-        self._schedule: list[tuple[float, np.ndarray, np.ndarray]] = []
+        # (t_s, positions, laser powers, intensity factor or None for a commanded hologram)
+        self._schedule: list[tuple[float, np.ndarray, np.ndarray, float | None]] = []
         self._next_frame = int(math.floor(self._clock * self.camera.frame_rate_hz + 1e-9)) + 1
         self._snapshots: dict[int, np.ndarray] = {}
         self._dose = np.zeros(simulator.n_particles)
@@ -77,7 +96,7 @@ class SimulatedRig(TweezersRig):
 
     def _set_traps_hw(self, positions_um, powers_w, apply_at_s) -> None:
         self._schedule = [s for s in self._schedule if s[0] < apply_at_s - 1e-12]
-        self._schedule.append((apply_at_s, positions_um, powers_w))
+        self._schedule.append((apply_at_s, positions_um, powers_w, None))
 
     def _read_hw(self) -> Measurement:
         idx = self._next_frame
@@ -108,10 +127,7 @@ class SimulatedRig(TweezersRig):
                 break
             sim.advance_to(t_next)
             if self._schedule and self._schedule[0][0] <= t_next + 1e-12:
-                t_apply, q, pw = self._schedule.pop(0)
-                sim.set_traps(q, sim.params.sample_power_w(pw))
-                self._laser_powers = pw
-                self.trap_log.append((sim.t, q, pw))
+                self._show(self._schedule.pop(0))
             if self._next_dose_t <= t_next + 1e-12:
                 self._accumulate_dose()
                 self._next_dose_t += self.dose_interval_s
@@ -121,6 +137,22 @@ class SimulatedRig(TweezersRig):
             if t_next >= t_target:
                 break
         self._clock = t_target
+
+    def _show(self, entry) -> None:
+        """Put one scheduled pattern on the simulator (a commanded hologram starts its LC switch)."""
+        sim = self.simulator
+        t_apply, q, pw, factor = entry
+        if factor is None and self.slm_switching is not None:
+            stages = self.slm_switching.stages_between(self._shown_positions, q)
+            self._schedule[0:0] = [(t_apply + dt, qs, pw, f) for dt, qs, f in stages[1:]]
+            _, q_show, factor = stages[0]
+        else:
+            q_show = q
+        sim.set_traps(q_show, sim.params.sample_power_w(pw) * (1.0 if factor is None else factor))
+        self._laser_powers = pw
+        if entry[3] is None:
+            self._shown_positions = np.asarray(q, float)
+            self.trap_log.append((sim.t, q, pw))
 
     def _next_unsnapped_frame(self) -> int:
         k = self._next_frame

@@ -1,6 +1,7 @@
-"""Open-loop straight-line transport of a gripped cell, and the minimum power that carries it.
+"""Open-loop straight-line transport of a gripped object, and the minimum power that carries it.
 
-The experiment behind Table II: a formation grips a cell; its traps step along a straight line
+The experiment behind Table II: a formation grips an object — a 5 µm silica bead in the paper's
+Table II ("we use the same bead as the gripped object"), or a cell; its traps step along a straight line
 at the SLM rate (positions on the SLM's minimum-step grid) at a constant mean speed; the run
 succeeds if every bead stays trapped and the cell stays gripped all the way. The minimum power is
 found by bisection over the per-trap power at the sample, with the same seeds at every power
@@ -41,6 +42,14 @@ class TransportSpec:
         travel through the cell's place in the trap formation), µm. 1.25 (half a cell radius).
         The cell also counts as lost if it falls behind its place by more than the escape
         offset plus this tolerance.
+    object_kind
+        The gripped object: ``"bead"`` (default: a silica bead of the beads' radius, index and
+        density resting on the coverslip at :meth:`~cellgrip.physics.PhysicalParams.resting_gap_um`,
+        as in the paper's Table II) or ``"cell"`` (the cell of :class:`~cellgrip.physics.PhysicalParams`).
+    slm_response_s
+        10–90 % response time of the SLM's liquid crystal, s (:class:`~cellgrip.sim.slm.SlmSwitching`:
+        each tick's jump dims the traps and passes through intermediate positions). 0: the
+        hologram changes at once.
     """
 
     kind: str
@@ -50,9 +59,22 @@ class TransportSpec:
     min_step_um: float = 0.15
     settle_s: float = 0.5
     grip_tolerance_um: float = 1.25
+    object_kind: str = "bead"
+    slm_response_s: float = 0.0
 
     def __post_init__(self) -> None:
         Formation(self.kind)
+        if self.object_kind not in ("bead", "cell"):
+            raise ValueError(f"TransportSpec.object_kind must be 'bead' or 'cell'; got {self.object_kind!r}")
+        if not (math.isfinite(self.slm_response_s) and 0 <= self.slm_response_s <= 0.7 / self.update_rate_hz):
+            raise ValueError(f"TransportSpec.slm_response_s must be in [0, {0.7 / self.update_rate_hz:.3g}] s "
+                             f"(the switch must end within the SLM tick); got {self.slm_response_s!r}")
+
+    def switching(self):
+        """The SLM switch model, or ``None`` for instantaneous holograms."""
+        from .slm import SlmSwitching
+
+        return SlmSwitching(self.slm_response_s) if self.slm_response_s > 0 else None
         for name in ("speed_um_s", "distance_um", "update_rate_hz", "min_step_um", "grip_tolerance_um"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -91,7 +113,7 @@ class TransportResult:
 
 def run_transport(spec: TransportSpec, per_trap_sample_w: float, seed: int,
                   params: PhysicalParams | None = None, start_um=(20.0, 50.0)) -> TransportResult:
-    """Carry the cell along +X open loop; report whether the formation held.
+    """Carry the gripped object along +X open loop; report whether the formation held.
 
     Parameters
     ----------
@@ -111,7 +133,7 @@ def run_transport(spec: TransportSpec, per_trap_sample_w: float, seed: int,
     x0, y0 = float(start_um[0]), float(start_um[1])
     beads0 = form.beads(x0, y0, 0.0)
     sim = Simulator(p, seed=seed)
-    cell = sim.add_particle(x0, y0, kind="cell")
+    cell = sim.add_particle(x0, y0, kind=spec.object_kind, gap_um=p.resting_gap_um(spec.object_kind))
     for bx, by in beads0:
         sim.add_particle(bx, by, kind="bead")
     n = form.n
@@ -123,6 +145,7 @@ def run_transport(spec: TransportSpec, per_trap_sample_w: float, seed: int,
     if spec.settle_s > 0:
         sim.run(spec.settle_s, record_every_s=spec.settle_s)
     tick = 1.0 / spec.update_rate_hz
+    switching = spec.switching()
     n_ticks = int(math.ceil(spec.distance_um / spec.speed_um_s / tick))
     max_lag = 0.0
     max_dev = 0.0
@@ -131,9 +154,16 @@ def run_transport(spec: TransportSpec, per_trap_sample_w: float, seed: int,
     k_done = 0
     for k in range(1, n_ticks + 1):
         shift = min(spec.speed_um_s * k * tick, spec.distance_um)
-        traps = grid(beads0 + np.array([shift, 0.0]))
-        sim.set_traps(traps, powers)
-        sim.run(tick, record_every_s=tick)
+        old, traps = traps, grid(beads0 + np.array([shift, 0.0]))
+        if switching is None:
+            sim.set_traps(traps, powers)
+            sim.run(tick, record_every_s=tick)
+        else:
+            t_start = sim.t
+            for offset, q, factor in switching.stages_between(old, traps):
+                sim.advance_to(t_start + offset)
+                sim.set_traps(q, powers * factor)
+            sim.advance_to(t_start + tick)
         pos = sim.positions
         lag = float(np.hypot(*(pos[1:] - traps).T).max())
         dev = abs(float(pos[cell, 1] - y0))  # sideways, from the line of travel
@@ -222,7 +252,7 @@ def min_sample_power_w(spec: TransportSpec, seeds=range(10), required: int = 9,
 
     p = params or PhysicalParams()
     if guess_w is None:
-        guess_w = quasi_static_load_pn(spec.speed_um_s, spec.kind, p) / p.trap_max_force_pn(1.0)
+        guess_w = quasi_static_load_pn(spec.speed_um_s, spec.kind, p, object_kind=spec.object_kind) / p.trap_max_force_pn(1.0)
     evals = []
     runs = 0
 

@@ -1,13 +1,16 @@
-"""Table II: minimum laser power to carry a gripped cell 100 µm along a straight line.
+"""Table II: minimum laser power to carry a gripped object 100 µm along a straight line.
 
 For each formation and speed, bisection (:func:`cellgrip.sim.transport.min_sample_power_w`) finds
-the least per-trap power at the sample with which the formation carries the cell 100 µm open loop
-(traps stepping at the SLM rate, Brownian motion on) with every bead trapped and the cell gripped
-in at least 9 of 10 seeds. The total laser power is then the power split of PHYSICS.md,
-``P = n · p_trap / (η_sample · η_hologram(n))`` with
-``η_hologram(n) = 1 / (1 + β·(n − 1))``; the two global constants ``η_sample`` and β are fitted
-once to the paper's 12 entries (least squares in log power; no per-formation or per-speed
-factor). The fit with β = 0 (one constant) is reported beside it.
+the least per-trap power at the sample with which the formation carries the object (a silica
+bead, as in the paper's Table II, or a cell: ``--object``) 100 µm open loop (traps stepping at the
+SLM rate, optionally through the LC switch of :mod:`cellgrip.sim.slm`, Brownian motion on) with
+every bead trapped and the object gripped in at least 9 of 10 seeds. The total laser power is the
+power split ``P = n · p_trap / (η_sample · η_hologram(n))``. With ``hologram="computed"`` (the
+default of :class:`~cellgrip.physics.PhysicalParams`) ``η_hologram`` is the computed spot-hologram
+efficiency of each formation and ``η_sample`` is the one global constant, fitted to the paper's 12
+entries by least squares in log power; with ``"per_spot_loss"`` the former law
+``η_hologram(n) = 1 / (1 + β·(n − 1))`` adds β as a second fitted constant. No per-formation or
+per-speed factor. See ``docs/table2.md``.
 """
 
 from __future__ import annotations
@@ -44,6 +47,10 @@ def add_arguments(parser) -> None:
                         help="successful seeds needed (default: 9 of 10, i.e. ceil(0.9·seeds))")
     parser.add_argument("--distance-um", type=float, default=100.0, help="transport length, µm (default 100)")
     parser.add_argument("--rel-tol", type=float, default=0.03, help="bisection bracket ratio (default 0.03)")
+    parser.add_argument("--object", dest="object_kind", default=None, choices=("bead", "cell"),
+                        help="gripped object (default: the model default, bead)")
+    parser.add_argument("--slm-response-ms", type=float, default=None,
+                        help="LC response time of the SLM, ms (0: instant; default: the model default)")
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -62,8 +69,8 @@ def _entry(task):
 
     from cellgrip.sim.transport import TransportSpec, min_sample_power_w, run_transport
 
-    kind, speed, seeds, required, distance, rel_tol, params = task
-    spec = TransportSpec(kind, speed, distance_um=distance)
+    kind, speed, seeds, required, distance, rel_tol, params, transport = task
+    spec = TransportSpec(kind, speed, distance_um=distance, **transport)
     t0 = time.perf_counter()
     res = min_sample_power_w(spec, seeds=range(seeds), required=required, params=params, rel_tol=rel_tol)
     # how the formation fails just below the threshold
@@ -72,23 +79,33 @@ def _entry(task):
             time.perf_counter() - t0, dict(failures))
 
 
-def total_power_w(per_trap_sample_w: float, n: int, sample_efficiency: float, beta: float) -> float:
-    """Total laser power of an equal split, W: ``n·p / (η_sample · η_hologram(n))``."""
-    return n * per_trap_sample_w * (1.0 + beta * (n - 1)) / sample_efficiency
+TRANSPORT_DEFAULTS = {"object_kind": "bead", "slm_response_s": 0.0}
+"""The transport settings of the default Table II (the paper's experiment: a bead as the object)."""
 
 
-def calibrate(per_trap_w: dict, speeds, fit_beta: bool = True) -> dict:
+def total_power_w(per_trap_sample_w: float, n: int, sample_efficiency: float, beta: float,
+                  hologram_efficiency: float = 1.0) -> float:
+    """Total laser power of an equal split, W: ``n·p·(1 + β(n−1)) / (η_sample · η_hologram)``.
+
+    ``hologram_efficiency`` is a computed ``η_hologram`` of the pattern (1 with the β law).
+    """
+    return n * per_trap_sample_w * (1.0 + beta * (n - 1)) / (sample_efficiency * hologram_efficiency)
+
+
+def calibrate(per_trap_w: dict, speeds, fit_beta: bool = True, hologram_efficiency: dict | None = None) -> dict:
     """Fit η_sample (and β) to the paper by least squares in log power over the shared entries.
 
-    For a given β the best ``ln η_sample`` is the mean of ``ln(n·p·(1+β(n−1))) − ln P_paper``;
-    β is searched on :data:`BETA_GRID` (or fixed at 0).
+    For a given β the best ``ln η_sample`` is the mean of ``ln(n·p·(1+β(n−1))/η_h) − ln P_paper``;
+    β is searched on :data:`BETA_GRID` (or fixed at 0). ``hologram_efficiency`` maps each kind
+    to its computed ``η_h`` (default 1).
     """
     rows = []
     for kind, powers in per_trap_w.items():
         n = Formation(kind).n
+        eta_h = 1.0 if hologram_efficiency is None else hologram_efficiency[kind]
         for v, p in zip(speeds, powers):
             if kind in PAPER_MIN_POWER_W and v in PAPER_SPEEDS_UM_S and p is not None:
-                rows.append((n, p, PAPER_MIN_POWER_W[kind][PAPER_SPEEDS_UM_S.index(v)]))
+                rows.append((n, p / eta_h, PAPER_MIN_POWER_W[kind][PAPER_SPEEDS_UM_S.index(v)]))
     if not rows:
         raise OptionError("no entry shared with Table II to calibrate on")
     n = np.array([r[0] for r in rows], float)
@@ -114,8 +131,25 @@ def calibrate(per_trap_w: dict, speeds, fit_beta: bool = True) -> dict:
 
 def make(out_dir: Path, formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, required=None,
          distance_um: float = 100.0, rel_tol: float = 0.03, workers: int = 2, no_progress: bool = False,
-         params: PhysicalParams | None = None) -> dict:
-    """Run the bisections, calibrate, write ``table2.json`` and ``table2.png`` under ``out_dir``."""
+         params: PhysicalParams | None = None, object_kind: str | None = None,
+         slm_response_ms: float | None = None) -> dict:
+    """Run the bisections, calibrate, write ``table2.json`` and ``table2.png`` under ``out_dir``.
+
+    ``object_kind`` and ``slm_response_ms`` override :data:`TRANSPORT_DEFAULTS`.
+    """
+    result = compute(formations, speeds, seeds, required, distance_um, rel_tol, workers, no_progress, params,
+                     object_kind, slm_response_ms)
+    out_dir = Path(out_dir)
+    write_json(out_dir / "table2.json", result)
+    _plot(result, out_dir / "table2.png")
+    return result
+
+
+def compute(formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, required=None,
+            distance_um: float = 100.0, rel_tol: float = 0.03, workers: int = 2, no_progress: bool = True,
+            params: PhysicalParams | None = None, object_kind: str | None = None,
+            slm_response_ms: float | None = None) -> dict:
+    """The Table II result of :func:`make` without writing files."""
     kinds = _parse_list(formations, str, "formations")
     for k in kinds:
         if k not in KINDS:
@@ -133,7 +167,17 @@ def make(out_dir: Path, formations=",".join(KINDS), speeds="7,8.5,10", seeds: in
     if not (isinstance(workers, int) and workers >= 1):
         raise OptionError(f"--workers must be an integer ≥ 1; got {workers!r}")
     params = params or PhysicalParams()
-    tasks = [(k, v, seeds, required, distance_um, rel_tol, params) for k in kinds for v in speeds]
+    transport = dict(TRANSPORT_DEFAULTS)
+    if object_kind is not None:
+        if object_kind not in ("bead", "cell"):
+            raise OptionError(f"--object must be 'bead' or 'cell'; got {object_kind!r}")
+        transport["object_kind"] = object_kind
+    if slm_response_ms is not None:
+        if not (math.isfinite(slm_response_ms) and 0 <= slm_response_ms <= 46):
+            raise OptionError(f"--slm-response-ms must be in [0, 46] ms (the switch must end within one 15 Hz "
+                              f"tick); got {slm_response_ms!r}")
+        transport["slm_response_s"] = slm_response_ms * 1e-3
+    tasks = [(k, v, seeds, required, distance_um, rel_tol, params, transport) for k in kinds for v in speeds]
     t0 = time.perf_counter()
     results = {}
     bar = None
@@ -162,13 +206,16 @@ def make(out_dir: Path, formations=",".join(KINDS), speeds="7,8.5,10", seeds: in
     wall = time.perf_counter() - t0
 
     per_trap = {k: [results[(k, v)][2] for v in speeds] for k in kinds}
-    cal2 = calibrate(per_trap, speeds, fit_beta=True)
-    cal1 = calibrate(per_trap, speeds, fit_beta=False)
+    computed = params.hologram == "computed"
+    eta_h = {k: params.hologram_efficiency(Formation(k).n, k) if computed else 1.0 for k in kinds}
+    cal2 = calibrate(per_trap, speeds, fit_beta=not computed, hologram_efficiency=eta_h)
+    cal1 = calibrate(per_trap, speeds, fit_beta=False, hologram_efficiency=eta_h)
     eta, beta = cal2["sample_efficiency"], cal2["hologram_loss_per_spot"]
-    min_power = {k: [total_power_w(p, Formation(k).n, eta, beta) for p in per_trap[k]] for k in kinds}
-    min_power_1 = {k: [total_power_w(p, Formation(k).n, cal1["sample_efficiency"], 0.0) for p in per_trap[k]]
-                   for k in kinds}
-    qs = {k: [quasi_static_load_pn(v, k, params) / params.trap_max_force_pn(1.0) for v in speeds] for k in kinds}
+    min_power = {k: [total_power_w(p, Formation(k).n, eta, beta, eta_h[k]) for p in per_trap[k]] for k in kinds}
+    min_power_1 = {k: [total_power_w(p, Formation(k).n, cal1["sample_efficiency"], 0.0, eta_h[k])
+                       for p in per_trap[k]] for k in kinds}
+    qs = {k: [quasi_static_load_pn(v, k, params, object_kind=transport["object_kind"]) / params.trap_max_force_pn(1.0)
+              for v in speeds] for k in kinds}
     paper = {k: [PAPER_MIN_POWER_W[k][PAPER_SPEEDS_UM_S.index(v)] if v in PAPER_SPEEDS_UM_S else None
                  for v in speeds] for k in kinds}
     ratio = {k: [None if paper[k][i] is None else min_power[k][i] / paper[k][i] for i in range(len(speeds))]
@@ -185,7 +232,9 @@ def make(out_dir: Path, formations=",".join(KINDS), speeds="7,8.5,10", seeds: in
         "calibration": {
             "sample_efficiency": eta,
             "hologram_loss_per_spot": beta,
-            "model": "P = n * p_trap * (1 + beta*(n-1)) / sample_efficiency",
+            "hologram": params.hologram,
+            "hologram_efficiency": eta_h,
+            "model": "P = n * p_trap * (1 + beta*(n-1)) / (sample_efficiency * hologram_efficiency)",
             "rms_log_error": cal2["rms_log_error"],
             "max_ratio_to_paper": cal2["max_ratio_to_paper"],
             "one_constant": {**cal1, "min_power_w": min_power_1},
@@ -196,16 +245,13 @@ def make(out_dir: Path, formations=",".join(KINDS), speeds="7,8.5,10", seeds: in
         "within_2x": {k: [None if r is None else (0.5 <= r <= 2.0) for r in ratio[k]] for k in kinds},
         "ordering": {"rises_with_speed": rises_with_speed, "rises_with_bead_count": rises_with_beads},
         "protocol": {"seeds": seeds, "required": required, "distance_um": distance_um, "rel_tol": rel_tol,
-                     "update_rate_hz": 15.0, "min_step_um": 0.15},
+                     "update_rate_hz": 15.0, "min_step_um": 0.15, **transport},
         "runs": int(sum(r[4] for r in results.values())),
         "wall_time_s": wall,
         "workers": workers,
         "bisection": {f"{k}@{v:g}": results[(k, v)][5] for k in kinds for v in speeds},
         "outcomes_below_threshold": {f"{k}@{v:g}": results[(k, v)][7] for k in kinds for v in speeds},
     }
-    out_dir = Path(out_dir)
-    write_json(out_dir / "table2.json", result)
-    _plot(result, out_dir / "table2.png")
     return result
 
 
