@@ -98,10 +98,19 @@ def summarise(result: dict) -> dict:
     }
 
 
-def run(spec: dict, seeds: int | None = None, only=None, workers: int = 2, progress=print, on_set=None) -> dict:
+def simulation_key(mech: dict) -> tuple:
+    """What the simulated transports depend on (the hologram only changes the power split)."""
+    return (mech.get("object", "cell"), float(mech.get("slm_response_ms", 0.0)),
+            bool(mech.get("beads_at_object_height", False)))
+
+
+def run(spec: dict, seeds: int | None = None, only=None, workers: int = 2, progress=print, on_set=None,
+        reuse: dict | None = None) -> dict:
     """Run every (or the named) mechanism set; returns ``{name: {"mechanisms", "result", "summary"}}``.
 
-    ``on_set(results)`` is called after each set (e.g. to save partial results).
+    Sets that simulate the same transports (:func:`simulation_key`) share one bisection run.
+    ``reuse`` maps simulation keys to earlier Table II results of the same protocol (e.g. from
+    :func:`load_reuse`). ``on_set(results)`` is called after each set (e.g. to save partial results).
     """
     from studies.figures.table2 import compute
 
@@ -111,19 +120,36 @@ def run(spec: dict, seeds: int | None = None, only=None, workers: int = 2, progr
         proto["required"] = math.ceil(0.9 * seeds - 1e-9)
     speeds = ",".join(f"{v:g}" for v in proto.get("speeds", PAPER_TABLE2_SPEEDS_UM_S))
     out = {}
+    cache = dict(reuse or {})
     for mech in spec["sets"]:
         if only and mech["name"] not in only:
             continue
         t0 = time.perf_counter()
+        key = simulation_key(mech)
         res = compute(speeds=speeds, seeds=int(proto.get("seeds", 10)), required=proto.get("required"),
                       distance_um=float(proto.get("distance_um", 100.0)), rel_tol=float(proto.get("rel_tol", 0.03)),
                       workers=workers, no_progress=True, params=params_for(mech),
-                      object_kind=mech.get("object", "cell"), slm_response_ms=float(mech.get("slm_response_ms", 0.0)))
+                      object_kind=mech.get("object", "cell"), slm_response_ms=float(mech.get("slm_response_ms", 0.0)),
+                      reuse=cache.get(key))
+        cache.setdefault(key, res)
         out[mech["name"]] = {"mechanisms": mech, "result": res, "summary": summarise(res)}
         progress(f"{mech['name']}: {format_row(mech['name'], out[mech['name']]['summary'])} "
                  f"({res['runs']} transports, {time.perf_counter() - t0:.0f} s)")
         if on_set is not None:
             on_set(out)
+    return out
+
+
+def load_reuse(path: Path, protocol: dict) -> dict:
+    """Simulation key → Table II result from an earlier ``ablation.json`` with the same protocol."""
+    import json
+
+    data = json.loads(Path(path).read_text())
+    out = {}
+    for entry in data.values():
+        prot = entry["table2"]["protocol"]
+        if all(prot.get(k) == protocol.get(k) for k in ("seeds", "required", "distance_um", "rel_tol") if k in protocol):
+            out[simulation_key(entry["mechanisms"])] = entry["table2"]
     return out
 
 
@@ -171,11 +197,17 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=None, help="override the spec's seeds (required = 90 %)")
     ap.add_argument("--sets", default=None, help="comma-separated set names (default: all)")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--reuse", type=Path, default=None,
+                    help="an earlier ablation.json: its bisections of the same protocol are reused")
     args = ap.parse_args(argv)
     try:
         spec = load_spec(args.spec)
         only = set(args.sets.split(",")) if args.sets else None
-        results = run(spec, args.seeds, only, args.workers, on_set=lambda r: save(args.out, r))
+        proto = dict(spec["protocol"])
+        if args.seeds is not None:
+            proto.update(seeds=args.seeds, required=math.ceil(0.9 * args.seeds - 1e-9))
+        reuse = load_reuse(args.reuse, proto) if args.reuse else None
+        results = run(spec, args.seeds, only, args.workers, on_set=lambda r: save(args.out, r), reuse=reuse)
     except OptionError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -83,6 +83,21 @@ TRANSPORT_DEFAULTS = {"object_kind": "bead", "slm_response_s": 0.0}
 """The transport settings of the default Table II (the paper's experiment: a bead as the object)."""
 
 
+def _reused(prev: dict, kinds, speeds) -> dict:
+    """The per-entry tuples of :func:`_entry` rebuilt from an earlier result."""
+    if prev["speeds_um_s"] != list(speeds) or set(prev["per_trap_sample_power_w"]) != set(kinds):
+        raise OptionError("reuse: the earlier Table II has other formations or speeds")
+    out = {}
+    for k in kinds:
+        for i, v in enumerate(speeds):
+            key = f"{k}@{v:g}"
+            evals = prev["bisection"][key]
+            failed = [pw for pw, ok, n in evals if pw < prev["per_trap_sample_power_w"][k][i]]
+            out[(k, v)] = (k, v, prev["per_trap_sample_power_w"][k][i], max(failed) if failed else float("nan"),
+                           0, evals, 0.0, prev["outcomes_below_threshold"][key])
+    return out
+
+
 def total_power_w(per_trap_sample_w: float, n: int, sample_efficiency: float, beta: float,
                   hologram_efficiency: float = 1.0) -> float:
     """Total laser power of an equal split, W: ``n·p·(1 + β(n−1)) / (η_sample · η_hologram)``.
@@ -148,8 +163,13 @@ def make(out_dir: Path, formations=",".join(KINDS), speeds="7,8.5,10", seeds: in
 def compute(formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, required=None,
             distance_um: float = 100.0, rel_tol: float = 0.03, workers: int = 2, no_progress: bool = True,
             params: PhysicalParams | None = None, object_kind: str | None = None,
-            slm_response_ms: float | None = None) -> dict:
-    """The Table II result of :func:`make` without writing files."""
+            slm_response_ms: float | None = None, reuse: dict | None = None) -> dict:
+    """The Table II result of :func:`make` without writing files.
+
+    ``reuse``: an earlier result of the same transports and simulated physics whose bisections
+    are taken as they are (only the power split and the calibration are redone — e.g. for
+    another ``params.hologram``).
+    """
     kinds = _parse_list(formations, str, "formations")
     for k in kinds:
         if k not in KINDS:
@@ -180,6 +200,9 @@ def compute(formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, requ
     tasks = [(k, v, seeds, required, distance_um, rel_tol, params, transport) for k in kinds for v in speeds]
     t0 = time.perf_counter()
     results = {}
+    if reuse is not None:
+        results = _reused(reuse, kinds, speeds)
+        no_progress, tasks = True, []
     bar = None
     if not no_progress:
         from tqdm import tqdm
@@ -195,7 +218,7 @@ def compute(formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, requ
                 results[(r[0], r[1])] = r
                 if bar:
                     bar.update()
-    else:
+    elif tasks:
         for t in tasks:
             r = _entry(t)
             results[(r[0], r[1])] = r
@@ -271,8 +294,8 @@ def _plot(result: dict, path: Path) -> None:
     ax.set_xlabel("transport speed (µm/s)")
     ax.set_ylabel("minimum total laser power (W)")
     ax.set_yscale("log")
-    ax.set_title(f"Table II  (η_sample = {cal['sample_efficiency']:.3g}, β = {cal['hologram_loss_per_spot']:.3g})",
-                 fontsize=9)
+    beta = f", β = {cal['hologram_loss_per_spot']:.3g}" if cal.get("hologram") != "computed" else ", computed hologram"
+    ax.set_title(f"Table II  (η_sample = {cal['sample_efficiency']:.3g}{beta})", fontsize=9)
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     save_figure(fig, path, dpi=130)
@@ -294,15 +317,32 @@ def format_table(result: dict) -> str:
         lines.append(f"{v:>10g} " + "".join(f"{c:>14}" for c in cells))
     cal = result["calibration"]
     one = cal["one_constant"]
-    lines.append(
-        f"calibration: sample_efficiency = {cal['sample_efficiency']:.4g}, hologram_loss_per_spot β = "
-        f"{cal['hologram_loss_per_spot']:.3g} (rms log error {cal['rms_log_error']:.2f}, worst ratio "
-        f"{cal['max_ratio_to_paper']:.2f}x)"
-    )
-    lines.append(
-        f"one constant (β = 0): sample_efficiency = {one['sample_efficiency']:.4g} (rms log error "
-        f"{one['rms_log_error']:.2f}, worst ratio {one['max_ratio_to_paper']:.2f}x)"
-    )
+    prot = result.get("protocol", {})
+    if "object_kind" in prot:
+        lines.append(f"object: {prot['object_kind']}; SLM LC response {1e3 * prot['slm_response_s']:g} ms; "
+                     f"hologram: {cal.get('hologram', 'per_spot_loss')}")
+    if cal.get("hologram") == "computed":
+        lines.append("computed hologram efficiency (weakest spot): " + ", ".join(
+            f"{k} {e:.3f}" for k, e in cal["hologram_efficiency"].items()))
+        lines.append(
+            f"calibration (one constant): sample_efficiency = {cal['sample_efficiency']:.4g} (rms log error "
+            f"{cal['rms_log_error']:.2f}, worst ratio {cal['max_ratio_to_paper']:.2f}x)")
+    else:
+        lines.append(
+            f"calibration: sample_efficiency = {cal['sample_efficiency']:.4g}, hologram_loss_per_spot β = "
+            f"{cal['hologram_loss_per_spot']:.3g} (rms log error {cal['rms_log_error']:.2f}, worst ratio "
+            f"{cal['max_ratio_to_paper']:.2f}x)"
+        )
+        lines.append(
+            f"one constant (β = 0): sample_efficiency = {one['sample_efficiency']:.4g} (rms log error "
+            f"{one['rms_log_error']:.2f}, worst ratio {one['max_ratio_to_paper']:.2f}x)"
+        )
+    mp = result["min_power_w"]
+    if 7.0 in speeds and 10.0 in speeds:
+        i7, i10 = speeds.index(7.0), speeds.index(10.0)
+        lines.append("speed law P(10)/P(7): " + ", ".join(f"{k} {mp[k][i10] / mp[k][i7]:.2f}" for k in kinds)
+                     + " (paper: " + ", ".join(f"{k} {PAPER_MIN_POWER_W[k][2] / PAPER_MIN_POWER_W[k][0]:.2f}"
+                                               for k in kinds if k in PAPER_MIN_POWER_W) + ")")
     lines.append("per-trap power at the sample (mW): " + "; ".join(
         f"{k} " + "/".join(f"{1e3 * p:.2f}" for p in result["per_trap_sample_power_w"][k]) for k in kinds))
     modes = {}
