@@ -64,8 +64,6 @@ def params_for(mechanisms: dict, base: PhysicalParams | None = None) -> Physical
     """The physical parameters of one mechanism set."""
     p = base or PhysicalParams()
     changes = {"hologram": mechanisms.get("hologram", "per_spot_loss")}
-    if mechanisms.get("beads_at_object_height", False):
-        changes["bead_gap_um"] = p.resting_gap_um(mechanisms.get("object", "cell"))
     try:
         return dataclasses.replace(p, **changes)
     except ValueError as exc:
@@ -130,7 +128,7 @@ def run(spec: dict, seeds: int | None = None, only=None, workers: int = 2, progr
                       distance_um=float(proto.get("distance_um", 100.0)), rel_tol=float(proto.get("rel_tol", 0.03)),
                       workers=workers, no_progress=True, params=params_for(mech),
                       object_kind=mech.get("object", "cell"), slm_response_ms=float(mech.get("slm_response_ms", 0.0)),
-                      reuse=cache.get(key))
+                      beads_at_object_height=bool(mech.get("beads_at_object_height", False)), reuse=cache.get(key))
         cache.setdefault(key, res)
         out[mech["name"]] = {"mechanisms": mech, "result": res, "summary": summarise(res)}
         progress(f"{mech['name']}: {format_row(mech['name'], out[mech['name']]['summary'])} "

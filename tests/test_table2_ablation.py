@@ -18,8 +18,6 @@ def test_shipped_spec_loads_and_names_every_mechanism():
     for s in spec["sets"]:
         p = abl.params_for(s)
         assert p.hologram == s.get("hologram", "per_spot_loss")
-        if s.get("beads_at_object_height"):
-            assert p.bead_gap_um == p.resting_gap_um(s.get("object", "cell"))
 
 
 def test_bad_spec_names_the_key(tmp_path):

@@ -46,6 +46,11 @@ class TransportSpec:
         The gripped object: ``"bead"`` (default: a silica bead of the beads' radius, index and
         density resting on the coverslip at :meth:`~cellgrip.physics.PhysicalParams.resting_gap_um`,
         as in the paper's Table II) or ``"cell"`` (the cell of :class:`~cellgrip.physics.PhysicalParams`).
+    beads_at_object_height
+        ``True``: the gripper beads sit at the object's height on the coverslip (their surface
+        gap is the object's :meth:`~cellgrip.physics.PhysicalParams.resting_gap_um`), as in-plane
+        contact with an object resting on the glass requires; ``False`` (default): at
+        ``params.bead_gap_um`` (1 µm above the glass).
     slm_response_s
         10–90 % response time of the SLM's liquid crystal, s (:class:`~cellgrip.sim.slm.SlmSwitching`:
         each tick's jump dims the traps and passes through intermediate positions). 0: the
@@ -60,6 +65,7 @@ class TransportSpec:
     settle_s: float = 0.5
     grip_tolerance_um: float = 1.25
     object_kind: str = "bead"
+    beads_at_object_height: bool = False
     slm_response_s: float = 0.0
 
     def __post_init__(self) -> None:
@@ -69,6 +75,15 @@ class TransportSpec:
         if not (math.isfinite(self.slm_response_s) and 0 <= self.slm_response_s <= 0.7 / self.update_rate_hz):
             raise ValueError(f"TransportSpec.slm_response_s must be in [0, {0.7 / self.update_rate_hz:.3g}] s "
                              f"(the switch must end within the SLM tick); got {self.slm_response_s!r}")
+
+    def physics(self, params: PhysicalParams | None = None) -> PhysicalParams:
+        """The physical parameters the run simulates: ``params`` with the beads' height of this run."""
+        import dataclasses
+
+        p = params or PhysicalParams()
+        if self.beads_at_object_height:
+            p = dataclasses.replace(p, bead_gap_um=p.resting_gap_um(self.object_kind))
+        return p
 
     def switching(self):
         """The SLM switch model, or ``None`` for instantaneous holograms."""
@@ -128,7 +143,7 @@ def run_transport(spec: TransportSpec, per_trap_sample_w: float, seed: int,
     start_um
         Start of the cell, µm.
     """
-    p = params or PhysicalParams()
+    p = spec.physics(params)
     form = Formation(spec.kind, bead_radius=p.bead_radius_um, cell_radius=p.cell_radius_um)
     x0, y0 = float(start_um[0]), float(start_um[1])
     beads0 = form.beads(x0, y0, 0.0)
@@ -252,7 +267,8 @@ def min_sample_power_w(spec: TransportSpec, seeds=range(10), required: int = 9,
 
     p = params or PhysicalParams()
     if guess_w is None:
-        guess_w = quasi_static_load_pn(spec.speed_um_s, spec.kind, p, object_kind=spec.object_kind) / p.trap_max_force_pn(1.0)
+        pg = spec.physics(p)
+        guess_w = quasi_static_load_pn(spec.speed_um_s, spec.kind, pg, object_kind=spec.object_kind) / pg.trap_max_force_pn(1.0)
     evals = []
     runs = 0
 

@@ -26,6 +26,7 @@ from cellgrip.errors import OptionError
 from cellgrip.files import save_figure, write_json
 from cellgrip.formations import KINDS, Formation
 from cellgrip.physics import PAPER_TABLE2_MIN_POWER_W, PAPER_TABLE2_SPEEDS_UM_S, PhysicalParams, quasi_static_load_pn
+from cellgrip.sim.transport import TransportSpec
 
 DESCRIPTION = "Table II: minimum laser power per formation and speed (bisection over seeded transports)"
 
@@ -49,6 +50,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--rel-tol", type=float, default=0.03, help="bisection bracket ratio (default 0.03)")
     parser.add_argument("--object", dest="object_kind", default=None, choices=("bead", "cell"),
                         help="gripped object (default: the model default, bead)")
+    parser.add_argument("--beads-height", dest="beads_at_object_height", default=None,
+                        type=lambda v: {"object": True, "trapped": False}[v], metavar="{object,trapped}",
+                        help="gripper beads at the object's height on the glass, or trapped 1 µm above it "
+                             "(default: the model default, object)")
     parser.add_argument("--slm-response-ms", type=float, default=None,
                         help="LC response time of the SLM, ms (0: instant; default: the model default)")
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
@@ -79,7 +84,7 @@ def _entry(task):
             time.perf_counter() - t0, dict(failures))
 
 
-TRANSPORT_DEFAULTS = {"object_kind": "bead", "slm_response_s": 0.0}
+TRANSPORT_DEFAULTS = {"object_kind": "bead", "beads_at_object_height": True, "slm_response_s": 0.0}
 """The transport settings of the default Table II (the paper's experiment: a bead as the object)."""
 
 
@@ -147,13 +152,14 @@ def calibrate(per_trap_w: dict, speeds, fit_beta: bool = True, hologram_efficien
 def make(out_dir: Path, formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, required=None,
          distance_um: float = 100.0, rel_tol: float = 0.03, workers: int = 2, no_progress: bool = False,
          params: PhysicalParams | None = None, object_kind: str | None = None,
-         slm_response_ms: float | None = None) -> dict:
+         slm_response_ms: float | None = None, beads_at_object_height: bool | None = None) -> dict:
     """Run the bisections, calibrate, write ``table2.json`` and ``table2.png`` under ``out_dir``.
 
-    ``object_kind`` and ``slm_response_ms`` override :data:`TRANSPORT_DEFAULTS`.
+    ``object_kind``, ``slm_response_ms`` and ``beads_at_object_height`` override
+    :data:`TRANSPORT_DEFAULTS`.
     """
     result = compute(formations, speeds, seeds, required, distance_um, rel_tol, workers, no_progress, params,
-                     object_kind, slm_response_ms)
+                     object_kind, slm_response_ms, beads_at_object_height=beads_at_object_height)
     out_dir = Path(out_dir)
     write_json(out_dir / "table2.json", result)
     _plot(result, out_dir / "table2.png")
@@ -163,7 +169,8 @@ def make(out_dir: Path, formations=",".join(KINDS), speeds="7,8.5,10", seeds: in
 def compute(formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, required=None,
             distance_um: float = 100.0, rel_tol: float = 0.03, workers: int = 2, no_progress: bool = True,
             params: PhysicalParams | None = None, object_kind: str | None = None,
-            slm_response_ms: float | None = None, reuse: dict | None = None) -> dict:
+            slm_response_ms: float | None = None, reuse: dict | None = None,
+            beads_at_object_height: bool | None = None) -> dict:
     """The Table II result of :func:`make` without writing files.
 
     ``reuse``: an earlier result of the same transports and simulated physics whose bisections
@@ -192,6 +199,8 @@ def compute(formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, requ
         if object_kind not in ("bead", "cell"):
             raise OptionError(f"--object must be 'bead' or 'cell'; got {object_kind!r}")
         transport["object_kind"] = object_kind
+    if beads_at_object_height is not None:
+        transport["beads_at_object_height"] = bool(beads_at_object_height)
     if slm_response_ms is not None:
         if not (math.isfinite(slm_response_ms) and 0 <= slm_response_ms <= 46):
             raise OptionError(f"--slm-response-ms must be in [0, 46] ms (the switch must end within one 15 Hz "
@@ -237,8 +246,9 @@ def compute(formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, requ
     min_power = {k: [total_power_w(p, Formation(k).n, eta, beta, eta_h[k]) for p in per_trap[k]] for k in kinds}
     min_power_1 = {k: [total_power_w(p, Formation(k).n, cal1["sample_efficiency"], 0.0, eta_h[k])
                        for p in per_trap[k]] for k in kinds}
-    qs = {k: [quasi_static_load_pn(v, k, params, object_kind=transport["object_kind"]) / params.trap_max_force_pn(1.0)
-              for v in speeds] for k in kinds}
+    sim_params = TransportSpec(kinds[0], speeds[0], **transport).physics(params)
+    qs = {k: [quasi_static_load_pn(v, k, sim_params, object_kind=transport["object_kind"])
+              / sim_params.trap_max_force_pn(1.0) for v in speeds] for k in kinds}
     paper = {k: [PAPER_MIN_POWER_W[k][PAPER_SPEEDS_UM_S.index(v)] if v in PAPER_SPEEDS_UM_S else None
                  for v in speeds] for k in kinds}
     ratio = {k: [None if paper[k][i] is None else min_power[k][i] / paper[k][i] for i in range(len(speeds))]
@@ -319,7 +329,8 @@ def format_table(result: dict) -> str:
     one = cal["one_constant"]
     prot = result.get("protocol", {})
     if "object_kind" in prot:
-        lines.append(f"object: {prot['object_kind']}; SLM LC response {1e3 * prot['slm_response_s']:g} ms; "
+        height = "at the object's height" if prot.get("beads_at_object_height") else "trapped 1 µm above the glass"
+        lines.append(f"object: {prot['object_kind']}; beads {height}; SLM LC response {1e3 * prot['slm_response_s']:g} ms; "
                      f"hologram: {cal.get('hologram', 'per_spot_loss')}")
     if cal.get("hologram") == "computed":
         lines.append("computed hologram efficiency (weakest spot): " + ", ".join(
