@@ -227,9 +227,9 @@ class PhysicalParams:
     sample_efficiency
         η_sample: fraction of the laser power that reaches the sample (SLM, relay optics,
         objective transmission and overfilling). Not found in any source (PHYSICS.md):
-        **calibrated**, the one global constant of the least-squares (log power) fit of the
-        simulated Table II to the paper's 12 entries (``studies/figures/table2.py``,
-        ``docs/table2.md``).
+        **calibrated**, 0.0527, the one global constant of the least-squares (log power) fit of
+        the default simulated Table II (bead object, beads at its height, computed hologram) to
+        the paper's 12 entries (``studies/figures/table2.py``, ``docs/table2.md``).
     hologram
         How ``η_hologram`` is found: ``"computed"`` (default: the weakest-spot efficiency of
         the pattern's WGS spot hologram on a 512² SLM, :mod:`cellgrip.hologram_table`) or
@@ -246,7 +246,7 @@ class PhysicalParams:
         100 (the low end of 100–500, PHYSICS.md): overlap 0.02 µm at a 2 pN push.
     max_trap_power_w
         Largest per-trap power at the sample the default time step must resolve, W. 0.05
-        (k ≈ 10 pN/µm on a bead; Table II needs less than 10 mW).
+        (k ≈ 10 pN/µm on a bead; the default Table II needs up to 46 mW, for G3 at 10 µm/s).
     dt_s
         Time step, s. ``None``: by the rules of PHYSICS.md (:meth:`default_dt_s`).
     camera_noise_um
@@ -272,7 +272,7 @@ class PhysicalParams:
     trap_profile: str = "ray_optics"
     gaussian_sigma_over_radius: float = 0.8
     gaussian_peak_q: float = 0.22
-    sample_efficiency: float = 0.046
+    sample_efficiency: float = 0.0527
     hologram: str = "computed"
     hologram_efficiency_1: float = 1.0
     hologram_loss_per_spot: float = 0.345

@@ -166,6 +166,53 @@ def make(out_dir: Path, formations=",".join(KINDS), speeds="7,8.5,10", seeds: in
     return result
 
 
+def transport_settings(object_kind: str | None = None, slm_response_ms: float | None = None,
+                       beads_at_object_height: bool | None = None) -> dict:
+    """:data:`TRANSPORT_DEFAULTS` with the given overrides (``TransportSpec`` keyword arguments)."""
+    transport = dict(TRANSPORT_DEFAULTS)
+    if object_kind is not None:
+        if object_kind not in ("bead", "cell"):
+            raise OptionError(f"--object must be 'bead' or 'cell'; got {object_kind!r}")
+        transport["object_kind"] = object_kind
+    if beads_at_object_height is not None:
+        transport["beads_at_object_height"] = bool(beads_at_object_height)
+    if slm_response_ms is not None:
+        if not (math.isfinite(slm_response_ms) and 0 <= slm_response_ms <= 46):
+            raise OptionError(f"--slm-response-ms must be in [0, 46] ms (the switch must end within one 15 Hz "
+                              f"tick); got {slm_response_ms!r}")
+        transport["slm_response_s"] = slm_response_ms * 1e-3
+    return transport
+
+
+def _run_entries(tasks, workers: int, no_progress: bool) -> dict:
+    """Run :func:`_entry` for every task (in ``workers`` processes); ``{(kind, speed): entry}``."""
+    results = {}
+    bar = None
+    if not no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(tasks), desc="table2", unit="entry")
+    if workers > 1 and len(tasks) > 1:
+        import multiprocessing as mp
+
+        # longest entries first (more beads, open-V pushers) balance the two workers
+        order = sorted(tasks, key=lambda t: (-Formation(t[0]).n, -t[1]))
+        with mp.get_context("fork").Pool(min(workers, len(tasks))) as pool:
+            for r in pool.imap_unordered(_entry, order):
+                results[(r[0], r[1])] = r
+                if bar:
+                    bar.update()
+    else:
+        for t in tasks:
+            r = _entry(t)
+            results[(r[0], r[1])] = r
+            if bar:
+                bar.update()
+    if bar:
+        bar.close()
+    return results
+
+
 def compute(formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, required=None,
             distance_um: float = 100.0, rel_tol: float = 0.03, workers: int = 2, no_progress: bool = True,
             params: PhysicalParams | None = None, object_kind: str | None = None,
@@ -194,47 +241,10 @@ def compute(formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, requ
     if not (isinstance(workers, int) and workers >= 1):
         raise OptionError(f"--workers must be an integer ≥ 1; got {workers!r}")
     params = params or PhysicalParams()
-    transport = dict(TRANSPORT_DEFAULTS)
-    if object_kind is not None:
-        if object_kind not in ("bead", "cell"):
-            raise OptionError(f"--object must be 'bead' or 'cell'; got {object_kind!r}")
-        transport["object_kind"] = object_kind
-    if beads_at_object_height is not None:
-        transport["beads_at_object_height"] = bool(beads_at_object_height)
-    if slm_response_ms is not None:
-        if not (math.isfinite(slm_response_ms) and 0 <= slm_response_ms <= 46):
-            raise OptionError(f"--slm-response-ms must be in [0, 46] ms (the switch must end within one 15 Hz "
-                              f"tick); got {slm_response_ms!r}")
-        transport["slm_response_s"] = slm_response_ms * 1e-3
+    transport = transport_settings(object_kind, slm_response_ms, beads_at_object_height)
     tasks = [(k, v, seeds, required, distance_um, rel_tol, params, transport) for k in kinds for v in speeds]
     t0 = time.perf_counter()
-    results = {}
-    if reuse is not None:
-        results = _reused(reuse, kinds, speeds)
-        no_progress, tasks = True, []
-    bar = None
-    if not no_progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(tasks), desc="table2", unit="entry")
-    if workers > 1 and len(tasks) > 1:
-        import multiprocessing as mp
-
-        # longest entries first (more beads, open-V pushers) balance the two workers
-        order = sorted(tasks, key=lambda t: (-Formation(t[0]).n, -t[1]))
-        with mp.get_context("fork").Pool(min(workers, len(tasks))) as pool:
-            for r in pool.imap_unordered(_entry, order):
-                results[(r[0], r[1])] = r
-                if bar:
-                    bar.update()
-    elif tasks:
-        for t in tasks:
-            r = _entry(t)
-            results[(r[0], r[1])] = r
-            if bar:
-                bar.update()
-    if bar:
-        bar.close()
+    results = _reused(reuse, kinds, speeds) if reuse is not None else _run_entries(tasks, workers, no_progress)
     wall = time.perf_counter() - t0
 
     per_trap = {k: [results[(k, v)][2] for v in speeds] for k in kinds}
