@@ -1,13 +1,16 @@
-"""Table II: minimum laser power to carry a gripped cell 100 µm along a straight line.
+"""Table II: minimum laser power to carry a gripped object 100 µm along a straight line.
 
 For each formation and speed, bisection (:func:`cellgrip.sim.transport.min_sample_power_w`) finds
-the least per-trap power at the sample with which the formation carries the cell 100 µm open loop
-(traps stepping at the SLM rate, Brownian motion on) with every bead trapped and the cell gripped
-in at least 9 of 10 seeds. The total laser power is then the power split of docs/physics.md,
-``P = n · p_trap / (η_sample · η_hologram(n))`` with
-``η_hologram(n) = 1 / (1 + β·(n − 1))``; the two global constants ``η_sample`` and β are fitted
-once to the paper's 12 entries (least squares in log power; no per-formation or per-speed
-factor). The fit with β = 0 (one constant) is reported beside it.
+the least per-trap power at the sample with which the formation carries the object (a silica
+bead, as in the paper's Table II, or a cell: ``--object``) 100 µm open loop (traps stepping at the
+SLM rate, optionally through the LC switch of :mod:`cellgrip.sim.slm`, Brownian motion on) with
+every bead trapped and the object gripped in at least 9 of 10 seeds. The total laser power is the
+power split ``P = n · p_trap / (η_sample · η_hologram(n))``. With ``hologram="computed"`` (the
+default of :class:`~cellgrip.physics.PhysicalParams`) ``η_hologram`` is the computed spot-hologram
+efficiency of each formation and ``η_sample`` is the one global constant, fitted to the paper's 12
+entries by least squares in log power; with ``"per_spot_loss"`` the former law
+``η_hologram(n) = 1 / (1 + β·(n − 1))`` adds β as a second fitted constant. No per-formation or
+per-speed factor. See ``docs/table2.md``.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from cellgrip.formations import KINDS, Formation
 from cellgrip.outcomes import GOAL_REACHED
 from cellgrip.physics import PAPER_TABLE2_MIN_POWER_W, PAPER_TABLE2_SPEEDS_UM_S, PhysicalParams, quasi_static_load_pn
 from cellgrip.slm import SLM_RATE_HZ, SLM_STEP_UM
+from cellgrip.sim.transport import TransportSpec
 
 DESCRIPTION = "Table II: minimum laser power per formation and speed (bisection over seeded transports)"
 
@@ -46,6 +50,14 @@ def add_arguments(parser) -> None:
                         help="successful seeds needed (default: 9 of 10, i.e. ceil(0.9·seeds))")
     parser.add_argument("--distance-um", type=float, default=100.0, help="transport length, µm (default 100)")
     parser.add_argument("--rel-tol", type=float, default=0.03, help="bisection bracket ratio (default 0.03)")
+    parser.add_argument("--object", dest="object_kind", default=None, choices=("bead", "cell"),
+                        help="gripped object (default: the model default, bead)")
+    parser.add_argument("--beads-height", dest="beads_at_object_height", default=None,
+                        type=lambda v: {"object": True, "trapped": False}[v], metavar="{object,trapped}",
+                        help="gripper beads at the object's height on the glass, or trapped 1 µm above it "
+                             "(default: the model default, object)")
+    parser.add_argument("--slm-response-ms", type=float, default=None,
+                        help="LC response time of the SLM, ms (0: instant; default: the model default)")
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -64,8 +76,8 @@ def _entry(task):
 
     from cellgrip.sim.transport import TransportSpec, min_sample_power_w, run_transport
 
-    kind, speed, seeds, required, distance, rel_tol, params = task
-    spec = TransportSpec(kind, speed, distance_um=distance)
+    kind, speed, seeds, required, distance, rel_tol, params, transport = task
+    spec = TransportSpec(kind, speed, distance_um=distance, **transport)
     t0 = time.perf_counter()
     res = min_sample_power_w(spec, seeds=range(seeds), required=required, params=params, rel_tol=rel_tol)
     # how the formation fails just below the threshold
@@ -74,23 +86,48 @@ def _entry(task):
             time.perf_counter() - t0, dict(failures))
 
 
-def total_power_w(per_trap_sample_w: float, n: int, sample_efficiency: float, beta: float) -> float:
-    """Total laser power of an equal split, W: ``n·p / (η_sample · η_hologram(n))``."""
-    return n * per_trap_sample_w * (1.0 + beta * (n - 1)) / sample_efficiency
+TRANSPORT_DEFAULTS = {"object_kind": "bead", "beads_at_object_height": True, "slm_response_s": 0.0}
+"""The transport settings of the default Table II (the paper's experiment: a bead as the object)."""
 
 
-def calibrate(per_trap_w: dict, speeds, fit_beta: bool = True) -> dict:
+def _reused(prev: dict, kinds, speeds) -> dict:
+    """The per-entry tuples of :func:`_entry` rebuilt from an earlier result."""
+    if prev["speeds_um_s"] != list(speeds) or set(prev["per_trap_sample_power_w"]) != set(kinds):
+        raise OptionError("reuse: the earlier Table II has other formations or speeds")
+    out = {}
+    for k in kinds:
+        for i, v in enumerate(speeds):
+            key = f"{k}@{v:g}"
+            evals = prev["bisection"][key]
+            failed = [pw for pw, ok, n in evals if pw < prev["per_trap_sample_power_w"][k][i]]
+            out[(k, v)] = (k, v, prev["per_trap_sample_power_w"][k][i], max(failed) if failed else float("nan"),
+                           0, evals, 0.0, prev["outcomes_below_threshold"][key])
+    return out
+
+
+def total_power_w(per_trap_sample_w: float, n: int, sample_efficiency: float, beta: float,
+                  hologram_efficiency: float = 1.0) -> float:
+    """Total laser power of an equal split, W: ``n·p·(1 + β(n−1)) / (η_sample · η_hologram)``.
+
+    ``hologram_efficiency`` is a computed ``η_hologram`` of the pattern (1 with the β law).
+    """
+    return n * per_trap_sample_w * (1.0 + beta * (n - 1)) / (sample_efficiency * hologram_efficiency)
+
+
+def calibrate(per_trap_w: dict, speeds, fit_beta: bool = True, hologram_efficiency: dict | None = None) -> dict:
     """Fit η_sample (and β) to the paper by least squares in log power over the shared entries.
 
-    For a given β the best ``ln η_sample`` is the mean of ``ln(n·p·(1+β(n−1))) − ln P_paper``;
-    β is searched on :data:`BETA_GRID` (or fixed at 0).
+    For a given β the best ``ln η_sample`` is the mean of ``ln(n·p·(1+β(n−1))/η_h) − ln P_paper``;
+    β is searched on :data:`BETA_GRID` (or fixed at 0). ``hologram_efficiency`` maps each kind
+    to its computed ``η_h`` (default 1).
     """
     rows = []
     for kind, powers in per_trap_w.items():
         n = Formation(kind).n
+        eta_h = 1.0 if hologram_efficiency is None else hologram_efficiency[kind]
         for v, p in zip(speeds, powers):
             if kind in PAPER_MIN_POWER_W and v in PAPER_SPEEDS_UM_S and p is not None:
-                rows.append((n, p, PAPER_MIN_POWER_W[kind][PAPER_SPEEDS_UM_S.index(v)]))
+                rows.append((n, p / eta_h, PAPER_MIN_POWER_W[kind][PAPER_SPEEDS_UM_S.index(v)]))
     if not rows:
         raise OptionError("no entry shared with Table II to calibrate on")
     n = np.array([r[0] for r in rows], float)
@@ -116,27 +153,41 @@ def calibrate(per_trap_w: dict, speeds, fit_beta: bool = True) -> dict:
 
 def make(out_dir: Path, formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, required=None,
          distance_um: float = 100.0, rel_tol: float = 0.03, workers: int = 2, no_progress: bool = False,
-         params: PhysicalParams | None = None) -> dict:
-    """Run the bisections, calibrate, write ``table2.json`` and ``table2.png`` under ``out_dir``."""
-    kinds = _parse_list(formations, str, "formations")
-    for k in kinds:
-        if k not in KINDS:
-            raise OptionError(f"--formations: unknown formation {k!r}; choose from {', '.join(KINDS)}")
-    speeds = _parse_list(speeds, float, "speeds")
-    if not speeds or any(not (math.isfinite(v) and v > 0) for v in speeds):
-        raise OptionError(f"--speeds must be positive numbers of µm/s; got {speeds!r}")
-    if not (isinstance(seeds, int) and seeds >= 1):
-        raise OptionError(f"--seeds must be an integer ≥ 1; got {seeds!r}")
-    required = math.ceil(0.9 * seeds - 1e-9) if required is None else int(required)
-    if not (1 <= required <= seeds):
-        raise OptionError(f"--required must be in [1, seeds={seeds}]; got {required!r}")
-    if not (0 < rel_tol < 1):
-        raise OptionError(f"--rel-tol must be in (0, 1); got {rel_tol!r}")
-    if not (isinstance(workers, int) and workers >= 1):
-        raise OptionError(f"--workers must be an integer ≥ 1; got {workers!r}")
-    params = params or PhysicalParams()
-    tasks = [(k, v, seeds, required, distance_um, rel_tol, params) for k in kinds for v in speeds]
-    t0 = time.perf_counter()
+         params: PhysicalParams | None = None, object_kind: str | None = None,
+         slm_response_ms: float | None = None, beads_at_object_height: bool | None = None) -> dict:
+    """Run the bisections, calibrate, write ``table2.json`` and ``table2.png`` under ``out_dir``.
+
+    ``object_kind``, ``slm_response_ms`` and ``beads_at_object_height`` override
+    :data:`TRANSPORT_DEFAULTS`.
+    """
+    result = compute(formations, speeds, seeds, required, distance_um, rel_tol, workers, no_progress, params,
+                     object_kind, slm_response_ms, beads_at_object_height=beads_at_object_height)
+    out_dir = Path(out_dir)
+    write_json(out_dir / "table2.json", result)
+    _plot(result, out_dir / "table2.png")
+    return result
+
+
+def transport_settings(object_kind: str | None = None, slm_response_ms: float | None = None,
+                       beads_at_object_height: bool | None = None) -> dict:
+    """:data:`TRANSPORT_DEFAULTS` with the given overrides (``TransportSpec`` keyword arguments)."""
+    transport = dict(TRANSPORT_DEFAULTS)
+    if object_kind is not None:
+        if object_kind not in ("bead", "cell"):
+            raise OptionError(f"--object must be 'bead' or 'cell'; got {object_kind!r}")
+        transport["object_kind"] = object_kind
+    if beads_at_object_height is not None:
+        transport["beads_at_object_height"] = bool(beads_at_object_height)
+    if slm_response_ms is not None:
+        if not (math.isfinite(slm_response_ms) and 0 <= slm_response_ms <= 46):
+            raise OptionError(f"--slm-response-ms must be in [0, 46] ms (the switch must end within one 15 Hz "
+                              f"tick); got {slm_response_ms!r}")
+        transport["slm_response_s"] = slm_response_ms * 1e-3
+    return transport
+
+
+def _run_entries(tasks, workers: int, no_progress: bool) -> dict:
+    """Run :func:`_entry` for every task (in ``workers`` processes); ``{(kind, speed): entry}``."""
     results = {}
     bar = None
     if not no_progress:
@@ -161,16 +212,55 @@ def make(out_dir: Path, formations=",".join(KINDS), speeds="7,8.5,10", seeds: in
                 bar.update()
     if bar:
         bar.close()
+    return results
+
+
+def compute(formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, required=None,
+            distance_um: float = 100.0, rel_tol: float = 0.03, workers: int = 2, no_progress: bool = True,
+            params: PhysicalParams | None = None, object_kind: str | None = None,
+            slm_response_ms: float | None = None, reuse: dict | None = None,
+            beads_at_object_height: bool | None = None) -> dict:
+    """The Table II result of :func:`make` without writing files.
+
+    ``reuse``: an earlier result of the same transports and simulated physics whose bisections
+    are taken as they are (only the power split and the calibration are redone — e.g. for
+    another ``params.hologram``).
+    """
+    kinds = _parse_list(formations, str, "formations")
+    for k in kinds:
+        if k not in KINDS:
+            raise OptionError(f"--formations: unknown formation {k!r}; choose from {', '.join(KINDS)}")
+    speeds = _parse_list(speeds, float, "speeds")
+    if not speeds or any(not (math.isfinite(v) and v > 0) for v in speeds):
+        raise OptionError(f"--speeds must be positive numbers of µm/s; got {speeds!r}")
+    if not (isinstance(seeds, int) and seeds >= 1):
+        raise OptionError(f"--seeds must be an integer ≥ 1; got {seeds!r}")
+    required = math.ceil(0.9 * seeds - 1e-9) if required is None else int(required)
+    if not (1 <= required <= seeds):
+        raise OptionError(f"--required must be in [1, seeds={seeds}]; got {required!r}")
+    if not (0 < rel_tol < 1):
+        raise OptionError(f"--rel-tol must be in (0, 1); got {rel_tol!r}")
+    if not (isinstance(workers, int) and workers >= 1):
+        raise OptionError(f"--workers must be an integer ≥ 1; got {workers!r}")
+    params = params or PhysicalParams()
+    transport = transport_settings(object_kind, slm_response_ms, beads_at_object_height)
+    tasks = [(k, v, seeds, required, distance_um, rel_tol, params, transport) for k in kinds for v in speeds]
+    t0 = time.perf_counter()
+    results = _reused(reuse, kinds, speeds) if reuse is not None else _run_entries(tasks, workers, no_progress)
     wall = time.perf_counter() - t0
 
     per_trap = {k: [results[(k, v)][2] for v in speeds] for k in kinds}
-    cal2 = calibrate(per_trap, speeds, fit_beta=True)
-    cal1 = calibrate(per_trap, speeds, fit_beta=False)
+    computed = params.hologram == "computed"
+    eta_h = {k: params.hologram_efficiency(Formation(k).n, k) if computed else 1.0 for k in kinds}
+    cal2 = calibrate(per_trap, speeds, fit_beta=not computed, hologram_efficiency=eta_h)
+    cal1 = calibrate(per_trap, speeds, fit_beta=False, hologram_efficiency=eta_h)
     eta, beta = cal2["sample_efficiency"], cal2["hologram_loss_per_spot"]
-    min_power = {k: [total_power_w(p, Formation(k).n, eta, beta) for p in per_trap[k]] for k in kinds}
-    min_power_1 = {k: [total_power_w(p, Formation(k).n, cal1["sample_efficiency"], 0.0) for p in per_trap[k]]
-                   for k in kinds}
-    qs = {k: [quasi_static_load_pn(v, k, params) / params.trap_max_force_pn(1.0) for v in speeds] for k in kinds}
+    min_power = {k: [total_power_w(p, Formation(k).n, eta, beta, eta_h[k]) for p in per_trap[k]] for k in kinds}
+    min_power_1 = {k: [total_power_w(p, Formation(k).n, cal1["sample_efficiency"], 0.0, eta_h[k])
+                       for p in per_trap[k]] for k in kinds}
+    sim_params = TransportSpec(kinds[0], speeds[0], **transport).physics(params)
+    qs = {k: [quasi_static_load_pn(v, k, sim_params, object_kind=transport["object_kind"])
+              / sim_params.trap_max_force_pn(1.0) for v in speeds] for k in kinds}
     paper = {k: [PAPER_MIN_POWER_W[k][PAPER_SPEEDS_UM_S.index(v)] if v in PAPER_SPEEDS_UM_S else None
                  for v in speeds] for k in kinds}
     ratio = {k: [None if paper[k][i] is None else min_power[k][i] / paper[k][i] for i in range(len(speeds))]
@@ -187,7 +277,9 @@ def make(out_dir: Path, formations=",".join(KINDS), speeds="7,8.5,10", seeds: in
         "calibration": {
             "sample_efficiency": eta,
             "hologram_loss_per_spot": beta,
-            "model": "P = n * p_trap * (1 + beta*(n-1)) / sample_efficiency",
+            "hologram": params.hologram,
+            "hologram_efficiency": eta_h,
+            "model": "P = n * p_trap * (1 + beta*(n-1)) / (sample_efficiency * hologram_efficiency)",
             "rms_log_error": cal2["rms_log_error"],
             "max_ratio_to_paper": cal2["max_ratio_to_paper"],
             "one_constant": {**cal1, "min_power_w": min_power_1},
@@ -198,16 +290,13 @@ def make(out_dir: Path, formations=",".join(KINDS), speeds="7,8.5,10", seeds: in
         "within_2x": {k: [None if r is None else (0.5 <= r <= 2.0) for r in ratio[k]] for k in kinds},
         "ordering": {"rises_with_speed": rises_with_speed, "rises_with_bead_count": rises_with_beads},
         "protocol": {"seeds": seeds, "required": required, "distance_um": distance_um, "rel_tol": rel_tol,
-                     "update_rate_hz": SLM_RATE_HZ, "min_step_um": SLM_STEP_UM},
+                     "update_rate_hz": SLM_RATE_HZ, "min_step_um": SLM_STEP_UM, **transport},
         "runs": int(sum(r[4] for r in results.values())),
         "wall_time_s": wall,
         "workers": workers,
         "bisection": {f"{k}@{v:g}": results[(k, v)][5] for k in kinds for v in speeds},
         "outcomes_below_threshold": {f"{k}@{v:g}": results[(k, v)][7] for k in kinds for v in speeds},
     }
-    out_dir = Path(out_dir)
-    write_json(out_dir / "table2.json", result)
-    _plot(result, out_dir / "table2.png")
     return result
 
 
@@ -227,8 +316,8 @@ def _plot(result: dict, path: Path) -> None:
     ax.set_xlabel("transport speed (µm/s)")
     ax.set_ylabel("minimum total laser power (W)")
     ax.set_yscale("log")
-    ax.set_title(f"Table II  (η_sample = {cal['sample_efficiency']:.3g}, β = {cal['hologram_loss_per_spot']:.3g})",
-                 fontsize=9)
+    beta = f", β = {cal['hologram_loss_per_spot']:.3g}" if cal.get("hologram") != "computed" else ", computed hologram"
+    ax.set_title(f"Table II  (η_sample = {cal['sample_efficiency']:.3g}{beta})", fontsize=9)
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     save_figure(fig, path, dpi=130)
@@ -250,15 +339,33 @@ def format_table(result: dict) -> str:
         lines.append(f"{v:>10g} " + "".join(f"{c:>14}" for c in cells))
     cal = result["calibration"]
     one = cal["one_constant"]
-    lines.append(
-        f"calibration: sample_efficiency = {cal['sample_efficiency']:.4g}, hologram_loss_per_spot β = "
-        f"{cal['hologram_loss_per_spot']:.3g} (rms log error {cal['rms_log_error']:.2f}, worst ratio "
-        f"{cal['max_ratio_to_paper']:.2f}x)"
-    )
-    lines.append(
-        f"one constant (β = 0): sample_efficiency = {one['sample_efficiency']:.4g} (rms log error "
-        f"{one['rms_log_error']:.2f}, worst ratio {one['max_ratio_to_paper']:.2f}x)"
-    )
+    prot = result.get("protocol", {})
+    if "object_kind" in prot:
+        height = "at the object's height" if prot.get("beads_at_object_height") else "trapped 1 µm above the glass"
+        lines.append(f"object: {prot['object_kind']}; beads {height}; SLM LC response {1e3 * prot['slm_response_s']:g} ms; "
+                     f"hologram: {cal.get('hologram', 'per_spot_loss')}")
+    if cal.get("hologram") == "computed":
+        lines.append("computed hologram efficiency (weakest spot): " + ", ".join(
+            f"{k} {e:.3f}" for k, e in cal["hologram_efficiency"].items()))
+        lines.append(
+            f"calibration (one constant): sample_efficiency = {cal['sample_efficiency']:.4g} (rms log error "
+            f"{cal['rms_log_error']:.2f}, worst ratio {cal['max_ratio_to_paper']:.2f}x)")
+    else:
+        lines.append(
+            f"calibration: sample_efficiency = {cal['sample_efficiency']:.4g}, hologram_loss_per_spot β = "
+            f"{cal['hologram_loss_per_spot']:.3g} (rms log error {cal['rms_log_error']:.2f}, worst ratio "
+            f"{cal['max_ratio_to_paper']:.2f}x)"
+        )
+        lines.append(
+            f"one constant (β = 0): sample_efficiency = {one['sample_efficiency']:.4g} (rms log error "
+            f"{one['rms_log_error']:.2f}, worst ratio {one['max_ratio_to_paper']:.2f}x)"
+        )
+    mp = result["min_power_w"]
+    if 7.0 in speeds and 10.0 in speeds:
+        i7, i10 = speeds.index(7.0), speeds.index(10.0)
+        lines.append("speed law P(10)/P(7): " + ", ".join(f"{k} {mp[k][i10] / mp[k][i7]:.2f}" for k in kinds)
+                     + " (paper: " + ", ".join(f"{k} {PAPER_MIN_POWER_W[k][2] / PAPER_MIN_POWER_W[k][0]:.2f}"
+                                               for k in kinds if k in PAPER_MIN_POWER_W) + ")")
     lines.append("per-trap power at the sample (mW): " + "; ".join(
         f"{k} " + "/".join(f"{1e3 * p:.2f}" for p in result["per_trap_sample_power_w"][k]) for k in kinds))
     modes = {}
