@@ -1,0 +1,88 @@
+"""``cellgrip select SCENARIO --speed UM_S``: which formation for this path, speed and laser budget.
+
+Prints the recommended formation with the evidence table (``--json``: one JSON object). Trials
+already in ``--store`` are reused and only the missing ones run. Exit code 0 with a
+recommendation, 1 when no formation meets the request (the closest one and the constraint it
+breaks are named), 2 for a malformed request.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+
+def add_parser(sub):
+    p = sub.add_parser(
+        "select",
+        help="recommend a formation for a path, speed and laser budget, with the evidence",
+        description="Runs the trials that decide the request (straight-line bisection for the minimum power, "
+                    "closed-loop episodes on the scenario), reusing those in the store, and applies the rule: "
+                    "lowest dose among the formations meeting the success (and time) requirements, or, with "
+                    "--max-dose, the fastest under the dose budget.",
+    )
+    p.add_argument("scenario", help="path shape: shipped scenario (straight, fig5, cluttered, ...) or TOML file")
+    p.add_argument("--speed", type=float, required=True, metavar="UM_S", help="transport speed, µm/s")
+    p.add_argument("--max-power", type=float, default=None, metavar="W", help="total laser power budget, W (default: the rig's 2 W)")
+    p.add_argument("--max-dose", type=float, default=None, metavar="J_UM2", help="exposure-dose budget at the cell, J/µm²")
+    p.add_argument("--max-time", type=float, default=None, metavar="S", help="longest mean transport time, s")
+    p.add_argument("--cell-radius", type=float, default=2.5, metavar="UM", help="cell radius, µm (default 2.5)")
+    p.add_argument("--min-success", type=float, default=0.9, metavar="P", help="success probability required (default 0.9)")
+    p.add_argument("--formations", default="G2,G3,G4,G6", help="candidate formations (default G2,G3,G4,G6)")
+    p.add_argument("--half-width", type=float, default=0.1, help="target ± of the success intervals (default 0.1)")
+    p.add_argument("--transport-seeds", type=int, default=10, help="seeds per power level of the bisection (default 10)")
+    p.add_argument("--max-episode-seeds", type=int, default=48, help="most episodes per formation and power (default 48)")
+    p.add_argument("--store", default=None, metavar="STORE", help="study store (SQLite) to reuse and fill (default: none, in memory)")
+    p.add_argument("--workers", type=int, default=2, help="processes for the missing trials (default 2)")
+    p.add_argument("--json", action="store_true", help="print the answer as one JSON object")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    return p
+
+
+def request_from(args):
+    """The :class:`~studies.selection.SelectionRequest` of the parsed arguments."""
+    from cellgrip.scenario import resolve_scenario_path
+    from studies.selection import SelectionRequest
+
+    resolve_scenario_path(args.scenario)
+    return SelectionRequest(
+        args.scenario, args.speed, max_power_w=args.max_power, max_dose_j_um2=args.max_dose, max_time_s=args.max_time,
+        cell_radius_um=args.cell_radius, min_success=args.min_success, formations=tuple(args.formations.split(",")),
+        half_width=args.half_width, transport_seeds=args.transport_seeds, max_episode_seeds=args.max_episode_seeds)
+
+
+def run(args) -> int:
+    from tqdm import tqdm
+
+    from cellgrip.errors import OptionError
+    from studies.selection import select
+    from studies.selection.report import format_selection
+
+    req = request_from(args)
+    if not (isinstance(args.workers, int) and args.workers >= 1):
+        raise OptionError(f"--workers must be an integer ≥ 1; got {args.workers!r}")
+    source = _source(args)
+    bar = tqdm(total=0, desc=f"select {req.scenario} @ {req.speed_um_s:g} µm/s", unit="trial",
+               disable=args.quiet or not sys.stderr.isatty(), leave=False)
+    try:
+        sel = select(req, source, progress=bar.update, on_round=lambda n: _grow(bar, n))
+    finally:
+        bar.close()
+        source.close()
+    print(json.dumps(sel.to_dict(), indent=2) if args.json else format_selection(sel))
+    return 0 if sel.winner is not None else 1
+
+
+def _grow(bar, n: int) -> None:
+    bar.total = (bar.total or 0) + n
+    bar.refresh()
+
+
+def _source(args):
+    if args.store is None:
+        from studies.selection import MemorySource
+
+        return MemorySource(workers=args.workers)
+    from studies.selection.store_source import StoreSource
+
+    return StoreSource(args.store, workers=args.workers)

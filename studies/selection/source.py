@@ -1,0 +1,101 @@
+"""Where a selection's trials come from: a small interface over the study harness.
+
+A *source* answers one call, :meth:`run` — "these trials: return their rows, running the
+missing ones" — with rows in the store's form (``key``, ``kind``, ``status``, ``params``,
+``result``). :class:`MemorySource` keeps the rows in memory (tests, one-off answers);
+:class:`StoreSource` (in :mod:`studies.selection.store_source`) reuses and fills a harness store.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+from typing import Any, Callable, Mapping, Sequence
+
+Progress = Callable[[int], None]
+"""``progress(n)``: ``n`` more trials finished."""
+
+
+def execute(kind: str, params: Mapping[str, Any]) -> dict:
+    """Run one trial; ``{"status", "result", "error"}`` (never raises for the trial's own failure)."""
+    try:
+        from studies.harness.trials import execute as harness_execute
+    except ImportError:  # until the harness lands
+        return _execute_local(kind, params)
+    out = harness_execute(kind, params)
+    return {"status": out["status"], "result": out["result"], "error": out["error"]}
+
+
+def _execute_local(kind: str, params: Mapping[str, Any]) -> dict:
+    import dataclasses
+
+    from cellgrip.physics import PhysicalParams
+
+    physics = PhysicalParams(cell_radius_um=params.get("physics.cell_radius_um", 2.5))
+    try:
+        if kind == "transport":
+            from cellgrip.sim.transport import TransportSpec, run_transport
+
+            res = run_transport(TransportSpec(params["formation"], params["speed_um_s"]), params["per_trap_sample_w"],
+                                params["seed"], physics)
+            return {"status": "done", "result": dataclasses.asdict(res), "error": None}
+        from cellgrip.episode import EpisodeConfig, WorldConfig
+        from cellgrip.formations import Formation
+        from cellgrip.scenario import load_scenario
+        from studies import episodes
+
+        sc = dataclasses.replace(load_scenario(params["scenario"]), speed_um_s=params["speed_um_s"])
+        world = WorldConfig(physics=physics, flow_um_s=sc.flow_um_s, obstacle_kind=sc.obstacle_kind)
+        cfg = EpisodeConfig(controller=params["controller"], laser_power_w=params["laser_power_w"])
+        f = Formation(params["formation"], bead_radius=physics.bead_radius_um, cell_radius=physics.cell_radius_um)
+        rec = episodes.run_episode(sc, f, params["planner"], params["controller"], params["seed"], config=cfg,
+                                   world=world).record
+        return {"status": "done", "result": rec.to_dict(), "error": None}
+    except Exception as exc:  # noqa: BLE001 - a failing trial is a row
+        return {"status": "failed", "result": None, "error": f"{type(exc).__name__}: {exc}".splitlines()[0]}
+
+
+def _run_one(item: tuple[str, str, dict]) -> tuple[str, dict]:
+    key, kind, params = item
+    return key, execute(kind, params)
+
+
+class MemorySource:
+    """Rows kept in memory; missing trials run in this process or a pool of ``workers``.
+
+    Parameters
+    ----------
+    workers
+        Processes (1: in this process).
+    rows
+        Rows to start from (``{key: row}``), e.g. a previous answer's.
+    """
+
+    def __init__(self, workers: int = 1, rows: Mapping[str, dict] | None = None):
+        self.workers = int(workers)
+        self.rows: dict[str, dict] = dict(rows or {})
+        self.trials_run = 0
+        self._pool = None
+
+    def run(self, trials: Sequence, progress: Progress | None = None) -> dict[str, dict]:
+        """Rows of ``trials`` (``{key: row}``), running those not held yet."""
+        missing = {t.key: t for t in trials if t.key not in self.rows}
+        items = [(k, t.kind, dict(t.params)) for k, t in missing.items()]
+        if self.workers > 1 and len(items) > 1:
+            if self._pool is None:
+                self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=mp.get_context("fork"))
+            done = (f.result() for f in cf.as_completed([self._pool.submit(_run_one, it) for it in items]))
+        else:
+            done = map(_run_one, items)
+        for key, out in done:
+            t = missing[key]
+            self.rows[key] = {"key": key, "kind": t.kind, "params": dict(t.params), **out}
+            self.trials_run += 1
+            if progress is not None:
+                progress(1)
+        return {t.key: self.rows[t.key] for t in trials}
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
