@@ -64,3 +64,7 @@ class NoPathError(CellgripError):
 
 class RigLimitError(CellgripError, ValueError):
     """A trap command refused by the rig because it breaks one of its limits."""
+
+
+class SpecError(CellgripError, ValueError):
+    """A study spec (or study store) with a missing, unknown or invalid key; the message names it."""

@@ -1,0 +1,199 @@
+"""Where trials run: ``serial`` (this process), ``process`` (local cores), ``dask`` (a cluster).
+
+An engine has ``slots`` (trials it runs at once), ``submit(kind, params, context) -> handle``,
+``wait(handles, timeout_s) -> done handles``, ``outcome(handle)`` (the dict of
+:func:`studies.harness.trials.execute`, or :class:`WorkerLost` when the process running it
+died), ``drop(handle)`` and ``close()``. :func:`studies.harness.runner.run` is the one loop that
+claims trials from the store, feeds an engine and commits each result as it completes.
+
+Every worker runs one numeric thread (:data:`studies.harness.trials.THREAD_ENV` is set before
+it imports numpy); numba kernels are compiled once per checkout (``cache=True``) and loaded
+once per worker.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import logging
+import multiprocessing as mp
+import os
+from typing import Any, Mapping
+
+from cellgrip.errors import OptionError
+
+from .trials import execute, limit_threads
+
+ENGINES = ("serial", "process", "dask")
+
+
+class WorkerLost(Exception):
+    """The worker running a trial died (killed, out of memory, a crash in compiled code)."""
+
+
+class SerialEngine:
+    """Trials one after the other in this process (timeouts by ``SIGALRM``)."""
+
+    name = "serial"
+    slots = 1
+
+    def submit(self, kind: str, params: Mapping[str, Any], context: Mapping[str, Any]):
+        fut: cf.Future = cf.Future()
+        fut.set_result(execute(kind, params, context))
+        return fut
+
+    def wait(self, handles, timeout_s: float):
+        return list(handles)
+
+    def outcome(self, handle) -> dict:
+        return handle.result()
+
+    def drop(self, handle) -> None:
+        pass
+
+    def restart(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _init_worker() -> None:
+    limit_threads()
+
+
+class ProcessEngine:
+    """A pool of ``workers`` local processes (``spawn``: nothing of the coordinator is shared)."""
+
+    name = "process"
+
+    def __init__(self, workers: int):
+        if workers < 1:
+            raise OptionError(f"--workers must be an integer >= 1; got {workers!r}")
+        self.slots = int(workers)
+        limit_threads()  # inherited by the spawned workers before they import numpy
+        self._pool = self._new_pool()
+
+    def _new_pool(self) -> cf.ProcessPoolExecutor:
+        return cf.ProcessPoolExecutor(self.slots, mp_context=mp.get_context("spawn"), initializer=_init_worker)
+
+    def submit(self, kind, params, context):
+        try:
+            return self._pool.submit(execute, kind, params, context)
+        except cf.process.BrokenProcessPool:
+            self.restart()
+            return self._pool.submit(execute, kind, params, context)
+
+    def wait(self, handles, timeout_s: float):
+        done, _ = cf.wait(list(handles), timeout=timeout_s, return_when=cf.FIRST_COMPLETED)
+        return list(done)
+
+    def outcome(self, handle) -> dict:
+        try:
+            return handle.result()
+        except cf.process.BrokenProcessPool as exc:
+            raise WorkerLost(f"worker process died ({exc.__class__.__name__})") from None
+
+    def drop(self, handle) -> None:
+        handle.cancel()
+
+    def restart(self) -> None:
+        """A new pool (after a worker died or a trial hung past its timeout)."""
+        old = self._pool
+        for p in list(getattr(old, "_processes", {}).values()):
+            try:
+                p.kill()
+            except OSError:
+                pass
+        old.shutdown(wait=False, cancel_futures=True)
+        self._pool = self._new_pool()
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _ThreadLimit:
+    """Dask worker plugin: one numeric thread in every worker of a cluster."""
+
+    name = "cellgrip-thread-limit"
+
+    def setup(self, worker) -> None:
+        limit_threads()
+
+
+class DaskEngine:
+    """A ``dask.distributed`` cluster: a :class:`~distributed.LocalCluster` of ``workers``
+    single-threaded processes, or the cluster at ``scheduler`` (``tcp://HOST:PORT``)."""
+
+    name = "dask"
+
+    def __init__(self, workers: int | None = None, scheduler: str | None = None):
+        import dask
+        from distributed import Client, LocalCluster
+
+        limit_threads()
+        self._cluster = None
+        if scheduler:
+            self.client = Client(scheduler, timeout="30s")
+        else:
+            n = int(workers or os.cpu_count() or 1)
+            if n < 1:
+                raise OptionError(f"--workers must be an integer >= 1; got {workers!r}")
+            env = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
+            from .trials import THREAD_ENV
+
+            with dask.config.set({"distributed.nanny.pre-spawn-environ": {**env, **THREAD_ENV}}):
+                self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                             dashboard_address=None, silence_logs=logging.ERROR)
+            self.client = Client(self._cluster)
+        try:
+            self.client.register_plugin(_ThreadLimit())
+        except Exception:  # noqa: BLE001 - older clusters: the environment variables still apply
+            pass
+        self.slots = max(1, sum(self.client.nthreads().values()))
+
+    def submit(self, kind, params, context):
+        return self.client.submit(execute, kind, params, context, pure=False)
+
+    def wait(self, handles, timeout_s: float):
+        from distributed import wait
+
+        try:
+            done, _ = wait(list(handles), timeout=timeout_s, return_when="FIRST_COMPLETED")
+        except TimeoutError:
+            return []
+        return list(done)
+
+    def outcome(self, handle) -> dict:
+        try:
+            return handle.result()
+        except Exception as exc:  # KilledWorker, CommClosedError, ...
+            raise WorkerLost(f"dask worker lost ({type(exc).__name__}: {exc})".splitlines()[0]) from None
+
+    def drop(self, handle) -> None:
+        handle.cancel()
+
+    def restart(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self.client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+
+def make_engine(name: str, workers: int | None = None, scheduler: str | None = None):
+    """An engine by name (:data:`ENGINES`)."""
+    if name == "serial":
+        if scheduler:
+            raise OptionError("--scheduler is for --engine dask")
+        return SerialEngine()
+    if name == "process":
+        if scheduler:
+            raise OptionError("--scheduler is for --engine dask")
+        return ProcessEngine(int(workers or os.cpu_count() or 1))
+    if name == "dask":
+        return DaskEngine(workers, scheduler)
+    raise OptionError(f"--engine must be one of {', '.join(ENGINES)}; got {name!r}")
+
+
+__all__ = ["DaskEngine", "ENGINES", "ProcessEngine", "SerialEngine", "WorkerLost", "make_engine"]
