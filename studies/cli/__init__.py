@@ -21,6 +21,7 @@ SUBCOMMANDS = {
     "figures": "reproduce a figure or table of the paper",
     "demo": "the main job: Fig. 2, Fig. 5 and one closed-loop episode per formation",
     "bench": "benchmark planners (OMPL benchmark log, summary, plot)",
+    "study": "run and report declared studies (resumable store, local or Dask execution)",
 }
 """Modules of :mod:`studies.cli` that provide a sub-command, in ``--help`` order, with their
 one-line help. Only the module of the command being run is imported (start-up stays fast)."""
