@@ -11,12 +11,15 @@ Every formation is checked against the request's constraints, in this order:
 Among the formations that break none, the rule depends on the request: without a dose budget
 the **lowest dose** wins (ties: the faster); with one the **fastest under the dose budget** wins
 (ties: the lower dose). When none qualifies the answer names the *closest* formation — the one
-whose worst relative excess over a limit is smallest — and that constraint.
+whose worst relative excess over a limit is smallest (a formation that failed at every power up
+to the budget has an unknown excess and comes last; among those, the fewest beads) — and that
+constraint.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -59,8 +62,9 @@ def broken_constraints(req: SelectionRequest, ev: FormationEvidence) -> list[Bro
     budget = req.power_budget_w
     if ev.min_power_w is None:
         tried = ev.min_power_above_w or budget
-        out.append(Broken("power", tried, budget, max(tried * 2 ** (1 / 24) / budget - 1.0, 1e-3),
-                          f"needs > {tried:.3g} W (budget {budget:.3g} W)"))
+        # how far above the budget the need lies is unknown: such a formation is never "closest"
+        # while another has a measured shortfall
+        out.append(Broken("power", tried, budget, math.inf, f"needs > {tried:.3g} W (budget {budget:.3g} W)"))
         return out
     if ev.success_rate is None or ev.success_rate < req.min_success - 1e-12:
         rate = ev.success_rate or 0.0

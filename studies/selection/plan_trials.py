@@ -30,7 +30,7 @@ from typing import Any, Mapping
 
 from .request import SelectionRequest
 from .stats import half_width, wilson
-from .trials import (MIN_LEVEL, episode_params, level_at_most, quasi_static_level, transport_params, trial)
+from .trials import MIN_LEVEL, episode_trial, level_at_most, quasi_static_level, transport_trial
 
 BRACKET_STEP = 12
 """Levels between bracketing steps of the bisection (×√2)."""
@@ -137,7 +137,7 @@ def _tally_transport(req: SelectionRequest, kind: str, level: int, rows) -> tupl
     n_seeds, need = req.transport_seeds, req.transport_required
     tally = LevelTally(level)
     for seed in range(n_seeds):
-        t = trial("transport", transport_params(kind, req.speed_um_s, level, seed, req.cell_radius_um))
+        t = transport_trial(kind, req.speed_um_s, level, seed, req.cell_radius_um)
         row = _read(rows, t)
         if row is None:
             break
@@ -151,7 +151,7 @@ def _tally_transport(req: SelectionRequest, kind: str, level: int, rows) -> tupl
     fails = tally.runs - tally.successes
     decisive = max(2, min(need - tally.successes, n_seeds - need + 1 - fails))
     seeds = range(tally.runs, min(n_seeds, tally.runs + decisive))
-    return tally, [trial("transport", transport_params(kind, req.speed_um_s, level, s, req.cell_radius_um)) for s in seeds]
+    return tally, [transport_trial(kind, req.speed_um_s, level, s, req.cell_radius_um) for s in seeds]
 
 
 def _count(tally: LevelTally, row: dict) -> None:
@@ -225,8 +225,8 @@ def _checkpoint(req: SelectionRequest, tally: LevelTally) -> str | None:
 
 def _tally_episodes(req: SelectionRequest, kind: str, level: int, rows) -> tuple[LevelTally, list]:
     tally = LevelTally(level)
-    make = lambda s: trial("episode", episode_params(kind, req.scenario, req.speed_um_s, level, s,  # noqa: E731
-                                                     req.cell_radius_um, req.planner, req.controller))
+    make = lambda s: episode_trial(kind, req.scenario, req.speed_um_s, level, s, req.cell_radius_um,  # noqa: E731
+                                   req.planner, req.controller)
     while tally.runs < req.max_episode_seeds:
         chunk = range(tally.runs, min(req.max_episode_seeds, tally.runs + EPISODE_CHUNK))
         trials = [make(s) for s in chunk]

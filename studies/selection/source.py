@@ -17,42 +17,11 @@ Progress = Callable[[int], None]
 
 
 def execute(kind: str, params: Mapping[str, Any]) -> dict:
-    """Run one trial; ``{"status", "result", "error"}`` (never raises for the trial's own failure)."""
-    try:
-        from studies.harness.trials import execute as harness_execute
-    except ImportError:  # until the harness lands
-        return _execute_local(kind, params)
+    """Run one trial with the harness; ``{"status", "result", "error"}`` (never raises for the trial's own failure)."""
+    from studies.harness.trials import execute as harness_execute
+
     out = harness_execute(kind, params)
     return {"status": out["status"], "result": out["result"], "error": out["error"]}
-
-
-def _execute_local(kind: str, params: Mapping[str, Any]) -> dict:
-    import dataclasses
-
-    from cellgrip.physics import PhysicalParams
-
-    physics = PhysicalParams(cell_radius_um=params.get("physics.cell_radius_um", 2.5))
-    try:
-        if kind == "transport":
-            from cellgrip.sim.transport import TransportSpec, run_transport
-
-            res = run_transport(TransportSpec(params["formation"], params["speed_um_s"]), params["per_trap_sample_w"],
-                                params["seed"], physics)
-            return {"status": "done", "result": dataclasses.asdict(res), "error": None}
-        from cellgrip.episode import EpisodeConfig, WorldConfig
-        from cellgrip.formations import Formation
-        from cellgrip.scenario import load_scenario
-        from studies import episodes
-
-        sc = dataclasses.replace(load_scenario(params["scenario"]), speed_um_s=params["speed_um_s"])
-        world = WorldConfig(physics=physics, flow_um_s=sc.flow_um_s, obstacle_kind=sc.obstacle_kind)
-        cfg = EpisodeConfig(controller=params["controller"], laser_power_w=params["laser_power_w"])
-        f = Formation(params["formation"], bead_radius=physics.bead_radius_um, cell_radius=physics.cell_radius_um)
-        rec = episodes.run_episode(sc, f, params["planner"], params["controller"], params["seed"], config=cfg,
-                                   world=world).record
-        return {"status": "done", "result": rec.to_dict(), "error": None}
-    except Exception as exc:  # noqa: BLE001 - a failing trial is a row
-        return {"status": "failed", "result": None, "error": f"{type(exc).__name__}: {exc}".splitlines()[0]}
 
 
 def _run_one(item: tuple[str, str, dict]) -> tuple[str, dict]:

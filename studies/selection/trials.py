@@ -16,6 +16,7 @@ power split of :meth:`cellgrip.physics.PhysicalParams.per_trap_power_w`.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -45,11 +46,13 @@ def level_at_least(power_w: float) -> int:
     return int(math.ceil(LEVELS_PER_OCTAVE * math.log2(power_w) - 1e-9))
 
 
+@functools.lru_cache(maxsize=32)
 def physics(cell_radius_um: float) -> PhysicalParams:
     """Physical parameters with the request's cell radius (beads keep theirs)."""
     return PhysicalParams(cell_radius_um=float(cell_radius_um))
 
 
+@functools.lru_cache(maxsize=4096)
 def per_trap_sample_w(kind: str, total_w: float, cell_radius_um: float) -> float:
     """Per-trap power at the sample of an equal split of ``total_w`` over the formation's traps, W."""
     return physics(cell_radius_um).per_trap_power_w(total_w, Formation(kind).n)
@@ -81,6 +84,7 @@ def episode_params(kind: str, scenario: str, speed_um_s: float, level: int, seed
     }
 
 
+@functools.lru_cache(maxsize=1024)
 def quasi_static_level(kind: str, speed_um_s: float, cell_radius_um: float) -> int:
     """Grid level just above the noise-free escape bound of the transport (the bisection's start)."""
     from cellgrip.physics import min_power_w
@@ -90,18 +94,19 @@ def quasi_static_level(kind: str, speed_um_s: float, cell_radius_um: float) -> i
 
 def trial(kind: str, params: dict[str, Any]):
     """The harness :class:`~studies.harness.keys.Trial` of ``kind`` with ``params``."""
-    try:
-        from studies.harness.keys import Trial
-    except ImportError:  # until the harness lands: same canonical key
-        return _LocalTrial(kind, params)
+    from studies.harness.keys import Trial
+
     return Trial(kind, params)
 
 
-class _LocalTrial:
-    def __init__(self, kind, params):
-        import hashlib
-        import json
+@functools.lru_cache(maxsize=65536)
+def transport_trial(kind: str, speed_um_s: float, level: int, seed: int, cell_radius_um: float):
+    """The ``transport`` trial of :func:`transport_params` (cached: walks rebuild it every round)."""
+    return trial("transport", transport_params(kind, speed_um_s, level, seed, cell_radius_um))
 
-        self.kind, self.params = kind, dict(params)
-        text = json.dumps({"kind": kind, "params": self.params}, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
-        self.key = hashlib.sha256(text.encode()).hexdigest()[:20]
+
+@functools.lru_cache(maxsize=65536)
+def episode_trial(kind: str, scenario: str, speed_um_s: float, level: int, seed: int, cell_radius_um: float,
+                  planner: str = "astar", controller: str = "rules"):
+    """The ``episode`` trial of :func:`episode_params` (cached)."""
+    return trial("episode", episode_params(kind, scenario, speed_um_s, level, seed, cell_radius_um, planner, controller))

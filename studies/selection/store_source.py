@@ -1,0 +1,85 @@
+"""A selection source over a harness store: reuse its trials, run the missing ones there.
+
+Trials of ``cellgrip select`` belong to one study of the store named :data:`STUDY_NAME`, which
+is created on first use and is not made the store's *current* study (``cellgrip study status``
+and ``report`` keep reading the sweep the user ran). A trial's key is the hash of its
+parameters, so a trial any study of the store ran — the shipped sweep, another request — is
+reused, and trials run here are visible to every study that asks for them.
+
+The harness has no call to add a study without a spec (``Store.register`` takes one and makes
+it current), so :func:`selection_study` inserts that row itself; it is the only place this
+package writes to the store outside the harness's API.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Sequence
+
+from studies.harness.engines import make_engine
+from studies.harness.runner import run_trials
+from studies.harness.store import Store, code_version
+
+from .source import Progress
+
+STUDY_NAME = "cellgrip-select"
+"""Name of the store's study holding the trials of ``cellgrip select``."""
+
+_SPEC_TEXT = "# trials added by cellgrip select (studies.selection); not a spec file\n"
+
+
+def selection_study(store: Store) -> int:
+    """Id of the store's selection study (created, not current, if missing)."""
+    row = store.con.execute("SELECT id FROM studies WHERE name = ? ORDER BY id LIMIT 1", (STUDY_NAME,)).fetchone()
+    if row is not None:
+        return int(row[0])
+    from datetime import datetime, timezone
+
+    now = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    import hashlib
+
+    with store.write() as c:
+        return int(c.execute(
+            "INSERT INTO studies(name, kind, spec_text, spec_hash, code_version, created, updated, current) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, 0)",
+            (STUDY_NAME, "episode", _SPEC_TEXT, hashlib.sha256(_SPEC_TEXT.encode()).hexdigest(), code_version(),
+             now, now)).lastrowid)
+
+
+class StoreSource:
+    """Rows from a harness store; missing trials run on a harness engine and are stored.
+
+    Parameters
+    ----------
+    path
+        The store (SQLite; created if missing).
+    workers
+        Local processes (1: serial engine).
+    engine, scheduler
+        Harness engine name (``process`` by default with 2+ workers) and Dask scheduler address.
+    progress
+        Show the harness's progress bar while trials run (only on a terminal).
+    """
+
+    def __init__(self, path, workers: int = 2, engine: str | None = None, scheduler: str | None = None,
+                 progress: bool = True):
+        self.store = Store(path)
+        self.study_id = selection_study(self.store)
+        name = engine or ("process" if workers > 1 else "serial")
+        self.engine = make_engine(name, workers, scheduler)
+        self.progress = bool(progress) and sys.stderr.isatty()
+        self.trials_run = 0
+
+    def run(self, trials: Sequence, progress: Progress | None = None) -> dict[str, dict]:
+        """Rows of ``trials`` (``{key: row}``), running in the store those not done yet."""
+        before = {r["key"]: r["status"] for r in self.store.rows(keys={t.key for t in trials})}
+        rows = run_trials(self.store, self.study_id, list(trials), self.engine, progress=self.progress)
+        ran = sum(1 for r in rows if before.get(r["key"]) not in ("done", "failed"))
+        self.trials_run += ran
+        if progress is not None and ran:
+            progress(ran)
+        return {r["key"]: r for r in rows}
+
+    def close(self) -> None:
+        self.engine.close()
+        self.store.close()
