@@ -13,6 +13,7 @@ the direct search's are run.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import Counter
 from dataclasses import dataclass, field
@@ -60,12 +61,19 @@ class _Need(Exception):
 
 
 def guess_w(spec, point: Mapping[str, Any]) -> float:
-    """The quasi-static starting guess of the search, W per trap."""
+    """The quasi-static starting guess of the search, W per trap (as in ``min_sample_power_w``)."""
+    return _guess(canonical_json(point))
+
+
+@functools.lru_cache(maxsize=4096)
+def _guess(point_json: str) -> float:
+    import json
+
     from cellgrip.physics import quasi_static_load_pn
 
     from .params import transport_inputs
 
-    tspec, _, _, physics = transport_inputs(point)
+    tspec, _, _, physics = transport_inputs(json.loads(point_json))
     return quasi_static_load_pn(tspec.speed_um_s, tspec.kind, physics) / physics.trap_max_force_pn(1.0)
 
 

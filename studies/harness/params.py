@@ -354,7 +354,7 @@ def episode_inputs(params: Mapping[str, Any], base_dir: str = "") -> dict:
     rig_class(params.get("rig", "simulated"))
     sc = scenario_of(params, base_dir)
     physics = physics_of(params)
-    cfg_fields = {f.name for f in dataclasses.fields(EpisodeConfig)}
+    cfg_fields = {f.name for f in dataclasses.fields(EpisodeConfig)} - {"controller", "controller_options", "planner_options", "estimator_options"}
     cfg = EpisodeConfig(
         controller=params["controller"],
         planner_options=planner_options(params),
