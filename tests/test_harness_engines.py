@@ -1,0 +1,99 @@
+"""Engines: the process pool and a Dask LocalCluster of 2 workers give the serial engine's results;
+the bisection study gives the direct search's minimum power."""
+
+from __future__ import annotations
+
+import pytest
+
+from studies.harness import load, load_spec, parse_spec, run_study
+
+SPEC = """
+[study]
+name = "engines"
+kind = "plan"
+[grid]
+planner = ["astar", "rrtstar"]
+formation = ["G4"]
+seed = {start = 0, count = 3}
+[fixed]
+scenario = "open"
+time_limit_s = 0.1
+"""
+
+COLUMNS = ["planner", "seed", "status", "solved", "cost_s", "waypoints"]
+
+
+def _table(db):
+    df = load(db)
+    return df.sort_values(["planner", "seed"])[COLUMNS].reset_index(drop=True)
+
+
+@pytest.fixture(scope="module")
+def serial_table(tmp_path_factory):
+    db = tmp_path_factory.mktemp("serial") / "s.db"
+    assert run_study(parse_spec(SPEC), db).done == 6
+    return _table(db)
+
+
+def test_process_engine_matches_serial(serial_table, tmp_path):
+    out = run_study(parse_spec(SPEC), tmp_path / "p.db", engine="process", workers=2)
+    assert (out.done, out.failed, out.engine) == (6, 0, "process")
+    got = _table(tmp_path / "p.db")
+    astar = got["planner"] == "astar"
+    # A* is deterministic; RRT* is seeded and cut by a wall-clock limit: compare what is not timing
+    assert got[astar].equals(serial_table[astar])
+    assert got["solved"].all()
+    assert set(load(tmp_path / "p.db")["worker"].str.split(":").str[1]) != set()
+
+
+def test_dask_local_cluster_of_two_workers(serial_table, tmp_path):
+    pytest.importorskip("distributed")
+    out = run_study(parse_spec(SPEC), tmp_path / "d.db", engine="dask", workers=2)
+    assert (out.done, out.failed, out.engine) == (6, 0, "dask")
+    got = _table(tmp_path / "d.db")
+    astar = got["planner"] == "astar"
+    assert got[astar].equals(serial_table[astar]) and got["solved"].all()
+
+
+BISECTION = """
+[study]
+name = "b"
+kind = "transport"
+[grid]
+formation = ["G4"]
+speed_um_s = [10.0]
+[fixed]
+distance_um = 8.0
+[bisection]
+seeds = 3
+required = 2
+rel_tol = 0.2
+"""
+
+
+def test_bisection_study_finds_the_direct_search_minimum(tmp_path):
+    from cellgrip.sim.transport import TransportSpec, min_sample_power_w
+    from studies.harness.bisection import points
+    from studies.harness.store import Store
+
+    spec = parse_spec(BISECTION)
+    run_study(spec, tmp_path / "b.db")
+    with Store(tmp_path / "b.db") as store:
+        (p,) = points(spec, store, store.study()["id"])
+        n_trials = len(store.rows())
+    direct = min_sample_power_w(TransportSpec("G4", 10.0, distance_um=8.0), seeds=range(3), required=2, rel_tol=0.2)
+    assert p.status == "done"
+    assert p.per_trap_sample_w == direct.per_trap_sample_w and p.lower_w == direct.lower_w
+    assert p.evaluations == direct.evaluations
+    assert p.runs == direct.runs + 3  # plus every seed just below the threshold
+    assert sum(p.failures.values()) == 3 and "ok" not in p.failures
+    # resuming a finished search runs nothing; every trial is stored once
+    assert run_study(spec, tmp_path / "b.db").done == 0
+    assert n_trials <= direct.runs + 3 + 2
+
+
+def test_table2_spec_points():
+    from pathlib import Path
+
+    spec = load_spec(Path(__file__).resolve().parent.parent / "studies" / "specs" / "table2.toml")
+    assert len(spec.points()) == 12 and spec.bisection.required == 9 and len(spec.bisection.seeds) == 10
