@@ -63,7 +63,7 @@ class ModelEngine(SerialEngine):
 
 def model_source(path) -> StoreSource:
     src = StoreSource(path, workers=1, progress=False)
-    src.engine = ModelEngine()
+    src.engine = ModelEngine()  # instead of the serial engine it would start
     return src
 
 

@@ -65,14 +65,16 @@ class StoreSource:
                  progress: bool = True):
         self.store = Store(path)
         self.study_id = selection_study(self.store)
-        name = engine or ("process" if workers > 1 else "serial")
-        self.engine = make_engine(name, workers, scheduler)
+        self._engine_args = (engine or ("process" if workers > 1 else "serial"), workers, scheduler)
+        self.engine = None  # started when a trial is missing
         self.progress = bool(progress) and sys.stderr.isatty()
         self.trials_run = 0
 
     def run(self, trials: Sequence, progress: Progress | None = None) -> dict[str, dict]:
         """Rows of ``trials`` (``{key: row}``), running in the store those not done yet."""
         before = {r["key"]: r["status"] for r in self.store.rows(keys={t.key for t in trials})}
+        if self.engine is None and any(before.get(t.key) not in ("done", "failed") for t in trials):
+            self.engine = make_engine(*self._engine_args)
         rows = run_trials(self.store, self.study_id, list(trials), self.engine, progress=self.progress)
         ran = sum(1 for r in rows if before.get(r["key"]) not in ("done", "failed"))
         self.trials_run += ran
@@ -81,5 +83,6 @@ class StoreSource:
         return {r["key"]: r for r in rows}
 
     def close(self) -> None:
-        self.engine.close()
+        if self.engine is not None:
+            self.engine.close()
         self.store.close()
