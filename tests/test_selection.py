@@ -275,3 +275,22 @@ def test_cli_end_to_end_on_a_tiny_grid(run_cli, tmp_path):
     again = json.loads(r.stdout)
     assert again["trials_run"] == 0 and again["evidence"] == first["evidence"]
     assert math.isfinite(again["max_half_width"])
+
+
+def test_map_cells_are_the_answers_of_their_requests_and_plots_are_written(tmp_path):
+    from studies.selection import maps
+
+    src = model_source(tmp_path / "s.db")
+    m = maps.build_map("straight", [4.0, 7.0], [0.05, 0.3, 2.0], src)
+    src.close()
+    assert len(m.winners) == 2 and all(len(r) == 3 for r in m.winners)
+    for i, v in enumerate(m.speeds_um_s):
+        for j, p in enumerate(m.powers_w):
+            assert m.winners[i][j] == answer(SelectionRequest("straight", v, max_power_w=p), tmp_path / "s.db").winner
+    assert m.winners[1][0] is None  # 0.05 W is below every threshold
+    maps.plot_map(m, tmp_path / "map.png")
+    maps.plot_pareto(m, tmp_path / "pareto.png")
+    assert (tmp_path / "map.png").stat().st_size > 1000 and (tmp_path / "pareto.png").stat().st_size > 1000
+    pts = maps.pareto_points(m)
+    assert any(p["pareto"] for p in pts)
+    assert "trials" in maps.format_map(m)

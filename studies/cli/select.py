@@ -1,7 +1,9 @@
 """``cellgrip select SCENARIO --speed UM_S``: which formation for this path, speed and laser budget.
 
 Prints the recommended formation with the evidence table (``--json``: one JSON object). Trials
-already in ``--store`` are reused and only the missing ones run. Exit code 0 with a
+already in ``--store`` are reused and only the missing ones run. ``--map`` answers a grid of
+speeds × power budgets instead and writes the selection map and the Pareto plot (time against
+dose) under ``--out``. Exit code 0 with a
 recommendation, 1 when no formation meets the request (the closest one and the constraint it
 breaks are named), 2 for a malformed request.
 """
@@ -22,7 +24,7 @@ def add_parser(sub):
                     "--max-dose, the fastest under the dose budget.",
     )
     p.add_argument("scenario", help="path shape: shipped scenario (straight, fig5, cluttered, ...) or TOML file")
-    p.add_argument("--speed", type=float, required=True, metavar="UM_S", help="transport speed, µm/s")
+    p.add_argument("--speed", type=float, default=None, metavar="UM_S", help="transport speed, µm/s (required without --map)")
     p.add_argument("--max-power", type=float, default=None, metavar="W", help="total laser power budget, W (default: the rig's 2 W)")
     p.add_argument("--max-dose", type=float, default=None, metavar="J_UM2", help="exposure-dose budget at the cell, J/µm²")
     p.add_argument("--max-time", type=float, default=None, metavar="S", help="longest mean transport time, s")
@@ -36,17 +38,26 @@ def add_parser(sub):
     p.add_argument("--workers", type=int, default=2, help="processes for the missing trials (default 2)")
     p.add_argument("--json", action="store_true", help="print the answer as one JSON object")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    m = p.add_argument_group("selection map")
+    m.add_argument("--map", action="store_true", help="answer a grid of speeds × power budgets; write the map and Pareto plot")
+    m.add_argument("--speeds", default="2,4,7,10", help="map speeds, µm/s (default 2,4,7,10)")
+    m.add_argument("--powers", default="0.05,0.1,0.2,0.4,0.7,1.0,1.4,2.0", help="map power budgets, W")
+    m.add_argument("--out", default="out/select", help="folder of the map files (default out/select)")
     return p
 
 
-def request_from(args):
+def request_from(args, speed_um_s=None):
     """The :class:`~studies.selection.SelectionRequest` of the parsed arguments."""
+    from cellgrip.errors import OptionError
     from cellgrip.scenario import resolve_scenario_path
     from studies.selection import SelectionRequest
 
     resolve_scenario_path(args.scenario)
+    speed = args.speed if speed_um_s is None else speed_um_s
+    if speed is None:
+        raise OptionError("--speed UM_S is required (or give --map)")
     return SelectionRequest(
-        args.scenario, args.speed, max_power_w=args.max_power, max_dose_j_um2=args.max_dose, max_time_s=args.max_time,
+        args.scenario, speed, max_power_w=args.max_power, max_dose_j_um2=args.max_dose, max_time_s=args.max_time,
         cell_radius_um=args.cell_radius, min_success=args.min_success, formations=tuple(args.formations.split(",")),
         half_width=args.half_width, transport_seeds=args.transport_seeds, max_episode_seeds=args.max_episode_seeds)
 
@@ -58,9 +69,11 @@ def run(args) -> int:
     from studies.selection import select
     from studies.selection.report import format_selection
 
-    req = request_from(args)
     if not (isinstance(args.workers, int) and args.workers >= 1):
         raise OptionError(f"--workers must be an integer ≥ 1; got {args.workers!r}")
+    if args.map:
+        return _run_map(args)
+    req = request_from(args)
     source = _source(args)
     bar = tqdm(total=0, desc=f"select {req.scenario} @ {req.speed_um_s:g} µm/s", unit="trial",
                disable=args.quiet or not sys.stderr.isatty(), leave=False)
@@ -71,6 +84,54 @@ def run(args) -> int:
         source.close()
     print(json.dumps(sel.to_dict(), indent=2) if args.json else format_selection(sel))
     return 0 if sel.winner is not None else 1
+
+
+def _floats(text: str, name: str) -> list[float]:
+    from cellgrip.errors import OptionError
+
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise OptionError(f"--{name} must be a comma-separated list of numbers; got {text!r}") from None
+    if not values:
+        raise OptionError(f"--{name} must list at least one number; got {text!r}")
+    return values
+
+
+def _run_map(args) -> int:
+    from pathlib import Path
+
+    from tqdm import tqdm
+
+    from cellgrip.files import write_json
+    from studies.selection import maps
+
+    speeds, powers = _floats(args.speeds, "speeds"), _floats(args.powers, "powers")
+    req = request_from(args, speeds[0])  # checks every option once
+    for v in speeds:
+        req.replace(speed_um_s=v)
+    for p in powers:
+        req.replace(max_power_w=p)
+    out = Path(args.out)
+    source = _source(args)
+    bar = tqdm(total=0, desc=f"select map {req.scenario}", unit="trial",
+               disable=args.quiet or not sys.stderr.isatty(), leave=False)
+    opts = dict(formations=req.formations, half_width=req.half_width, transport_seeds=req.transport_seeds,
+                max_episode_seeds=req.max_episode_seeds, max_dose_j_um2=req.max_dose_j_um2, max_time_s=req.max_time_s)
+    try:
+        m = maps.build_map(req.scenario, speeds, powers, source, cell_radius_um=req.cell_radius_um,
+                           min_success=req.min_success, progress=bar.update, on_round=lambda n: _grow(bar, n), **opts)
+    finally:
+        bar.close()
+        source.close()
+    stem = f"select-{Path(req.scenario).stem}-r{req.cell_radius_um:g}"
+    maps.plot_map(m, out / f"{stem}-map.png")
+    maps.plot_pareto(m, out / f"{stem}-pareto.png")
+    write_json(out / f"{stem}.json", m.to_dict())
+    print(maps.format_map(m))
+    for suffix in ("-map.png", "-pareto.png", ".json"):
+        print(f"  wrote {out / (stem + suffix)}", file=sys.stderr)
+    return 0
 
 
 def _grow(bar, n: int) -> None:

@@ -130,9 +130,12 @@ def summarise(req: SelectionRequest, walk: FormationWalk) -> FormationEvidence:
     )
 
 
-def gather(req: SelectionRequest, rows: Mapping[str, dict]) -> dict[str, FormationEvidence]:
-    """Evidence of every candidate formation from ``rows`` (key → store row), by kind."""
-    return {k: summarise(req, w) for k, w in walk_all(req, rows).items()}
+def gather(req: SelectionRequest, rows: Mapping[str, dict]) -> tuple[dict[str, FormationEvidence], frozenset]:
+    """Evidence of every candidate formation from ``rows`` (key → store row), by kind, and the
+    keys of the trials it rests on."""
+    walks = walk_all(req, rows)
+    keys = frozenset(k for w in walks.values() for k in w.keys)
+    return {k: summarise(req, w) for k, w in walks.items()}, keys
 
 
 def is_finite(v: float | None) -> bool:

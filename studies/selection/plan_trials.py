@@ -57,6 +57,8 @@ class LevelTally:
         Runs read, successful ones, and trials that ended in an error (counted as failures).
     results
         Result rows of the runs read (``None`` for an error).
+    keys
+        Trial keys of the runs read.
     verdict
         ``"pass"``, ``"fail"``, ``"dose"``, ``"time"`` or ``None`` (undecided: more runs needed).
     """
@@ -66,6 +68,7 @@ class LevelTally:
     successes: int = 0
     errors: int = 0
     results: list = field(default_factory=list)
+    keys: list = field(default_factory=list)
     verdict: str | None = None
 
     @property
@@ -116,6 +119,11 @@ class FormationWalk:
         return self.stop is not None
 
     @property
+    def keys(self) -> set[str]:
+        """Keys of every trial the walk read."""
+        return {k for t in [*self.transport.values(), *self.episodes] for k in t.keys}
+
+    @property
     def evidence_tally(self) -> LevelTally | None:
         """The closed-loop tally at the operating level."""
         return next((t for t in self.episodes if t.level == self.operating_level), None)
@@ -160,6 +168,7 @@ def _count(tally: LevelTally, row: dict) -> None:
     tally.successes += ok
     tally.errors += row.get("status") == "failed"
     tally.results.append(row.get("result") if row.get("status") == "done" else None)
+    tally.keys.append(row["key"])
 
 
 def _bisect(req: SelectionRequest, walk: FormationWalk, rows) -> list:

@@ -31,6 +31,8 @@ class Selection:
         Trials the answer rests on, and how many of them this call ran.
     rounds, wall_s
         Decision rounds and wall time of this call, s.
+    keys
+        Keys of the trials the answer rests on.
     """
 
     request: SelectionRequest
@@ -40,7 +42,7 @@ class Selection:
     trials_run: int = 0
     rounds: int = 0
     wall_s: float = 0.0
-    notes: tuple[str, ...] = field(default_factory=tuple)
+    keys: frozenset = field(default_factory=frozenset, repr=False)
 
     @property
     def winner(self) -> str | None:
@@ -62,7 +64,7 @@ class Selection:
             "evidence": {k: ev.to_dict() for k, ev in self.evidence.items()},
             "max_half_width": self.max_half_width,
             "trials_read": self.trials_read, "trials_run": self.trials_run, "rounds": self.rounds,
-            "wall_s": self.wall_s, "notes": list(self.notes),
+            "wall_s": self.wall_s,
         }
 
 
@@ -83,7 +85,7 @@ def select(req: SelectionRequest, source, progress: Progress | None = None,
     """
     t0 = time.perf_counter()
     rows: dict[str, dict] = {}
-    rounds = run_before = 0
+    rounds = 0
     run_before = getattr(source, "trials_run", 0)
     while True:
         pending = next_trials(req, rows)
@@ -93,11 +95,10 @@ def select(req: SelectionRequest, source, progress: Progress | None = None,
         if on_round is not None:
             on_round(len(pending))
         rows.update(source.run(pending, progress))
-    evidence = gather(req, rows)
+    evidence, keys = gather(req, rows)
     decision = decide(req, evidence)
-    read = sum(ev.transport_trials + ev.episode_trials for ev in evidence.values())
     ran = getattr(source, "trials_run", 0) - run_before
-    return Selection(req, evidence, decision, read, ran, rounds, time.perf_counter() - t0)
+    return Selection(req, evidence, decision, len(keys), ran, rounds, time.perf_counter() - t0, keys)
 
 
 __all__ = ["RULES", "Selection", "select"]

@@ -14,6 +14,7 @@ package writes to the store outside the harness's API.
 from __future__ import annotations
 
 import sys
+import time
 from typing import Sequence
 
 from studies.harness.engines import make_engine
@@ -69,6 +70,7 @@ class StoreSource:
         self.engine = None  # started when a trial is missing
         self.progress = bool(progress) and sys.stderr.isatty()
         self.trials_run = 0
+        self.poll_s = 2.0
 
     def run(self, trials: Sequence, progress: Progress | None = None) -> dict[str, dict]:
         """Rows of ``trials`` (``{key: row}``), running in the store those not done yet."""
@@ -76,7 +78,9 @@ class StoreSource:
         if self.engine is None and any(before.get(t.key) not in ("done", "failed") for t in trials):
             self.engine = make_engine(*self._engine_args)
         rows = run_trials(self.store, self.study_id, list(trials), self.engine, progress=self.progress)
-        ran = sum(1 for r in rows if before.get(r["key"]) not in ("done", "failed"))
+        ran = sum(1 for r in rows if before.get(r["key"]) not in ("done", "failed") and r["status"] in ("done", "failed"))
+        if any(r["status"] == "running" for r in rows):
+            time.sleep(self.poll_s)  # another runner holds some of them: wait for it, don't spin
         self.trials_run += ran
         if progress is not None and ran:
             progress(ran)
