@@ -35,7 +35,10 @@ def add_parser(sub):
     p.add_argument("--transport-seeds", type=int, default=10, help="seeds per power level of the bisection (default 10)")
     p.add_argument("--max-episode-seeds", type=int, default=48, help="most episodes per formation and power (default 48)")
     p.add_argument("--store", default=None, metavar="STORE", help="study store (SQLite) to reuse and fill (default: none, in memory)")
-    p.add_argument("--workers", type=int, default=2, help="processes for the missing trials (default 2)")
+    p.add_argument("--workers", type=int, default=2, help="processes (or Dask workers) for the missing trials (default 2)")
+    p.add_argument("--engine", choices=("serial", "process", "dask"), default=None,
+                   help="harness engine of the missing trials with --store (default: process, serial with --workers 1)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT", help="existing Dask scheduler (--engine dask)")
     p.add_argument("--json", action="store_true", help="print the answer as one JSON object")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     m = p.add_argument_group("selection map")
@@ -141,9 +144,12 @@ def _grow(bar, n: int) -> None:
 
 def _source(args):
     if args.store is None:
+        from cellgrip.errors import OptionError
         from studies.selection import MemorySource
 
+        if args.engine not in (None, "process") or args.scheduler:
+            raise OptionError("--engine and --scheduler need --store (the harness runs the trials)")
         return MemorySource(workers=args.workers)
     from studies.selection.store_source import StoreSource
 
-    return StoreSource(args.store, workers=args.workers)
+    return StoreSource(args.store, workers=args.workers, engine=args.engine, scheduler=args.scheduler)

@@ -71,7 +71,7 @@ def build_map(scenario: str, speeds_um_s: Sequence[float], powers_w: Sequence[fl
     """
     t0 = time.perf_counter()
     powers = sorted(float(p) for p in powers_w)
-    if not powers or not m_ok(speeds_um_s):
+    if not powers or not list(speeds_um_s):
         from cellgrip.errors import OptionError
 
         raise OptionError("a selection map needs at least one speed and one power budget")
@@ -92,10 +92,6 @@ def build_map(scenario: str, speeds_um_s: Sequence[float], powers_w: Sequence[fl
     m.trials_run = getattr(source, "trials_run", 0) - ran0
     m.wall_s = time.perf_counter() - t0
     return m
-
-
-def m_ok(speeds) -> bool:
-    return len(list(speeds)) > 0
 
 
 def _edges(values: list[float], log: bool) -> list[float]:
