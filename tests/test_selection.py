@@ -262,9 +262,14 @@ def test_cli_unknown_scenario_exits_2(run_cli):
 
 
 def test_cli_end_to_end_on_a_tiny_grid(run_cli, tmp_path):
-    """Real trials: G2 alone, 2 seeds per power level, 2 episodes; then the same answer from the store."""
-    args = ["select", "straight", "--speed", "10", "--formations", "G2", "--transport-seeds", "2",
-            "--max-episode-seeds", "2", "--half-width", "0.5", "--min-success", "0.5", "--store", "s.db", "--json"]
+    """Real trials on a short path: G2 alone, 2 seeds per power level, 2 episodes; then the same
+    answer from the store without running anything."""
+    (tmp_path / "short.toml").write_text(
+        'name = "short"\nworkspace = [0.0, 0.0, 60.0, 40.0]\nstart = [15.0, 20.0, 0.0]\n'
+        'goal = [30.0, 20.0, 0.0]\nobstacles = []\n')
+    args = ["select", "short.toml", "--speed", "10", "--formations", "G2", "--transport-seeds", "2",
+            "--max-episode-seeds", "2", "--half-width", "0.5", "--min-success", "0.5", "--store", "s.db",
+            "--workers", "1", "--json"]
     r = run_cli(*args, timeout=900)
     assert r.returncode in (0, 1), r.stderr
     first = json.loads(r.stdout)
@@ -274,6 +279,7 @@ def test_cli_end_to_end_on_a_tiny_grid(run_cli, tmp_path):
     r = run_cli(*args)
     again = json.loads(r.stdout)
     assert again["trials_run"] == 0 and again["evidence"] == first["evidence"]
+    assert again["recommendation"] == first["recommendation"]
     assert math.isfinite(again["max_half_width"])
 
 
