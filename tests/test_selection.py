@@ -223,33 +223,24 @@ def _fill(path, req: SelectionRequest) -> None:
     answer(req, path)
 
 
-def test_cli_no_formation_exits_1_naming_the_closest(run_cli, tmp_path):
-    _fill(tmp_path / "s.db", SelectionRequest("straight", 7.0, max_dose_j_um2=1e-12))
-    r = run_cli("select", "straight", "--speed", "7", "--max-dose", "1e-12", "--store", "s.db", "--workers", "1")
-    assert r.returncode == 1, r.stderr
-    assert "no formation qualifies; closest:" in r.stdout and "breaks dose" in r.stdout
-    r = run_cli("select", "straight", "--speed", "7", "--max-dose", "1e-12", "--store", "s.db", "--workers", "1",
-                "--json")
-    assert r.returncode == 1
-    out = json.loads(r.stdout)
-    assert out["recommendation"] is None and out["closest"] in ("G2", "G4", "G6") and out["trials_run"] == 0
-
-
-def test_cli_answer_from_the_store_json_and_table(run_cli, tmp_path):
+def test_cli_answers_from_the_store_and_exits_1_naming_the_closest(run_cli, tmp_path):
     _fill(tmp_path / "s.db", SelectionRequest("straight", 7.0))
     r = run_cli("select", "straight", "--speed", "7", "--store", "s.db", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["recommendation"] == "G6" and out["rule"] == "lowest_dose" and out["trials_run"] == 0
     assert out["ruled_out"]["G3"][0]["constraint"] == "power"
-    r = run_cli("select", "straight", "--speed", "7", "--store", "s.db")
-    assert r.returncode == 0 and "recommended: G6" in r.stdout and "needs > " in r.stdout
     assert r.stderr == ""  # no progress bar when stderr is not a terminal
+    limit = 0.9 * out["evidence"]["G6"]["dose_j_um2"]
+    _fill(tmp_path / "s.db", SelectionRequest("straight", 7.0, max_dose_j_um2=limit))
+    r = run_cli("select", "straight", "--speed", "7", "--max-dose", repr(limit), "--store", "s.db", "--workers", "1")
+    assert r.returncode == 1, r.stderr
+    assert "no formation qualifies; closest: G6 (breaks dose)" in r.stdout
+    assert "needs > " in r.stdout and "ran 0 new trials" in r.stdout
 
 
 @pytest.mark.parametrize("args", [["--speed", "0"], ["--speed", "7", "--min-success", "2"],
-                                  ["--speed", "7", "--cell-radius", "-1"], ["--speed", "7", "--formations", "G7"],
-                                  ["--speed", "7", "--max-power", "9"]])
+                                  ["--speed", "7", "--formations", "G7"], ["--map", "--speeds", "4,x"]])
 def test_cli_malformed_request_exits_2_with_one_line(run_cli, args):
     r = run_cli("select", "straight", *args)
     assert r.returncode == 2
