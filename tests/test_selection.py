@@ -236,7 +236,7 @@ def test_cli_answers_from_the_store_and_exits_1_naming_the_closest(run_cli, tmp_
     r = run_cli("select", "straight", "--speed", "7", "--max-dose", repr(limit), "--store", "s.db", "--workers", "1")
     assert r.returncode == 1, r.stderr
     assert "no formation qualifies; closest: G6 (breaks dose)" in r.stdout
-    assert "needs > " in r.stdout and "ran 0 new trials" in r.stdout
+    assert "needs > " in r.stdout and "0 were missing" in r.stdout
 
 
 @pytest.mark.parametrize("args", [["--speed", "0"], ["--speed", "7", "--min-success", "2"],

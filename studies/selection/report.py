@@ -27,8 +27,8 @@ def format_selection(sel: Selection) -> str:
     lines.append(f"rule: {dec.rule.replace('_', ' ')} — "
                  + ("a dose budget was given" if dec.rule == "fastest_under_dose" else "no dose budget was given"))
     lines.append("")
-    lines.append(f"{'':4}{'P_min W':>8} {'P W':>7} {'success [95 % CI]':>22} {'time s':>7} {'energy J':>9} "
-                 f"{'dose J/µm²':>11} {'direct J/µm²':>13}  ruled out by")
+    lines.append(f"{'':4}{'P_min W':>8} {'P W':>7} {'success [95 % CI]':>24} {'time s':>7} {'energy J':>9} "
+                 f"{'dose J/µm²':>11} {'direct J/µm² (×)':>20}  ruled out by")
     for kind, ev in sel.evidence.items():
         rate = "—" if ev.success_rate is None else (
             f"{ev.successes}/{ev.runs} {ev.success_rate:.2f} [{ev.success_low:.2f},{ev.success_high:.2f}]")
@@ -38,15 +38,15 @@ def format_selection(sel: Selection) -> str:
         if ev.direct_dose_j_um2 and ev.dose_j_um2:
             direct += f" ({ev.direct_dose_j_um2 / ev.dose_j_um2:.0f}×)"
         out = "; ".join(b.message for b in dec.broken[kind]) or ("winner" if kind == dec.winner else "—")
-        lines.append(f"{kind:4}{pmin:>8} {_num(ev.power_w, '.3g'):>7} {rate:>22} {_num(ev.time_s, '.1f'):>7} "
-                     f"{_num(ev.laser_energy_j, '.3g'):>9} {_num(ev.dose_j_um2, '.3g'):>11} {direct:>13}  {out}")
+        lines.append(f"{kind:4}{pmin:>8} {_num(ev.power_w, '.3g'):>7} {rate:>24} {_num(ev.time_s, '.1f'):>7} "
+                     f"{_num(ev.laser_energy_j, '.3g'):>9} {_num(ev.dose_j_um2, '.3g'):>11} {direct:>20}  {out}")
     lines.append("")
     lines.append(f"why: {dec.reason}")
     n_t = sum(ev.transport_trials for ev in sel.evidence.values())
     n_e = sum(ev.episode_trials for ev in sel.evidence.values())
     lines.append(f"evidence: {sel.trials_read} trials ({n_t} straight-line transports for P_min, {n_e} closed-loop "
                  f"episodes on {req.scenario}); widest success interval ±{sel.max_half_width:.3f} "
-                 f"(target ±{req.half_width:g}); ran {sel.trials_run} new trials in {sel.wall_s:.0f} s")
+                 f"(target ±{req.half_width:g}); {sel.trials_run} were missing and ran now, in {sel.wall_s:.0f} s")
     margins = sorted({ev.direct_margin for ev in sel.evidence.values() if ev.direct_margin})
     if margins:
         lines.append("direct: one trap on the cell at " + "/".join(f"{m:g}" for m in margins)

@@ -69,8 +69,14 @@ class StoreSource:
         self._engine_args = (engine or ("process" if workers > 1 else "serial"), workers, scheduler)
         self.engine = None  # started when a trial is missing
         self.progress = bool(progress) and sys.stderr.isatty()
-        self.trials_run = 0
         self.poll_s = 2.0
+        self._asked: set[str] = set()  # requested while not done
+        self._ran: set[str] = set()  # ... and done since (by this source or a concurrent runner)
+
+    @property
+    def trials_run(self) -> int:
+        """Trials this source asked for that were not in the store yet and are done now."""
+        return len(self._ran)
 
     def run(self, trials: Sequence, progress: Progress | None = None) -> dict[str, dict]:
         """Rows of ``trials`` (``{key: row}``), running in the store those not done yet."""
@@ -78,12 +84,13 @@ class StoreSource:
         if self.engine is None and any(before.get(t.key) not in ("done", "failed") for t in trials):
             self.engine = make_engine(*self._engine_args)
         rows = run_trials(self.store, self.study_id, list(trials), self.engine, progress=self.progress)
-        ran = sum(1 for r in rows if before.get(r["key"]) not in ("done", "failed") and r["status"] in ("done", "failed"))
+        self._asked |= {k for k in (t.key for t in trials) if before.get(k) not in ("done", "failed")}
+        new = {r["key"] for r in rows if r["key"] in self._asked and r["status"] in ("done", "failed")} - self._ran
+        self._ran |= new
         if any(r["status"] == "running" for r in rows):
             time.sleep(self.poll_s)  # another runner holds some of them: wait for it, don't spin
-        self.trials_run += ran
-        if progress is not None and ran:
-            progress(ran)
+        if progress is not None and new:
+            progress(len(new))
         return {r["key"]: r for r in rows}
 
     def close(self) -> None:
