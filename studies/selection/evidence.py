@@ -12,7 +12,6 @@ applies the request's constraints.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -136,7 +135,3 @@ def gather(req: SelectionRequest, rows: Mapping[str, dict]) -> tuple[dict[str, F
     walks = walk_all(req, rows)
     keys = frozenset(k for w in walks.values() for k in w.keys)
     return {k: summarise(req, w) for k, w in walks.items()}, keys
-
-
-def is_finite(v: float | None) -> bool:
-    return v is not None and math.isfinite(v)
