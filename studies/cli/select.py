@@ -78,8 +78,9 @@ def run(args) -> int:
         return _run_map(args)
     req = request_from(args)
     source = _source(args)
+    # with a store the harness shows its own bar (done / failed / remaining, ETA) for each round
     bar = tqdm(total=0, desc=f"select {req.scenario} @ {req.speed_um_s:g} µm/s", unit="trial",
-               disable=args.quiet or not sys.stderr.isatty(), leave=False)
+               disable=args.quiet or args.store is not None or not sys.stderr.isatty(), leave=False)
     try:
         sel = select(req, source, progress=bar.update, on_round=lambda n: _grow(bar, n))
     finally:
@@ -118,7 +119,7 @@ def _run_map(args) -> int:
     out = Path(args.out)
     source = _source(args)
     bar = tqdm(total=0, desc=f"select map {req.scenario}", unit="trial",
-               disable=args.quiet or not sys.stderr.isatty(), leave=False)
+               disable=args.quiet or args.store is not None or not sys.stderr.isatty(), leave=False)
     opts = dict(formations=req.formations, half_width=req.half_width, transport_seeds=req.transport_seeds,
                 max_episode_seeds=req.max_episode_seeds, max_dose_j_um2=req.max_dose_j_um2, max_time_s=req.max_time_s)
     try:
@@ -152,4 +153,5 @@ def _source(args):
         return MemorySource(workers=args.workers)
     from studies.selection.store_source import StoreSource
 
-    return StoreSource(args.store, workers=args.workers, engine=args.engine, scheduler=args.scheduler)
+    return StoreSource(args.store, workers=args.workers, engine=args.engine, scheduler=args.scheduler,
+                       progress=not args.quiet)
