@@ -23,6 +23,7 @@ SUBCOMMANDS = {
     "bench": "benchmark planners (OMPL benchmark log, summary, plot)",
     "options": "list the options a planner, controller or estimator accepts",
     "study": "run and report declared studies (resumable store, local or Dask execution)",
+    "select": "recommend a formation for a path, speed and laser budget, with the evidence",
 }
 """Modules of :mod:`studies.cli` that provide a sub-command, in ``--help`` order, with their
 one-line help. Only the module of the command being run is imported (start-up stays fast)."""
