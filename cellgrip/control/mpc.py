@@ -1,0 +1,271 @@
+"""The ``mpc`` controller: model-predictive translation inside the Section V maneuver logic.
+
+:class:`MPCController` keeps the rules controller's maneuver logic (waypoint test, retain,
+G2/G3 rotations in place — rotation is a maneuver, so the QP's heading is fixed and its sparsity
+too — hold) and replaces its translation by a receding-horizon QP (:mod:`cellgrip.control.mpc_qp`)
+over the identified model of :mod:`cellgrip.control.mpc_model`: the formation tracks a reference
+that moves along the remaining waypoints at the scenario speed, keeps the cell at its place in
+the formation, moves smoothly, stays within the rig's safe jump, the escape-limited speed, the
+field of view and clear of the obstacle estimates. Such ticks are labelled ``track``.
+
+``mode="min_dose"`` makes the total laser power a decision variable with the laser energy
+``Σ P·Δt`` in the cost and ``|u| ≤ α·P·Δt`` as the speed bound (α: the identified hold speed
+per watt), between ``min_power_fraction`` of the budget and the budget; non-QP ticks use the
+lowest power whose bound covers their largest trap jump.
+
+A solve that fails, is infeasible or exceeds ``solve_budget_ms`` falls back to the rules step for
+that tick (counted in :attr:`MPCController.fallbacks`); a solver failure never ends an episode.
+The last solution's predicted cell path and formation states are :attr:`MPCController.prediction`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..options import Settings, option
+from .context import ControllerContext
+from .mpc_model import FITTED_HOLD_SPEED_PER_W, FITTED_LAG_PHI, gains_for
+from .mpc_qp import N_HALF_PLANES, RELAXED_UM, ClarabelMPC, CvxpyMPC, QPData, QPSpec, QPWeights, half_plane_normals
+from .rules import RulesController
+
+TRACK = "track"
+"""Maneuver label of a tick whose move the QP chose."""
+
+
+@dataclass(frozen=True)
+class MPCSettings(Settings):
+    """Options of the ``mpc`` controller (besides the rules controller's, which it also takes)."""
+
+    component = "controller mpc"
+    mode: str = option("track", "track: fixed power; min_dose: power is a variable, laser energy in the cost",
+                       choices=("track", "min_dose"))
+    horizon: int = option(10, "prediction horizon N, SLM ticks", kind=int, ge=2, le=40)
+    solver: str = option("clarabel", "clarabel: matrices built once (fast path); cvxpy: the cvxpy specification",
+                         choices=("clarabel", "cvxpy"))
+    solve_budget_ms: float = option(30.0, "a solve slower than this falls back to the rules step, ms", gt=0)
+    speed_factor: float = option(1.0, "reference speed along the path, in units of the scenario speed", gt=0, le=5)
+    w_track: float = option(1.0, "weight of the cell's distance from the reference, per µm²", ge=0)
+    w_dev: float = option(2.0, "weight of the cell's offset from its place in the formation, per µm²", ge=0)
+    w_smooth: float = option(4.0, "weight of the change of displacement between ticks, per µm²", ge=0)
+    w_slack: float = option(20.0, "L1 weight of the Table I shape slack, per µm", ge=0)
+    w_energy: float = option(2.0, "min_dose: weight of the laser energy, per (budget W · tick)", ge=0)
+    shape_tol_um: float = option(0.75, "soft bound on the cell's offset from its place in the formation, µm", gt=0)
+    clearance_um: float = option(0.1, "gap the obstacle half-planes keep (never more than the present gap), µm", ge=0)
+    min_power_fraction: float = option(0.3, "min_dose: lowest total power, as a fraction of the budget", gt=0, le=1)
+    drift_gain: float = option(0.1, "gain of the per-tick drift estimate from the one-tick prediction error", ge=0, le=1)
+
+
+_MPC_FIELDS = set(MPCSettings.names())
+
+
+class MPCController(RulesController):
+    """Model-predictive formation controller (see the module docstring).
+
+    Parameters
+    ----------
+    context
+        The :class:`~cellgrip.control.context.ControllerContext`.
+    options
+        :class:`MPCSettings` fields, and the rules controller's own options.
+    """
+
+    name = "mpc"
+    Settings = MPCSettings
+
+    def __init__(self, context: ControllerContext, **options):
+        mpc_opts = {k: v for k, v in options.items() if k in _MPC_FIELDS}
+        rules_opts = {k: v for k, v in options.items() if k not in _MPC_FIELDS}
+        self.settings = MPCSettings.from_mapping(mpc_opts)
+        self.context = context
+        self._init_rules(context, rules_opts)
+        st, f = self.settings, context.formation
+        self._min_dose = st.mode == "min_dose"
+        self._level = "low" if self._min_dose else "table2"
+        self._phi = FITTED_LAG_PHI.get(f.kind, {}).get(self._level, 0.5)
+        budget = min(context.power_w, context.limits.max_total_power_w)
+        self._budget_w = budget
+        alpha = FITTED_HOLD_SPEED_PER_W.get(f.kind)  # µm/s per W
+        self._alpha_um_s_w = alpha if alpha else context.escape_speed_um_s() / context.power_w
+        self._p_min_w = st.min_power_fraction * budget if self._min_dose else budget
+        weights = QPWeights(track=st.w_track, dev=st.w_dev, smooth=st.w_smooth, slack=st.w_slack,
+                            energy=st.w_energy / (budget * context.tick_s) if self._min_dose else 0.0)
+        spec = QPSpec(horizon=st.horizon, min_dose=self._min_dose, alpha_dt_um_w=self._alpha_um_s_w * context.tick_s,
+                      tick_s=context.tick_s, weights=weights)
+        self._qp = ClarabelMPC(spec, time_limit_s=st.solve_budget_ms * 1e-3) if st.solver == "clarabel" else CvxpyMPC(spec)
+        self._normals = half_plane_normals()
+        self._footprint = f.footprint()
+        self.fallbacks = 0
+        self.fallback_status: dict[str, int] = {}
+        self.solves = 0
+        self.solve_ms: list[float] = []
+        self.prediction: dict | None = None
+        self.fail_next = 0  # tests: make this many solves fail
+        self._u_prev = np.zeros(2)
+        self._drift = np.zeros(2)
+        self._expect: np.ndarray | None = None  # the model's one-tick cell prediction
+        self._power_total = budget
+        self.last_solution = None
+        self.last_data: QPData | None = None
+
+    def _init_rules(self, context: ControllerContext, rules_opts: dict) -> None:
+        from .rules import RulesConfig
+
+        cfg = RulesConfig(speed_um_s=context.speed_um_s, omega_rad_s=context.omega_rad_s,
+                          update_rate_hz=context.update_rate_hz, max_step_um=context.safe_step_um,
+                          power_w=context.power_per_trap_w, **rules_opts)
+        super().__init__(context.formation, cfg)
+
+    # -- the verb ---------------------------------------------------------------------------------
+    def reset(self, waypoints, state) -> None:
+        super().reset(waypoints, state)
+        self._u_prev = np.zeros(2)
+        self._drift = np.zeros(2)
+        self._expect = None
+        self.prediction = None
+
+    def step(self, estimate, t_s: float):
+        """One tick: the rules' maneuver logic with the QP's translation (see the module docstring)."""
+        cell = np.asarray(estimate.cell, float)
+        if self._expect is not None:  # offset-free tracking: learn the model's one-tick error
+            self._drift = np.clip(self._drift + self.settings.drift_gain * (cell - self._expect), -0.2, 0.2)
+        self._expect = None
+        self._estimate = estimate
+        before = self._x.copy()
+        self._tracked = False
+        cmd = super().step(estimate, t_s)
+        if not self._tracked:
+            self._u_prev = np.zeros(2)
+            self.prediction = None
+            if self._min_dose:
+                self._power_total = self._power_for_jump(cmd.positions_um, before)
+        powers = np.full(self.formation.n, self._power_total / self.formation.n)
+        return type(cmd)(cmd.positions_um, powers, TRACK if self._tracked else cmd.maneuver, cmd.state,
+                         cmd.waypoint_index, cmd.finished, cmd.bead_deviation_um)
+
+    def _power_for_jump(self, traps: np.ndarray, before: np.ndarray) -> float:
+        """Lowest total power whose speed bound covers the largest trap jump of this tick, W."""
+        old = self.formation.beads(*before)
+        jump = float(np.hypot(*(traps - old).T).max()) if len(traps) else 0.0
+        need = jump / (self._alpha_um_s_w * self.context.tick_s)
+        return float(min(max(need, self._p_min_w), self._budget_w))
+
+    # -- translation by the QP ------------------------------------------------------------------------
+    def _translate_towards(self, cell: np.ndarray, wp: np.ndarray) -> str:
+        data, psi = self._qp_data(cell)
+        if self.fail_next > 0:
+            self.fail_next -= 1
+            sol = None
+        else:
+            sol = self._qp.solve(data)
+            self.solves += 1
+            self.solve_ms.append(sol.solve_ms)
+        if sol is None or not sol.ok or sol.solve_ms > self.settings.solve_budget_ms:
+            self.fallbacks += 1
+            self.fallback_status[sol.status if sol is not None else "injected"] = \
+                self.fallback_status.get(sol.status if sol is not None else "injected", 0) + 1
+            self.prediction = None
+            return super()._translate_towards(cell, wp)
+        u0 = sol.u[0]
+        n = float(math.hypot(u0[0], u0[1]))
+        cap = self.context.safe_step_um
+        if n > cap:  # solver tolerance only
+            u0 = u0 * (cap / n)
+        self._x[:2] += u0
+        self._u_prev = u0.copy()
+        if self._min_dose:
+            self._power_total = float(np.clip(sol.p[0], self._p_min_w, self._budget_w))
+        g = gains_for(self.formation, psi, float(self._x[2]), self._level)
+        self._expect = sol.x[1] + sol.d[1]  # the model's next cell
+        self.prediction = {"cell_um": sol.cell.copy(), "state_um": sol.x.copy(), "u_um": sol.u.copy(),
+                           "power_w": None if sol.p is None else sol.p.copy(), "gains": g}
+        self.last_solution, self.last_data = sol, data
+        self._tracked = True
+        return "translate"
+
+    def _reference(self, cell: np.ndarray) -> tuple[np.ndarray, float]:
+        """Reference cell positions for ticks 1…N and the push direction (world angle, rad)."""
+        n = self.settings.horizon
+        w = self._waypoints
+        pts = [cell]
+        for p in range(self._p, len(w)):
+            if p > self._p and self._turns and abs(w[p, 2] - w[p - 1, 2]) > 1e-9:
+                break  # a G2/G3 rotates there: the reference stops at its position
+            if p > self._p and math.hypot(*(w[p, :2] - w[p - 1, :2])) <= 1e-9:
+                break
+            pts.append(w[p, :2])
+        pts = np.asarray(pts)
+        seg = np.diff(pts, axis=0)
+        lens = np.hypot(seg[:, 0], seg[:, 1])
+        cum = np.concatenate([[0.0], np.cumsum(lens)])
+        step = self.context.speed_um_s * self.settings.speed_factor * self.context.tick_s
+        s = np.minimum(step * np.arange(1, n + 1), cum[-1])
+        ref = np.column_stack([np.interp(s, cum, pts[:, 0]), np.interp(s, cum, pts[:, 1])])
+        if self._turns:
+            psi = float(self._x[2])
+        else:
+            first = np.flatnonzero(lens > 1e-6)
+            psi = float(math.atan2(seg[first[0], 1], seg[first[0], 0])) if len(first) else getattr(self, "_psi", 0.0)
+        self._psi = psi
+        return ref, psi
+
+    def _qp_data(self, cell: np.ndarray) -> tuple[QPData, float]:
+        est, f, ctx = self._estimate, self.formation, self.context
+        ref, psi = self._reference(cell)
+        theta = float(self._x[2])
+        g = gains_for(f, psi, theta, self._level)
+        G, H, w = g.matrices(psi)
+        x0 = self._x[:2].copy()
+        nominal = f.beads(x0[0], x0[1], theta)
+        beads = np.asarray(est.beads, float)
+        e0 = (beads.mean(axis=0) - nominal.mean(axis=0)) if len(beads) == len(nominal) else np.zeros(2)
+        d0 = cell - x0
+        lo, hi = self._box(x0, theta)
+        lb = self._half_planes(x0, theta, np.asarray(getattr(est, "obstacles", np.zeros((0, 3))), float))
+        step = ctx.safe_step_um
+        if not self._min_dose:
+            step = min(step, self._alpha_um_s_w * self._budget_w * ctx.tick_s)
+        data = QPData(x0=x0, e0=e0, d0=d0, u_prev=self._u_prev.copy(), ref=ref, G=G, H=H, w=w + self._drift, phi=self._phi,
+                      step_um=step, lo=lo, hi=hi, lb=lb, shape_tol_um=self.settings.shape_tol_um,
+                      p_min_w=self._p_min_w, p_max_w=self._budget_w)
+        return data, psi
+
+    def _box(self, x0: np.ndarray, theta: float) -> tuple[np.ndarray, np.ndarray]:
+        """Box on the formation state from the field of view (trap centres) and the walls (discs)."""
+        f, ctx = self.formation, self.context
+        off = f.beads(0.0, 0.0, theta)
+        fx0, fy0, fx1, fy1 = ctx.limits.field_of_view_um
+        lo = np.array([fx0, fy0]) - off.min(axis=0)
+        hi = np.array([fx1, fy1]) - off.max(axis=0)
+        wx0, wy0, wx1, wy1 = ctx.workspace
+        r = f.bead_radius
+        lo = np.maximum(lo, np.array([wx0, wy0]) + np.maximum((r - off).max(axis=0), f.cell_radius))
+        hi = np.minimum(hi, np.array([wx1, wy1]) - np.maximum((off + r).max(axis=0), f.cell_radius))
+        return np.minimum(lo, x0), np.maximum(hi, x0)
+
+    def _half_planes(self, x0: np.ndarray, theta: float, obstacles: np.ndarray) -> np.ndarray:
+        """Bounds ``lb_j`` of the half-planes ``n_j·X ≥ lb_j`` keeping the footprint off the obstacles."""
+        lb = np.full(N_HALF_PLANES, -RELAXED_UM)
+        if len(obstacles) == 0:
+            return lb
+        discs = self._footprint.discs
+        c, s = math.cos(theta), math.sin(theta)
+        cen = discs[:, :2] @ np.array([[c, s], [-s, c]])
+        reach = 3.0 + self.settings.horizon * self.context.safe_step_um
+        for ox, oy, r in obstacles:
+            rel = x0 - np.array([ox, oy])
+            dist = float(math.hypot(rel[0], rel[1]))
+            if dist - r - self._reach - self.formation.bead_radius > reach or dist <= 1e-9:
+                continue
+            j = int(round(math.atan2(rel[1], rel[0]) / (2 * math.pi / N_HALF_PLANES))) % N_HALF_PLANES
+            n = self._normals[j]
+            support = float(np.max(-cen @ n + discs[:, 2]))  # footprint's extent towards the obstacle
+            need = float(n @ np.array([ox, oy])) + r + self.settings.clearance_um + support
+            now = float(n @ x0)
+            lb[j] = max(lb[j], min(need, now))  # never more than today's gap: always feasible
+        return lb
+
+
+__all__ = ["MPCController", "MPCSettings", "TRACK"]

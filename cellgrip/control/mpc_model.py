@@ -1,0 +1,188 @@
+"""The MPC's prediction model: a linear, discrete-time model of a formation at the SLM rate.
+
+State at SLM tick k (all µm, world frame):
+
+* ``x`` — the commanded formation state (cell position of the Table I generator); the traps
+  integrate the commanded per-tick displacement ``u``: ``x⁺ = x + u``;
+* ``e`` — bead lag, mean bead position minus its trap: the beads follow their traps as a
+  first-order lag with time constant ``τ = γ_bead/k(P)`` (trap stiffness ``k`` at the
+  commanded power): ``e⁺ = φ·(e − u)``, ``φ = exp(−Δt/τ)``;
+* ``d`` — cell offset from the formation state, ``d = cell − x``. The cell is pushed by the
+  contacting beads: with the push frame ``R(ψ)`` (ψ the push direction),
+  ``Δcell = R·G·Rᵀ·Δb + R·H·Rᵀ·(e − d) + R·w``, ``Δb = u + e⁺ − e`` the move of the beads,
+  ``G = diag(g_par, g_perp)`` the contact-coupling gains, ``H = diag(h_par, h_perp)`` the
+  relaxation of the cell to its place in the formation and ``w = (w_par, 0)`` a drift per tick.
+
+The gains are identified from the simulator (:func:`identify` and the script
+``studies/identify_mpc.py``; fitted values, residuals and how to rerun: ``docs/mpc.md``) and
+stored in :data:`FITTED_GAINS` per formation, power level and push direction relative to the
+formation's body frame; :func:`gains_for` looks them up using the formation's symmetry.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..formations import Formation
+from ..physics import PhysicalParams
+
+POWER_LEVELS = ("table2", "low")
+"""Power levels of the identification: Table II's 7 µm/s power and :data:`LOW_POWER_FRACTION` of it."""
+
+LOW_POWER_FRACTION = 0.3
+"""The ``low`` power level, as a fraction of Table II's 7 µm/s power (the minimum-dose regime)."""
+
+IDENT_DIRECTIONS_DEG = {"G2": (0.0, 30.0), "G3": (0.0, 30.0), "G4": (0.0, 22.5, 45.0), "G6": (0.0, 15.0, 30.0)}
+"""Push directions identified per formation, degrees from the body frame's x axis (the heading).
+
+With the formations' symmetry (G2/G3 mirror about the heading, G4 every 90°, G6 every 60°, both
+mirror-symmetric) these cover every direction; G2/G3 only translate roughly along the heading
+(rotation is a maneuver), so their table stops at 30°.
+"""
+
+IDENT_SPEEDS_UM_S = (0.5, 1.0, 1.5)
+"""Push speeds of the identification, µm/s."""
+
+# Identification output of ``studies/identify_mpc.py`` (seed 0; see docs/mpc.md for the fit's
+# residuals and how to rerun): kind -> power level -> direction (deg) ->
+# (g_par, g_perp, h_par, h_perp, w_par_um). Not hand-tuned: rerun the script to refresh them.
+FITTED_GAINS: dict[str, dict[str, dict[float, tuple[float, float, float, float, float]]]] = {'G2': {'low': {0.0: (0.7034, 0.4164, 0.0714, 0.0258, 0.0014), 30.0: (0.6238, 0.6246, 0.0645, 0.0, -0.0066)},
+        'table2': {0.0: (0.7001, 0.492, 0.1556, 0.0522, 0.0156), 30.0: (0.4493, 0.0506, 0.178, 0.0, 0.0085)}},
+ 'G3': {'low': {0.0: (0.0, 0.7089, 0.034, 0.0652, 0.0149), 30.0: (0.2346, 0.6416, 0.0302, 0.0135, 0.0072)},
+        'table2': {0.0: (0.0585, 0.3581, 0.0884, 0.374, 0.0265),
+                   30.0: (0.4958, 0.9329, 0.0759, 0.0228, 0.0097)}},
+ 'G4': {'low': {0.0: (0.5091, 0.0, 0.0639, 0.0517, -0.0047),
+                22.5: (0.4931, 0.0648, 0.0641, 0.0723, -0.007),
+                45.0: (0.4794, 0.9559, 0.1045, 0.0776, -0.0152)},
+        'table2': {0.0: (0.202, 0.3673, 0.3271, 0.2117, 0.0078),
+                   22.5: (0.2785, 0.474, 0.2746, 0.1654, 0.0051),
+                   45.0: (0.3135, 0.1867, 0.2965, 0.8187, 0.0036)}},
+ 'G6': {'low': {0.0: (0.6211, 0.7219, 0.1082, 0.1833, -0.0135),
+                15.0: (0.4615, 0.2751, 0.1093, 0.1156, -0.0072),
+                30.0: (0.6069, 0.6914, 0.0676, 0.0552, -0.0005)},
+        'table2': {0.0: (0.4608, 0.1248, 0.3901, 0.5789, -0.0019),
+                   15.0: (0.4245, 0.628, 0.3178, 0.3059, 0.001),
+                   30.0: (0.6183, 0.5579, 0.2023, 0.2408, 0.0034)}}}
+
+# Bead lag factor φ per tick (same script; τ = −Δt/ln φ, compared with γ/k in docs/mpc.md).
+FITTED_LAG_PHI: dict[str, dict[str, float]] = {'G2': {'low': 0.8716, 'table2': 0.6343},
+ 'G3': {'low': 0.8137, 'table2': 0.59},
+ 'G4': {'low': 0.8512, 'table2': 0.6052},
+ 'G6': {'low': 0.8785, 'table2': 0.634}}
+
+# Escape bound α of |u| ≤ α·P (µm/s per W of total laser power): the fastest identified speed at
+# which the formation held its cell, per watt, the smaller of the two power levels (same script).
+FITTED_HOLD_SPEED_PER_W: dict[str, float] = {'G2': 7.5, 'G3': 2.5, 'G4': 2.5, 'G6': 1.5}
+
+
+@dataclass(frozen=True)
+class PushGains:
+    """Contact-coupling gains of one formation for one push direction (push frame).
+
+    Attributes
+    ----------
+    g_par, g_perp
+        Cell displacement per bead displacement along / across the push direction.
+    h_par, h_perp
+        Per-tick relaxation of the cell offset towards the beads' place (``e − d``), along / across.
+    w_par_um
+        Drift of the cell along the push direction per tick, µm.
+    """
+
+    g_par: float = 1.0
+    g_perp: float = 1.0
+    h_par: float = 0.0
+    h_perp: float = 0.0
+    w_par_um: float = 0.0
+
+    def matrices(self, psi_rad: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World-frame ``G``, ``H`` (2×2) and drift ``w`` (2,) for push direction ``psi_rad``."""
+        c, s = math.cos(psi_rad), math.sin(psi_rad)
+        r = np.array([[c, -s], [s, c]])
+        g = r @ np.diag([self.g_par, self.g_perp]) @ r.T
+        h = r @ np.diag([self.h_par, self.h_perp]) @ r.T
+        return g, h, r[:, 0] * self.w_par_um
+
+
+def _fold_direction(kind: str, beta_rad: float) -> float:
+    """Body-frame push angle folded into the identified range by the formation's symmetry, deg."""
+    b = math.degrees(beta_rad) % 360.0
+    period = {"G2": 360.0, "G3": 360.0, "G4": 90.0, "G6": 60.0}[kind]
+    b = b % period
+    return min(b, period - b)
+
+
+def gains_for(formation: Formation, psi_rad: float, theta_rad: float, level: str = "table2",
+              table: dict | None = None) -> PushGains:
+    """The identified gains for a push along world angle ``psi_rad`` of a formation at heading ``theta_rad``.
+
+    Linear interpolation between the identified directions (after folding by symmetry); an
+    unidentified formation or level gives :class:`PushGains` ``()`` (the cell moves with the beads).
+    """
+    tab = (FITTED_GAINS if table is None else table).get(formation.kind, {}).get(level)
+    if not tab:
+        return PushGains()
+    beta = _fold_direction(formation.kind, psi_rad - theta_rad)
+    dirs = sorted(tab)
+    vals = np.array([tab[k] for k in dirs], float)
+    row = [float(np.interp(beta, dirs, vals[:, j])) for j in range(vals.shape[1])]
+    return PushGains(*row)
+
+
+def lag_time_constant_s(params: PhysicalParams, formation: Formation, total_power_w: float) -> float:
+    """Theory's bead lag time constant ``τ = γ_bead/k`` at total laser power ``total_power_w`` (equal split), s."""
+    sample_w = params.per_trap_power_w(total_power_w, formation.n)
+    k = params.trap_stiffness_pn_um(sample_w)
+    return params.drag_pn_s_um(formation.bead_radius, params.bead_gap_um) / k
+
+
+def lag_factor(tau_s: float, tick_s: float) -> float:
+    """Per-tick lag factor ``φ = exp(−Δt/τ)``."""
+    return math.exp(-tick_s / tau_s) if tau_s > 0 else 0.0
+
+
+def predict(x0, e0, d0, u_seq, gains: PushGains, psi_rad: float, phi: float, drift_um=None) -> dict[str, np.ndarray]:
+    """Roll the model forward under the displacements ``u_seq`` ``(N, 2)`` µm.
+
+    Parameters
+    ----------
+    x0, e0, d0
+        Initial formation state, bead lag and cell offset ``(2,)``, µm.
+    u_seq
+        ``(N, 2)`` per-tick formation displacements, µm.
+    gains, psi_rad
+        Push gains and push direction (world angle, rad).
+    phi
+        Bead lag factor per tick.
+    drift_um
+        Extra per-tick cell drift ``(2,)`` µm (a flow estimate), added to the gains' drift.
+
+    Returns
+    -------
+    dict
+        ``x``, ``e``, ``d``, ``cell``: ``(N + 1, 2)`` arrays, row 0 the initial state.
+    """
+    g, h, w = gains.matrices(psi_rad)
+    if drift_um is not None:
+        w = w + np.asarray(drift_um, float)
+    u_seq = np.asarray(u_seq, float).reshape(-1, 2)
+    n = len(u_seq)
+    x = np.zeros((n + 1, 2))
+    e = np.zeros((n + 1, 2))
+    d = np.zeros((n + 1, 2))
+    x[0], e[0], d[0] = x0, e0, d0
+    for k in range(n):
+        u = u_seq[k]
+        x[k + 1] = x[k] + u
+        e[k + 1] = phi * (e[k] - u)
+        db = u + e[k + 1] - e[k]
+        dc = g @ db + h @ (e[k] - d[k]) + w
+        d[k + 1] = d[k] + dc - u
+    return {"x": x, "e": e, "d": d, "cell": x + d}
+
+
+__all__ = ["FITTED_GAINS", "FITTED_HOLD_SPEED_PER_W", "FITTED_LAG_PHI", "IDENT_DIRECTIONS_DEG", "IDENT_SPEEDS_UM_S", "LOW_POWER_FRACTION", "POWER_LEVELS",
+           "PushGains", "gains_for", "lag_factor", "lag_time_constant_s", "predict"]
