@@ -45,7 +45,7 @@ class MPCSettings(Settings):
     horizon: int = option(10, "prediction horizon N, SLM ticks", kind=int, ge=2, le=40)
     solver: str = option("clarabel", "clarabel: matrices built once (fast path); cvxpy: the cvxpy specification",
                          choices=("clarabel", "cvxpy"))
-    solve_budget_ms: float = option(30.0, "a solve slower than this falls back to the rules step, ms", gt=0)
+    solve_budget_ms: float = option(30.0, "a solve taking more CPU time than this falls back to the rules step, ms", gt=0)
     speed_factor: float = option(1.0, "reference speed along the path, in units of the scenario speed", gt=0, le=5)
     w_track: float = option(1.0, "weight of the cell's distance from the reference, per µm²", ge=0)
     w_dev: float = option(2.0, "weight of the cell's offset from its place in the formation, per µm²", ge=0)
@@ -94,13 +94,17 @@ class MPCController(RulesController):
                             energy=st.w_energy / (budget * context.tick_s) if self._min_dose else 0.0)
         spec = QPSpec(horizon=st.horizon, min_dose=self._min_dose, alpha_dt_um_w=self._alpha_um_s_w * context.tick_s,
                       tick_s=context.tick_s, weights=weights)
-        self._qp = ClarabelMPC(spec, time_limit_s=st.solve_budget_ms * 1e-3) if st.solver == "clarabel" else CvxpyMPC(spec)
+        # the budget is checked on the solve's CPU time (on a shared machine the wall clock also
+        # counts waiting); the solver's own wall-clock limit is a hard stop at 5x the budget
+        self._qp = (ClarabelMPC(spec, time_limit_s=5e-3 * st.solve_budget_ms) if st.solver == "clarabel"
+                    else CvxpyMPC(spec))
         self._normals = half_plane_normals()
         self._footprint = f.footprint()
         self.fallbacks = 0
         self.fallback_status: dict[str, int] = {}
         self.solves = 0
         self.solve_ms: list[float] = []
+        self.solve_cpu_ms: list[float] = []
         self.prediction: dict | None = None
         self.fail_next = 0  # tests: make this many solves fail
         self._u_prev = np.zeros(2)
@@ -109,6 +113,7 @@ class MPCController(RulesController):
         self._power_total = budget
         self.last_solution = None
         self.last_data: QPData | None = None
+        self.recorded: list[QPData] | None = None  # set to [] to keep every solved tick's QPData
 
     def _init_rules(self, context: ControllerContext, rules_opts: dict) -> None:
         from .rules import RulesConfig
@@ -162,7 +167,8 @@ class MPCController(RulesController):
             sol = self._qp.solve(data)
             self.solves += 1
             self.solve_ms.append(sol.solve_ms)
-        if sol is None or not sol.ok or sol.solve_ms > self.settings.solve_budget_ms:
+            self.solve_cpu_ms.append(sol.solve_cpu_ms)
+        if sol is None or not sol.ok or sol.solve_cpu_ms > self.settings.solve_budget_ms:
             self.fallbacks += 1
             self.fallback_status[sol.status if sol is not None else "injected"] = \
                 self.fallback_status.get(sol.status if sol is not None else "injected", 0) + 1
@@ -182,6 +188,8 @@ class MPCController(RulesController):
         self.prediction = {"cell_um": sol.cell.copy(), "state_um": sol.x.copy(), "u_um": sol.u.copy(),
                            "power_w": None if sol.p is None else sol.p.copy(), "gains": g}
         self.last_solution, self.last_data = sol, data
+        if self.recorded is not None:
+            self.recorded.append(data)
         self._tracked = True
         return "translate"
 

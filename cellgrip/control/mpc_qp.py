@@ -28,6 +28,7 @@ overwrites matrix values only then, the vectors every tick.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -44,8 +45,9 @@ _OCT = np.array([[1.0, 0.0], [math.sqrt(0.5), math.sqrt(0.5)], [0.0, 1.0], [-mat
 _COS8 = math.cos(math.pi / 8.0)
 
 
-def half_plane_normals(count: int = N_HALF_PLANES) -> np.ndarray:
-    """Unit normals ``(count, 2)`` of the fixed half-plane directions."""
+def half_plane_normals(count: int | None = None) -> np.ndarray:
+    """Unit normals ``(count, 2)`` of the fixed half-plane directions (default :data:`N_HALF_PLANES`)."""
+    count = N_HALF_PLANES if count is None else count
     a = np.arange(count) * 2.0 * math.pi / count
     return np.column_stack([np.cos(a), np.sin(a)])
 
@@ -109,9 +111,24 @@ class QPData:
     p_max_w: float = 1.0
 
 
+def _shifted(data: QPData) -> QPData:
+    """``data`` in coordinates centred on the formation state ``x0`` (µm-sized numbers).
+
+    Both solvers solve in these coordinates: world positions of ~100 µm would make the linear
+    cost terms ~10⁵ and the solver's relative gap tolerance too loose for the 1e-5 µm agreement.
+    """
+    x0 = np.asarray(data.x0, float)
+    relaxed = np.asarray(data.lb) <= -RELAXED_UM + 1e-9
+    lb = np.where(relaxed, -RELAXED_UM, np.asarray(data.lb, float) - half_plane_normals(len(data.lb)) @ x0)
+    return dataclasses.replace(data, x0=np.zeros(2), ref=np.asarray(data.ref, float) - x0,
+                               lo=np.maximum(np.asarray(data.lo, float) - x0, -RELAXED_UM),
+                               hi=np.minimum(np.asarray(data.hi, float) - x0, RELAXED_UM), lb=lb)
+
+
 @dataclass
 class QPSolution:
-    """A solved MPC problem: ``u`` ``(N, 2)``, ``x``, ``e``, ``d`` ``(N + 1, 2)``, ``p`` ``(N,)`` (or ``None``)."""
+    """A solved MPC problem: ``u`` ``(N, 2)``, ``x``, ``e``, ``d`` ``(N + 1, 2)``, ``p`` ``(N,)`` (or ``None``);
+    ``solve_ms`` wall time, ``solve_cpu_ms`` CPU time of the calling thread (set-up and solve), ms."""
 
     ok: bool
     status: str
@@ -121,6 +138,7 @@ class QPSolution:
     d: np.ndarray
     p: np.ndarray | None
     solve_ms: float
+    solve_cpu_ms: float = float("nan")
 
     @property
     def cell(self) -> np.ndarray:
@@ -204,26 +222,28 @@ class CvxpyMPC:
         """Solve for ``data``; a solver failure gives ``ok=False`` (never raises)."""
         import cvxpy as cp
 
+        world_x0 = np.asarray(data.x0, float)
+        data = _shifted(data)
         p = self.par
         vals = {"x0": data.x0, "e0": data.e0, "d0": data.d0, "u_prev": data.u_prev, "w": data.w, "lo": data.lo,
                 "hi": data.hi, "ref": data.ref, "G": data.G, "H": data.H, "phi": data.phi, "step": data.step_um,
                 "lb": data.lb, "tol": data.shape_tol_um, "pmin": data.p_min_w, "pmax": data.p_max_w}
         for k, v in vals.items():
             p[k].value = np.asarray(v, float) if np.ndim(v) else float(v)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         try:
             self.problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-9, tol_gap_rel=1e-9, tol_feas=1e-9)
             status = self.problem.status
         except cp.error.SolverError as exc:
             status = f"solver_error: {exc}"
-        ms = (time.perf_counter() - t0) * 1e3
+        ms, cpu = (time.perf_counter() - t0) * 1e3, (time.thread_time() - c0) * 1e3
         ok = status in (cp.OPTIMAL,)
         n = self.spec.horizon
         if not ok:
             z = np.zeros((n + 1, 2))
-            return QPSolution(False, str(status), np.zeros((n, 2)), z, z, z, None, ms)
-        return QPSolution(True, str(status), self.U.value.copy(), self.X.value.copy(), self.E.value.copy(),
-                          self.D.value.copy(), None if self.P is None else self.P.value.copy(), ms)
+            return QPSolution(False, str(status), np.zeros((n, 2)), z, z, z, None, ms, cpu)
+        return QPSolution(True, str(status), self.U.value.copy(), self.X.value + world_x0, self.E.value.copy(),
+                          self.D.value.copy(), None if self.P is None else self.P.value.copy(), ms, cpu)
 
 
 # -- clarabel: the fast path ---------------------------------------------------------------------------
@@ -451,7 +471,9 @@ class ClarabelMPC:
         """Solve for ``data``; a solver failure gives ``ok=False`` (never raises)."""
         import clarabel
 
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
+        world_x0 = np.asarray(data.x0, float)
+        data = _shifted(data)
         q, b = self._vectors(data)
         key = (tuple(np.round(np.asarray(data.G, float).ravel(), 12)), tuple(np.round(np.asarray(data.H, float).ravel(), 12)),
                round(float(data.phi), 12))
@@ -471,15 +493,16 @@ class ClarabelMPC:
             self._solver = None
             status = f"solver_error: {exc}"
             res = None
-        ms = (time.perf_counter() - t0) * 1e3
+        ms, cpu = (time.perf_counter() - t0) * 1e3, (time.thread_time() - c0) * 1e3
         n = self.n
         if res is None or status not in ("Solved", "AlmostSolved"):
             z = np.zeros((n + 1, 2))
-            return QPSolution(False, status, np.zeros((n, 2)), z, z, z, None, ms)
+            return QPSolution(False, status, np.zeros((n, 2)), z, z, z, None, ms, cpu)
         x = np.asarray(res.x)
         grab = lambda i0, rows: x[i0:i0 + 2 * rows].reshape(rows, 2).copy()  # noqa: E731
         p = x[self.ip:self.ip + n].copy() if self.spec.min_dose else None
-        return QPSolution(True, status, grab(self.iu, n), grab(self.ix, n + 1), grab(self.ie, n + 1), grab(self.id, n + 1), p, ms)
+        return QPSolution(True, status, grab(self.iu, n), grab(self.ix, n + 1) + world_x0, grab(self.ie, n + 1),
+                          grab(self.id, n + 1), p, ms, cpu)
 
     @property
     def size(self) -> dict[str, int]:
