@@ -16,7 +16,7 @@ STATES = json.loads((Path(__file__).parent / "data" / "mpc_states.json").read_te
 def _case(rec):
     d = {k: (np.asarray(v, float) if isinstance(v, list) else v) for k, v in rec["data"].items()}
     spec = QPSpec(horizon=len(d["ref"]), min_dose=rec["mode"] == "min_dose", alpha_dt_um_w=rec["alpha_dt_um_w"],
-                  weights=QPWeights(energy=rec["energy"]))
+                  weights=QPWeights(energy=rec["energy"]), step_rows=rec["step_rows"])
     return spec, QPData(**d)
 
 
@@ -52,6 +52,8 @@ def test_solutions_keep_the_hard_constraints(solved):
     for rec, spec, data, _, b in solved:
         step = np.hypot(b.u[:, 0], b.u[:, 1])
         assert np.all(step <= data.step_um + 1e-7)  # the safe jump (an octagon inside the disc)
+        if not spec.step_rows:  # left out only when the escape bound is tighter
+            assert spec.alpha_dt_um_w * data.p_max_w <= data.step_um
         assert np.all(b.x[1:] >= data.lo - 1e-7) and np.all(b.x[1:] <= data.hi + 1e-7)
         if spec.min_dose:
             assert np.all(b.p <= data.p_max_w + 1e-7) and np.all(b.p >= data.p_min_w - 1e-7)
@@ -76,5 +78,8 @@ def test_an_infeasible_problem_is_reported_not_raised():
 def test_problem_size_is_fixed():
     a = ClarabelMPC(QPSpec(horizon=10)).size
     b = ClarabelMPC(QPSpec(horizon=10, min_dose=True)).size
+    c = ClarabelMPC(QPSpec(horizon=10, min_dose=True, step_rows=False)).size
     assert a["variables"] == 106 and b["variables"] == 116
+    assert a["inequalities"] == 10 * (8 + 4 + 8 + 6)  # step, box, half-planes, shape per tick
     assert b["inequalities"] - a["inequalities"] == 100  # 8 escape rows and 2 power rows per tick
+    assert b["inequalities"] - c["inequalities"] == 80

@@ -92,8 +92,9 @@ class MPCController(RulesController):
         self._p_min_w = st.min_power_fraction * budget if self._min_dose else budget
         weights = QPWeights(track=st.w_track, dev=st.w_dev, smooth=st.w_smooth, slack=st.w_slack,
                             energy=st.w_energy / (budget * context.tick_s) if self._min_dose else 0.0)
-        spec = QPSpec(horizon=st.horizon, min_dose=self._min_dose, alpha_dt_um_w=self._alpha_um_s_w * context.tick_s,
-                      tick_s=context.tick_s, weights=weights)
+        alpha_dt = self._alpha_um_s_w * context.tick_s
+        spec = QPSpec(horizon=st.horizon, min_dose=self._min_dose, alpha_dt_um_w=alpha_dt, tick_s=context.tick_s,
+                      weights=weights, step_rows=not (self._min_dose and alpha_dt * budget <= context.safe_step_um))
         # the budget is checked on the solve's CPU time (on a shared machine the wall clock also
         # counts waiting); the solver's own wall-clock limit is a hard stop at 5x the budget
         self._qp = (ClarabelMPC(spec, time_limit_s=5e-3 * st.solve_budget_ms) if st.solver == "clarabel"

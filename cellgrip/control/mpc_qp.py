@@ -10,7 +10,8 @@ Constraints (every tick of the horizon; the numbers of rows are fixed):
 
 * the model: ``X⁺ = X + U``, ``E⁺ = φ(E − U)``,
   ``D⁺ = D + G(U + E⁺ − E) + H(E − D) + w − U``;
-* the rig's safe jump, as an inscribed octagon: ``|m_j·U_k| ≤ cos(π/8)·step`` for 4 directions;
+* the rig's safe jump, as an inscribed octagon: ``|m_j·U_k| ≤ cos(π/8)·step`` for 4 directions
+  (left out in the min-dose mode when the escape bound at the largest power is tighter);
 * the escape-limited speed, ``|m_j·U_k| ≤ cos(π/8)·α·Δt·P_k`` (min-dose; with a fixed power it
   folds into the step bound);
 * the field of view and the walls as a box on ``X_k``; obstacle clearance as half-planes
@@ -35,8 +36,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-N_HALF_PLANES = 12
-"""Fixed obstacle half-plane directions (every 30°)."""
+N_HALF_PLANES = 8
+"""Fixed obstacle half-plane directions (every 45°)."""
 
 RELAXED_UM = 1.0e4
 """Right-hand side of an unused (relaxed) inequality row, µm."""
@@ -162,6 +163,9 @@ class QPSpec:
         Δt, s.
     weights
         :class:`QPWeights`.
+    step_rows
+        Keep the safe-jump rows; a min-dose problem whose escape bound at the largest power is
+        within the safe jump does not need them (80 rows fewer at N = 10).
     """
 
     horizon: int = 10
@@ -169,6 +173,7 @@ class QPSpec:
     alpha_dt_um_w: float = 1.0
     tick_s: float = 1.0 / 15.0
     weights: QPWeights = field(default_factory=QPWeights)
+    step_rows: bool = True
 
 
 # -- cvxpy: the specification ----------------------------------------------------------------------
@@ -204,7 +209,8 @@ class CvxpyMPC:
                      E[k + 1] == par["phi"] * (E[k] - U[k]),
                      D[k + 1] == D[k] + par["G"] @ (U[k] + E[k + 1] - E[k]) + par["H"] @ (E[k] - D[k]) + par["w"] - U[k]]
             mu = _OCT @ U[k]
-            cons += [mu <= _COS8 * par["step"], -mu <= _COS8 * par["step"]]
+            if spec.step_rows:
+                cons += [mu <= _COS8 * par["step"], -mu <= _COS8 * par["step"]]
             if self.P is not None:
                 a = _COS8 * spec.alpha_dt_um_w
                 cons += [mu <= a * self.P[k], -mu <= a * self.P[k], self.P[k] >= par["pmin"], self.P[k] <= par["pmax"]]
@@ -364,7 +370,7 @@ class ClarabelMPC:
         nrm = half_plane_normals()
         self._rows_step, self._rows_box, self._rows_hp, self._rows_shape = [], [], [], []
         for k in range(n):
-            for sgn in (1.0, -1.0):
+            for sgn in (1.0, -1.0) if spec.step_rows else ():
                 for m in _OCT:
                     for a in range(2):
                         if m[a] != 0.0:

@@ -1,0 +1,136 @@
+"""The ``mpc`` controller: constraints on every solved tick, fallback on solver failure, closed-loop
+delivery, determinism, options."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from cellgrip.control import REGISTRY, make_controller
+from cellgrip.control.context import ControllerContext
+from cellgrip.control.mpc import MPCController
+from cellgrip.episode import EpisodeConfig
+from cellgrip.errors import OptionError
+from cellgrip.formations import Formation
+from cellgrip.hardware.base import RigLimits
+from studies.episodes import run_episode
+
+KINDS = ("G2", "G3", "G4", "G6")
+
+
+def _context(kind="G4", power_w=0.6, workspace=(0.0, 0.0, 100.0, 60.0)):
+    return ControllerContext(Formation(kind), RigLimits(), power_w=power_w, workspace=workspace)
+
+
+def _drive(ctrl, ticks=40, obstacles=np.zeros((0, 3))):
+    """Feed the controller a cell that follows its formation with a lag; the commands."""
+    f = ctrl.formation
+    cell = ctrl.state[:2].copy()
+    cmds = []
+    for k in range(ticks):
+        est = SimpleNamespace(cell=cell.copy(), beads=f.beads(*ctrl.state), obstacles=obstacles)
+        cmds.append(ctrl.step(est, k / 15))
+        cell = cell + 0.7 * (ctrl.state[:2] - cell)
+    return cmds
+
+
+def test_registered_with_declared_options():
+    assert "mpc" in REGISTRY.names()
+    settings = REGISTRY.settings("mpc")
+    assert {"mode", "horizon", "solve_budget_ms"} <= set(settings.names())
+    with pytest.raises(OptionError, match="mode"):
+        make_controller("mpc", _context(), mode="fast")
+    with pytest.raises(OptionError, match="horizon"):
+        make_controller("mpc", _context(), horizon=1)
+
+
+@pytest.mark.parametrize("mode", ["track", "min_dose"])
+def test_commands_keep_the_safe_step_and_the_power_cap(mode):
+    ctx = _context("G4")
+    ctrl = MPCController(ctx, mode=mode)
+    ctrl.reset(np.array([[10.0, 30.0, 0.0], [40.0, 30.0, 0.0]]), np.array([10.0, 30.0, 0.0]))
+    obstacles = np.array([[16.0, 39.0, 2.5]])  # close to the path: its half-plane is in use
+    cmds = _drive(ctrl, 60, obstacles)
+    tracked = [c for c in cmds if c.maneuver == "track"]
+    assert len(tracked) > 40 and ctrl.fallbacks == 0
+    prev = ctrl.formation.beads(10.0, 30.0, 0.0)
+    for c in cmds:
+        jump = np.hypot(*(c.positions_um - prev).T).max()
+        assert jump <= ctx.safe_step_um + 1e-9
+        assert c.powers_w.sum() <= min(ctx.power_w, ctx.limits.max_total_power_w) + 1e-9
+        prev = c.positions_um
+    if mode == "min_dose":
+        assert min(c.powers_w.sum() for c in tracked) < 0.9 * ctx.power_w
+
+
+def test_prediction_is_exposed():
+    ctrl = MPCController(_context("G6", power_w=1.0), horizon=8)
+    ctrl.reset(np.array([[20.0, 30.0, 0.0], [50.0, 30.0, 0.0]]), np.array([20.0, 30.0, 0.0]))
+    cmds = _drive(ctrl, 5)
+    assert cmds[-1].maneuver == "track"
+    pred = ctrl.prediction
+    assert pred["cell_um"].shape == (9, 2)
+    assert pred["cell_um"][-1, 0] > pred["cell_um"][0, 0]  # heads along the path
+
+
+def test_solver_failure_falls_back_to_the_rules_step():
+    ctrl = MPCController(_context("G4"))
+    ctrl.reset(np.array([[10.0, 30.0, 0.0], [40.0, 30.0, 0.0]]), np.array([10.0, 30.0, 0.0]))
+    ctrl.fail_next = 5
+    cmds = _drive(ctrl, 10)
+    assert ctrl.fallbacks == 5
+    assert [c.maneuver for c in cmds[:5]] == ["translate"] * 5  # the rules' translation
+    assert all(c.maneuver == "track" for c in cmds[5:])
+
+
+def test_infeasible_problem_falls_back():
+    ctrl = MPCController(_context("G4"))
+    ctrl.reset(np.array([[10.0, 30.0, 0.0], [40.0, 30.0, 0.0]]), np.array([10.0, 30.0, 0.0]))
+    real = ctrl._qp_data
+
+    def broken(cell):
+        data, psi = real(cell)
+        data.lo, data.hi = data.x0 + 5.0, data.x0 + 4.0  # an empty box
+        return data, psi
+
+    ctrl._qp_data = broken
+    cmds = _drive(ctrl, 3)
+    assert ctrl.fallbacks == 3 and all(c.maneuver == "translate" for c in cmds)
+
+
+def _episode(scenario, kind, seed, **opts):
+    return run_episode(scenario, kind, controller="mpc", seed=seed,
+                       controller_options={"solve_budget_ms": 1e4, **opts})
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_delivers_the_cell_in_the_open(kind):
+    rec = _episode("open", kind, 0).record
+    assert rec.success, rec.detail
+    assert rec.maneuver_ticks.get("track", 0) > 0
+
+
+def test_delivers_the_cell_on_fig5_g6():
+    rec = _episode("fig5", "G6", 1).record
+    assert rec.success, rec.detail
+    assert rec.maneuver_ticks.get("track", 0) > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("mode", ["track", "min_dose"])
+def test_delivers_the_cell_on_fig5(kind, mode):
+    for seed in (0, 1, 2):
+        rec = _episode("fig5", kind, seed, mode=mode).record
+        assert rec.success, (seed, rec.detail)
+
+
+def test_same_seed_same_record():
+    cfg = EpisodeConfig(timeout_s=8.0)
+    a = run_episode("open", "G3", controller="mpc", seed=5, config=cfg, controller_options={"solve_budget_ms": 1e4}).record
+    b = run_episode("open", "G3", controller="mpc", seed=5, config=cfg, controller_options={"solve_budget_ms": 1e4}).record
+    da, db = a.to_dict(), b.to_dict()
+    for key in list(da):
+        if key.endswith("_cpu_s") or key.endswith("_ms"):
+            da.pop(key), db.pop(key)
+    assert da == db
