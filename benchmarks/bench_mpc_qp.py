@@ -37,6 +37,7 @@ def main(argv=None) -> int:
         for rec in (r for r in recs if r["mode"] == mode):
             d = {k: (np.asarray(v, float) if isinstance(v, list) else v) for k, v in rec["data"].items()}
             spec = QPSpec(horizon=len(d["ref"]), min_dose=mode == "min_dose", alpha_dt_um_w=rec["alpha_dt_um_w"],
+                  escape0_um=rec.get("escape0_um", 0.0),
                           weights=QPWeights(energy=rec["energy"]), step_rows=rec["step_rows"])
             cases.append((spec, QPData(**d)))
         solvers = {}

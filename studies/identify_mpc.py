@@ -103,19 +103,18 @@ def main(argv=None) -> int:
             report["fits"] += rows
             report["held_out"].append(ho)
             lag.setdefault(kind, {})[level] = round(ho["phi"], 4)
-            # speed per watt the cell was held at in every direction it is pushed along (the escape
-            # bound |u| ≤ α·P); G2/G3 push along their heading only (rotation is a maneuver)
+            # the fastest speed the cell was held at in every direction it is pushed along (G2/G3:
+            # along the heading only; rotation is a maneuver): a point of the escape bound
             pushed = rows[:1] if Formation(kind).needs_rotation else rows
             vmax = min(max(r["held_speeds_um_s"], default=0.0) for r in pushed)
-            alpha = vmax / level_power_w(kind, level)
-            hold[kind] = round(min(hold.get(kind, alpha), alpha), 3)
+            hold.setdefault(kind, {})[level] = (round(level_power_w(kind, level), 4), vmax)
     print("FITTED_GAINS = " + pformat(fitted, width=110))
     print("FITTED_LAG_PHI = " + pformat(lag, width=110))
-    print("FITTED_HOLD_SPEED_PER_W = " + pformat(hold, width=110))
+    print("FITTED_HOLD_SPEEDS = " + pformat(hold, width=110))
     if args.out:
         gains_json = {k: {lv: {str(d): g for d, g in t.items()} for lv, t in v.items()} for k, v in fitted.items()}
         write_json(args.out, {**report, "fitted_gains": gains_json, "fitted_lag_phi": lag,
-                              "fitted_hold_speed_per_w": hold})
+                              "fitted_hold_speeds": hold})
     return 0
 
 

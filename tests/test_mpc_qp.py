@@ -16,6 +16,7 @@ STATES = json.loads((Path(__file__).parent / "data" / "mpc_states.json").read_te
 def _case(rec):
     d = {k: (np.asarray(v, float) if isinstance(v, list) else v) for k, v in rec["data"].items()}
     spec = QPSpec(horizon=len(d["ref"]), min_dose=rec["mode"] == "min_dose", alpha_dt_um_w=rec["alpha_dt_um_w"],
+                  escape0_um=rec.get("escape0_um", 0.0),
                   weights=QPWeights(energy=rec["energy"]), step_rows=rec["step_rows"])
     return spec, QPData(**d)
 
@@ -52,12 +53,16 @@ def test_solutions_keep_the_hard_constraints(solved):
     for rec, spec, data, _, b in solved:
         step = np.hypot(b.u[:, 0], b.u[:, 1])
         assert np.all(step <= data.step_um + 1e-7)  # the safe jump (an octagon inside the disc)
+        if data.speed_um is not None:  # the escape bound at a fixed power (octagon around the disc)
+            assert np.all(step <= data.speed_um / math.cos(math.pi / 8) + 1e-7)
         if not spec.step_rows:  # left out only when the escape bound is tighter
-            assert spec.alpha_dt_um_w * data.p_max_w <= data.step_um
+            assert spec.escape0_um + spec.alpha_dt_um_w * data.p_max_w <= data.step_um
         assert np.all(b.x[1:] >= data.lo - 1e-7) and np.all(b.x[1:] <= data.hi + 1e-7)
         if spec.min_dose:
             assert np.all(b.p <= data.p_max_w + 1e-7) and np.all(b.p >= data.p_min_w - 1e-7)
-            assert np.all(step <= spec.alpha_dt_um_w * b.p + 1e-7)  # escape bound |u| ≤ α·Δt·P
+            bound = spec.escape0_um + spec.alpha_dt_um_w * b.p  # the escape bound (octagon around the disc)
+            assert np.all(step <= bound / math.cos(math.pi / 8) + 1e-7)
+            assert np.all(np.abs(b.u).max(axis=1) <= bound + 1e-7)
         # the model holds along the prediction
         assert np.allclose(b.x[1:], b.x[:-1] + b.u, atol=1e-7)
         assert np.allclose(b.e[1:], data.phi * (b.e[:-1] - b.u), atol=1e-7)

@@ -9,9 +9,10 @@ the formation, moves smoothly, stays within the rig's safe jump, the escape-limi
 field of view and clear of the obstacle estimates. Such ticks are labelled ``track``.
 
 ``mode="min_dose"`` makes the total laser power a decision variable with the laser energy
-``Σ P·Δt`` in the cost and ``|u| ≤ α·P·Δt`` as the speed bound (α: the identified hold speed
-per watt), between ``min_power_fraction`` of the budget and the budget; non-QP ticks use the
-lowest power whose bound covers their largest trap jump.
+``Σ P·Δt`` in the cost and ``|u| ≤ (a + b·P)·Δt`` as the speed bound (the identified hold speed,
+:func:`~cellgrip.control.mpc_model.hold_speed_line`), between ``min_power_fraction`` of the
+budget and the budget; non-QP ticks use the lowest power whose bound covers their largest trap
+jump.
 
 A solve that fails, is infeasible or exceeds ``solve_budget_ms`` falls back to the rules step for
 that tick (counted in :attr:`MPCController.fallbacks`); a solver failure never ends an episode.
@@ -27,7 +28,7 @@ import numpy as np
 
 from ..options import Settings, option
 from .context import ControllerContext
-from .mpc_model import FITTED_HOLD_SPEED_PER_W, FITTED_LAG_PHI, gains_for
+from .mpc_model import FITTED_LAG_PHI, gains_for, hold_speed_line
 from .mpc_qp import N_HALF_PLANES, RELAXED_UM, ClarabelMPC, CvxpyMPC, QPData, QPSpec, QPWeights, half_plane_normals
 from .rules import RulesController
 
@@ -51,10 +52,11 @@ class MPCSettings(Settings):
     w_dev: float = option(2.0, "weight of the cell's offset from its place in the formation, per µm²", ge=0)
     w_smooth: float = option(4.0, "weight of the change of displacement between ticks, per µm²", ge=0)
     w_slack: float = option(20.0, "L1 weight of the Table I shape slack, per µm", ge=0)
-    w_energy: float = option(2.0, "min_dose: weight of the laser energy, per (budget W · tick)", ge=0)
+    w_energy: float = option(0.1, "min_dose: weight of the laser energy, per (budget W · tick)", ge=0)
     shape_tol_um: float = option(0.75, "soft bound on the cell's offset from its place in the formation, µm", gt=0)
     clearance_um: float = option(0.1, "gap the obstacle half-planes keep (never more than the present gap), µm", ge=0)
     min_power_fraction: float = option(0.3, "min_dose: lowest total power, as a fraction of the budget", gt=0, le=1)
+    max_lead_um: float = option(1.0, "largest lead of the reference over the cell that progress lost builds up, µm", ge=0)
     drift_gain: float = option(0.1, "gain of the per-tick drift estimate from the one-tick prediction error", ge=0, le=1)
 
 
@@ -87,14 +89,14 @@ class MPCController(RulesController):
         self._phi = FITTED_LAG_PHI.get(f.kind, {}).get(self._level, 0.5)
         budget = min(context.power_w, context.limits.max_total_power_w)
         self._budget_w = budget
-        alpha = FITTED_HOLD_SPEED_PER_W.get(f.kind)  # µm/s per W
-        self._alpha_um_s_w = alpha if alpha else context.escape_speed_um_s() / context.power_w
+        line = hold_speed_line(f.kind)  # identified escape bound v ≤ a + b·P, µm/s
+        self._hold = line if line is not None else (0.0, context.escape_speed_um_s() / context.power_w)
         self._p_min_w = st.min_power_fraction * budget if self._min_dose else budget
         weights = QPWeights(track=st.w_track, dev=st.w_dev, smooth=st.w_smooth, slack=st.w_slack,
                             energy=st.w_energy / (budget * context.tick_s) if self._min_dose else 0.0)
-        alpha_dt = self._alpha_um_s_w * context.tick_s
-        spec = QPSpec(horizon=st.horizon, min_dose=self._min_dose, alpha_dt_um_w=alpha_dt, tick_s=context.tick_s,
-                      weights=weights, step_rows=not (self._min_dose and alpha_dt * budget <= context.safe_step_um))
+        a_dt, b_dt = self._hold[0] * context.tick_s, self._hold[1] * context.tick_s
+        spec = QPSpec(horizon=st.horizon, min_dose=self._min_dose, alpha_dt_um_w=b_dt, escape0_um=a_dt, tick_s=context.tick_s,
+                      weights=weights, step_rows=not (self._min_dose and a_dt + b_dt * budget <= context.safe_step_um))
         # the budget is checked on the solve's CPU time (on a shared machine the wall clock also
         # counts waiting); the solver's own wall-clock limit is a hard stop at 5x the budget
         self._qp = (ClarabelMPC(spec, time_limit_s=5e-3 * st.solve_budget_ms) if st.solver == "clarabel"
@@ -112,6 +114,8 @@ class MPCController(RulesController):
         self._drift = np.zeros(2)
         self._expect: np.ndarray | None = None  # the model's one-tick cell prediction
         self._power_total = budget
+        self._lead = 0.0
+        self._last_track_cell: np.ndarray | None = None
         self.last_solution = None
         self.last_data: QPData | None = None
         self.recorded: list[QPData] | None = None  # set to [] to keep every solved tick's QPData
@@ -131,6 +135,7 @@ class MPCController(RulesController):
         self._drift = np.zeros(2)
         self._expect = None
         self.prediction = None
+        self._lead, self._last_track_cell = 0.0, None
 
     def step(self, estimate, t_s: float):
         """One tick: the rules' maneuver logic with the QP's translation (see the module docstring)."""
@@ -144,6 +149,7 @@ class MPCController(RulesController):
         cmd = super().step(estimate, t_s)
         if not self._tracked:
             self._u_prev = np.zeros(2)
+            self._lead, self._last_track_cell = 0.0, None
             self.prediction = None
             if self._min_dose:
                 self._power_total = self._power_for_jump(cmd.positions_um, before)
@@ -155,7 +161,9 @@ class MPCController(RulesController):
         """Lowest total power whose speed bound covers the largest trap jump of this tick, W."""
         old = self.formation.beads(*before)
         jump = float(np.hypot(*(traps - old).T).max()) if len(traps) else 0.0
-        need = jump / (self._alpha_um_s_w * self.context.tick_s)
+        a, b = self._hold
+        speed = jump / self.context.tick_s
+        need = (speed - a) / b if b > 0 else (self._p_min_w if speed <= a else self._budget_w)
         return float(min(max(need, self._p_min_w), self._budget_w))
 
     # -- translation by the QP ------------------------------------------------------------------------
@@ -192,6 +200,7 @@ class MPCController(RulesController):
         if self.recorded is not None:
             self.recorded.append(data)
         self._tracked = True
+        self._last_track_cell = cell.copy()
         return "translate"
 
     def _reference(self, cell: np.ndarray) -> tuple[np.ndarray, float]:
@@ -210,7 +219,11 @@ class MPCController(RulesController):
         lens = np.hypot(seg[:, 0], seg[:, 1])
         cum = np.concatenate([[0.0], np.cumsum(lens)])
         step = self.context.speed_um_s * self.settings.speed_factor * self.context.tick_s
-        s = np.minimum(step * np.arange(1, n + 1), cum[-1])
+        # integral action on progress: the reference leads the cell by what it fell behind
+        if self._last_track_cell is not None and len(lens) and lens[0] > 1e-9:
+            progress = float((cell - self._last_track_cell) @ (seg[0] / lens[0]))
+            self._lead = float(np.clip(self._lead + step - progress, 0.0, self.settings.max_lead_um))
+        s = np.minimum(self._lead + step * np.arange(1, n + 1), cum[-1])
         ref = np.column_stack([np.interp(s, cum, pts[:, 0]), np.interp(s, cum, pts[:, 1])])
         if self._turns:
             psi = float(self._x[2])
@@ -233,11 +246,9 @@ class MPCController(RulesController):
         d0 = cell - x0
         lo, hi = self._box(x0, theta)
         lb = self._half_planes(x0, theta, np.asarray(getattr(est, "obstacles", np.zeros((0, 3))), float))
-        step = ctx.safe_step_um
-        if not self._min_dose:
-            step = min(step, self._alpha_um_s_w * self._budget_w * ctx.tick_s)
+        speed = None if self._min_dose else (self._hold[0] + self._hold[1] * self._budget_w) * ctx.tick_s
         data = QPData(x0=x0, e0=e0, d0=d0, u_prev=self._u_prev.copy(), ref=ref, G=G, H=H, w=w + self._drift, phi=self._phi,
-                      step_um=step, lo=lo, hi=hi, lb=lb, shape_tol_um=self.settings.shape_tol_um,
+                      step_um=ctx.safe_step_um, speed_um=speed, lo=lo, hi=hi, lb=lb, shape_tol_um=self.settings.shape_tol_um,
                       p_min_w=self._p_min_w, p_max_w=self._budget_w)
         return data, psi
 

@@ -73,9 +73,32 @@ FITTED_LAG_PHI: dict[str, dict[str, float]] = {'G2': {'low': 0.8716, 'table2': 0
  'G4': {'low': 0.8512, 'table2': 0.6052},
  'G6': {'low': 0.8785, 'table2': 0.634}}
 
-# Escape bound α of |u| ≤ α·P (µm/s per W of total laser power): the fastest identified speed at
-# which the formation held its cell, per watt, the smaller of the two power levels (same script).
-FITTED_HOLD_SPEED_PER_W: dict[str, float] = {'G2': 7.5, 'G3': 2.5, 'G4': 2.5, 'G6': 1.5}
+# Points of the escape bound: per power level, (total laser power W, fastest speed µm/s at which
+# the formation held its cell in every pushed direction of the identification; same script).
+# Lower bounds: 1.5 µm/s was the fastest speed tried. :func:`hold_speed_line` joins them.
+FITTED_HOLD_SPEEDS: dict[str, dict[str, tuple[float, float]]] = {
+    "G2": {"low": (0.06, 1.5), "table2": (0.2, 1.5)},
+    "G3": {"low": (0.12, 0.5), "table2": (0.4, 1.0)},
+    "G4": {"low": (0.18, 1.0), "table2": (0.6, 1.5)},
+    "G6": {"low": (0.3, 1.0), "table2": (1.0, 1.5)},
+}
+
+
+def hold_speed_line(kind: str, table: dict | None = None) -> tuple[float, float] | None:
+    """Escape bound ``v ≤ a + b·P`` (µm/s, µm/s per W) through the identified hold speeds.
+
+    The line through the two levels' points (a non-negative slope; flat at the smaller speed
+    otherwise), valid between the two powers — the minimum-dose mode's power range. ``None`` for
+    an unidentified formation.
+    """
+    pts = (FITTED_HOLD_SPEEDS if table is None else table).get(kind)
+    if not pts or "low" not in pts or "table2" not in pts:
+        return None
+    (p0, v0), (p1, v1) = pts["low"], pts["table2"]
+    if p1 <= p0 or v1 <= v0:
+        return float(min(v0, v1)), 0.0
+    b = (v1 - v0) / (p1 - p0)
+    return float(v0 - b * p0), float(b)
 
 
 @dataclass(frozen=True)
@@ -184,5 +207,5 @@ def predict(x0, e0, d0, u_seq, gains: PushGains, psi_rad: float, phi: float, dri
     return {"x": x, "e": e, "d": d, "cell": x + d}
 
 
-__all__ = ["FITTED_GAINS", "FITTED_HOLD_SPEED_PER_W", "FITTED_LAG_PHI", "IDENT_DIRECTIONS_DEG", "IDENT_SPEEDS_UM_S", "LOW_POWER_FRACTION", "POWER_LEVELS",
-           "PushGains", "gains_for", "lag_factor", "lag_time_constant_s", "predict"]
+__all__ = ["FITTED_GAINS", "FITTED_HOLD_SPEEDS", "FITTED_LAG_PHI", "IDENT_DIRECTIONS_DEG", "IDENT_SPEEDS_UM_S", "LOW_POWER_FRACTION", "POWER_LEVELS",
+           "PushGains", "gains_for", "hold_speed_line", "lag_factor", "lag_time_constant_s", "predict"]

@@ -12,8 +12,9 @@ Constraints (every tick of the horizon; the numbers of rows are fixed):
   ``D⁺ = D + G(U + E⁺ − E) + H(E − D) + w − U``;
 * the rig's safe jump, as an inscribed octagon: ``|m_j·U_k| ≤ cos(π/8)·step`` for 4 directions
   (left out in the min-dose mode when the escape bound at the largest power is tighter);
-* the escape-limited speed, ``|m_j·U_k| ≤ cos(π/8)·α·Δt·P_k`` (min-dose; with a fixed power it
-  folds into the step bound);
+* the escape-limited speed, ``|m_j·U_k| ≤ (a + b·P_k)·Δt`` (min-dose; the identified hold
+  speed, affine in the power, as a circumscribed octagon; with a fixed power it folds into the
+  step rows);
 * the field of view and the walls as a box on ``X_k``; obstacle clearance as half-planes
   ``n_j·X_k ≥ lb_j`` along :data:`N_HALF_PLANES` fixed directions (unused rows relaxed);
 * the Table I shape, soft: ``|D_k − E_k| ≤ tol + S_k`` per axis (L1 cost on ``S``);
@@ -83,7 +84,10 @@ class QPData:
     phi
         Bead lag factor per tick.
     step_um
-        Largest displacement per tick (safe step, and the escape bound at fixed power), µm.
+        The rig's safe jump per tick, µm (kept by the octagon inscribed in its disc).
+    speed_um
+        Escape bound per tick at a fixed power, µm (an octagon circumscribing its disc: the
+        identified hold speeds are conservative, see docs/mpc.md); ``None``: no bound.
     lo, hi
         ``(2,)`` box on ``X_k`` (field of view and walls), µm.
     lb
@@ -104,12 +108,20 @@ class QPData:
     w: np.ndarray = field(default_factory=lambda: np.zeros(2))
     phi: float = 0.5
     step_um: float = 0.8
+    speed_um: float | None = None
     lo: np.ndarray = field(default_factory=lambda: np.full(2, -RELAXED_UM))
     hi: np.ndarray = field(default_factory=lambda: np.full(2, RELAXED_UM))
     lb: np.ndarray = field(default_factory=lambda: np.full(N_HALF_PLANES, -RELAXED_UM))
     shape_tol_um: float = 0.75
     p_min_w: float = 0.0
     p_max_w: float = 1.0
+
+
+def _row_step(data: QPData) -> float:
+    """Right-hand side of the step rows ``|m_j·U| ≤ ·``: the safe jump's inscribed octagon and,
+    at a fixed power, the escape bound's circumscribed one, µm."""
+    b = _COS8 * data.step_um
+    return b if data.speed_um is None else min(b, data.speed_um)
 
 
 def _shifted(data: QPData) -> QPData:
@@ -157,8 +169,9 @@ class QPSpec:
         N, ticks.
     min_dose
         Power is a decision variable with an energy cost.
-    alpha_dt_um_w
-        Escape bound per watt per tick ``α·Δt`` (µm/W), min-dose mode.
+    alpha_dt_um_w, escape0_um
+        Escape bound per tick ``|u| ≤ escape0_um + alpha_dt_um_w·P`` (µm/W and µm; the identified
+        hold speed ``a + b·P`` times Δt), min-dose mode.
     tick_s
         Δt, s.
     weights
@@ -171,6 +184,7 @@ class QPSpec:
     horizon: int = 10
     min_dose: bool = False
     alpha_dt_um_w: float = 1.0
+    escape0_um: float = 0.0
     tick_s: float = 1.0 / 15.0
     weights: QPWeights = field(default_factory=QPWeights)
     step_rows: bool = True
@@ -210,10 +224,10 @@ class CvxpyMPC:
                      D[k + 1] == D[k] + par["G"] @ (U[k] + E[k + 1] - E[k]) + par["H"] @ (E[k] - D[k]) + par["w"] - U[k]]
             mu = _OCT @ U[k]
             if spec.step_rows:
-                cons += [mu <= _COS8 * par["step"], -mu <= _COS8 * par["step"]]
+                cons += [mu <= par["step"], -mu <= par["step"]]
             if self.P is not None:
-                a = _COS8 * spec.alpha_dt_um_w
-                cons += [mu <= a * self.P[k], -mu <= a * self.P[k], self.P[k] >= par["pmin"], self.P[k] <= par["pmax"]]
+                bound = spec.escape0_um + spec.alpha_dt_um_w * self.P[k]
+                cons += [mu <= bound, -mu <= bound, self.P[k] >= par["pmin"], self.P[k] <= par["pmax"]]
                 cost = cost + wt.energy * spec.tick_s * self.P[k]
             cons += [X[k + 1] >= par["lo"], X[k + 1] <= par["hi"], nrm @ X[k + 1] >= par["lb"]]
             cons += [D[k + 1] - E[k + 1] <= par["tol"] + S[k], E[k + 1] - D[k + 1] <= par["tol"] + S[k]]
@@ -232,7 +246,7 @@ class CvxpyMPC:
         data = _shifted(data)
         p = self.par
         vals = {"x0": data.x0, "e0": data.e0, "d0": data.d0, "u_prev": data.u_prev, "w": data.w, "lo": data.lo,
-                "hi": data.hi, "ref": data.ref, "G": data.G, "H": data.H, "phi": data.phi, "step": data.step_um,
+                "hi": data.hi, "ref": data.ref, "G": data.G, "H": data.H, "phi": data.phi, "step": _row_step(data),
                 "lb": data.lb, "tol": data.shape_tol_um, "pmin": data.p_min_w, "pmax": data.p_max_w}
         for k, v in vals.items():
             p[k].value = np.asarray(v, float) if np.ndim(v) else float(v)
@@ -368,7 +382,7 @@ class ClarabelMPC:
         self.n_eq = row
         # inequalities (b − A z ≥ 0)
         nrm = half_plane_normals()
-        self._rows_step, self._rows_box, self._rows_hp, self._rows_shape = [], [], [], []
+        self._rows_step, self._rows_box, self._rows_hp, self._rows_shape, self._rows_escape = [], [], [], [], []
         for k in range(n):
             for sgn in (1.0, -1.0) if spec.step_rows else ():
                 for m in _OCT:
@@ -383,7 +397,8 @@ class ClarabelMPC:
                         for a in range(2):
                             if m[a] != 0.0:
                                 rows.add(row, self._u(k, a), ("c", sgn * m[a]))
-                        rows.add(row, self.ip + k, ("c", -_COS8 * spec.alpha_dt_um_w))
+                        rows.add(row, self.ip + k, ("c", -spec.alpha_dt_um_w))
+                        self._rows_escape.append(row)
                         row += 1
             for sgn in (1.0, -1.0):  # X ≤ hi, −X ≤ −lo
                 for a in range(2):
@@ -448,7 +463,8 @@ class ClarabelMPC:
         b[0:2], b[2:4], b[4:6] = data.x0, data.e0, data.d0
         for k, r0 in enumerate(self._row_d):
             b[r0:r0 + 2] = data.w
-        b[self._rows_step] = _COS8 * data.step_um
+        b[self._rows_step] = _row_step(data)
+        b[self._rows_escape] = self.spec.escape0_um
         for r, sgn, a in self._rows_box:
             b[r] = data.hi[a] if sgn > 0 else -data.lo[a]
         for r, j in self._rows_hp:
