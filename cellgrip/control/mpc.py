@@ -35,6 +35,9 @@ from .rules import RulesController
 TRACK = "track"
 """Maneuver label of a tick whose move the QP chose."""
 
+RETAIN_THRESHOLD_UM = 1.25
+"""Default bead-deviation threshold (the rules' ``l_th_um``) above which the mpc controller retains, µm."""
+
 
 @dataclass(frozen=True)
 class MPCSettings(Settings):
@@ -80,6 +83,9 @@ class MPCController(RulesController):
     def __init__(self, context: ControllerContext, **options):
         mpc_opts = {k: v for k, v in options.items() if k in _MPC_FIELDS}
         rules_opts = {k: v for k, v in options.items() if k not in _MPC_FIELDS}
+        # the QP keeps the cell at its place (shape term); the rules' retain is a backstop for
+        # a large deviation only, not for the lag a low-power push builds up
+        rules_opts.setdefault("l_th_um", RETAIN_THRESHOLD_UM)
         self.settings = MPCSettings.from_mapping(mpc_opts)
         self.context = context
         self._init_rules(context, rules_opts)
@@ -288,4 +294,4 @@ class MPCController(RulesController):
         return lb
 
 
-__all__ = ["MPCController", "MPCSettings", "TRACK"]
+__all__ = ["MPCController", "MPCSettings", "RETAIN_THRESHOLD_UM", "TRACK"]
