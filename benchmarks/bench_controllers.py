@@ -36,9 +36,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 
-import numpy as np
+# single-threaded BLAS: an episode's matrices are tiny, and on a shared machine BLAS threads only
+# oversubscribe the cores (set before numpy is imported)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 
 SUITE = {
     "fig5": ("fig5", ("G2", "G3", "G4", "G6"), (0.0, 0.0)),
