@@ -1,4 +1,5 @@
-"""Pictures of closed-loop episodes: overview plot, maneuver timeline, GIF animation.
+"""Pictures of closed-loop episodes: overview plot, maneuver timeline, GIF animation (with the
+``mpc`` controller's predicted cell path over its horizon where the log has one).
 
 Functions take an :class:`~cellgrip.episode.EpisodeResult` (its log and plans) and draw with the
 helpers of :mod:`studies.plotting`; files are written atomically through
@@ -99,6 +100,16 @@ def draw_snapshot(ax, formation: Formation, log, i: int, alpha: float = 0.8, tra
     if traps:
         t = np.asarray(log.traps[i])
         ax.plot(t[:, 0], t[:, 1], "x", color="k", ms=4, mew=1.0, zorder=6)
+    draw_prediction(ax, log, i)
+    return ax
+
+
+def draw_prediction(ax, log, i: int):
+    """The cell path a predictive controller (``mpc``) expected at log row ``i``, if any."""
+    pred = log.prediction[i] if i < len(log.prediction) else None
+    if pred is not None:
+        p = np.asarray(pred)
+        ax.plot(p[:, 0], p[:, 1], "-o", color="#6a3d9a", ms=1.8, lw=1.0, zorder=7)
     return ax
 
 
@@ -172,4 +183,4 @@ def animate_episode(result: EpisodeResult, scenario: Scenario, formation: Format
     return Path(path)
 
 
-__all__ = ["EXTRA_COLORS", "MANEUVER_COLORS", "RARE", "animate_episode", "legend_labels", "maneuver_color", "draw_cell_trace", "draw_maneuver_timeline", "draw_snapshot", "plot_episode"]
+__all__ = ["EXTRA_COLORS", "MANEUVER_COLORS", "RARE", "animate_episode", "draw_prediction", "legend_labels", "maneuver_color", "draw_cell_trace", "draw_maneuver_timeline", "draw_snapshot", "plot_episode"]

@@ -64,6 +64,9 @@ class TrapCommand:
         True once the last waypoint has been reached.
     bead_deviation_um
         ``(n,)`` deviation of each bead from where the generator puts it around the cell, µm.
+    prediction_um
+        ``(N + 1, 2)`` the cell path a predictive controller expects over its horizon (row 0
+        now), µm; ``None`` when it made no prediction this tick.
     """
 
     positions_um: np.ndarray
@@ -73,6 +76,7 @@ class TrapCommand:
     waypoint_index: int = 0
     finished: bool = False
     bead_deviation_um: np.ndarray | None = None
+    prediction_um: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if not is_maneuver_label(self.maneuver):
@@ -142,6 +146,7 @@ class Controller(Protocol):
 
 REGISTRY = Registry("controller", "cellgrip.controllers")
 REGISTRY.register("rules", "cellgrip.control.rules:RulesController")
+REGISTRY.register("mpc", "cellgrip.control.mpc:MPCController")
 
 
 def available() -> list[str]:

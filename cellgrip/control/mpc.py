@@ -21,16 +21,17 @@ The last solution's predicted cell path and formation states are :attr:`MPCContr
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..options import Settings, option
+from ..options import option
 from .context import ControllerContext
 from .mpc_model import FITTED_LAG_PHI, gains_for, hold_speed_line
 from .mpc_qp import N_HALF_PLANES, RELAXED_UM, ClarabelMPC, CvxpyMPC, QPData, QPSpec, QPWeights, half_plane_normals
-from .rules import RulesController
+from .rules import RulesController, RulesSettings
 
 TRACK = "track"
 """Maneuver label of a tick whose move the QP chose."""
@@ -40,10 +41,12 @@ RETAIN_THRESHOLD_UM = 1.25
 
 
 @dataclass(frozen=True)
-class MPCSettings(Settings):
-    """Options of the ``mpc`` controller (besides the rules controller's, which it also takes)."""
+class MPCSettings(RulesSettings):
+    """Options of the ``mpc`` controller: the rules controller's (its maneuver logic) and the QP's."""
 
     component = "controller mpc"
+    l_th_um: float = option(RETAIN_THRESHOLD_UM, "bead deviation above which the formation retains (the QP keeps "
+                            "the cell at its place; retain is a backstop), µm", gt=0)
     mode: str = option("track", "track: fixed power; min_dose: power is a variable, laser energy in the cost",
                        choices=("track", "min_dose"))
     horizon: int = option(10, "prediction horizon N, SLM ticks", kind=int, ge=2, le=40)
@@ -63,9 +66,6 @@ class MPCSettings(Settings):
     drift_gain: float = option(0.1, "gain of the per-tick drift estimate from the one-tick prediction error", ge=0, le=1)
 
 
-_MPC_FIELDS = set(MPCSettings.names())
-
-
 class MPCController(RulesController):
     """Model-predictive formation controller (see the module docstring).
 
@@ -81,14 +81,9 @@ class MPCController(RulesController):
     Settings = MPCSettings
 
     def __init__(self, context: ControllerContext, **options):
-        mpc_opts = {k: v for k, v in options.items() if k in _MPC_FIELDS}
-        rules_opts = {k: v for k, v in options.items() if k not in _MPC_FIELDS}
-        # the QP keeps the cell at its place (shape term); the rules' retain is a backstop for
-        # a large deviation only, not for the lag a low-power push builds up
-        rules_opts.setdefault("l_th_um", RETAIN_THRESHOLD_UM)
-        self.settings = MPCSettings.from_mapping(mpc_opts)
-        self.context = context
-        self._init_rules(context, rules_opts)
+        settings = MPCSettings.from_mapping(options)
+        super().__init__(context, **{k: getattr(settings, k) for k in RulesSettings.names()})
+        self.settings = settings  # a RulesSettings too: the maneuver logic reads its fields
         st, f = self.settings, context.formation
         self._min_dose = st.mode == "min_dose"
         self._level = "low" if self._min_dose else "table2"
@@ -126,14 +121,6 @@ class MPCController(RulesController):
         self.last_data: QPData | None = None
         self.recorded: list[QPData] | None = None  # set to [] to keep every solved tick's QPData
 
-    def _init_rules(self, context: ControllerContext, rules_opts: dict) -> None:
-        from .rules import RulesConfig
-
-        cfg = RulesConfig(speed_um_s=context.speed_um_s, omega_rad_s=context.omega_rad_s,
-                          update_rate_hz=context.update_rate_hz, max_step_um=context.safe_step_um,
-                          power_w=context.power_per_trap_w, **rules_opts)
-        super().__init__(context.formation, cfg)
-
     # -- the verb ---------------------------------------------------------------------------------
     def reset(self, waypoints, state) -> None:
         super().reset(waypoints, state)
@@ -160,8 +147,9 @@ class MPCController(RulesController):
             if self._min_dose:
                 self._power_total = self._power_for_jump(cmd.positions_um, before)
         powers = np.full(self.formation.n, self._power_total / self.formation.n)
-        return type(cmd)(cmd.positions_um, powers, TRACK if self._tracked else cmd.maneuver, cmd.state,
-                         cmd.waypoint_index, cmd.finished, cmd.bead_deviation_um)
+        pred = self.prediction["cell_um"].copy() if self.prediction is not None else None
+        return dataclasses.replace(cmd, powers_w=powers, maneuver=TRACK if self._tracked else cmd.maneuver,
+                                   prediction_um=pred)
 
     def _power_for_jump(self, traps: np.ndarray, before: np.ndarray) -> float:
         """Lowest total power whose speed bound covers the largest trap jump of this tick, W."""

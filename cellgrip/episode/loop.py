@@ -332,6 +332,7 @@ class EpisodeRunner:
         log.obstacles.append(est.obstacles.copy())
         dev = cmd.bead_deviation_um
         log.bead_deviation.append(np.zeros(self.formation.n) if dev is None else np.asarray(dev, float))
+        log.prediction.append(None if cmd.prediction_um is None else np.asarray(cmd.prediction_um, float).copy())
         if self.truth is not None:
             log.true_cell.append(self.truth.cell())
 
@@ -411,6 +412,8 @@ class EpisodeRunner:
             true_min_clearance_um=None if true_gap is None or not math.isfinite(true_gap) else float(true_gap),
             formation=self.formation.kind, planner=self.planner_name, controller=self.cfg.controller,
             scenario=self.scenario.name, seed=self.seed, config_hash=self.config_hash, detail=st.detail,
+            controller_p99_ms=float(np.percentile(books.controller_ms, 99)) if books.controller_ms else 0.0,
+            controller_fallbacks=int(getattr(self.controller, "fallbacks", 0)),
         )
 
 

@@ -44,6 +44,9 @@ class EpisodeLog:
         ``(T, n)`` bead deviations of controller step (iii), µm.
     true_cell
         ``(T, 2)`` true cell centre from the simulator, µm, or ``None`` on a real rig.
+    prediction
+        Per row, the ``(N + 1, 2)`` cell path a predictive controller expected over its horizon
+        (µm), or ``None``.
     plans
         Every plan's waypoints, with the time it was made (s from the start):
         ``[(t_s, (m, 3) array)]``.
@@ -60,6 +63,7 @@ class EpisodeLog:
     bead_deviation: list = field(default_factory=list)
     true_cell: list | None = None
     plans: list = field(default_factory=list)
+    prediction: list = field(default_factory=list)
 
     def __len__(self) -> int:
         return len(self.t_s)
@@ -79,6 +83,7 @@ class EpisodeLog:
         d["obstacles"] = [np.asarray(o).tolist() for o in self.obstacles]
         d["true_cell"] = None if self.true_cell is None else np.asarray(self.true_cell).tolist()
         d["plans"] = [{"t_s": t, "waypoints": np.asarray(w).tolist()} for t, w in self.plans]
+        d["prediction"] = [None if p is None else np.asarray(p).tolist() for p in self.prediction]
         return d
 
 
@@ -134,6 +139,11 @@ class EpisodeRecord:
         What ran.
     seed
         The episode's seed (``None`` if the rig is not seeded).
+    controller_p99_ms
+        99th percentile of the controller's wall time per call, ms.
+    controller_fallbacks
+        Ticks on which a controller with a fallback (``mpc``: the rules step after a failed or
+        late solve) used it.
     config_hash
         SHA-256 of the full configuration (scenario, formation, planner and its options,
         controller and its options, episode config, rig limits and world), hex.
@@ -175,6 +185,8 @@ class EpisodeRecord:
     seed: int | None
     config_hash: str
     detail: str = ""
+    controller_p99_ms: float = 0.0
+    controller_fallbacks: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (plain numbers, strings, lists)."""
