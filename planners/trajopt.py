@@ -263,44 +263,11 @@ class TrajOptPlanner:
         opts = self.Settings.from_mapping(problem.options).to_dict()
         problem.check_endpoints()
         sc = problem.scenario
-        warm_plan = None
-        if isinstance(opts["warm_start"], str):
-            from .astar import AStarPlanner
-
-            warm_plan = AStarPlanner().plan(problem.__class__(
-                sc, problem.formation, options=dict(opts["astar_options"]), clearance_um=problem.clearance_um,
-                rotation_cost=problem.rotation_cost, footprint_override=problem.footprint_override))
-            warm = warm_plan.waypoints
-        else:
-            warm = np.asarray(opts["warm_start"], float)
-        warm_cost = plan_cost_s(problem, warm)
-        if opts["shortcut"]:
-            checker, cost = MotionChecker(problem), CostModel.of(problem)
-            states, _ = improve_path(warm, checker, cost, sc.start, sc.goal, max_points=int(opts["shortcut_points"]))
-            warm = executable_waypoints(states, problem.heading_motion, sc.start, sc.goal)
+        warm, warm_cost, shortcut_cost = _warm_start(problem, opts)
         warm_s = time.perf_counter() - t0
-        shortcut_cost = plan_cost_s(problem, warm)
         knots = knots_from_waypoints(warm, problem.heading_motion, sc.start, sc.goal, float(opts["max_step_um"]))
-        v_max = float(sc.speed_um_s)
-        if opts["laser_power_w"] is not None:
-            v_max = min(v_max, escape_limited_speed_um_s(float(opts["laser_power_w"]), problem.formation.n, float(opts["power_margin"])))
-        attempts = []
-        result = None
-        for attempt, (all_obstacles, samples) in enumerate([(False, int(opts["samples"])), (True, 2 * int(opts["samples"]))]):
-            res = _solve_nlp(problem, knots, v_max, opts, samples, all_obstacles)
-            attempts.append(res)
-            if res["status"] not in _OK_STATUS:
-                raise NoPathError("infeasible", f"IPOPT ended with {res['status']} after {res['iterations']} iterations", status=res["status"])
-            waypoints = _to_waypoints(res["knots"], problem)
-            gap = path_gap_for(problem, waypoints)
-            res["gap"] = gap
-            if gap >= problem.clearance_um - 1e-9:
-                result = (res, waypoints)
-                break
-        if result is None:
-            last = attempts[-1]
-            raise NoPathError("infeasible", f"optimised path keeps only {last['gap']:.4f} µm of the {problem.clearance_um} µm clearance after the exact check", status=last["status"])
-        res, waypoints = result
+        v_max = _speed_limit_um_s(problem, opts)
+        res, waypoints, attempts = _solve_checked(problem, knots, v_max, opts)
         status = "exact"
         cost = plan_cost_s(problem, waypoints)
         if cost > shortcut_cost + 1e-9:
@@ -330,6 +297,64 @@ class TrajOptPlanner:
             },
         )
         return Plan.from_waypoints(problem, waypoints, self.name, stats)
+
+
+def _warm_start(problem: PlanningProblem, opts: dict) -> tuple[np.ndarray, float, float]:
+    """The warm-start waypoints (µm, rad), shortcut when ``opts["shortcut"]``.
+
+    Returns the waypoints and the Eq. 6 costs (s) of the path before and after the shortcut.
+    """
+    sc = problem.scenario
+    if isinstance(opts["warm_start"], str):
+        from .astar import AStarPlanner
+
+        warm_plan = AStarPlanner().plan(problem.__class__(
+            sc, problem.formation, options=dict(opts["astar_options"]), clearance_um=problem.clearance_um,
+            rotation_cost=problem.rotation_cost, footprint_override=problem.footprint_override))
+        warm = warm_plan.waypoints
+    else:
+        warm = np.asarray(opts["warm_start"], float)
+    warm_cost = plan_cost_s(problem, warm)
+    if opts["shortcut"]:
+        checker, cost = MotionChecker(problem), CostModel.of(problem)
+        states, _ = improve_path(warm, checker, cost, sc.start, sc.goal, max_points=int(opts["shortcut_points"]))
+        warm = executable_waypoints(states, problem.heading_motion, sc.start, sc.goal)
+    return warm, warm_cost, plan_cost_s(problem, warm)
+
+
+def _speed_limit_um_s(problem: PlanningProblem, opts: dict) -> float:
+    """``v_max`` (µm/s): the scenario's speed, capped by the escape-limited one when
+    ``laser_power_w`` is given."""
+    v_max = float(problem.scenario.speed_um_s)
+    if opts["laser_power_w"] is not None:
+        v_max = min(v_max, escape_limited_speed_um_s(float(opts["laser_power_w"]), problem.formation.n, float(opts["power_margin"])))
+    return v_max
+
+
+def _solve_checked(problem: PlanningProblem, knots: np.ndarray, v_max: float, opts: dict) -> tuple[dict, np.ndarray, list[dict]]:
+    """Solve the NLP and check the result with the exact sweeps; on failure rebuild once with
+    every obstacle and twice the samples.
+
+    Returns the accepted attempt (with its exact ``gap``, µm), its waypoints and all attempts.
+
+    Raises
+    ------
+    NoPathError
+        ``infeasible``: IPOPT did not converge, or the result fails the exact check twice.
+    """
+    attempts = []
+    for all_obstacles, samples in [(False, int(opts["samples"])), (True, 2 * int(opts["samples"]))]:
+        res = _solve_nlp(problem, knots, v_max, opts, samples, all_obstacles)
+        attempts.append(res)
+        if res["status"] not in _OK_STATUS:
+            raise NoPathError("infeasible", f"IPOPT ended with {res['status']} after {res['iterations']} iterations", status=res["status"])
+        waypoints = _to_waypoints(res["knots"], problem)
+        gap = path_gap_for(problem, waypoints)
+        res["gap"] = gap
+        if gap >= problem.clearance_um - 1e-9:
+            return res, waypoints, attempts
+    last = attempts[-1]
+    raise NoPathError("infeasible", f"optimised path keeps only {last['gap']:.4f} µm of the {problem.clearance_um} µm clearance after the exact check", status=last["status"])
 
 
 def _to_waypoints(knots: np.ndarray, problem: PlanningProblem) -> np.ndarray:
@@ -445,193 +470,284 @@ def _wall_function(discs_key: tuple, samples: int, heading: bool, clear: float, 
     return ca.Function("walls", [pa, pb, ta, tb, turn], [w, w])
 
 
-def _solve_nlp(problem: PlanningProblem, knots: np.ndarray, v_max: float, opts: dict, samples: int, all_obstacles: bool) -> dict:
-    """Build and solve the NLP of the module docstring; returns knots and solver facts."""
-    import casadi as ca
+class _Transcription:
+    """The NLP of the module docstring, built in named steps (variables, rows, cost, bounds).
 
-    tb = time.perf_counter()
-    sc = problem.scenario
-    fp = problem.footprint
-    heading = problem.heading_motion
-    rot_cost = problem.counts_rotation
-    omega = float(sc.omega_rad_s)
-    n = len(knots) - 1
-    clear = float(problem.clearance_um) + _MARGIN_UM
-    trust = float(opts["trust_um"])
-    discs_key = tuple(tuple(float(v) for v in row) for row in fp.discs)
-    rho = np.hypot(fp.discs[:, 0], fp.discs[:, 1])
-    reach = float((rho + fp.discs[:, 2]).max())
-    obstacles = np.asarray(sc.obstacles, float).reshape(-1, 3)
-    theta0 = float(sc.start[2])
+    Parameters
+    ----------
+    problem : PlanningProblem
+        The planning problem (scenario, footprint, clearance in µm).
+    knots : ndarray, shape (N + 1, 3)
+        Warm-start knots ``(x, y, θ)`` in µm and rad (:func:`knots_from_waypoints`).
+    v_max : float
+        Translation speed, µm/s.
+    opts : dict
+        Validated :class:`TrajOptSettings` as a mapping.
+    samples : int
+        Sub-intervals per rotation for the clearance rows.
+    all_obstacles : bool
+        Keep every obstacle, every wall and every row (the fallback attempt), not only those
+        that can become active inside the trust region.
 
-    # decision variables: knots, phase durations (and the heading chain for G2/G3)
-    S = getattr(ca, _SYM)
-    P = S.sym("p", 2, n + 1)
-    tau = S.sym("tau", n)
-    if heading:
-        TH = S.sym("th", n + 1)
-        sp = S.sym("sp", n)  # rotate-phase durations of positive and negative turns
-        sm = S.sym("sm", n)
-        turn = omega * (sp + sm)
-        z = ca.vertcat(ca.vec(P), TH, tau, sp, sm)
-    else:
-        D = S.sym("d", 2, n)
-        z = ca.vertcat(ca.vec(P), ca.vec(D), tau)
-    g, lbg, ubg = [], [], []
+    Build the NLP with :meth:`build` (the steps in their fixed order: the order of variables
+    and constraint rows is what IPOPT sees), then :meth:`solve`.
+    """
 
-    def add(expr, lo, hi):
+    def __init__(self, problem: PlanningProblem, knots: np.ndarray, v_max: float, opts: dict, samples: int,
+                 all_obstacles: bool):
+        sc = problem.scenario
+        fp = problem.footprint
+        self.problem, self.v_max, self.opts = problem, v_max, opts
+        self.samples, self.all_obstacles = samples, all_obstacles
+        self.heading = problem.heading_motion
+        self.omega = float(sc.omega_rad_s)  # rad/s
+        self.n = len(knots) - 1
+        self.clear = float(problem.clearance_um) + _MARGIN_UM  # µm
+        self.trust = float(opts["trust_um"])  # µm
+        self.trust_rad = float(opts["trust_rad"])  # rad
+        self.discs_key = tuple(tuple(float(v) for v in row) for row in fp.discs)
+        self.rho = np.hypot(fp.discs[:, 0], fp.discs[:, 1])  # µm, disc centres from the cell centre
+        self.reach = float((self.rho + fp.discs[:, 2]).max())  # µm
+        self.obstacles = np.asarray(sc.obstacles, float).reshape(-1, 3)
+        self.theta0 = float(sc.start[2])
+        self.warm_p = knots[:, :2]
+        self.th_w = knots[:, 2]
+        self.turn_w = np.abs(np.diff(self.th_w))
+        self.g, self.lbg, self.ubg = [], [], []
+
+    def build(self) -> None:
+        """Variables, dynamics rows, clearance rows, objective and bounds, in this order."""
+        self.variables()
+        self.dynamics()
+        self.clearance()
+        self.objective()
+        self.bounds()
+
+    def add(self, expr, lo: float, hi: float) -> None:
+        """Append the constraint rows ``lo ≤ vec(expr) ≤ hi`` (no-op when ``expr`` is empty)."""
+        import casadi as ca
+
         expr = ca.vec(expr)
         size = int(expr.numel())
         if size:
-            g.append(expr)
-            lbg.append(np.full(size, lo, float))
-            ubg.append(np.full(size, hi, float))
+            self.g.append(expr)
+            self.lbg.append(np.full(size, lo, float))
+            self.ubg.append(np.full(size, hi, float))
 
-    # dynamics: exact integration of the piecewise-constant controls over each phase
-    if heading:
-        add(P[:, 1:] - P[:, :n] - ca.vertcat(v_max * tau.T * ca.cos(TH[:n].T), v_max * tau.T * ca.sin(TH[:n].T)), 0.0, 0.0)
-        add(TH[1:] - TH[:n] - omega * (sp - sm), 0.0, 0.0)
-        seg_len = v_max * tau
-    else:
-        add(P[:, 1:] - P[:, :n] - D, 0.0, 0.0)
-        sq = (D[0, :] ** 2 + D[1, :] ** 2).T
-        add(sq - (v_max * tau) ** 2, -np.inf, 0.0)
-        seg_len = ca.sqrt(sq + 1e-12)
+    def variables(self) -> None:
+        """Decision variables ``z``: knot positions (µm), phase durations (s), and for G2/G3 the
+        heading chain (rad) with the rotate-phase durations of positive and negative turns (s)."""
+        import casadi as ca
 
-    # which (step, obstacle) pairs and which steps near walls can matter inside the trust region
-    warm_p = knots[:, :2]
-    a, b = warm_p[:-1], warm_p[1:]
-    lens = np.hypot(*(b - a).T)
-    max_len = float(lens.max()) + 2.0 * math.sqrt(2.0) * trust
-    band = reach + math.sqrt(2.0) * trust + clear + float(rho.max()) * (1.0 - math.cos(_MAX_TURN / (2 * samples))) + 0.5
-    if len(obstacles) and n:
-        ab = b - a
-        l2 = np.maximum((ab**2).sum(1), 1e-300)
-        t = np.clip(((obstacles[None, :, :2] - a[:, None]) * ab[:, None]).sum(-1) / l2[:, None], 0, 1)
-        close = a[:, None] + t[..., None] * ab[:, None]
-        dist = np.hypot(close[..., 0] - obstacles[None, :, 0], close[..., 1] - obstacles[None, :, 1]) - obstacles[None, :, 2]
-        ks, ls = np.nonzero(np.ones_like(dist, bool) if all_obstacles else dist < band)
-    else:
-        ks = ls = np.zeros(0, int)
-    wx0, wy0, wx1, wy1 = sc.workspace
-    if n:
-        near_wall = np.minimum.reduce([np.minimum(a[:, 0], b[:, 0]) - wx0, wx1 - np.maximum(a[:, 0], b[:, 0]),
-                                       np.minimum(a[:, 1], b[:, 1]) - wy0, wy1 - np.maximum(a[:, 1], b[:, 1])])
-        wall_steps = np.arange(n) if all_obstacles else np.nonzero(near_wall < band)[0]
-    else:
-        wall_steps = np.zeros(0, int)
+        n = self.n
+        S = getattr(ca, _SYM)
+        self.P = S.sym("p", 2, n + 1)
+        self.tau = S.sym("tau", n)
+        if self.heading:
+            self.TH = S.sym("th", n + 1)
+            self.sp = S.sym("sp", n)
+            self.sm = S.sym("sm", n)
+            self.turn = self.omega * (self.sp + self.sm)
+            self.z = ca.vertcat(ca.vec(self.P), self.TH, self.tau, self.sp, self.sm)
+        else:
+            self.D = S.sym("d", 2, n)
+            self.z = ca.vertcat(ca.vec(self.P), ca.vec(self.D), self.tau)
 
-    th_w = knots[:, 2]
-    turn_w = np.abs(np.diff(th_w))
-    trust_rad = float(opts["trust_rad"])
+    def dynamics(self) -> None:
+        """Rows of the exact integration of the piecewise-constant controls over each phase;
+        sets ``seg_len`` (µm), the length of each step's translation."""
+        import casadi as ca
 
-    def step_args(idx, warm: bool):
+        P, tau, n, v_max = self.P, self.tau, self.n, self.v_max
+        if self.heading:
+            TH = self.TH
+            self.add(P[:, 1:] - P[:, :n] - ca.vertcat(v_max * tau.T * ca.cos(TH[:n].T), v_max * tau.T * ca.sin(TH[:n].T)), 0.0, 0.0)
+            self.add(TH[1:] - TH[:n] - self.omega * (self.sp - self.sm), 0.0, 0.0)
+            self.seg_len = v_max * tau
+        else:
+            self.add(P[:, 1:] - P[:, :n] - self.D, 0.0, 0.0)
+            sq = (self.D[0, :] ** 2 + self.D[1, :] ** 2).T
+            self.add(sq - (v_max * tau) ** 2, -np.inf, 0.0)
+            self.seg_len = ca.sqrt(sq + 1e-12)
+
+    def candidates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Which (step, obstacle) pairs and which steps near walls can matter inside the trust
+        region: returns step and obstacle indices of the pairs, and the wall steps. Also sets
+        the warm-start step lengths ``lens`` and the longest step ``max_len`` (µm)."""
+        n, trust, obstacles = self.n, self.trust, self.obstacles
+        a, b = self.warm_p[:-1], self.warm_p[1:]
+        self.lens = np.hypot(*(b - a).T)
+        self.max_len = float(self.lens.max()) + 2.0 * math.sqrt(2.0) * trust
+        band = (self.reach + math.sqrt(2.0) * trust + self.clear
+                + float(self.rho.max()) * (1.0 - math.cos(_MAX_TURN / (2 * self.samples))) + 0.5)
+        if len(obstacles) and n:
+            ab = b - a
+            l2 = np.maximum((ab**2).sum(1), 1e-300)
+            t = np.clip(((obstacles[None, :, :2] - a[:, None]) * ab[:, None]).sum(-1) / l2[:, None], 0, 1)
+            close = a[:, None] + t[..., None] * ab[:, None]
+            dist = np.hypot(close[..., 0] - obstacles[None, :, 0], close[..., 1] - obstacles[None, :, 1]) - obstacles[None, :, 2]
+            ks, ls = np.nonzero(np.ones_like(dist, bool) if self.all_obstacles else dist < band)
+        else:
+            ks = ls = np.zeros(0, int)
+        wx0, wy0, wx1, wy1 = self.problem.scenario.workspace
+        if n:
+            near_wall = np.minimum.reduce([np.minimum(a[:, 0], b[:, 0]) - wx0, wx1 - np.maximum(a[:, 0], b[:, 0]),
+                                           np.minimum(a[:, 1], b[:, 1]) - wy0, wy1 - np.maximum(a[:, 1], b[:, 1])])
+            wall_steps = np.arange(n) if self.all_obstacles else np.nonzero(near_wall < band)[0]
+        else:
+            wall_steps = np.zeros(0, int)
+        return ks, ls, wall_steps
+
+    def step_args(self, idx, warm: bool) -> tuple:
+        """Inputs ``pa, pb, ta, tb, turn`` of :func:`_pair_function` for steps ``idx``: the
+        warm-start numbers (µm, rad) when ``warm``, else the decision variables."""
+        import casadi as ca
+
         kk = [int(k) for k in idx]
         kn = [k + 1 for k in kk]
         if warm:
-            return (ca.DM(warm_p[kk].T), ca.DM(warm_p[kn].T), ca.DM(th_w[kk]).T, ca.DM(th_w[kn]).T,
-                    ca.DM(turn_w[kk] if heading else np.zeros(len(kk))).T)
-        if heading:
-            return P[:, kk], P[:, kn], TH[kk].T, TH[kn].T, turn[kk].T
+            return (ca.DM(self.warm_p[kk].T), ca.DM(self.warm_p[kn].T), ca.DM(self.th_w[kk]).T, ca.DM(self.th_w[kn]).T,
+                    ca.DM(self.turn_w[kk] if self.heading else np.zeros(len(kk))).T)
+        if self.heading:
+            return self.P[:, kk], self.P[:, kn], self.TH[kk].T, self.TH[kn].T, self.turn[kk].T
         m = len(kk)
-        return P[:, kk], P[:, kn], ca.DM.ones(1, m) * theta0, ca.DM.ones(1, m) * theta0, ca.DM.zeros(1, m)
+        return self.P[:, kk], self.P[:, kn], ca.DM.ones(1, m) * self.theta0, ca.DM.ones(1, m) * self.theta0, ca.DM.zeros(1, m)
 
-    def keep_rows(fun, idx, extra, wall):
-        """Rows whose warm-start slack is within what the trust region lets them move."""
-        slack = np.asarray(fun(*step_args(idx, True), *extra)[1], float).reshape(-1, order="F")
-        info = _row_reach(discs_key, samples, heading, wall)
-        per = len(info)
+    def keep_rows(self, fun, idx, extra: tuple, wall: bool) -> np.ndarray:
+        """Rows whose warm-start slack (µm) is within what the trust region lets them move."""
+        slack = np.asarray(fun(*self.step_args(idx, True), *extra)[1], float).reshape(-1, order="F")
+        info = _row_reach(self.discs_key, self.samples, self.heading, wall)
         rho_r = np.tile(info[:, 0], len(idx))
-        grow = np.tile(info[:, 1], len(idx)) * rho_r * (1.0 - math.cos(_MAX_TURN / (2 * samples)))
-        reach_r = math.sqrt(2.0) * trust + rho_r * trust_rad + grow + 0.5
-        if all_obstacles:
-            return np.arange(len(slack)), per
-        return np.nonzero(slack < reach_r)[0], per
+        grow = np.tile(info[:, 1], len(idx)) * rho_r * (1.0 - math.cos(_MAX_TURN / (2 * self.samples)))
+        reach_r = math.sqrt(2.0) * self.trust + rho_r * self.trust_rad + grow + 0.5
+        if self.all_obstacles:
+            return np.arange(len(slack))
+        return np.nonzero(slack < reach_r)[0]
 
-    if len(ks):
-        obs_dm = ca.DM(obstacles[ls].T)
-        F = _pair_function(discs_key, samples, heading, clear).map(len(ks))
-        rows, _ = keep_rows(F, ks, (obs_dm,), False)
-        if len(rows):
-            add(ca.vec(F(*step_args(ks, False), obs_dm)[0])[[int(r) for r in rows]], 0.0, np.inf)
-    if len(wall_steps):
-        W = _wall_function(discs_key, samples, heading, clear, tuple(sc.workspace)).map(len(wall_steps))
-        rows, _ = keep_rows(W, wall_steps, (), True)
-        if len(rows):
-            add(ca.vec(W(*step_args(wall_steps, False))[0])[[int(r) for r in rows]], 0.0, np.inf)
+    def clearance(self) -> None:
+        """Clearance rows (``≥ 0``): obstacle pairs, then walls, only the rows :meth:`keep_rows` keeps."""
+        import casadi as ca
 
-    # cost: transport time + rotation time + weight * laser energy
-    transport = ca.sum1(tau)
-    rotation = ca.sum1(sp + sm) if heading else 0.0
-    eps_t = 1e-6
-    energy = ca.sum1((tau + eps_t) * laser_power_w(seg_len / (tau + eps_t), problem.formation.n, float(opts["power_margin"])))
-    w_e = float(opts["energy_weight"])
-    if heading and not rot_cost:
-        # rotations cost nothing in Eq. 6 then; a tiny weight keeps the turns from wandering
-        objective = transport + 1e-6 * rotation + w_e * energy
-    else:
-        objective = transport + rotation + w_e * energy
+        ks, ls, wall_steps = self.candidates()
+        if len(ks):
+            obs_dm = ca.DM(self.obstacles[ls].T)
+            F = _pair_function(self.discs_key, self.samples, self.heading, self.clear).map(len(ks))
+            rows = self.keep_rows(F, ks, (obs_dm,), False)
+            if len(rows):
+                self.add(ca.vec(F(*self.step_args(ks, False), obs_dm)[0])[[int(r) for r in rows]], 0.0, np.inf)
+        if len(wall_steps):
+            W = _wall_function(self.discs_key, self.samples, self.heading, self.clear,
+                               tuple(self.problem.scenario.workspace)).map(len(wall_steps))
+            rows = self.keep_rows(W, wall_steps, (), True)
+            if len(rows):
+                self.add(ca.vec(W(*self.step_args(wall_steps, False))[0])[[int(r) for r in rows]], 0.0, np.inf)
 
-    # bounds and the warm start
-    lo_p, hi_p = warm_p - trust, warm_p + trust
-    lo_p[0] = hi_p[0] = warm_p[0]
-    lo_p[-1] = hi_p[-1] = warm_p[-1]
-    lbz, ubz, z0 = [lo_p.reshape(-1)], [hi_p.reshape(-1)], [warm_p.reshape(-1)]  # vec(): x0, y0, x1, ...
-    if heading:
-        lo_t, hi_t = th_w - trust_rad, th_w + trust_rad
-        lo_t[0] = hi_t[0] = th_w[0]
-        lo_t[-1] = hi_t[-1] = th_w[-1]
-        dth = np.diff(th_w)
-        lbz += [lo_t, np.zeros(n), np.zeros(n), np.zeros(n)]
-        ubz += [hi_t, np.full(n, max_len / v_max), np.full(n, _MAX_TURN / omega), np.full(n, _MAX_TURN / omega)]
-        z0 += [th_w, lens / v_max, np.maximum(dth, 0.0) / omega, np.maximum(-dth, 0.0) / omega]
-    else:
-        lbz += [np.full(2 * n, -max_len), np.zeros(n)]
-        ubz += [np.full(2 * n, max_len), np.full(n, max_len / v_max)]
-        z0 += [(b - a).reshape(-1), lens / v_max]
-    G = ca.vertcat(*g)
-    ipopt = {
-        "print_level": 5 if opts["verbose"] else 0,
-        "sb": "yes",
-        "tol": float(opts["tol_rel"]),
-        "acceptable_tol": 1e-6,
-        "max_iter": int(opts["max_iterations"]),
-        "max_wall_time": float(opts["time_limit_s"]),
-        "mu_strategy": "adaptive",
-        "hessian_approximation": str(opts["hessian"]),
-        "bound_push": 1e-8,
-        "bound_frac": 1e-8,
-    }
-    solver = ca.nlpsol("trajopt", "ipopt", {"x": z, "f": objective, "g": G},
-                       {"ipopt": ipopt, "print_time": False, "error_on_fail": False})
+    def objective(self) -> None:
+        """Cost (s): transport time + rotation time + ``energy_weight`` (s/J) · laser energy (J)."""
+        import casadi as ca
+
+        tau = self.tau
+        transport = ca.sum1(tau)
+        rotation = ca.sum1(self.sp + self.sm) if self.heading else 0.0
+        eps_t = 1e-6
+        energy = ca.sum1((tau + eps_t) * laser_power_w(self.seg_len / (tau + eps_t), self.problem.formation.n,
+                                                       float(self.opts["power_margin"])))
+        w_e = float(self.opts["energy_weight"])
+        if self.heading and not self.problem.counts_rotation:
+            # rotations cost nothing in Eq. 6 then; a tiny weight keeps the turns from wandering
+            self.f = transport + 1e-6 * rotation + w_e * energy
+        else:
+            self.f = transport + rotation + w_e * energy
+
+    def bounds(self) -> None:
+        """Variable bounds ``lbz, ubz`` and the warm start ``z0``, in the order of ``z``: knots
+        within ``trust_um`` per axis (ends fixed), headings within ``trust_rad``, durations ≥ 0."""
+        n, v_max, omega, warm_p, th_w = self.n, self.v_max, self.omega, self.warm_p, self.th_w
+        lo_p, hi_p = warm_p - self.trust, warm_p + self.trust
+        lo_p[0] = hi_p[0] = warm_p[0]
+        lo_p[-1] = hi_p[-1] = warm_p[-1]
+        lbz, ubz, z0 = [lo_p.reshape(-1)], [hi_p.reshape(-1)], [warm_p.reshape(-1)]  # vec(): x0, y0, x1, ...
+        if self.heading:
+            lo_t, hi_t = th_w - self.trust_rad, th_w + self.trust_rad
+            lo_t[0] = hi_t[0] = th_w[0]
+            lo_t[-1] = hi_t[-1] = th_w[-1]
+            dth = np.diff(th_w)
+            lbz += [lo_t, np.zeros(n), np.zeros(n), np.zeros(n)]
+            ubz += [hi_t, np.full(n, self.max_len / v_max), np.full(n, _MAX_TURN / omega), np.full(n, _MAX_TURN / omega)]
+            z0 += [th_w, self.lens / v_max, np.maximum(dth, 0.0) / omega, np.maximum(-dth, 0.0) / omega]
+        else:
+            a, b = warm_p[:-1], warm_p[1:]
+            lbz += [np.full(2 * n, -self.max_len), np.zeros(n)]
+            ubz += [np.full(2 * n, self.max_len), np.full(n, self.max_len / v_max)]
+            z0 += [(b - a).reshape(-1), self.lens / v_max]
+        self.lbz, self.ubz, self.z0 = np.concatenate(lbz), np.concatenate(ubz), np.concatenate(z0)
+
+    def solver(self):
+        """The CasADi ``nlpsol`` with IPOPT's options from ``opts``; sets ``G``, all constraint rows."""
+        import casadi as ca
+
+        opts = self.opts
+        self.G = ca.vertcat(*self.g)
+        ipopt = {
+            "print_level": 5 if opts["verbose"] else 0,
+            "sb": "yes",
+            "tol": float(opts["tol_rel"]),
+            "acceptable_tol": 1e-6,
+            "max_iter": int(opts["max_iterations"]),
+            "max_wall_time": float(opts["time_limit_s"]),
+            "mu_strategy": "adaptive",
+            "hessian_approximation": str(opts["hessian"]),
+            "bound_push": 1e-8,
+            "bound_frac": 1e-8,
+        }
+        return ca.nlpsol("trajopt", "ipopt", {"x": self.z, "f": self.f, "g": self.G},
+                         {"ipopt": ipopt, "print_time": False, "error_on_fail": False})
+
+    def unpack(self, zopt: np.ndarray) -> dict:
+        """Knots ``(N + 1, 3)`` (µm, rad), duration ``T`` (s) and laser energy (J) of a solution."""
+        n, heading = self.n, self.heading
+        pos = zopt[: 2 * (n + 1)].reshape(n + 1, 2)
+        if heading:
+            th = zopt[2 * (n + 1): 3 * (n + 1)]
+            off = 3 * (n + 1)
+            tau_v = zopt[off: off + n]
+            duration = float(zopt[off: off + 3 * n].sum())
+        else:
+            th = np.full(n + 1, self.theta0)
+            tau_v = zopt[2 * (n + 1) + 2 * n:]
+            duration = float(tau_v.sum())
+        seg = np.hypot(*np.diff(pos, axis=0).T)
+        speeds = np.minimum(seg / np.maximum(tau_v, 1e-12), self.v_max)
+        power = laser_power_w(speeds, self.problem.formation.n, float(self.opts["power_margin"]))
+        energy_j = float(np.sum(tau_v * np.asarray(power, float)))
+        return {"knots": np.column_stack([pos, th]), "duration_s": duration, "energy_j": energy_j}
+
+
+def _solve_nlp(problem: PlanningProblem, knots: np.ndarray, v_max: float, opts: dict, samples: int, all_obstacles: bool) -> dict:
+    """Build and solve the NLP of the module docstring (:class:`_Transcription`).
+
+    Returns the optimised knots (µm, rad) and the solver's facts: IPOPT ``status``,
+    ``iterations``, ``objective`` (s), ``duration_s``, ``energy_j``, ``n_constraints`` and the
+    build and solve wall times (s).
+    """
+    tb = time.perf_counter()
+    nlp = _Transcription(problem, knots, v_max, opts, samples, all_obstacles)
+    nlp.build()
+    solver = nlp.solver()
     build_s = time.perf_counter() - tb
     t_solve = time.perf_counter()
-    sol = solver(x0=np.concatenate(z0), lbx=np.concatenate(lbz), ubx=np.concatenate(ubz),
-                 lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
+    sol = solver(x0=nlp.z0, lbx=nlp.lbz, ubx=nlp.ubz, lbg=np.concatenate(nlp.lbg), ubg=np.concatenate(nlp.ubg))
     solve_s = time.perf_counter() - t_solve
     st = solver.stats()
-    zopt = np.asarray(sol["x"], float).reshape(-1)
-    pos = zopt[: 2 * (n + 1)].reshape(n + 1, 2)
-    if heading:
-        th = zopt[2 * (n + 1): 3 * (n + 1)]
-        off = 3 * (n + 1)
-        tau_v = zopt[off: off + n]
-        duration = float(zopt[off: off + 3 * n].sum())
-    else:
-        th = np.full(n + 1, theta0)
-        tau_v = zopt[2 * (n + 1) + 2 * n:]
-        duration = float(tau_v.sum())
-    seg = np.hypot(*np.diff(pos, axis=0).T)
-    speeds = np.minimum(seg / np.maximum(tau_v, 1e-12), v_max)
-    energy_j = float(np.sum(tau_v * np.asarray(laser_power_w(speeds, problem.formation.n, float(opts["power_margin"])), float)))
+    out = nlp.unpack(np.asarray(sol["x"], float).reshape(-1))
     return {
-        "knots": np.column_stack([pos, th]),
+        "knots": out["knots"],
         "status": st.get("return_status", "unknown"),
         "iterations": int(st.get("iter_count", 0)),
         "objective": float(sol["f"]),
-        "duration_s": duration,
-        "energy_j": energy_j,
-        "n_constraints": int(G.numel()),
+        "duration_s": out["duration_s"],
+        "energy_j": out["energy_j"],
+        "n_constraints": int(nlp.G.numel()),
         "build_s": build_s,
         "solve_s": solve_s,
     }
