@@ -193,7 +193,7 @@ def densify(points: np.ndarray, max_points: int) -> tuple[np.ndarray, np.ndarray
 def shortcut_positions(points: np.ndarray, checker: MotionChecker, cost: CostModel, start_theta: float, goal_theta: float):
     """Cheapest executable path through a subsequence of ``points`` (Eq. 6), or ``None``.
 
-    ``points`` ``(k, 2)`` runs from the start to the goal position. The path visits an
+    ``points`` ``(k, 2)`` (µm) runs from the start to the goal position. The path visits an
     increasing subsequence, moving straight between chosen points (G2/G3: turning in place at
     each to face the next one, the shortest way). Every translation and every turn is checked
     exactly with :class:`MotionChecker`'s vectorised sweeps. Dynamic programming over the
@@ -202,9 +202,9 @@ def shortcut_positions(points: np.ndarray, checker: MotionChecker, cost: CostMod
     Returns
     -------
     (states, cost_s) or None
-        States ``(m, 3)`` whose headings are the travel directions (the start and goal
-        headings at the ends), and their Eq. 6 cost; ``None`` when no chain of valid motions
-        joins the ends.
+        States ``(m, 3)`` (µm, rad) whose headings are the travel directions (the start and
+        goal headings at the ends), and their Eq. 6 cost (s); ``None`` when no chain of valid
+        motions joins the ends.
     """
     p = np.asarray(points, float)
     k = len(p)
@@ -218,54 +218,49 @@ def shortcut_positions(points: np.ndarray, checker: MotionChecker, cost: CostMod
         theta = np.full(len(ii), start_theta)
     ok = checker.translations_ok(p[ii], p[jj], theta)
     ok &= length > 0
-    v = cost.speed_um_s
     if not cost.heading_motion:
-        # shortest path in a DAG over the points
-        best = np.full(k, np.inf)
-        prev = np.full(k, -1)
-        best[0] = 0.0
-        lut = {(int(a), int(b)): float(L) for a, b, L, o in zip(ii, jj, length, ok) if o}
-        for j in range(1, k):
-            for i in range(j):
-                L = lut.get((i, j))
-                if L is not None and best[i] + L / v < best[j]:
-                    best[j] = best[i] + L / v
-                    prev[j] = i
-        if not np.isfinite(best[-1]):
-            return None
-        chain = [k - 1]
-        while chain[-1] != 0:
-            chain.append(int(prev[chain[-1]]))
-        chain.reverse()
-        states = np.column_stack([p[chain], np.full(len(chain), start_theta)])
-        return states, float(best[-1])
+        return _shortcut_fixed_heading(p, ii, jj, length, ok, cost.speed_um_s, start_theta)
+    return _shortcut_heading(p, length, phi, [(int(a), int(b)) for a, b, o in zip(ii, jj, ok) if o],
+                             checker, cost, start_theta, goal_theta)
 
-    # G2/G3: DP over directed edges (i -> j); turning at j from phi_ij to phi_jl
-    edges = [(int(a), int(b)) for a, b, o in zip(ii, jj, ok) if o]
+
+def _shortcut_fixed_heading(p: np.ndarray, ii, jj, length, ok, v: float, theta: float):
+    """G4/G6 part of :func:`shortcut_positions`: shortest path in the DAG of valid moves.
+
+    ``ii, jj`` index the point pairs ``i < j``, ``length`` their distances (µm), ``ok`` their
+    validity; ``v`` is the speed (µm/s) and ``theta`` the fixed heading (rad).
+    """
+    k = len(p)
+    best = np.full(k, np.inf)
+    prev = np.full(k, -1)
+    best[0] = 0.0
+    lut = {(int(a), int(b)): float(L) for a, b, L, o in zip(ii, jj, length, ok) if o}
+    for j in range(1, k):
+        for i in range(j):
+            L = lut.get((i, j))
+            if L is not None and best[i] + L / v < best[j]:
+                best[j] = best[i] + L / v
+                prev[j] = i
+    if not np.isfinite(best[-1]):
+        return None
+    chain = [k - 1]
+    while chain[-1] != 0:
+        chain.append(int(prev[chain[-1]]))
+    chain.reverse()
+    states = np.column_stack([p[chain], np.full(len(chain), theta)])
+    return states, float(best[-1])
+
+
+def _shortcut_heading(p: np.ndarray, length, phi, edges: list[tuple[int, int]], checker: MotionChecker,
+                      cost: CostModel, start_theta: float, goal_theta: float):
+    """G2/G3 part of :func:`shortcut_positions`: DP over the valid directed edges ``(i, j)``,
+    turning in place at ``j`` from ``phi_ij`` to ``phi_jl`` (``length`` µm and ``phi`` rad per
+    pair ``i < j`` in :func:`numpy.triu_indices` order)."""
+    k = len(p)
     ephi = np.array([phi[(a * (2 * k - a - 1)) // 2 + (b - a - 1)] for a, b in edges]) if edges else np.zeros(0)
     elen = np.array([length[(a * (2 * k - a - 1)) // 2 + (b - a - 1)] for a, b in edges]) if edges else np.zeros(0)
-    out_of = [[] for _ in range(k)]
-    into = [[] for _ in range(k)]
-    for n, (a, b) in enumerate(edges):
-        out_of[a].append(n)
-        into[b].append(n)
-    # turn checks: start turn (edges out of 0), interior turns (edge into j, edge out of j), goal turn
-    starts = np.array(out_of[0], int)
-    pairs = [(e1, e2) for j in range(1, k - 1) for e1 in into[j] for e2 in out_of[j]]
-    ends = np.array(into[k - 1], int)
-    start_ok = checker.rotations_ok(np.repeat(p[:1], len(starts), 0), np.full(len(starts), start_theta), ephi[starts]) if len(starts) else np.zeros(0, bool)
-    if pairs:
-        pe = np.array(pairs, int)
-        centres = p[[edges[e][1] for e in pe[:, 0]]]
-        pair_ok = checker.rotations_ok(centres, ephi[pe[:, 0]], ephi[pe[:, 1]])
-    else:
-        pe = np.zeros((0, 2), int)
-        pair_ok = np.zeros(0, bool)
-    end_ok = checker.rotations_ok(np.repeat(p[-1:], len(ends), 0), ephi[ends], np.full(len(ends), goal_theta)) if len(ends) else np.zeros(0, bool)
-    succ = [[] for _ in edges]
-    for (e1, e2), o in zip(pe, pair_ok):
-        if o:
-            succ[e1].append(e2)
+    starts, start_ok, succ, ends, end_ok = _turn_graph(p, edges, ephi, checker, start_theta, goal_theta)
+    v = cost.speed_um_s
     best = np.full(len(edges), np.inf)
     prev = np.full(len(edges), -1)
     for e, o in zip(starts, start_ok):
@@ -301,6 +296,39 @@ def shortcut_positions(points: np.ndarray, checker: MotionChecker, cost: CostMod
     # the arrival heading at each interior point is the incoming direction, so the move
     # model's first turn is the whole turn between the two directions
     return np.array(states, float), float(final_cost)
+
+
+def _turn_graph(p: np.ndarray, edges: list[tuple[int, int]], ephi: np.ndarray, checker: MotionChecker,
+                start_theta: float, goal_theta: float):
+    """The turns of :func:`_shortcut_heading`, checked exactly in three vectorised batches.
+
+    Returns the edges out of the start point and whether the start turn (from ``start_theta``,
+    rad) onto each is free; per edge the edges that may follow it (turn at the shared point
+    free); the edges into the goal point and whether the goal turn (to ``goal_theta``) is free.
+    """
+    k = len(p)
+    out_of = [[] for _ in range(k)]
+    into = [[] for _ in range(k)]
+    for n, (a, b) in enumerate(edges):
+        out_of[a].append(n)
+        into[b].append(n)
+    starts = np.array(out_of[0], int)
+    pairs = [(e1, e2) for j in range(1, k - 1) for e1 in into[j] for e2 in out_of[j]]
+    ends = np.array(into[k - 1], int)
+    start_ok = checker.rotations_ok(np.repeat(p[:1], len(starts), 0), np.full(len(starts), start_theta), ephi[starts]) if len(starts) else np.zeros(0, bool)
+    if pairs:
+        pe = np.array(pairs, int)
+        centres = p[[edges[e][1] for e in pe[:, 0]]]
+        pair_ok = checker.rotations_ok(centres, ephi[pe[:, 0]], ephi[pe[:, 1]])
+    else:
+        pe = np.zeros((0, 2), int)
+        pair_ok = np.zeros(0, bool)
+    end_ok = checker.rotations_ok(np.repeat(p[-1:], len(ends), 0), ephi[ends], np.full(len(ends), goal_theta)) if len(ends) else np.zeros(0, bool)
+    succ = [[] for _ in edges]
+    for (e1, e2), o in zip(pe, pair_ok):
+        if o:
+            succ[e1].append(e2)
+    return starts, start_ok, succ, ends, end_ok
 
 
 def improve_path(states, checker: MotionChecker, cost: CostModel, start, goal, rounds: int = 3, max_points: int = 36):
