@@ -202,71 +202,32 @@ class _OMPLPlanner:
 
     # -- OMPL set-up ----------------------------------------------------------------------------
     def _setup(self, problem: PlanningProblem, ob, symmetric_edges: bool):
+        """Space information and problem definition of ``problem`` with the Eq. 6 objective.
+
+        ``symmetric_edges``: accept an SE(2) motion only if both directions are valid (PRM's
+        undirected roadmap). Returns ``(si, pdef, objective, checker, keep, se2, theta0)``;
+        ``keep`` holds the OMPL objects that must stay alive while OMPL uses them.
+
+        Raises
+        ------
+        NoPathError
+            ``goal_in_collision`` when a G4/G6 formation collides at the goal with the start
+            heading it keeps.
+        """
         se2 = problem.heading_motion
         sc = problem.scenario
         checker = MotionChecker(problem)
         cost = CostModel.of(problem)
         theta0 = float(sc.start[2])
-        xmin, ymin, xmax, ymax = sc.workspace
-        if se2:
-            space = ob.SE2StateSpace()
-        else:
-            space = ob.RealVectorStateSpace(2)
-        bounds = ob.RealVectorBounds(2)
-        bounds.setLow(0, xmin)
-        bounds.setLow(1, ymin)
-        bounds.setHigh(0, xmax)
-        bounds.setHigh(1, ymax)
-        space.setBounds(bounds)
+        space, bounds = _state_space(ob, se2, sc.workspace)
         si = ob.SpaceInformation(space)
 
         def state_valid(s) -> bool:
             x, y, th = _state_tuple(s, se2, theta0)
             return checker.state_ok(x, y, th)
 
-        class Validator(ob.MotionValidator):
-            def checkMotion(self, a, b):  # noqa: N802 (OMPL's name)
-                sa = _state_tuple(a, se2, theta0)
-                sb = _state_tuple(b, se2, theta0)
-                ok = checker.edge_ok(sa, sb, se2)
-                if ok and symmetric_edges and se2:
-                    ok = checker.edge_ok(sb, sa, se2)
-                return ok
-
-        Cost = ob.Cost
-        inv_v = 1.0 / cost.speed_um_s
-        inv_w = 1.0 / cost.omega_rad_s
-        two_pi, pi, atan2, hypot = 2.0 * math.pi, math.pi, math.atan2, math.hypot
-        if se2 and cost.rotation_counts:
-            def motion_cost(a, b):  # CostModel.edge_s, flattened: RRT* calls it ~100 times per sample
-                ax, ay, at = a.getX(), a.getY(), a.getYaw()
-                bx, by, bt = b.getX(), b.getY(), b.getYaw()
-                dx, dy = bx - ax, by - ay
-                if dx == 0.0 and dy == 0.0:
-                    return Cost(abs((bt - at + pi) % two_pi - pi) * inv_w)
-                phi = atan2(dy, dx)
-                turn = abs((phi - at + pi) % two_pi - pi) + abs((bt - phi + pi) % two_pi - pi)
-                return Cost(hypot(dx, dy) * inv_v + turn * inv_w)
-        elif se2:
-            def motion_cost(a, b):
-                return Cost(hypot(b.getX() - a.getX(), b.getY() - a.getY()) * inv_v)
-        else:
-            def motion_cost(a, b):
-                return Cost(hypot(b[0] - a[0], b[1] - a[1]) * inv_v)
-
-        class Eq6Objective(ob.OptimizationObjective):
-            def motionCost(self, a, b):  # noqa: N802
-                return motion_cost(a, b)
-
-            def stateCost(self, s):  # noqa: N802
-                return ob.Cost(0.0)
-
-            def isSymmetric(self):  # noqa: N802
-                return not (se2 and cost.rotation_counts)
-
-            def motionCostHeuristic(self, a, b):  # noqa: N802
-                return ob.Cost(cost.edge_lower_bound_s(_state_tuple(a, se2, theta0), _state_tuple(b, se2, theta0)))
-
+        Validator = _validator_class(ob, checker, se2, theta0, symmetric_edges)
+        Eq6Objective = _objective_class(ob, cost, se2, theta0)
         si.setStateValidityChecker(state_valid)
         validator = Validator(si)
         si.setMotionValidator(validator)
@@ -274,19 +235,7 @@ class _OMPLPlanner:
         objective = Eq6Objective(si)
         objective.setCostThreshold(ob.Cost(0.0))  # never "good enough": use the whole budget
         pdef = ob.ProblemDefinition(si)
-
-        def make(state):
-            s = space.allocState()
-            if se2:
-                s.setX(float(state[0]))
-                s.setY(float(state[1]))
-                s.setYaw(float(wrap(float(state[2]))))  # OMPL's SO(2) bounds are [-π, π)
-            else:
-                s[0] = float(state[0])
-                s[1] = float(state[1])
-            return s
-
-        start, goal = make(sc.start), make(sc.goal)
+        start, goal = _ompl_state(space, sc.start, se2), _ompl_state(space, sc.goal, se2)
         if not se2 and not checker.state_ok(sc.goal[0], sc.goal[1], theta0):
             raise NoPathError("goal_in_collision", f"{problem.formation.kind} at the goal position with the start heading {theta0:g} rad it keeps")
         pdef.setStartAndGoalStates(start, goal, 1e-9)
@@ -296,6 +245,98 @@ class _OMPLPlanner:
 
     def _solve(self, problem, opts, ob, og):  # pragma: no cover - overridden
         raise NotImplementedError
+
+
+def _state_space(ob, se2: bool, workspace) -> tuple:
+    """SE(2) (G2/G3) or R² (G4/G6) state space bounded by ``workspace`` ``(x0, y0, x1, y1)``
+    (µm); returns the space and its bounds object."""
+    xmin, ymin, xmax, ymax = workspace
+    if se2:
+        space = ob.SE2StateSpace()
+    else:
+        space = ob.RealVectorStateSpace(2)
+    bounds = ob.RealVectorBounds(2)
+    bounds.setLow(0, xmin)
+    bounds.setLow(1, ymin)
+    bounds.setHigh(0, xmax)
+    bounds.setHigh(1, ymax)
+    space.setBounds(bounds)
+    return space, bounds
+
+
+def _ompl_state(space, state, se2: bool):
+    """An OMPL state of ``space`` at ``state`` ``(x, y, θ)`` (µm, rad; θ ignored in R²)."""
+    s = space.allocState()
+    if se2:
+        s.setX(float(state[0]))
+        s.setY(float(state[1]))
+        s.setYaw(float(wrap(float(state[2]))))  # OMPL's SO(2) bounds are [-π, π)
+    else:
+        s[0] = float(state[0])
+        s[1] = float(state[1])
+    return s
+
+
+def _validator_class(ob, checker: MotionChecker, se2: bool, theta0: float, symmetric_edges: bool):
+    """An ``ob.MotionValidator`` subclass accepting the executable moves :class:`MotionChecker`
+    passes (both directions when ``symmetric_edges`` in SE(2)); ``theta0`` (rad) is the R² heading."""
+
+    class Validator(ob.MotionValidator):
+        def checkMotion(self, a, b):  # noqa: N802 (OMPL's name)
+            sa = _state_tuple(a, se2, theta0)
+            sb = _state_tuple(b, se2, theta0)
+            ok = checker.edge_ok(sa, sb, se2)
+            if ok and symmetric_edges and se2:
+                ok = checker.edge_ok(sb, sa, se2)
+            return ok
+
+    return Validator
+
+
+def _motion_cost_function(ob, cost: CostModel, se2: bool):
+    """Eq. 6 cost (s) of the executable move between two OMPL states, as an ``ob.Cost``."""
+    Cost = ob.Cost
+    inv_v = 1.0 / cost.speed_um_s
+    inv_w = 1.0 / cost.omega_rad_s
+    two_pi, pi, atan2, hypot = 2.0 * math.pi, math.pi, math.atan2, math.hypot
+    if se2 and cost.rotation_counts:
+        def motion_cost(a, b):  # CostModel.edge_s, flattened: RRT* calls it ~100 times per sample
+            ax, ay, at = a.getX(), a.getY(), a.getYaw()
+            bx, by, bt = b.getX(), b.getY(), b.getYaw()
+            dx, dy = bx - ax, by - ay
+            if dx == 0.0 and dy == 0.0:
+                return Cost(abs((bt - at + pi) % two_pi - pi) * inv_w)
+            phi = atan2(dy, dx)
+            turn = abs((phi - at + pi) % two_pi - pi) + abs((bt - phi + pi) % two_pi - pi)
+            return Cost(hypot(dx, dy) * inv_v + turn * inv_w)
+    elif se2:
+        def motion_cost(a, b):
+            return Cost(hypot(b.getX() - a.getX(), b.getY() - a.getY()) * inv_v)
+    else:
+        def motion_cost(a, b):
+            return Cost(hypot(b[0] - a[0], b[1] - a[1]) * inv_v)
+    return motion_cost
+
+
+def _objective_class(ob, cost: CostModel, se2: bool, theta0: float):
+    """An ``ob.OptimizationObjective`` subclass for Eq. 6 (:func:`_motion_cost_function`),
+    asymmetric when rotations count, with :meth:`CostModel.edge_lower_bound_s` as heuristic."""
+    motion_cost = _motion_cost_function(ob, cost, se2)
+
+    class Eq6Objective(ob.OptimizationObjective):
+        def motionCost(self, a, b):  # noqa: N802
+            return motion_cost(a, b)
+
+        def stateCost(self, s):  # noqa: N802
+            return ob.Cost(0.0)
+
+        def isSymmetric(self):  # noqa: N802
+            return not (se2 and cost.rotation_counts)
+
+        def motionCostHeuristic(self, a, b):  # noqa: N802
+            return ob.Cost(cost.edge_lower_bound_s(_state_tuple(a, se2, theta0), _state_tuple(b, se2, theta0)))
+
+    return Eq6Objective
 
 
 class RRTStarPlanner(_OMPLPlanner):
