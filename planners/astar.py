@@ -315,10 +315,41 @@ class AStarPlanner:
         _check_endpoint(problem, geo, "goal", goal)
 
         lat = Lattice.build(problem, opts)
+        parent, goal_parent, goal_g, expansions = self._search(problem, lat, geo, opts, start, goal)
+        states = K.trace(
+            parent, goal_parent, lat.hs, lat.nx, lat.x0, lat.y0, lat.res, lat.theta, heading_motion,
+            np.array(start), np.array(goal), _POS_TOL * lat.res,
+        )
+        plan = Plan.from_waypoints(problem, K.corners(states, heading_motion), self.name, PlanStats(0.0))
+        stats = PlanStats(
+            wall_time_s=time.perf_counter() - t0,
+            expansions=int(expansions),
+            extra={
+                "lattice_states": int(lat.nx * lat.ny * lat.hs),
+                "search_cost_s": float(goal_g),
+                "resolution_um": lat.res,
+                "headings": opts.headings,
+            },
+        )
+        return dataclasses.replace(plan, stats=stats)
+
+    def _search(self, problem: PlanningProblem, lat: Lattice, geo: _Geometry, opts: AStarSettings, start, goal):
+        """Run the A* kernel from the exact ``start`` to the exact ``goal`` ``(x, y, θ)`` (µm, rad).
+
+        Returns the kernel's parent array, the goal's parent node, the goal's cost-to-come
+        (s; Eq. 6 with the weights of :func:`_weights`) and the number of expansions.
+
+        Raises
+        ------
+        NoPathError
+            ``timeout`` (``max_iterations`` expansions reached) or ``exhausted`` (no free
+            rotation from the start heading, the goal unreachable from its neighbours, or the
+            whole reachable lattice searched).
+        """
+        heading_motion = problem.heading_motion
         inv_v, rot_w = _weights(problem, lat.res)
         hs = lat.hs
         off = geo.offsets(lat.theta if heading_motion else start[2])
-
         seeds = self._seeds(lat, geo, start, rot_w, heading_motion)
         goal_pos, goal_cost = self._goal_edges(lat, geo, off, goal, inv_v, rot_w, heading_motion)
         max_exp = opts.max_iterations if opts.max_iterations is not None else np.iinfo(np.int64).max
@@ -331,9 +362,8 @@ class AStarPlanner:
             seed_nodes, seed_g, goal_pos, goal_cost, max_exp,
             *_SCRATCH.get(lat.nx * lat.ny * hs, lat.nx * lat.ny),
         )
-        states_total = lat.nx * lat.ny * hs
         if status == K.LIMIT:
-            raise NoPathError("timeout", f"max_iterations={opts.max_iterations} expansions reached before the goal ({states_total:,} lattice states)")
+            raise NoPathError("timeout", f"max_iterations={opts.max_iterations} expansions reached before the goal ({lat.nx * lat.ny * hs:,} lattice states)")
         if status != K.FOUND:
             detail = (
                 f"searched every reachable state of the {lat.nx}×{lat.ny}×{hs} lattice "
@@ -345,23 +375,7 @@ class AStarPlanner:
             elif not np.isfinite(goal_cost).any():
                 detail = "no lattice node next to the goal can reach it without collision"
             raise NoPathError("exhausted", detail)
-
-        states = K.trace(
-            parent, goal_parent, hs, lat.nx, lat.x0, lat.y0, lat.res, lat.theta, heading_motion,
-            np.array(start), np.array(goal), _POS_TOL * lat.res,
-        )
-        plan = Plan.from_waypoints(problem, K.corners(states, heading_motion), self.name, PlanStats(0.0))
-        stats = PlanStats(
-            wall_time_s=time.perf_counter() - t0,
-            expansions=int(expansions),
-            extra={
-                "lattice_states": int(states_total),
-                "search_cost_s": float(goal_g),
-                "resolution_um": lat.res,
-                "headings": opts.headings,
-            },
-        )
-        return dataclasses.replace(plan, stats=stats)
+        return parent, goal_parent, goal_g, expansions
 
     # -- start and goal connections ------------------------------------------------------------
     @staticmethod
