@@ -175,13 +175,34 @@ def escape_limited_speed_um_s(power_w: float, n_beads: int, margin: float = 1.0)
 
 # -- warm start ---------------------------------------------------------------------------------------
 def knots_from_waypoints(waypoints, heading_motion: bool, start, goal, max_step_um: float):
-    """Knots ``(N + 1, 3)`` of the transcription from an executable waypoint path.
+    """Knots ``(N + 1, 3)`` (µm, rad) of the transcription from an executable waypoint path.
 
     Keeps every corner of the path (where it changes direction) and splits straight runs into
-    steps of at most ``max_step_um``. For G2/G3 the heading of knot ``k`` is the direction of
-    step ``k`` (continuous, unwrapped); knot 0 carries the start heading, so a zero-length
+    steps of at most ``max_step_um`` (µm). For G2/G3 the heading of knot ``k`` is the direction
+    of step ``k`` (continuous, unwrapped); knot 0 carries the start heading, so a zero-length
     first step turns it to the first direction; the last knot carries the goal heading.
     """
+    pos = _step_positions(waypoints, start, goal, max_step_um)
+    if not heading_motion:
+        return np.column_stack([pos, np.full(len(pos), float(start[2]))])
+    if len(pos) == 1:  # start and goal at the same place: a pure rotation
+        pos = np.vstack([pos, pos])
+    knots, th = _heading_knots(pos, start, goal)
+    # split turns larger than the per-step limit: the turn at p becomes several in-place steps
+    out_k, out_t = [knots[0]], [th[0]]
+    for p, t in zip(knots[1:], th[1:]):
+        turn = t - out_t[-1]
+        parts = max(1, int(math.ceil(abs(turn) / _MAX_TURN - 1e-9)))
+        base = out_t[-1]
+        for j in range(1, parts + 1):
+            out_k.append(p)
+            out_t.append(base + turn * j / parts)
+    return np.column_stack([np.array(out_k), np.array(out_t)])
+
+
+def _step_positions(waypoints, start, goal, max_step_um: float) -> np.ndarray:
+    """Knot positions ``(m, 2)`` (µm): the path's corners, from the start to the goal position,
+    with straight runs split into steps of at most ``max_step_um``."""
     w = np.asarray(waypoints, float)
     pts = [w[0, :2]]
     for q in w[1:, :2]:
@@ -204,15 +225,16 @@ def knots_from_waypoints(waypoints, heading_motion: bool, start, goal, max_step_
         n = max(1, int(math.ceil(np.hypot(*(b - a)) / max_step_um - 1e-9)))
         for t in np.arange(1, n + 1) / n:
             out.append(a + t * (b - a))
-    pos = np.array(out)
-    if not heading_motion:
-        return np.column_stack([pos, np.full(len(pos), float(start[2]))])
-    if len(pos) == 1:  # start and goal at the same place: a pure rotation
-        pos = np.vstack([pos, pos])
+    return np.array(out)
+
+
+def _heading_knots(pos: np.ndarray, start, goal) -> tuple[np.ndarray, np.ndarray]:
+    """G2/G3 knots at positions ``pos`` (µm) and their unwrapped headings (rad): knot 0 has the
+    start heading, a zero step turns it to the first direction, each knot then faces its
+    step's direction, and the last knot the goal heading."""
     d = np.diff(pos, axis=0)
     moving = np.hypot(d[:, 0], d[:, 1]) > 1e-12
     phi = np.arctan2(d[:, 1], d[:, 0])
-    # headings of the knots: knot 0 = start heading, then a zero step that turns to phi_0
     th = [float(start[2])]
     knots = [pos[0]]
     first = True
@@ -229,18 +251,7 @@ def knots_from_waypoints(waypoints, heading_motion: bool, start, goal, max_step_
         knots.append(pos[k + 1])
         th.append(target)
     th[-1] = th[-1] + float(np.angle(np.exp(1j * (goal[2] - th[-1]))))
-    knots = np.array(knots)
-    th = np.array(th)
-    # split turns larger than the per-step limit: the turn at p becomes several in-place steps
-    out_k, out_t = [knots[0]], [th[0]]
-    for p, t in zip(knots[1:], th[1:]):
-        turn = t - out_t[-1]
-        parts = max(1, int(math.ceil(abs(turn) / _MAX_TURN - 1e-9)))
-        base = out_t[-1]
-        for j in range(1, parts + 1):
-            out_k.append(p)
-            out_t.append(base + turn * j / parts)
-    return np.column_stack([np.array(out_k), np.array(out_t)])
+    return np.array(knots), np.array(th)
 
 
 class TrajOptPlanner:
