@@ -11,6 +11,10 @@ efficiency of each formation and ``η_sample`` is the one global constant, fitte
 entries by least squares in log power; with ``"per_spot_loss"`` the former law
 ``η_hologram(n) = 1 / (1 + β·(n − 1))`` adds β as a second fitted constant. No per-formation or
 per-speed factor. See ``docs/table2.md``.
+
+The bisections run as the Table II study of the harness (:func:`studies.harness.presets.table2_points`,
+the search of :mod:`studies.harness.bisection`): with ``--store`` the transports stay in a store and a
+rerun resumes there; ``studies/specs/table2.toml`` is the same study as a spec file.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cellgrip.errors import OptionError
+from cellgrip.errors import CellgripError, OptionError
 from cellgrip.files import save_figure, write_json
 from cellgrip.formations import KINDS, Formation
 from cellgrip.outcomes import GOAL_REACHED
@@ -59,6 +63,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--slm-response-ms", type=float, default=None,
                         help="LC response time of the SLM, ms (0: instant; default: the model default)")
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    parser.add_argument("--store", default=None, metavar="STORE",
+                        help="harness store (SQLite) of the transports: a rerun resumes there (default: a temporary one)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -71,38 +77,8 @@ def _parse_list(text, conv, name):
         raise OptionError(f"--{name} must be a comma-separated list; got {text!r}") from None
 
 
-def _entry(task):
-    from collections import Counter
-
-    from cellgrip.sim.transport import TransportSpec, min_sample_power_w, run_transport
-
-    kind, speed, seeds, required, distance, rel_tol, params, transport = task
-    spec = TransportSpec(kind, speed, distance_um=distance, **transport)
-    t0 = time.perf_counter()
-    res = min_sample_power_w(spec, seeds=range(seeds), required=required, params=params, rel_tol=rel_tol)
-    # how the formation fails just below the threshold
-    failures = Counter(run_transport(spec, res.lower_w, s, params).outcome for s in range(seeds))
-    return (kind, speed, res.per_trap_sample_w, res.lower_w, res.runs + seeds, res.evaluations,
-            time.perf_counter() - t0, dict(failures))
-
-
 TRANSPORT_DEFAULTS = {"object_kind": "bead", "beads_at_object_height": True, "slm_response_s": 0.0}
 """The transport settings of the default Table II (the paper's experiment: a bead as the object)."""
-
-
-def _reused(prev: dict, kinds, speeds) -> dict:
-    """The per-entry tuples of :func:`_entry` rebuilt from an earlier result."""
-    if prev["speeds_um_s"] != list(speeds) or set(prev["per_trap_sample_power_w"]) != set(kinds):
-        raise OptionError("reuse: the earlier Table II has other formations or speeds")
-    out = {}
-    for k in kinds:
-        for i, v in enumerate(speeds):
-            key = f"{k}@{v:g}"
-            evals = prev["bisection"][key]
-            failed = [pw for pw, ok, n in evals if pw < prev["per_trap_sample_power_w"][k][i]]
-            out[(k, v)] = (k, v, prev["per_trap_sample_power_w"][k][i], max(failed) if failed else float("nan"),
-                           0, evals, 0.0, prev["outcomes_below_threshold"][key])
-    return out
 
 
 def total_power_w(per_trap_sample_w: float, n: int, sample_efficiency: float, beta: float,
@@ -154,14 +130,16 @@ def calibrate(per_trap_w: dict, speeds, fit_beta: bool = True, hologram_efficien
 def make(out_dir: Path, formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, required=None,
          distance_um: float = 100.0, rel_tol: float = 0.03, workers: int = 2, no_progress: bool = False,
          params: PhysicalParams | None = None, object_kind: str | None = None,
-         slm_response_ms: float | None = None, beads_at_object_height: bool | None = None) -> dict:
+         slm_response_ms: float | None = None, beads_at_object_height: bool | None = None,
+         store: str | Path | None = None) -> dict:
     """Run the bisections, calibrate, write ``table2.json`` and ``table2.png`` under ``out_dir``.
 
     ``object_kind``, ``slm_response_ms`` and ``beads_at_object_height`` override
-    :data:`TRANSPORT_DEFAULTS`.
+    :data:`TRANSPORT_DEFAULTS`; ``store``: keep the study's transports in this harness store
+    (a rerun resumes there; default a temporary one).
     """
     result = compute(formations, speeds, seeds, required, distance_um, rel_tol, workers, no_progress, params,
-                     object_kind, slm_response_ms, beads_at_object_height=beads_at_object_height)
+                     object_kind, slm_response_ms, beads_at_object_height=beads_at_object_height, store=store)
     out_dir = Path(out_dir)
     write_json(out_dir / "table2.json", result)
     _plot(result, out_dir / "table2.png")
@@ -186,46 +164,19 @@ def transport_settings(object_kind: str | None = None, slm_response_ms: float | 
     return transport
 
 
-def _run_entries(tasks, workers: int, no_progress: bool) -> dict:
-    """Run :func:`_entry` for every task (in ``workers`` processes); ``{(kind, speed): entry}``."""
-    results = {}
-    bar = None
-    if not no_progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(tasks), desc="table2", unit="entry")
-    if workers > 1 and len(tasks) > 1:
-        import multiprocessing as mp
-
-        # longest entries first (more beads, open-V pushers) balance the two workers
-        order = sorted(tasks, key=lambda t: (-Formation(t[0]).n, -t[1]))
-        with mp.get_context("fork").Pool(min(workers, len(tasks))) as pool:
-            for r in pool.imap_unordered(_entry, order):
-                results[(r[0], r[1])] = r
-                if bar:
-                    bar.update()
-    else:
-        for t in tasks:
-            r = _entry(t)
-            results[(r[0], r[1])] = r
-            if bar:
-                bar.update()
-    if bar:
-        bar.close()
-    return results
-
-
 def compute(formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, required=None,
             distance_um: float = 100.0, rel_tol: float = 0.03, workers: int = 2, no_progress: bool = True,
             params: PhysicalParams | None = None, object_kind: str | None = None,
-            slm_response_ms: float | None = None, reuse: dict | None = None,
-            beads_at_object_height: bool | None = None) -> dict:
+            slm_response_ms: float | None = None, beads_at_object_height: bool | None = None,
+            store: str | Path | None = None) -> dict:
     """The Table II result of :func:`make` without writing files.
 
-    ``reuse``: an earlier result of the same transports and simulated physics whose bisections
-    are taken as they are (only the power split and the calibration are redone — e.g. for
-    another ``params.hologram``).
+    The bisections are the Table II study of the harness
+    (:func:`studies.harness.presets.table2_points`): every transport a trial of a store, the
+    points searched at once on ``workers`` processes.
     """
+    from studies.harness.presets import table2_points
+
     kinds = _parse_list(formations, str, "formations")
     for k in kinds:
         if k not in KINDS:
@@ -244,12 +195,36 @@ def compute(formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, requ
         raise OptionError(f"--workers must be an integer ≥ 1; got {workers!r}")
     params = params or PhysicalParams()
     transport = transport_settings(object_kind, slm_response_ms, beads_at_object_height)
-    tasks = [(k, v, seeds, required, distance_um, rel_tol, params, transport) for k in kinds for v in speeds]
     t0 = time.perf_counter()
-    results = _reused(reuse, kinds, speeds) if reuse is not None else _run_entries(tasks, workers, no_progress)
-    wall = time.perf_counter() - t0
+    found = table2_points(kinds, speeds, seeds, required, distance_um, rel_tol, workers=workers,
+                          progress=not no_progress, params=params, store=store, transport=transport)
+    protocol = {"seeds": seeds, "required": required, "distance_um": distance_um, "rel_tol": rel_tol}
+    return tabulate(found, kinds, speeds, params, transport, protocol, wall_time_s=time.perf_counter() - t0,
+                    workers=workers)
 
-    per_trap = {k: [results[(k, v)][2] for v in speeds] for k in kinds}
+
+def tabulate(found: dict, kinds, speeds, params: PhysicalParams, transport: dict, protocol: dict,
+             wall_time_s: float = 0.0, workers: int = 1) -> dict:
+    """The Table II result of finished searches: power split, calibration, ratios to the paper.
+
+    Parameters
+    ----------
+    found
+        ``{(kind, speed_um_s): PointResult}`` (:mod:`studies.harness.bisection`), every one done.
+    params
+        The physics; its ``hologram`` chooses the power split (``η_hologram``), which is all it
+        changes: the transports do not depend on it.
+    transport
+        The :class:`~cellgrip.sim.transport.TransportSpec` settings of the searches
+        (``object_kind``, ``beads_at_object_height``, ``slm_response_s``).
+    protocol
+        ``seeds``, ``required``, ``distance_um``, ``rel_tol`` of the searches.
+    """
+    for (k, v), p in found.items():
+        if p.status != "done":
+            raise CellgripError(f"table2 {k} at {v:g} µm/s: the search is {p.status}" + (f" ({p.detail})" if p.detail else ""))
+    results = {key: found[key] for key in ((k, v) for k in kinds for v in speeds)}
+    per_trap = {k: [results[(k, v)].per_trap_sample_w for v in speeds] for k in kinds}
     computed = params.hologram == "computed"
     eta_h = {k: params.hologram_efficiency(Formation(k).n, k) if computed else 1.0 for k in kinds}
     cal2 = calibrate(per_trap, speeds, fit_beta=not computed, hologram_efficiency=eta_h)
@@ -270,8 +245,8 @@ def compute(formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, requ
     rises_with_beads = all(
         all(min_power[b][i] > min_power[a][i] for a, b in zip(by_n, by_n[1:])) for i in range(len(speeds))
     )
-    result = {
-        "speeds_um_s": speeds,
+    return {
+        "speeds_um_s": list(speeds),
         "min_power_w": min_power,
         "paper": {"speeds_um_s": PAPER_SPEEDS_UM_S, "min_power_w": PAPER_MIN_POWER_W},
         "calibration": {
@@ -289,15 +264,13 @@ def compute(formations=",".join(KINDS), speeds="7,8.5,10", seeds: int = 10, requ
         "ratio_to_paper": ratio,
         "within_2x": {k: [None if r is None else (0.5 <= r <= 2.0) for r in ratio[k]] for k in kinds},
         "ordering": {"rises_with_speed": rises_with_speed, "rises_with_bead_count": rises_with_beads},
-        "protocol": {"seeds": seeds, "required": required, "distance_um": distance_um, "rel_tol": rel_tol,
-                     "update_rate_hz": SLM_RATE_HZ, "min_step_um": SLM_STEP_UM, **transport},
-        "runs": int(sum(r[4] for r in results.values())),
-        "wall_time_s": wall,
+        "protocol": {**protocol, "update_rate_hz": SLM_RATE_HZ, "min_step_um": SLM_STEP_UM, **transport},
+        "runs": int(sum(r.runs for r in results.values())),
+        "wall_time_s": wall_time_s,
         "workers": workers,
-        "bisection": {f"{k}@{v:g}": results[(k, v)][5] for k in kinds for v in speeds},
-        "outcomes_below_threshold": {f"{k}@{v:g}": results[(k, v)][7] for k in kinds for v in speeds},
+        "bisection": {f"{k}@{v:g}": [list(e) for e in results[(k, v)].evaluations] for k in kinds for v in speeds},
+        "outcomes_below_threshold": {f"{k}@{v:g}": dict(results[(k, v)].failures) for k in kinds for v in speeds},
     }
-    return result
 
 
 def _plot(result: dict, path: Path) -> None:

@@ -74,7 +74,9 @@ def _guess(point_json: str) -> float:
     from .params import transport_inputs
 
     tspec, _, _, physics = transport_inputs(json.loads(point_json))
-    return quasi_static_load_pn(tspec.speed_um_s, tspec.kind, physics) / physics.trap_max_force_pn(1.0)
+    simulated = tspec.physics(physics)  # the beads' height of this run, as the direct search
+    return (quasi_static_load_pn(tspec.speed_um_s, tspec.kind, simulated, object_kind=tspec.object_kind)
+            / simulated.trap_max_force_pn(1.0))
 
 
 def replay(spec, point: Mapping[str, Any], results: Mapping[str, Mapping[str, Any] | None]) -> tuple[PointResult, list[Trial]]:
