@@ -1,24 +1,32 @@
 """Table II under each physical mechanism alone and in combination (the ablation of issue 12).
 
-Each mechanism set of a TOML spec (``studies/specs/table2-ablation.toml``) is one run of the
-Table II bisection (:func:`studies.figures.table2.compute`) with the mechanisms switched on:
+The bisections are a harness study (``studies/specs/table2-ablation.toml``): its grid carries the
+mechanisms that change the simulated transports, as :class:`~cellgrip.sim.transport.TransportSpec`
+fields, for every formation and speed:
 
-* ``object`` — the gripped object: ``"cell"`` or ``"bead"`` (the paper's Table II: a silica bead
-  resting on the coverslip);
-* ``hologram`` — ``"per_spot_loss"`` (the former law ``1/(1 + β(n−1))``, β fitted) or
-  ``"computed"`` (each formation's WGS spot-hologram efficiency, :mod:`cellgrip.hologram`);
-* ``slm_response_ms`` — the LC switch of each SLM tick (:mod:`cellgrip.sim.slm`); 0 is instant;
+* ``object_kind`` — the gripped object: ``"cell"`` or ``"bead"`` (the paper's Table II: a silica
+  bead resting on the coverslip);
+* ``slm_response_s`` — the LC switch of each SLM tick (:mod:`cellgrip.sim.slm`); 0 is instant;
 * ``beads_at_object_height`` — the gripper beads at the object's height on the coverslip
   (in-plane contact), with its wall drag, instead of 1 µm above the glass.
 
-Every set is fitted with at most two global constants (η_sample; β only with ``per_spot_loss``)
-by least squares on log power; no per-formation or per-speed factor. The summary per set: at how
-many speeds the bead-count ordering G2 < G3 < G4 < G6 holds, how many entries are within 2×, the
-geometric mean of ``max(r, 1/r)`` over the entries (``r`` = simulated / paper; the plain geometric
-mean is 1 by the fit), and ``P(10)/P(7)`` per formation::
+This module is the analysis over the store. Each of :data:`MECHANISM_SETS` takes the searches of
+its simulated mechanisms and a hologram model — ``"per_spot_loss"`` (the former law
+``1/(1 + β(n−1))``, β fitted) or ``"computed"`` (each formation's WGS spot-hologram efficiency,
+:mod:`cellgrip.hologram`), which only changes the power split, so sets differing in it alone share
+their transports. Every set is fitted with at most two global constants (η_sample; β only with
+``per_spot_loss``) by least squares on log power (:func:`studies.figures.table2.tabulate`); no
+per-formation or per-speed factor. The summary per set: at how many speeds the bead-count ordering
+G2 < G3 < G4 < G6 holds, how many entries are within 2×, the geometric mean of ``max(r, 1/r)``
+over the entries (``r`` = simulated / paper; the plain geometric mean is 1 by the fit), and
+``P(10)/P(7)`` per formation::
 
-    python studies/table2_ablation.py studies/specs/table2-ablation.toml --out out/table2-ablation
-    python studies/table2_ablation.py SPEC --seeds 4 --sets baseline,bead     # a quick look
+    cellgrip study run studies/specs/table2-ablation.toml --store out/table2-ablation.db --engine process --workers 2
+    python studies/table2_ablation.py out/table2-ablation.db --out out/table2-ablation
+    python studies/table2_ablation.py out/table2-ablation.db --sets baseline,bead     # some sets only
+
+Sets whose searches are not all done in the store (a study still running, or a reduced spec
+without their mechanisms) are listed as missing, not fitted.
 """
 
 from __future__ import annotations
@@ -27,47 +35,108 @@ import argparse
 import dataclasses
 import math
 import sys
-import time
-import tomllib
 from pathlib import Path
 
-from cellgrip.errors import OptionError
+from cellgrip.errors import CellgripError, OptionError
 from cellgrip.files import write_json, write_text
 from cellgrip.formations import KINDS
-from cellgrip.physics import PAPER_TABLE2_MIN_POWER_W, PAPER_TABLE2_SPEEDS_UM_S, PhysicalParams
+from cellgrip.physics import PAPER_TABLE2_MIN_POWER_W, PAPER_TABLE2_SPEEDS_UM_S
 
-SET_KEYS = {"name", "object", "hologram", "slm_response_ms", "beads_at_object_height"}
-PROTOCOL_KEYS = {"seeds", "required", "distance_um", "rel_tol", "speeds"}
-
-
-def load_spec(path: Path) -> dict:
-    """The spec's protocol and mechanism sets; every unknown key is an :class:`OptionError`."""
-    try:
-        spec = tomllib.loads(Path(path).read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise OptionError(f"cannot read the ablation spec {path}: {exc}") from None
-    protocol = spec.get("protocol", {})
-    bad = set(protocol) - PROTOCOL_KEYS
-    if bad:
-        raise OptionError(f"[protocol]: unknown key(s) {sorted(bad)}; valid: {sorted(PROTOCOL_KEYS)}")
-    sets = spec.get("set", [])
-    if not sets:
-        raise OptionError(f"{path}: no [[set]] of mechanisms")
-    for i, s in enumerate(sets):
-        bad = set(s) - SET_KEYS
-        if bad or "name" not in s:
-            raise OptionError(f"[[set]] #{i + 1}: needs 'name'; unknown key(s) {sorted(bad)}; valid: {sorted(SET_KEYS)}")
-    return {"protocol": protocol, "sets": sets}
+SIM_KEYS = ("object_kind", "slm_response_s", "beads_at_object_height")
+"""The grid parameters of the ablation study that change the simulated transports."""
 
 
-def params_for(mechanisms: dict, base: PhysicalParams | None = None) -> PhysicalParams:
-    """The physical parameters of one mechanism set."""
-    p = base or PhysicalParams()
-    changes = {"hologram": mechanisms.get("hologram", "per_spot_loss")}
-    try:
-        return dataclasses.replace(p, **changes)
-    except ValueError as exc:
-        raise OptionError(f"set {mechanisms.get('name')!r}: {exc}") from None
+def _set(name: str, object_kind: str, hologram: str, slm_response_s: float = 0.0, height: bool = False) -> dict:
+    return {"name": name, "object_kind": object_kind, "hologram": hologram, "slm_response_s": slm_response_s,
+            "beads_at_object_height": height}
+
+
+MECHANISM_SETS = (
+    _set("baseline", "cell", "per_spot_loss"),
+    _set("bead", "bead", "per_spot_loss"),
+    _set("hologram", "cell", "computed"),
+    _set("bead+hologram", "bead", "computed"),
+    _set("height", "cell", "per_spot_loss", height=True),
+    _set("bead+hologram+height", "bead", "computed", height=True),
+    _set("slm", "cell", "per_spot_loss", 0.010),
+    _set("bead+hologram+slm", "bead", "computed", 0.010),
+    _set("bead+hologram+slm+height", "bead", "computed", 0.010, height=True),
+    _set("bead+hologram+slm31", "bead", "computed", 0.031),
+)
+"""The mechanism sets: the simulated mechanisms (:data:`SIM_KEYS`) and the hologram model."""
+
+
+def simulation_key(values) -> tuple:
+    """``(object_kind, slm_response_s, beads_at_object_height)`` of a set or a grid point
+    (a parameter the point does not give has its :class:`TransportSpec` default)."""
+    from cellgrip.sim.transport import TransportSpec
+
+    defaults = {f.name: f.default for f in dataclasses.fields(TransportSpec) if f.name in SIM_KEYS}
+    return (str(values.get("object_kind", defaults["object_kind"])),
+            float(values.get("slm_response_s", defaults["slm_response_s"])),
+            bool(values.get("beads_at_object_height", defaults["beads_at_object_height"])))
+
+
+def stored_searches(store_path) -> tuple:
+    """``(spec, {simulation key: {(kind, speed): PointResult}})`` of the store's bisection study."""
+    from studies.harness.bisection import points
+    from studies.harness.spec import parse_spec
+    from studies.harness.store import Store
+
+    if not Path(store_path).exists():
+        raise OptionError(f"store {store_path}: no such file (run the ablation spec with `cellgrip study run` first)")
+    with Store(store_path) as store:
+        row = store.study()
+        spec = parse_spec(row["spec_text"], source=str(store_path), check=False)
+        if spec.kind != "transport" or spec.bisection is None:
+            raise OptionError(f"store {store_path}: its study {spec.name!r} is not a transport study with [bisection]")
+        found = points(spec, store, row["id"])
+    groups: dict[tuple, dict] = {}
+    for p in found:
+        groups.setdefault(simulation_key(p.point), {})[(p.point["formation"], float(p.point["speed_um_s"]))] = p
+    return spec, groups
+
+
+def analyse(store_path, only=None) -> tuple[dict, dict]:
+    """Fit every (or each named) mechanism set whose searches the store holds, all done.
+
+    Returns ``(results, missing)``: ``{name: {"mechanisms", "result", "summary"}}`` and
+    ``{name: why}`` for the sets not fitted.
+    """
+    from studies.figures.table2 import tabulate
+    from studies.harness.params import physics_of
+
+    names = [s["name"] for s in MECHANISM_SETS]
+    unknown = sorted(set(only or ()) - set(names))
+    if unknown:
+        raise OptionError(f"--sets: unknown set(s) {unknown}; valid: {', '.join(names)}")
+    spec, groups = stored_searches(store_path)
+    b = spec.bisection
+    results, missing = {}, {}
+    for mech in MECHANISM_SETS:
+        if only and mech["name"] not in only:
+            continue
+        found = groups.get(simulation_key(mech))
+        if not found:
+            missing[mech["name"]] = "not in the study's grid"
+            continue
+        pending = sum(p.status != "done" for p in found.values())
+        if pending:
+            missing[mech["name"]] = f"{pending} of {len(found)} searches not done"
+            continue
+        first = next(iter(found.values())).point
+        kinds = [k for k in KINDS if any(k == kind for kind, _ in found)]
+        speeds = sorted({v for _, v in found})
+        if len(found) != len(kinds) * len(speeds):
+            missing[mech["name"]] = "the grid does not hold every formation at every speed"
+            continue
+        params = dataclasses.replace(physics_of(first), hologram=mech["hologram"])
+        transport = dict(zip(SIM_KEYS, simulation_key(mech)))
+        protocol = {"seeds": len(b.seeds), "required": b.required, "distance_um": float(first.get("distance_um", 100.0)),
+                    "rel_tol": b.rel_tol}
+        res = tabulate(found, kinds, speeds, params, transport, protocol)
+        results[mech["name"]] = {"mechanisms": mech, "result": res, "summary": summarise(res)}
+    return results, missing
 
 
 def summarise(result: dict) -> dict:
@@ -96,66 +165,11 @@ def summarise(result: dict) -> dict:
     }
 
 
-def simulation_key(mech: dict) -> tuple:
-    """What the simulated transports depend on (the hologram only changes the power split)."""
-    return (mech.get("object", "cell"), float(mech.get("slm_response_ms", 0.0)),
-            bool(mech.get("beads_at_object_height", False)))
-
-
-def run(spec: dict, seeds: int | None = None, only=None, workers: int = 2, progress=print, on_set=None,
-        reuse: dict | None = None) -> dict:
-    """Run every (or the named) mechanism set; returns ``{name: {"mechanisms", "result", "summary"}}``.
-
-    Sets that simulate the same transports (:func:`simulation_key`) share one bisection run.
-    ``reuse`` maps simulation keys to earlier Table II results of the same protocol (e.g. from
-    :func:`load_reuse`). ``on_set(results)`` is called after each set (e.g. to save partial results).
-    """
-    from studies.figures.table2 import compute
-
-    proto = dict(spec["protocol"])
-    if seeds is not None:
-        proto["seeds"] = seeds
-        proto["required"] = math.ceil(0.9 * seeds - 1e-9)
-    speeds = ",".join(f"{v:g}" for v in proto.get("speeds", PAPER_TABLE2_SPEEDS_UM_S))
-    out = {}
-    cache = dict(reuse or {})
-    for mech in spec["sets"]:
-        if only and mech["name"] not in only:
-            continue
-        t0 = time.perf_counter()
-        key = simulation_key(mech)
-        res = compute(speeds=speeds, seeds=int(proto.get("seeds", 10)), required=proto.get("required"),
-                      distance_um=float(proto.get("distance_um", 100.0)), rel_tol=float(proto.get("rel_tol", 0.03)),
-                      workers=workers, no_progress=True, params=params_for(mech),
-                      object_kind=mech.get("object", "cell"), slm_response_ms=float(mech.get("slm_response_ms", 0.0)),
-                      beads_at_object_height=bool(mech.get("beads_at_object_height", False)), reuse=cache.get(key))
-        cache.setdefault(key, res)
-        out[mech["name"]] = {"mechanisms": mech, "result": res, "summary": summarise(res)}
-        progress(f"{mech['name']}: {format_row(mech['name'], out[mech['name']]['summary'])} "
-                 f"({res['runs']} transports, {time.perf_counter() - t0:.0f} s)")
-        if on_set is not None:
-            on_set(out)
-    return out
-
-
-def load_reuse(path: Path, protocol: dict) -> dict:
-    """Simulation key → Table II result from an earlier ``ablation.json`` with the same protocol."""
-    import json
-
-    data = json.loads(Path(path).read_text())
-    out = {}
-    for entry in data.values():
-        prot = entry["table2"]["protocol"]
-        if all(prot.get(k) == protocol.get(k) for k in ("seeds", "required", "distance_um", "rel_tol") if k in protocol):
-            out[simulation_key(entry["mechanisms"])] = entry["table2"]
-    return out
-
-
-def save(out_dir: Path, results: dict) -> str:
+def save(out_dir: Path, results: dict, missing: dict | None = None) -> str:
     """Write ``ablation.json`` and ``ablation.md`` under ``out_dir``; returns the markdown."""
     write_json(out_dir / "ablation.json", {n: {"mechanisms": r["mechanisms"], "summary": r["summary"],
                                                 "table2": r["result"]} for n, r in results.items()})
-    text = format_table(results)
+    text = format_table(results, missing)
     write_text(out_dir / "ablation.md", text + "\n")
     return text
 
@@ -169,8 +183,8 @@ def format_row(name: str, s: dict) -> str:
             f"{s['geometric_mean_factor']:.2f} | {law} | {consts} |")
 
 
-def format_table(results: dict) -> str:
-    """The ablation table (markdown) and each set's Table II beside the paper."""
+def format_table(results: dict, missing: dict | None = None) -> str:
+    """The ablation table (markdown), each set's Table II beside the paper and the sets not fitted."""
     lines = ["| mechanism set | ordering held (speeds) | within 2× | geometric-mean factor | "
              "P(10)/P(7) G2 / G3 / G4 / G6 | fitted constants |", "|---|---|---|---|---|---|"]
     lines += [format_row(name, r["summary"]) for name, r in results.items()]
@@ -180,36 +194,33 @@ def format_table(results: dict) -> str:
         cells = []
         for i, v in enumerate(res["speeds_um_s"]):
             cells.append(f"{v:g}: " + ", ".join(
-                f"{k} {res['min_power_w'][k][i]:.2f}/{PAPER_TABLE2_MIN_POWER_W[k][PAPER_TABLE2_SPEEDS_UM_S.index(v)]:.1f}"
+                f"{k} {res['min_power_w'][k][i]:.2f}"
+                + (f"/{PAPER_TABLE2_MIN_POWER_W[k][PAPER_TABLE2_SPEEDS_UM_S.index(v)]:.1f}"
+                   if v in PAPER_TABLE2_SPEEDS_UM_S else "")
                 for k in res["min_power_w"]))
         modes = "; ".join(f"{key} {dict(c)}" for key, c in res["outcomes_below_threshold"].items())
-        lines.append(f"- {name} (simulated/paper W) — " + " | ".join(cells))
+        lines.append(f"- {name} (simulated/paper W; {res['runs']} transports) — " + " | ".join(cells))
         lines.append(f"  failures just below threshold: {modes}")
+    if missing:
+        lines.append("")
+        lines.append("not fitted: " + "; ".join(f"{n} ({why})" for n, why in missing.items()))
     return "\n".join(lines)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("spec", type=Path)
+    ap.add_argument("store", type=Path, help="the store of `cellgrip study run studies/specs/table2-ablation.toml`")
     ap.add_argument("--out", type=Path, default=Path("out/table2-ablation"))
-    ap.add_argument("--seeds", type=int, default=None, help="override the spec's seeds (required = 90 %)")
     ap.add_argument("--sets", default=None, help="comma-separated set names (default: all)")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--reuse", type=Path, default=None,
-                    help="an earlier ablation.json: its bisections of the same protocol are reused")
     args = ap.parse_args(argv)
     try:
-        spec = load_spec(args.spec)
         only = set(args.sets.split(",")) if args.sets else None
-        proto = dict(spec["protocol"])
-        if args.seeds is not None:
-            proto.update(seeds=args.seeds, required=math.ceil(0.9 * args.seeds - 1e-9))
-        reuse = load_reuse(args.reuse, proto) if args.reuse else None
-        results = run(spec, args.seeds, only, args.workers, on_set=lambda r: save(args.out, r), reuse=reuse)
-    except OptionError as exc:
+        results, missing = analyse(args.store, only)
+        text = save(args.out, results, missing)
+    except CellgripError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(save(args.out, results))
+    print(text)
     return 0
 
 

@@ -1,4 +1,5 @@
-"""The Table II ablation over mechanism sets (studies/table2_ablation.py) on a tiny protocol."""
+"""The Table II ablation: a harness study (studies/specs/table2-ablation.toml) and its analysis
+over the store (studies/table2_ablation.py), on a tiny protocol."""
 
 import math
 from pathlib import Path
@@ -6,48 +7,70 @@ from pathlib import Path
 import pytest
 
 from cellgrip.errors import OptionError
+from cellgrip.physics import HOLOGRAM_MODELS
 from studies import table2_ablation as abl
+from studies.harness import load_spec, parse_spec, run_study
 
 SPEC = Path(__file__).resolve().parents[1] / "studies" / "specs" / "table2-ablation.toml"
 
+TINY = """
+[study]
+name = "tiny-ablation"
+kind = "transport"
+[grid]
+formation = ["G2", "G3", "G4", "G6"]
+speed_um_s = [7.0, 10.0]
+object_kind = ["bead"]
+[fixed]
+distance_um = 4.0
+[bisection]
+seeds = 1
+required = 1
+rel_tol = 0.1
+"""
 
-def test_shipped_spec_loads_and_names_every_mechanism():
-    spec = abl.load_spec(SPEC)
-    names = [s["name"] for s in spec["sets"]]
+
+def test_shipped_spec_is_a_study_of_exactly_the_sets_mechanisms():
+    spec = load_spec(SPEC)
+    assert spec.kind == "transport" and spec.bisection.required == 9 and len(spec.bisection.seeds) == 10
+    points = spec.points()
+    assert len(points) == 4 * 3 * 8 and all(p["distance_um"] == 100.0 for p in points)
+    assert {abl.simulation_key(p) for p in points} == {abl.simulation_key(s) for s in abl.MECHANISM_SETS}
+    names = [s["name"] for s in abl.MECHANISM_SETS]
     assert "baseline" in names and len(names) == len(set(names))
-    for s in spec["sets"]:
-        p = abl.params_for(s)
-        assert p.hologram == s.get("hologram", "per_spot_loss")
+    assert all(s["hologram"] in HOLOGRAM_MODELS for s in abl.MECHANISM_SETS)
 
 
-def test_bad_spec_names_the_key(tmp_path):
-    bad = tmp_path / "bad.toml"
-    bad.write_text('[[set]]\nname = "x"\nfriction = true\n')
-    with pytest.raises(OptionError, match="friction"):
-        abl.load_spec(bad)
-    bad.write_text('[protocol]\nseed = 3\n[[set]]\nname = "x"\n')
-    with pytest.raises(OptionError, match="seed"):
-        abl.load_spec(bad)
-
-
-def test_tiny_ablation_shares_bisections_between_hologram_models(tmp_path):
-    spec_path = tmp_path / "tiny.toml"
-    spec_path.write_text(
-        "[protocol]\nseeds = 1\nrequired = 1\ndistance_um = 4.0\nrel_tol = 0.1\nspeeds = [7.0, 10.0]\n"
-        '[[set]]\nname = "fitted"\nobject = "bead"\nhologram = "per_spot_loss"\n'
-        '[[set]]\nname = "computed"\nobject = "bead"\nhologram = "computed"\n')
-    res = abl.run(abl.load_spec(spec_path), workers=1, progress=lambda *_: None)
-    fitted, computed = res["fitted"], res["computed"]
-    assert computed["result"]["runs"] == 0  # the same transports: only the power split is redone
+def test_tiny_ablation_shares_searches_between_hologram_models(tmp_path):
+    store = tmp_path / "abl.db"
+    run_study(parse_spec(TINY), store, progress=False)
+    res, missing = abl.analyse(store)
+    assert set(res) == {"bead", "bead+hologram"}  # the sets of the simulated bead, instant SLM, beads above
+    assert missing["baseline"] == "not in the study's grid" and len(missing) == len(abl.MECHANISM_SETS) - 2
+    fitted, computed = res["bead"], res["bead+hologram"]
+    # the same transports: only the power split differs
     assert computed["result"]["per_trap_sample_power_w"] == fitted["result"]["per_trap_sample_power_w"]
+    assert computed["result"]["runs"] == fitted["result"]["runs"] > 0
+    assert computed["result"]["min_power_w"] != fitted["result"]["min_power_w"]
     s = computed["summary"]
     assert s["hologram_loss_per_spot"] == 0.0 and 0 < s["sample_efficiency"] <= 1
     assert 0 <= s["ordering_speeds"] <= 2 and 0 <= s["within_2x"] <= s["entries"] == 8
     assert s["geometric_mean_factor"] >= 1.0
     assert set(s["p10_over_p7"]) == {"G2", "G3", "G4", "G6"} and all(r > 0 for r in s["p10_over_p7"].values())
-    text = abl.save(tmp_path / "out", res)
-    assert (tmp_path / "out" / "ablation.json").exists() and "| computed |" in text
-    assert abl.load_reuse(tmp_path / "out" / "ablation.json", {"seeds": 1})[("bead", 0.0, False)]
+    cal = fitted["result"]["calibration"]  # β fitted: never worse than β = 0
+    assert cal["hologram"] == "per_spot_loss" and cal["rms_log_error"] <= cal["one_constant"]["rms_log_error"] + 1e-12
+    text = abl.save(tmp_path / "out", res, missing)
+    assert (tmp_path / "out" / "ablation.json").exists() and "| bead+hologram |" in text and "not fitted: baseline" in text
+    assert abl.main([str(store), "--out", str(tmp_path / "o2"), "--sets", "bead"]) == 0
+    assert "| bead |" in (tmp_path / "o2" / "ablation.md").read_text()
+
+
+def test_bad_requests_name_what_is_wrong(tmp_path, capsys):
+    with pytest.raises(OptionError, match="friction"):
+        abl.analyse(tmp_path / "none.db", only={"friction"})
+    with pytest.raises(OptionError, match="no such file"):
+        abl.analyse(tmp_path / "none.db")
+    assert abl.main([str(tmp_path / "none.db")]) == 2 and "error:" in capsys.readouterr().err
 
 
 def test_summary_counts_ordering_and_factor():
