@@ -105,3 +105,27 @@ def test_full_table2(tmp_path):
     for i in range(3):
         assert mp["G2"][i] == min(mp[k][i] for k in mp)
     assert all(math.isfinite(v) for k in mp for v in mp[k])
+
+
+def test_figure_runs_the_shipped_table2_study():
+    """``cellgrip figures table2`` (defaults) and ``studies/specs/table2.toml`` are one study: same trials."""
+    from pathlib import Path
+
+    from studies.harness import load_spec, parse_spec
+    from studies.harness.presets import table2_spec_text
+
+    shipped = load_spec(Path(__file__).resolve().parents[1] / "studies" / "specs" / "table2.toml")
+    preset = parse_spec(table2_spec_text(["G2", "G3", "G4", "G6"], [7.0, 8.5, 10.0], 10, 9, 100.0, 0.03,
+                                         PhysicalParams(), table2.transport_settings()))
+    assert [shipped.trial(p).key for p in shipped.points()] == [preset.trial(p).key for p in preset.points()]
+    assert shipped.bisection == preset.bisection
+
+
+def test_figure_search_is_the_direct_search():
+    """Over the harness, with the figure's transport (bead, beads at its height), the same powers and decisions."""
+    res = table2.compute(formations="G3", speeds="10", seeds=2, required=2, distance_um=8.0, rel_tol=0.2, workers=1)
+    direct = min_sample_power_w(TransportSpec("G3", 10.0, distance_um=8.0, **table2.transport_settings()),
+                                seeds=range(2), required=2, rel_tol=0.2)
+    assert res["per_trap_sample_power_w"]["G3"] == [direct.per_trap_sample_w]
+    assert res["bisection"]["G3@10"] == [list(e) for e in direct.evaluations]
+    assert res["runs"] == direct.runs + 2  # plus every seed just below the threshold
