@@ -88,7 +88,8 @@ def test_bisection_study_finds_the_direct_search_minimum(tmp_path):
     assert p.runs == direct.runs + 3  # plus every seed just below the threshold
     from cellgrip.outcomes import GOAL_REACHED
 
-    assert sum(p.failures.values()) == 3 and GOAL_REACHED not in p.failures
+    # every seed at the largest failing power: fewer than the required 2 of 3 reach the goal
+    assert sum(p.failures.values()) == 3 and p.failures.get(GOAL_REACHED, 0) < 2
     # resuming a finished search runs nothing; every trial is stored once
     assert run_study(spec, tmp_path / "b.db").done == 0
     assert n_trials <= direct.runs + 3 + 2
