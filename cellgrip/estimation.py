@@ -15,11 +15,12 @@ Models (position-only states, µm; every covariance here is isotropic because ev
 
 * **Gripped cell** — a random walk driven by the formation: between frames the cell moves by the
   displacement of the commanded formation centre (control input) plus free diffusion,
-  ``Q = 2·D_cell·Δt + (drive_noise·|Δ|)²``. A :class:`filterpy.kalman.KalmanFilter`.
+  ``Q = 2·D_cell·Δt + (drive_noise·|Δ|)²``. :class:`filterpy.kalman.KalmanFilter`'s equations,
+  computed in scalars (``_CellFilter``: the same numbers, a tenth of the cost).
 * **Gripper beads** — with a trap model (``trap_relaxation_s`` τ = γ/k and
   ``trap_variance_um2`` kT/k given) an Ornstein–Uhlenbeck process towards the trap in force:
   ``x ← a·x + (1 − a)·T``, ``a = exp(−Δt/τ)``, ``Q = (kT/k)(1 − a²)``; without one a random
-  walk with ``2·D_bead·Δt``. One filterpy filter per bead.
+  walk with ``2·D_bead·Δt``. Rows of the array bank below (filterpy's equations, vectorised).
 * **Obstacles** — free random walks (``2·D_obstacle·Δt``, optionally advected by a known flow),
   batched in arrays: a scalar variance per track makes the filter exact and fully vectorised, so
   hundreds of obstacles cost one numpy pass.
@@ -43,7 +44,6 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 from scipy.optimize import linear_sum_assignment
 
 from .errors import OptionError
@@ -274,23 +274,51 @@ class Estimator(Protocol):
         """The estimate at the measurement's frame."""
 
 
-def _inv2(S: np.ndarray) -> np.ndarray:
-    """Inverse of a 2×2 matrix (filterpy's ``inv`` hook; ``numpy.linalg.inv`` costs 20× more)."""
-    a, b, c, d = S[0, 0], S[0, 1], S[1, 0], S[1, 1]
-    return np.array([[d, -b], [-c, a]]) / (a * d - b * c)
+class _CellFilter:
+    """The gripped cell's Kalman filter: :class:`filterpy.kalman.KalmanFilter` with ``F = B = H = I``
+    and isotropic ``P``, ``Q``, ``R``, in scalars.
 
+    With every matrix a multiple of the identity, filterpy's equations (predict
+    ``x ← Fx + Bu``, ``P ← FPFᵀ + Q``; update with the gain ``K = PHᵀ·S⁻¹`` and Joseph's form
+    ``P ← (I − KH)P(I − KH)ᵀ + KRKᵀ``) keep ``P = p·I``. This computes the diagonal with the same
+    floating-point operations in the same order (``S⁻¹ = s/(s·s)``, the 2×2 adjugate over the
+    determinant), so it gives filterpy's numbers without its per-call matrix products
+    (tests/test_estimation.py compares the two on random sequences).
 
-def _make_kf(xy, var: float, r2: float) -> KalmanFilter:
-    kf = KalmanFilter(dim_x=2, dim_z=2)
-    kf.inv = _inv2
-    kf.x = np.asarray(xy, float).reshape(2).copy()
-    kf.P = np.eye(2) * var
-    kf.F = np.eye(2)
-    kf.H = np.eye(2)
-    kf.Q = np.zeros((2, 2))
-    kf.B = np.eye(2)
-    kf.R = np.eye(2) * r2
-    return kf
+    Attributes
+    ----------
+    x
+        ``(2,)`` state, µm.
+    p
+        Per-axis variance, µm².
+    """
+
+    __slots__ = ("x", "p", "r2")
+
+    def __init__(self, xy, var: float, r2: float):
+        self.x = np.array(xy, dtype=float).reshape(2)
+        self.p = float(var)
+        self.r2 = float(r2)
+
+    @property
+    def P(self) -> np.ndarray:
+        """``(2, 2)`` covariance, µm²."""
+        return np.array([[self.p, 0.0], [0.0, self.p]])
+
+    def predict(self, q: float, u=None) -> None:
+        """``x ← x + u`` (``u`` µm, optional), ``p ← p + q`` (µm²)."""
+        if u is not None:
+            self.x = self.x + u
+        self.p = self.p + q
+
+    def update(self, z) -> None:
+        """Correct with a detection ``z`` ``(2,)`` µm of variance ``r2`` per axis."""
+        p, r2 = self.p, self.r2
+        s = p + r2
+        k = p * (s / (s * s))
+        self.x = self.x + k * (z - self.x)
+        i_k = 1.0 - k
+        self.p = i_k * p * i_k + k * r2 * k
 
 
 @dataclass
@@ -370,7 +398,7 @@ class KalmanEstimator:
     measurement. :meth:`update` before :meth:`reset` raises: which detection is the gripped
     cell cannot be guessed.
 
-    The cell has a :class:`filterpy.kalman.KalmanFilter` of its own. The gripper beads and the
+    The cell has a filter of its own (``_CellFilter``: filterpy's equations in scalars). The gripper beads and the
     obstacles share one array bank (:class:`_Bank`; beads in rows ``0..n-1``, which never end):
     a filterpy object costs about 0.1 ms per predict/update, which for a G6 and 40 obstacles
     would exceed the 66 ms SLM period budget of a study by far.
@@ -438,7 +466,7 @@ class KalmanEstimator:
         cfg = self.config
         var = (cfg.initial_sigma_um if sigma_um is None else sigma_um) ** 2
         self._r2 = cfg.measurement_variance_um2
-        self._cell = _make_kf(cell_xy, var, self._r2)
+        self._cell = _CellFilter(cell_xy, var, self._r2)
         self._cell_missed = 0
         self._cell_ext = -1
         self._bank = _Bank()
@@ -574,9 +602,9 @@ class KalmanEstimator:
                 and cmd_now is not cmd_then:
             u = cmd_now.centre - cmd_then.centre
             q += cfg.drive_noise**2 * float(u[0] * u[0] + u[1] * u[1])
-            self._cell.predict(u=u, Q=self._eye2 * q)
+            self._cell.predict(q, u)
         else:
-            self._cell.predict(Q=self._eye2 * q)
+            self._cell.predict(q)
         # beads: OU towards the trap in force, or a random walk driven by the trap displacement
         # (in place on views of the bank: the same equations as _Bank.predict, fewer temporaries)
         if nb:
@@ -613,7 +641,7 @@ class KalmanEstimator:
             return empty, empty
         bank = self._bank
         pos = np.vstack([self._cell.x[None, :], bank.x])
-        var = np.concatenate([[0.5 * (self._cell.P[0, 0] + self._cell.P[1, 1])], bank.var])
+        var = np.concatenate([[0.5 * (self._cell.p + self._cell.p)], bank.var])
         rad = np.concatenate([[self.cell_radius], bank.radius])
         s = var + self._r2
         d2 = (pos[:, None, 0] - z[None, :, 0]) ** 2 + (pos[:, None, 1] - z[None, :, 1]) ** 2
@@ -673,7 +701,7 @@ class KalmanEstimator:
             t_s=float(measurement.t_s),
             received_s=float(measurement.received_s),
             cell=self._cell.x.copy(),
-            cell_cov=self._cell.P.copy(),
+            cell_cov=self._cell.P,
             cell_missed=int(self._cell_missed),
             beads=bank.x[:nb].copy(),
             bead_covs=bank.var[:nb, None, None] * eye,

@@ -19,7 +19,7 @@ from cellgrip.estimation import (
     available,
     make_estimator,
 )
-from cellgrip.estimation import _Bank
+from cellgrip.estimation import _Bank, _CellFilter
 from cellgrip.measurement import Measurement
 
 DT = 1.0 / 15.0
@@ -253,3 +253,41 @@ def test_a_plug_in_estimator_registered_in_the_test_runs_an_episode():
             run_episode(rig, sc, f, ManualWaypoints([[14.0, 15.0]]), EpisodeConfig(estimator="nope"))
     finally:
         REGISTRY.unregister("oracle")
+
+
+def _inv2(S: np.ndarray) -> np.ndarray:
+    # the 2x2 adjugate over the determinant: the inverse the estimator's cell filter uses
+    a, b, c, d = S[0, 0], S[0, 1], S[1, 0], S[1, 1]
+    return np.array([[d, -b], [-c, a]]) / (a * d - b * c)
+
+
+@pytest.mark.parametrize("inverse", ["adjugate", "numpy"])
+def test_cell_filter_matches_filterpy(inverse):
+    """The scalar cell filter gives filterpy's KalmanFilter numbers on random predict/update
+    sequences: bit for bit with the adjugate inverse, to 1e-12 with numpy's."""
+    rng = np.random.default_rng(11)
+    for trial in range(5):
+        x0, var, r2 = rng.normal(size=2) * 50, rng.uniform(0.01, 1.0), rng.uniform(1e-4, 0.1)
+        cf = _CellFilter(x0, var, r2)
+        kf = KalmanFilter(dim_x=2, dim_z=2)
+        if inverse == "adjugate":
+            kf.inv = _inv2
+        kf.x, kf.P, kf.F, kf.H, kf.B = x0.copy(), np.eye(2) * var, np.eye(2), np.eye(2), np.eye(2)
+        kf.R = np.eye(2) * r2
+        for _ in range(200):
+            q = rng.uniform(0, 0.05)
+            if rng.random() < 0.5:
+                u = rng.normal(size=2)
+                cf.predict(q, u)
+                kf.predict(u=u, Q=np.eye(2) * q)
+            else:
+                cf.predict(q)
+                kf.predict(Q=np.eye(2) * q)
+            if rng.random() < 0.9:
+                z = kf.x + rng.normal(size=2) * 0.1
+                cf.update(z)
+                kf.update(z)
+            if inverse == "adjugate":
+                assert np.array_equal(cf.x, kf.x) and np.array_equal(cf.P, kf.P)
+        np.testing.assert_allclose(cf.x, kf.x, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(cf.P, kf.P, rtol=1e-12, atol=1e-15)

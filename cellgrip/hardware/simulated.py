@@ -68,6 +68,7 @@ class SimulatedRig(TweezersRig):
         self._next_frame = int(math.floor(self._clock * self.camera.frame_rate_hz + 1e-9)) + 1
         self._snapshots: dict[int, np.ndarray] = {}
         self._dose = np.zeros(simulator.n_particles)
+        self._dose_groups = None  # (particles, [(radius µm, mask)]): radii are fixed once added
         self._next_dose_t = self._clock
         self._laser_powers = np.zeros(0)
         self.trap_log: list[tuple[float, np.ndarray, np.ndarray]] = []
@@ -135,12 +136,14 @@ class SimulatedRig(TweezersRig):
         traps, sample_w = sim.traps
         if len(traps) == 0 or sim.n_particles == 0:
             return
-        pos, radii = sim.positions, sim.radii
+        pos = sim.positions
+        if self._dose_groups is None or self._dose_groups[0] != sim.n_particles:
+            radii = sim.radii
+            self._dose_groups = (sim.n_particles, [(float(r), radii == r) for r in np.unique(radii)])
         d = np.hypot(pos[:, None, 0] - traps[None, :, 0], pos[:, None, 1] - traps[None, :, 1])
         rate = np.zeros(len(pos))
-        for r in np.unique(radii):
-            sel = radii == r
-            intensity = sim.params.mean_intensity_per_w(d[sel], kind="cell", radius_um=float(r))
+        for r, sel in self._dose_groups[1]:
+            intensity = sim.params.mean_intensity_per_w(d[sel], kind="cell", radius_um=r)
             rate[sel] = intensity @ sample_w
         self._dose[: len(rate)] += rate * self.dose_interval_s
 

@@ -162,6 +162,8 @@ class Simulator:
         self._trap_powers = np.zeros(0)
         self._trap_scale = np.zeros(0)
         self._steps = 0
+        self._mobility: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._stiffness_at = (math.nan, math.nan)  # (largest trap power W, its stiffness pN/µm)
         self.skin_um = 0.5
         self._nl_valid = np.zeros(1, dtype=np.int64)
         self._nl_counts = np.zeros(6, dtype=np.int64)
@@ -223,6 +225,7 @@ class Simulator:
         self._gaps = np.append(self._gaps, g)
         self._drag = np.append(self._drag, gamma)
         self._nl_alloc(len(self._radii), len(self._traps))
+        self._mobility = None
         return len(self._radii) - 1
 
     @property
@@ -281,7 +284,10 @@ class Simulator:
         """
         pos, pw = trap_arrays(positions_um, powers_w)
         if len(pw):
-            k_max = self.params.trap_stiffness_pn_um(float(pw.max()))
+            p_max = float(pw.max())
+            if self._stiffness_at[0] != p_max:  # the same powers tick after tick: one look-up
+                self._stiffness_at = (p_max, self.params.trap_stiffness_pn_um(p_max))
+            k_max = self._stiffness_at[1]
             if k_max > self._max_stiffness_pn_um * (1 + 1e-9):
                 allowed = float(pw.max()) * self._max_stiffness_pn_um / k_max
                 raise ValueError(
@@ -319,11 +325,11 @@ class Simulator:
         if out is None:
             out = np.zeros((1, max(self.n_particles, 1), 2))
             record_every = 0
-        kt = self.params.kt_pn_um
-        mob = 1.0 / self._drag if len(self._drag) else np.zeros(0)
-        amp = np.sqrt(2.0 * kt * self.dt_s * mob) if len(self._drag) else np.zeros(0)
+        if self._mobility is None:
+            self._mobility = self._particle_constants()
+        mob, amp, inv_r = self._mobility
         n_rec = _kernel.advance(
-            self._pos, int(n_steps), self.dt_s, mob, amp, self._radii, 1.0 / self._radii, self._kind_codes,
+            self._pos, int(n_steps), self.dt_s, mob, amp, self._radii, inv_r, self._kind_codes,
             self._traps, self._trap_scale, self._tables, self._ds, self._u_max, self.params.contact_stiffness_pn_um,
             self._walls, self._has_walls, self._flow, self._rng, _kernel.NOISE_KINDS[self.noise],
             int(record_every), out, int(out_start), self.skin_um, self._pairs, self._tpairs,
@@ -332,6 +338,14 @@ class Simulator:
         )
         self._steps += int(n_steps)
         return n_rec
+
+    def _particle_constants(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Mobility 1/γ (µm/(pN·s)), noise amplitude √(2kT·dt/γ) (µm) and 1/radius (1/µm) of
+        every particle (cached until a particle is added)."""
+        if not len(self._drag):
+            return np.zeros(0), np.zeros(0), np.zeros(0)
+        mob = 1.0 / self._drag
+        return mob, np.sqrt(2.0 * self.params.kt_pn_um * self.dt_s * mob), 1.0 / self._radii
 
     def steps_for(self, duration_s: float) -> int:
         """Number of steps closest to ``duration_s``."""
