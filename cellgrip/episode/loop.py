@@ -360,12 +360,14 @@ class EpisodeRunner:
         """Goal reached, bead lost, cell escaped (for ``cell_escape_s``) or out of time."""
         st, cfg, est = self.state, self.cfg, self.state.estimate
         _, traps_now, state_now = st.command_in_force()
-        bead_off = np.hypot(*(est.beads - traps_now).T)
-        cell_off = float(np.hypot(*(est.cell - state_now[:2])))
+        off = est.beads - traps_now
+        bead_off = np.hypot(off[:, 0], off[:, 1])
+        cell, goal = est.cell, self.goal
+        cell_off = float(np.hypot(cell[0] - state_now[0], cell[1] - state_now[1]))
         if (self.controller.finished and st.blocked_since_s is None
-                and float(np.hypot(*(est.cell - self.goal))) <= cfg.goal_tolerance_um):
+                and float(np.hypot(cell[0] - goal[0], cell[1] - goal[1])) <= cfg.goal_tolerance_um):
             st.end("goal_reached", f"cell within {cfg.goal_tolerance_um:g} µm of the goal")
-        elif np.any(bead_off > self.bead_lost_um) or np.any(est.bead_missed >= cfg.bead_lost_frames):
+        elif (bead_off > self.bead_lost_um).any() or (est.bead_missed >= cfg.bead_lost_frames).any():
             i = int(np.argmax(bead_off))
             st.end("bead_lost", f"bead {i} {bead_off[i]:.2f} µm from its trap (limit {self.bead_lost_um:g} µm)"
                    if bead_off[i] > self.bead_lost_um else f"a bead unseen for {cfg.bead_lost_frames} frames")

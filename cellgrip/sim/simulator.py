@@ -164,6 +164,7 @@ class Simulator:
         self._steps = 0
         self._mobility: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._stiffness_at = (math.nan, math.nan)  # (largest trap power W, its stiffness pN/µm)
+        self._no_record = np.zeros((1, 1, 2))
         self.skin_um = 0.5
         self._nl_valid = np.zeros(1, dtype=np.int64)
         self._nl_counts = np.zeros(6, dtype=np.int64)
@@ -323,7 +324,9 @@ class Simulator:
         if n_steps <= 0:
             return 0
         if out is None:
-            out = np.zeros((1, max(self.n_particles, 1), 2))
+            if self._no_record.shape[1] != max(self.n_particles, 1):
+                self._no_record = np.zeros((1, max(self.n_particles, 1), 2))
+            out = self._no_record  # the kernel writes nothing with record_every = 0
             record_every = 0
         if self._mobility is None:
             self._mobility = self._particle_constants()
