@@ -526,10 +526,11 @@ class KalmanEstimator:
         nb = self.n_beads
         bank = self._bank
         plan = None
+        cached = False
         if ids is not None:
             key = (ids.tobytes(), self._cell_ext, bank.ext.tobytes())
             if self._id_cache is not None and self._id_cache[0] == key:
-                plan = self._id_cache[1]
+                plan, cached = self._id_cache[1], True
             else:
                 tracks, dets = self._associate_ids(ids, z, zr)
                 plan = self._update_plan(tracks, dets, len(z))
@@ -551,7 +552,7 @@ class KalmanEstimator:
             bank.correct(rows, z[d], self._r2)
             if len(obs_rows):
                 bank.radius[obs_rows] += 0.2 * (zr[obs_dets] - bank.radius[obs_rows])
-            if ids is not None:
+            if ids is not None and not cached:  # a cached plan was made with these ids: ext[rows] == ids[d]
                 bank.ext[rows] = ids[d]
 
         # track management (obstacle rows only)

@@ -83,6 +83,7 @@ class GroundTruth:
         self.cell_index = layout["cell"]
         self.grip_index = np.array([self.cell_index] + [layout[f"bead:{i}"] for i in range(n_beads)])
         self.obstacle_index = np.array([v for k, v in layout.items() if k.startswith("obstacle:")], dtype=int)
+        self._radii = None  # (particles, grip radii, obstacle radii), µm
 
     @classmethod
     def of(cls, rig, n_beads: int) -> "GroundTruth | None":
@@ -96,10 +97,13 @@ class GroundTruth:
 
     def min_gap_um(self, workspace) -> float:
         """The true gap of the cell and beads to the obstacles and walls now, µm."""
-        tp, tr = self.simulator.positions, self.simulator.radii
-        oi = self.obstacle_index
-        true_obs = np.column_stack([tp[oi], tr[oi]]) if len(oi) else np.zeros((0, 3))
-        return discs_gap(tp[self.grip_index], tr[self.grip_index], true_obs, workspace)
+        sim, oi = self.simulator, self.obstacle_index
+        if self._radii is None or self._radii[0] != sim.n_particles:  # radii are fixed once added
+            tr = sim.radii
+            self._radii = (sim.n_particles, tr[self.grip_index], tr[oi])
+        tp = sim.positions
+        true_obs = np.column_stack([tp[oi], self._radii[2]]) if len(oi) else np.zeros((0, 3))
+        return discs_gap(tp[self.grip_index], self._radii[1], true_obs, workspace)
 
 
 @dataclass
