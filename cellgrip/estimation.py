@@ -372,9 +372,10 @@ class _Bank:
 
     def correct(self, rows: np.ndarray, z: np.ndarray, r2: float) -> None:
         """Kalman update of ``rows`` with detections ``z`` ``(k, 2)`` of variance ``r2``."""
-        k = self.var[rows] / (self.var[rows] + r2)
-        self.x[rows] += k[:, None] * (z - self.x[rows])
-        self.var[rows] *= 1.0 - k
+        v, x = self.var[rows], self.x[rows]
+        k = v / (v + r2)
+        self.x[rows] = x + k[:, None] * (z - x)
+        self.var[rows] = v * (1.0 - k)
         self.hits[rows] += 1
         self.missed[rows] = 0
 

@@ -234,8 +234,10 @@ def test_planner_is_resolved_by_name_outside_cellgrip():
     assert "astar" in planners.available()
 
 
-def test_cached_path_check_decides_like_the_exact_check():
-    """The Lipschitz cache never changes a validity decision (random walks of obstacles and state)."""
+@pytest.mark.parametrize("reorder", [False, True])
+def test_cached_path_check_decides_like_the_exact_check(reorder):
+    """The Lipschitz cache never changes a validity decision (random walks of obstacles and state;
+    with ``reorder`` the tracks come in a new order every cycle, as after births and deaths)."""
     from cellgrip.episode import CachedPathCheck
 
     rng = np.random.default_rng(11)
@@ -261,6 +263,9 @@ def test_cached_path_check_decides_like_the_exact_check():
             state[:2] += d / max(np.hypot(*d), 1e-9) * min(0.07, np.hypot(*d))
         state[:2] += rng.normal(0, 0.01, 2)
         remaining = path[p:]
+        if reorder:
+            order = rng.permutation(len(obs))
+            obs, ids = obs[order], ids[order]
         exact = remaining_path_gap(fp, state, path_within(state, remaining, 20.0), obs, ws)
         try:
             chk.check(state, remaining, obs, ids, 0.25, version=0)

@@ -167,10 +167,13 @@ class CachedPathCheck:
         if c is not None and c["version"] == version and c["required"] == required_um and len(remaining) <= c["n_remaining"]:
             c["travelled"] += float(np.hypot(*(state[:2] - c["last"][:2])))
             c["last"] = state.copy()
-            pos = c["pos"]
-            known = [pos.get(int(i)) for i in ids]
-            if all(k is not None for k in known) and c["travelled"] < self.slack_um:
-                d_obs = float(np.max(np.hypot(*(obstacles[:, :2] - np.asarray(known).reshape(-1, 2)).T))) if len(ids) else 0.0
+            if len(ids) == len(c["ids"]) and np.array_equal(ids, c["ids"]):
+                known_xy = c["xy"]  # the same tracks in the same order: no look-up by id
+            else:
+                known = [c["pos"].get(int(i)) for i in ids]
+                known_xy = np.asarray(known).reshape(-1, 2) if all(k is not None for k in known) else None
+            if known_xy is not None and c["travelled"] < self.slack_um:
+                d_obs = float(np.max(np.hypot(*(obstacles[:, :2] - known_xy).T))) if len(ids) else 0.0
                 d_xy = float(np.hypot(*(state[:2] - c["state"][:2])))
                 d_state = d_xy + self.reach * abs(float(wrap_angle(state[2] - c["state"][2])))
                 lb = c["gap"] - d_obs - d_state
@@ -185,7 +188,8 @@ class CachedPathCheck:
         if gap >= required_um:
             self.cache = {"version": version, "required": required_um, "n_remaining": len(remaining),
                           "state": state.copy(), "last": state.copy(), "travelled": 0.0, "gap": gap,
-                          "pos": {int(i): obstacles[j, :2].copy() for j, i in enumerate(ids)}}
+                          "pos": {int(i): obstacles[j, :2].copy() for j, i in enumerate(ids)},
+                          "ids": np.array(ids, copy=True), "xy": obstacles[:, :2].copy()}
             return gap
         # the window reaches slack_um past the horizon: decide on the horizon alone
         if window is not None:

@@ -84,10 +84,12 @@ class Camera:
             x0, y0, x1, y1 = field_of_view_um
             seen &= (pos[:, 0] >= x0) & (pos[:, 0] <= x1) & (pos[:, 1] >= y0) & (pos[:, 1] <= y1)
         idx = np.flatnonzero(seen)
+        if len(idx) < n:
+            pos, rad, noise, rnoise = pos[idx], rad[idx], noise[idx], rnoise[idx]
         return Measurement(
             t_s=float(t_s),
-            positions=pos[idx] + noise[idx],
-            radii=np.maximum(rad[idx] + rnoise[idx], 0.0),
-            ids=idx.copy() if self.with_ids else None,
+            positions=pos + noise,
+            radii=np.maximum(rad + rnoise, 0.0),
+            ids=idx if self.with_ids else None,
             received_s=float(t_s) + self.latency_s,
         )
