@@ -347,12 +347,26 @@ class ClarabelMPC:
         self.P = sp.triu(sp.csc_matrix(P)).tocsc()
 
     def _build_constraints(self, sp) -> None:
+        """The constraint pattern (equalities, then inequalities ``b − A z ≥ 0``) and its cones."""
         import clarabel
 
-        n, spec = self.n, self.spec
         rows = _Rows()
+        self.n_eq = self._equality_rows(rows)
+        self.m = self._inequality_rows(rows, self.n_eq)
+        self._rows = rows
+        coo = sp.coo_matrix((np.arange(1, len(rows.r) + 1, dtype=float), (rows.r, rows.c)), shape=(self.m, self.nz))
+        csc = coo.tocsc()
+        csc.sort_indices()
+        self._perm = csc.data.astype(int) - 1
+        if len(set(zip(rows.r, rows.c))) != len(rows.r):
+            raise AssertionError("duplicate entries in the MPC constraint pattern")
+        self.A = csc
+        self.cones = [clarabel.ZeroConeT(self.n_eq), clarabel.NonnegativeConeT(self.m - self.n_eq)]
+
+    def _equality_rows(self, rows: "_Rows") -> int:
+        """Initial state and model dynamics rows; returns the number of rows."""
+        n = self.n
         row = 0
-        # equalities
         for blk in (self._x, self._e, self._d):
             for a in range(2):
                 rows.add(row, blk(0, a), ("c", 1.0))
@@ -379,8 +393,12 @@ class ClarabelMPC:
                     rows.add(row, self._e(k + 1, b), ("lin", (a, b), -1.0, 0.0, 0.0))  # −G
                     rows.add(row, self._u(k, b), ("lin", (a, b), -1.0, 0.0, eye))  # I − G
                 row += 1
-        self.n_eq = row
-        # inequalities (b − A z ≥ 0)
+        return row
+
+    def _inequality_rows(self, rows: "_Rows", row: int) -> int:
+        """Step, escape, field-of-view, obstacle half-plane, shape-slack and power rows from ``row``;
+        returns the row count after them."""
+        n, spec = self.n, self.spec
         nrm = half_plane_normals()
         self._rows_step, self._rows_box, self._rows_hp, self._rows_shape, self._rows_escape = [], [], [], [], []
         for k in range(n):
@@ -426,16 +444,7 @@ class ClarabelMPC:
                 rows.add(row, self.ip + k, ("c", 1.0))
                 rows.add(row + 1, self.ip + k, ("c", -1.0))
                 row += 2
-        self.m = row
-        self._rows = rows
-        coo = sp.coo_matrix((np.arange(1, len(rows.r) + 1, dtype=float), (rows.r, rows.c)), shape=(self.m, self.nz))
-        csc = coo.tocsc()
-        csc.sort_indices()
-        self._perm = csc.data.astype(int) - 1
-        if len(set(zip(rows.r, rows.c))) != len(rows.r):
-            raise AssertionError("duplicate entries in the MPC constraint pattern")
-        self.A = csc
-        self.cones = [clarabel.ZeroConeT(self.n_eq), clarabel.NonnegativeConeT(self.m - self.n_eq)]
+        return row
 
     def _a_values(self, G: np.ndarray, H: np.ndarray, phi: float) -> np.ndarray:
         vals = np.empty(len(self._rows.tags))
