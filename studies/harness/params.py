@@ -124,14 +124,17 @@ def declared(kind: str) -> dict[str, Param]:
     from cellgrip.physics import PhysicalParams
 
     physics = _fields(PhysicalParams, "physics.")
+    _planned = {  # what plan and episode trials share: a planner on a scenario
+        "planner": Param("planner", str, doc="planner registry name"),
+        "scenario": Param("scenario", str, doc="shipped scenario name or TOML file (relative to the spec)"),
+        "time_limit_s": Param("time_limit_s", float, doc="time limit of the randomised planners (those with a seed), s"),
+    }
     if kind == "plan":
         return {
             **_COMMON,
-            "planner": Param("planner", str, doc="planner registry name"),
-            "scenario": Param("scenario", str, doc="shipped scenario name or TOML file (relative to the spec)"),
+            **_planned,
             "clearance_um": Param("clearance_um", float, doc="clearance of the problem, µm"),
             "rotation_cost": Param("rotation_cost", bool, doc="Eq. 6 counts rotation for G2/G3"),
-            "time_limit_s": Param("time_limit_s", float, doc="time limit of the randomised planners (those with a seed), s"),
         }
     if kind == "episode":
         from cellgrip.episode import EpisodeConfig
@@ -139,14 +142,12 @@ def declared(kind: str) -> dict[str, Param]:
 
         return {
             **_COMMON,
-            "planner": Param("planner", str, doc="planner registry name"),
+            **_planned,
             "controller": Param("controller", str, doc="controller registry name"),
-            "scenario": Param("scenario", str, doc="shipped scenario name or TOML file (relative to the spec)"),
             "rig": Param("rig", str, doc="rig registry name (default simulated)"),
             "rig_options": Param("rig_options", dict, doc="keyword arguments building a rig other than the simulated one"),
             "speed_um_s": Param("speed_um_s", float, doc="transport speed v of Eq. 6, µm/s (default: the scenario's)"),
             "omega_rad_s": Param("omega_rad_s", float, doc="angular speed ω of Eq. 6, rad/s (default: the scenario's)"),
-            "time_limit_s": Param("time_limit_s", float, doc="time limit of the randomised planners (those with a seed), s"),
             "flow_um_s": Param("flow_um_s", list, doc="uniform flow (vx, vy), µm/s"),
             "obstacle_kind": Param("obstacle_kind", str, doc="bead or cell"),
             "dose_interval_s": Param("dose_interval_s", float, doc="dose sampling interval, s"),
