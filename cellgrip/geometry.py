@@ -11,17 +11,19 @@ Obstacles are ``(m, 3)`` arrays ``[x, y, radius]``; workspaces ``(xmin, ymin, xm
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
-from .motion import obstacle_array
+from .motion import KernelFootprint, obstacle_array
 
 
 @dataclass(frozen=True, eq=False)
 class Footprint:
     """Discs ``(k, 3)`` ``[dx, dy, radius]`` in the formation frame, in µm.
 
-    Row 0 is conventionally the gripped cell at the origin.
+    Row 0 is conventionally the gripped cell at the origin. The discs are fixed once made (the
+    derived radius and kernel arrays are computed once).
     """
 
     discs: np.ndarray
@@ -37,15 +39,20 @@ class Footprint:
         """A single disc of ``radius`` µm at the origin (rotation-invariant)."""
         return cls(np.array([[0.0, 0.0, float(radius)]]))
 
-    @property
+    @cached_property
     def radius(self) -> float:
         """Radius of the smallest origin-centred disc holding the footprint, µm."""
         return float((np.hypot(self.discs[:, 0], self.discs[:, 1]) + self.discs[:, 2]).max())
 
-    @property
+    @cached_property
     def rotation_invariant(self) -> bool:
         """True when rotating about the origin does not move any disc."""
         return bool(np.all(np.hypot(self.discs[:, 0], self.discs[:, 1]) < 1e-12))
+
+    @cached_property
+    def kernel(self) -> KernelFootprint:
+        """The footprint as the compiled gap kernels take it (built once; the discs are fixed)."""
+        return KernelFootprint.of(self)
 
     def at(self, states: np.ndarray) -> np.ndarray:
         """Disc centres ``(m, k, 2)`` for states ``(m, 3)``."""

@@ -103,7 +103,7 @@ def state_gap(footprint: "Footprint", states, obstacles, workspace) -> np.ndarra
 
     Negative values mean overlap with an obstacle or a wall.
     """
-    kf = KernelFootprint.of(footprint)
+    kf = footprint.kernel
     s = np.ascontiguousarray(np.atleast_2d(np.asarray(states, dtype=np.float64)).reshape(-1, 3))
     return MK.state_gaps(s, kf.local, kf.radii, kf.reach, obstacle_array(obstacles), workspace_array(workspace))
 
@@ -114,7 +114,7 @@ def translation_gap(footprint: "Footprint", theta, p0, p1, obstacles, workspace)
     ``theta`` is ``(m,)`` or scalar (rad), ``p0`` and ``p1`` are ``(m, 2)`` (µm). Exact: each
     disc sweeps a capsule.
     """
-    kf = KernelFootprint.of(footprint)
+    kf = footprint.kernel
     a, b = _points(p0), _points(p1)
     return MK.translation_gaps(a, b, _column(theta, len(a)), kf.local, kf.radii, kf.reach, obstacle_array(obstacles),
                                workspace_array(workspace), -np.inf)
@@ -126,7 +126,7 @@ def rotation_gap(footprint: "Footprint", centre, theta0, theta1, obstacles, work
     ``centre`` is ``(m, 2)`` (µm), angles ``(m,)`` or scalars (rad). Exact: each bead sweeps an
     arc about the centre.
     """
-    kf = KernelFootprint.of(footprint)
+    kf = footprint.kernel
     c = _points(centre)
     return MK.rotation_gaps(c, _column(theta0, len(c)), _column(theta1, len(c)), kf.local, kf.rho, kf.radii, kf.reach,
                             obstacle_array(obstacles), workspace_array(workspace), -np.inf)
@@ -173,7 +173,7 @@ def obstacle_gaps(footprint: "Footprint", state, obstacles) -> np.ndarray:
 
     Walls do not count.
     """
-    kf = KernelFootprint.of(footprint)
+    kf = footprint.kernel
     x, y, th = (float(v) for v in np.asarray(state, float).reshape(3))
     return MK.obstacle_gaps(x, y, th, kf.local, kf.radii, obstacle_array(obstacles))
 

@@ -310,6 +310,41 @@ def rotation_gaps(centre, theta0, theta1, local, rho, radii, reach, obs, ws, sto
     return out
 
 
+@njit(cache=True)
+def polyline_gap(states, rotation_invariant, local, rho, radii, reach, obs, ws, mixed):
+    """Exact gap (µm) of the footprint along the polyline of ``states`` ``(n, 3)``.
+
+    Every state, every pure translation (dθ ≤ 1e-9 rad, or any segment of a
+    ``rotation_invariant`` footprint: exact capsules at the start heading) and every pure
+    in-place rotation (dp ≤ 1e-9 µm: exact arcs, the shortest way). A segment that both moves
+    and turns is not checked: ``mixed[i]`` (``(n − 1,)`` booleans, written) flags it for the
+    caller's SE(2) segment check.
+    """
+    gap = np.inf
+    n = states.shape[0]
+    for i in range(n):
+        g = state_gap(states[i, 0], states[i, 1], states[i, 2], local, radii, reach, obs, ws)
+        if g < gap:
+            gap = g
+    for i in range(n - 1):
+        x0 = states[i, 0]
+        y0 = states[i, 1]
+        dx = states[i + 1, 0] - x0
+        dy = states[i + 1, 1] - y0
+        dth = wrap(states[i + 1, 2] - states[i, 2])
+        mixed[i] = False
+        if rotation_invariant or abs(dth) <= 1e-9:
+            g = translation_gap_at(x0, y0, dx, dy, states[i, 2], local, radii, reach, obs, ws, -np.inf)
+        elif math.hypot(dx, dy) <= 1e-9:
+            g = turn_gap(x0, y0, states[i, 2], dth, local, rho, radii, reach, obs, ws, -np.inf)
+        else:
+            mixed[i] = True
+            continue
+        if g < gap:
+            gap = g
+    return gap
+
+
 # -- discs against obstacles ---------------------------------------------------------------------
 @njit(cache=True)
 def obstacle_gaps(px, py, theta, local, radii, obs):

@@ -67,14 +67,12 @@ def test_remaining_path_gap_agrees_with_geometry():
             ref = path_gap(fp, w, obs, ws, max_step_um=0.01)
             exact = remaining_path_gap(fp, w[0], w[1:], obs, ws)
             assert exact == pytest.approx(ref, abs=0.02)
-            # with a floor the answer is exact below it and a valid lower bound above it
             floor = 0.25
-            bounded = remaining_path_gap(fp, w[0], w[1:], obs, ws, floor_um=floor)
-            assert (bounded < floor) == (exact < floor)
-            assert bounded <= exact + 1e-9
             if exact < floor:
                 with pytest.raises(PathInvalidError, match="remaining path invalid"):
                     check_remaining_path(fp, w[0], w[1:], obs, ws, floor)
+            else:
+                assert check_remaining_path(fp, w[0], w[1:], obs, ws, floor) == exact
 
 
 def test_path_within_cuts_at_the_horizon():
@@ -234,11 +232,11 @@ def test_planner_is_resolved_by_name_outside_cellgrip():
     assert "astar" in planners.available()
 
 
-@pytest.mark.parametrize("reorder", [False, True])
-def test_cached_path_check_decides_like_the_exact_check(reorder):
-    """The Lipschitz cache never changes a validity decision (random walks of obstacles and state;
-    with ``reorder`` the tracks come in a new order every cycle, as after births and deaths)."""
-    from cellgrip.episode import CachedPathCheck
+def test_path_check_decides_on_the_horizon_like_the_exact_check():
+    """Random walks of obstacles and state along a path that passes obstacles within ~1.5 µm:
+    the per-cycle check accepts exactly when the exact gap of the path within the horizon is
+    at least the clearance, and raises with that gap otherwise."""
+    from cellgrip.episode import PathCheck
 
     rng = np.random.default_rng(11)
     ws = (0.0, 0.0, 100.0, 60.0)
@@ -246,11 +244,10 @@ def test_cached_path_check_decides_like_the_exact_check(reorder):
     fp = f.footprint()
     path = np.array([[10, 30, 0], [40, 30, 0], [40, 30, 0.7], [70, 51.0, 0.7]], float)
     obs = np.array([[25, 41, 2.5], [40, 18.5, 2.5], [55, 35, 2.5], [60, 55, 2.5], [80, 20, 2.5]], float)
-    ids = np.arange(len(obs))
-    chk = CachedPathCheck(fp, ws, horizon_um=20.0)
+    chk = PathCheck(fp, ws, horizon_um=20.0)
     state = path[0].copy()
     p = 1
-    decisions = 0
+    decisions = {True: 0, False: 0}
     for k in range(1500):
         obs[:, :2] += rng.normal(0, 0.05, (len(obs), 2))
         target = path[p]
@@ -263,18 +260,15 @@ def test_cached_path_check_decides_like_the_exact_check(reorder):
             state[:2] += d / max(np.hypot(*d), 1e-9) * min(0.07, np.hypot(*d))
         state[:2] += rng.normal(0, 0.01, 2)
         remaining = path[p:]
-        if reorder:
-            order = rng.permutation(len(obs))
-            obs, ids = obs[order], ids[order]
         exact = remaining_path_gap(fp, state, path_within(state, remaining, 20.0), obs, ws)
         try:
-            chk.check(state, remaining, obs, ids, 0.25, version=0)
-            cached_ok = True
-        except PathInvalidError:
-            cached_ok = False
-        assert cached_ok == (exact >= 0.25), (k, exact)
-        decisions += 1
-    assert chk.exact_checks < 0.6 * decisions  # obstacles pass within ~1.5 µm here: a harsh case for the cache
+            gap = chk.check(state, remaining, obs, 0.25)
+            assert gap == exact and exact >= 0.25, (k, exact)
+            decisions[True] += 1
+        except PathInvalidError as err:
+            assert exact < 0.25 and err.gap_um == exact, (k, exact)
+            decisions[False] += 1
+    assert min(decisions.values()) > 0  # both decisions were taken
 
 
 def test_a_bead_knocked_out_of_its_trap_ends_the_episode_as_bead_lost():

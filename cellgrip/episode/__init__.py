@@ -35,13 +35,13 @@ per method of :class:`~cellgrip.episode.loop.EpisodeRunner`). The public names a
 
 from .config import TABLE2_POWER_7UM_S_W, EpisodeConfig, ManualWaypoints, ScriptedEvent, WorldConfig
 from .loop import EpisodeRunner, controller_context, run_episode
-from .pathcheck import CachedPathCheck, PathInvalidError, check_remaining_path, path_within, remaining_path_gap
+from .pathcheck import PathCheck, PathInvalidError, check_remaining_path, path_within, remaining_path_gap
 from ..outcomes import OUTCOMES
 from .records import EpisodeLog, EpisodeRecord, EpisodeResult, config_hash
 from .world import estimator_context, simulated_rig
 
 __all__ = [
-    "CachedPathCheck",
+    "PathCheck",
     "EpisodeConfig",
     "EpisodeLog",
     "EpisodeRecord",

@@ -27,7 +27,7 @@ from ..planning import Planner, path_length_um, path_rotation_rad
 from ..scenario import Scenario
 from .config import TABLE2_POWER_7UM_S_W, EpisodeConfig, WorldConfig
 from ..motion import discs_gap, obstacle_gaps
-from .pathcheck import CachedPathCheck, PathInvalidError
+from .pathcheck import PathCheck, PathInvalidError
 from .records import EpisodeLog, EpisodeRecord, EpisodeResult, config_hash
 from .replan import PlanChoice, Replanner
 from .state import EpisodeBooks, EpisodeState, GroundTruth
@@ -110,7 +110,7 @@ class EpisodeRunner:
         self.bead_lost_um = cfg.bead_lost_um if cfg.bead_lost_um is not None else formation.bead_radius
         self.cell_escape_um = cfg.cell_escape_um if cfg.cell_escape_um is not None else formation.cell_radius
         self.truth = GroundTruth.of(rig, formation.n)
-        self.checker = CachedPathCheck(self.footprint, self.workspace, cfg.check_horizon_um)
+        self.checker = PathCheck(self.footprint, self.workspace, cfg.check_horizon_um)
         self.log = EpisodeLog(true_cell=[] if self.truth is not None else None)
         self.books = EpisodeBooks(true_min_gap_um=math.inf if self.truth is not None else None)
         self.config_hash = config_hash(self.payload())
@@ -217,8 +217,8 @@ class EpisodeRunner:
             self.progress(self.state.elapsed_s, self.state.budget_s)
 
     # -- check the path -----------------------------------------------------------------------------
-    def _obstacles_to_check(self) -> tuple[np.ndarray, np.ndarray]:
-        """The obstacle estimates the path is checked against, and their track ids.
+    def _obstacles_to_check(self) -> np.ndarray:
+        """The obstacle estimates the path is checked against, ``(m, 3)``.
 
         Obstacles left out of the last plan stay out while they touch the formation; a plan that
         pushes through is checked with the same reduced radii.
@@ -230,18 +230,17 @@ class EpisodeRunner:
             g = obstacle_gaps(self.footprint, self.controller.state, obs)
             st.ignored -= set(ids[mine & (g > self.cfg.plan_clearance_um)].tolist())
             st.ignored &= set(ids.tolist())
-            keep = ~np.isin(ids, list(st.ignored))
-            obs, ids = obs[keep], ids[keep]
+            obs = obs[~np.isin(ids, list(st.ignored))]
         if st.plan_shrink_um > 0:
             obs = obs.copy()
             obs[:, 2] = np.maximum(obs[:, 2] - st.plan_shrink_um, 0.1)
-        return obs, ids
+        return obs
 
     def check_path(self) -> tuple[str | None, float | None]:
         """Why a replan is needed now (``None``: it is not), and the goal heading it should use."""
         st, cfg, ctrl = self.state, self.cfg, self.controller
         remaining = ctrl.waypoints[ctrl.waypoint_index:]
-        obs, ids = self._obstacles_to_check()
+        obs = self._obstacles_to_check()
         cell = st.estimate.cell
         if st.blocked_since_s is not None:
             return ("blocked" if st.t_s - st.last_try_s >= cfg.replan_retry_s else None), None
@@ -255,7 +254,7 @@ class EpisodeRunner:
             # a plan made with a reduced margin (a crowded start) is held to half of it
             required = min(cfg.check_clearance_um, 0.5 * st.plan_clearance_um)
             try:
-                self.checker.check(ctrl.state, remaining, obs, ids, required, st.path_version)
+                self.checker.check(ctrl.state, remaining, obs, required)
             except PathInvalidError as exc:
                 if st.t_s - st.last_replan_s >= cfg.min_replan_interval_s:
                     return str(exc), None
@@ -278,7 +277,6 @@ class EpisodeRunner:
             if st.blocked_since_s is None:
                 st.blocked_since_s = st.t_s
                 ctrl.set_waypoints(ctrl.state[None, :])
-                st.path_version += 1
             if st.t_s - st.blocked_since_s >= cfg.no_path_patience_s:
                 st.end("no_path", f"no path for {cfg.no_path_patience_s:g} s from "
                                   f"t={st.blocked_since_s - st.t_start_s:.2f} s: {exc}")
@@ -288,7 +286,6 @@ class EpisodeRunner:
         st.last_replan_s = st.t_s
         self._adopt(choice)
         ctrl.set_waypoints(choice.plan.waypoints)
-        st.path_version += 1
 
     # -- control, actuate, book-keep ----------------------------------------------------------------
     def control(self) -> TrapCommand:

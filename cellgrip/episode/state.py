@@ -131,8 +131,6 @@ class EpisodeState:
         Since when no path has been found (the formation holds), s; ``None``: not blocked.
     escape_since_s
         Since when the cell has been too far from the formation centre, s; ``None``: it is not.
-    path_version
-        Bumped whenever the controller gets new waypoints (invalidates the path-check cache).
     frame_period_s, prev_frame_s
         Measured period of the camera frames and time of the previous frame, s.
     committed_tick_s
@@ -158,7 +156,6 @@ class EpisodeState:
     last_try_s: float = 0.0
     blocked_since_s: float | None = None
     escape_since_s: float | None = None
-    path_version: int = 0
     frame_period_s: float | None = None
     prev_frame_s: float = 0.0
     outcome: str | None = None
