@@ -185,6 +185,28 @@ def discs_gap(centres, radii, obstacles, workspace) -> float:
     return float(MK.discs_gap(c, r, obstacle_array(obstacles), workspace_array(workspace)))
 
 
+class DiscsGap:
+    """:func:`discs_gap` for discs of fixed radii in a fixed workspace, called once per control
+    cycle (the arrays are prepared once).
+
+    Parameters
+    ----------
+    radii
+        ``(k,)`` disc radii, µm.
+    workspace
+        ``(xmin, ymin, xmax, ymax)``, µm.
+    """
+
+    def __init__(self, radii, workspace):
+        self.radii = np.ascontiguousarray(np.asarray(radii, dtype=np.float64).reshape(-1))
+        self.workspace = workspace_array(workspace)
+
+    def __call__(self, centres, obstacles) -> float:
+        """Smallest surface gap (µm) of the discs at ``centres`` ``(k, 2)`` to ``obstacles`` and the walls."""
+        c = np.ascontiguousarray(centres, dtype=np.float64)
+        return float(MK.discs_gap(c, self.radii, obstacle_array(obstacles), self.workspace))
+
+
 # -- moves and their cost ---------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class CostModel:
@@ -296,6 +318,7 @@ def executable_waypoints(states, heading_motion: bool, start, goal) -> np.ndarra
 
 __all__ = [
     "CostModel",
+    "DiscsGap",
     "KernelFootprint",
     "discs_gap",
     "executable_waypoints",

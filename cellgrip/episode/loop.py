@@ -26,7 +26,7 @@ from ..hardware.base import TweezersRig
 from ..planning import Planner, path_length_um, path_rotation_rad
 from ..scenario import Scenario
 from .config import TABLE2_POWER_7UM_S_W, EpisodeConfig, WorldConfig
-from ..motion import discs_gap, obstacle_gaps
+from ..motion import DiscsGap, obstacle_gaps
 from .pathcheck import PathCheck, PathInvalidError
 from .records import EpisodeLog, EpisodeRecord, EpisodeResult, config_hash
 from .replan import PlanChoice, Replanner
@@ -107,6 +107,8 @@ class EpisodeRunner:
         self.workspace = scenario.workspace
         self.goal = np.asarray(scenario.goal[:2], float)
         self.grip_radii = np.concatenate([[formation.cell_radius], np.full(formation.n, formation.bead_radius)])
+        self.grip_gap = DiscsGap(self.grip_radii, self.workspace)
+        self._grip_centres = np.empty((formation.n + 1, 2))  # estimated cell and beads, µm
         self.bead_lost_um = cfg.bead_lost_um if cfg.bead_lost_um is not None else formation.bead_radius
         self.cell_escape_um = cfg.cell_escape_um if cfg.cell_escape_um is not None else formation.cell_radius
         self.truth = GroundTruth.of(rig, formation.n)
@@ -307,12 +309,15 @@ class EpisodeRunner:
         """Maneuver counts, the time series row, and the clearance books at the control rate."""
         st, books, est = self.state, self.books, self.state.estimate
         books.count_maneuver(cmd.maneuver, st.elapsed_s)
-        if cmd.bead_deviation_um is not None and len(cmd.bead_deviation_um):
-            books.max_deviation_um = max(books.max_deviation_um, float(np.max(cmd.bead_deviation_um)))
+        dev = cmd.bead_deviation_um
+        if dev is not None and len(dev):
+            books.max_deviation_um = max(books.max_deviation_um, float(np.max(dev)))
         if books.cycles % self.cfg.log_every == 0:
             self._log_row(cmd)
-        centres = np.vstack([est.cell[None], est.beads])
-        books.min_gap_um = min(books.min_gap_um, discs_gap(centres, self.grip_radii, est.obstacles, self.workspace))
+        centres = self._grip_centres
+        centres[0] = est.cell
+        centres[1:] = est.beads
+        books.min_gap_um = min(books.min_gap_um, self.grip_gap(centres, est.obstacles))
         if self.truth is not None:
             books.true_min_gap_um = min(books.true_min_gap_um, self.truth.min_gap_um(self.workspace))
         books.cycles += 1
@@ -360,13 +365,13 @@ class EpisodeRunner:
         _, traps_now, state_now = st.command_in_force()
         off = est.beads - traps_now
         bead_off = np.hypot(off[:, 0], off[:, 1])
-        cell, goal = est.cell, self.goal
-        cell_off = float(np.hypot(cell[0] - state_now[0], cell[1] - state_now[1]))
+        cell, goal = est.cell.tolist(), self.goal
+        cell_off = math.hypot(cell[0] - state_now[0], cell[1] - state_now[1])
+        i = int(np.argmax(bead_off))
         if (self.controller.finished and st.blocked_since_s is None
-                and float(np.hypot(cell[0] - goal[0], cell[1] - goal[1])) <= cfg.goal_tolerance_um):
+                and math.hypot(cell[0] - goal[0], cell[1] - goal[1]) <= cfg.goal_tolerance_um):
             st.end("goal_reached", f"cell within {cfg.goal_tolerance_um:g} µm of the goal")
-        elif (bead_off > self.bead_lost_um).any() or (est.bead_missed >= cfg.bead_lost_frames).any():
-            i = int(np.argmax(bead_off))
+        elif bead_off[i] > self.bead_lost_um or int(est.bead_missed.max()) >= cfg.bead_lost_frames:
             st.end("bead_lost", f"bead {i} {bead_off[i]:.2f} µm from its trap (limit {self.bead_lost_um:g} µm)"
                    if bead_off[i] > self.bead_lost_um else f"a bead unseen for {cfg.bead_lost_frames} frames")
         else:

@@ -17,7 +17,7 @@ from ..control import MANEUVERS
 from ..estimation import Estimate
 from ..measurement import Measurement
 from ..planning import Plan
-from ..motion import discs_gap
+from ..motion import DiscsGap
 
 
 @dataclass
@@ -83,7 +83,7 @@ class GroundTruth:
         self.cell_index = layout["cell"]
         self.grip_index = np.array([self.cell_index] + [layout[f"bead:{i}"] for i in range(n_beads)])
         self.obstacle_index = np.array([v for k, v in layout.items() if k.startswith("obstacle:")], dtype=int)
-        self._radii = None  # (particles, grip radii, obstacle radii), µm
+        self._gap = None  # (particles, DiscsGap of the grip, obstacle discs buffer [x, y, radius])
 
     @classmethod
     def of(cls, rig, n_beads: int) -> "GroundTruth | None":
@@ -98,12 +98,15 @@ class GroundTruth:
     def min_gap_um(self, workspace) -> float:
         """The true gap of the cell and beads to the obstacles and walls now, µm."""
         sim, oi = self.simulator, self.obstacle_index
-        if self._radii is None or self._radii[0] != sim.n_particles:  # radii are fixed once added
+        if self._gap is None or self._gap[0] != sim.n_particles:  # radii are fixed once added
             tr = sim.radii
-            self._radii = (sim.n_particles, tr[self.grip_index], tr[oi])
+            obs = np.zeros((len(oi), 3))
+            obs[:, 2] = tr[oi]
+            self._gap = (sim.n_particles, DiscsGap(tr[self.grip_index], workspace), obs)
+        _, gap, obs = self._gap
         tp = sim.positions
-        true_obs = np.column_stack([tp[oi], self._radii[2]]) if len(oi) else np.zeros((0, 3))
-        return discs_gap(tp[self.grip_index], self._radii[1], true_obs, workspace)
+        obs[:, :2] = tp[oi]
+        return gap(tp[self.grip_index], obs)
 
 
 @dataclass
@@ -183,12 +186,13 @@ class EpisodeState:
         self.committed_tick_s = applied_at_s
 
     def command_in_force(self) -> tuple:
-        """``(applied_at_s, traps_um, state)`` of the command in force at the latest frame."""
-        in_force = self.commands[0]
-        for c in self.commands:
-            if c[0] <= self.measurement.t_s + 1e-12:
-                in_force = c
-        return in_force
+        """``(applied_at_s, traps_um, state)`` of the command in force at the latest frame (the
+        latest applied by then; the oldest kept if none is)."""
+        t = self.measurement.t_s + 1e-12
+        for c in reversed(self.commands):
+            if c[0] <= t:
+                return c
+        return self.commands[0]
 
 
 __all__ = ["EpisodeBooks", "EpisodeState", "GroundTruth"]
