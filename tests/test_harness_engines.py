@@ -114,3 +114,46 @@ def test_planner_bench_is_a_study_that_resumes(tmp_path):
     assert [r[4] for r in what(first)][:4] == ["solved"] * 4
     again = run_benchmark(cfg, progress=False, store=tmp_path / "bench.db")  # every trial is in the store
     assert what(again) == what(first) and again.config is cfg
+
+
+def test_dask_engine_on_an_existing_cluster(tmp_path):
+    """``cellgrip study run --engine dask --scheduler tcp://…`` runs a study on a cluster started
+    apart from it (here a ``dask scheduler`` and one ``dask worker`` process, as Dask's own
+    deployment tools would start them)."""
+    pytest.importorskip("distributed")
+    import json
+    import os
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    dask_cli = Path(sys.executable).with_name("dask")
+    if not dask_cli.exists():
+        pytest.skip("the dask command-line tool is not installed beside this python")
+    sched_file = tmp_path / "scheduler.json"
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    procs = [subprocess.Popen([str(dask_cli), "scheduler", "--scheduler-file", str(sched_file), "--port", "0",
+                               "--no-dashboard"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        procs.append(subprocess.Popen([str(dask_cli), "worker", "--scheduler-file", str(sched_file), "--nthreads", "1",
+                                       "--no-dashboard"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        deadline = time.monotonic() + 60
+        while not sched_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        address = json.loads(sched_file.read_text())["address"]
+        assert address.startswith("tcp://")
+        spec = tmp_path / "s.toml"
+        spec.write_text(SPEC.replace('planner = ["astar", "rrtstar"]', 'planner = ["astar"]'))
+        db = tmp_path / "s.db"
+        run = subprocess.run([sys.executable, "-m", "studies", "study", "run", str(spec), "--store", str(db),
+                              "--engine", "dask", "--scheduler", address], env=env, capture_output=True, text=True,
+                             timeout=240)
+        assert run.returncode == 0, run.stderr
+        df = load(db)
+        assert len(df) == 3 and (df["status"] == "done").all() and df["solved"].all()
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=30)
