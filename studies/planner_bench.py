@@ -63,6 +63,7 @@ RUN_PROPERTIES = (
     ("seed", "INTEGER"),
     ("iterations", "INTEGER"),
     ("samples", "INTEGER"),
+    ("expansions", "INTEGER"),
 )
 """Columns of every run in the OMPL log (name, SQL type)."""
 
@@ -142,7 +143,13 @@ class BenchConfig:
 
 @dataclass(frozen=True)
 class RunRecord:
-    """One planner run: plain numbers (NaN where no plan came back)."""
+    """One planner run: plain numbers (NaN where no plan came back).
+
+    ``iterations``, ``samples`` and ``expansions`` are the planner's work counters
+    (:class:`cellgrip.planning.PlanStats`: OMPL/IPOPT iterations, samples or knots, A* node
+    expansions); ``plan_status`` is the planner's own status of the plan (``exact``,
+    ``warm_start``, ...), ``status`` the benchmark's (solved, invalid, a failure reason).
+    """
 
     scenario: str
     formation: str
@@ -161,6 +168,8 @@ class RunRecord:
     iterations: int
     samples: int
     detail: str = ""
+    expansions: int = 0
+    plan_status: str = ""
 
     @property
     def problem(self) -> str:
@@ -200,7 +209,7 @@ def _run_one(problem: PlanningProblem, scenario_name: str, planner: str, run: in
     return RunRecord(**base, solved=status == "solved", status=status, time_s=elapsed, cpu_s=cpu, cost_s=plan.cost_s,
                      length_um=plan.length_um, rotation_rad=plan.rotation_rad, waypoints=len(plan.waypoints),
                      min_gap_um=gap, iterations=int(plan.stats.iterations), samples=int(plan.stats.samples),
-                     detail=detail)
+                     detail=detail, expansions=int(plan.stats.expansions), plan_status=str(plan.stats.status))
 
 
 def run_benchmark(config: BenchConfig, progress: bool = True, store=None) -> "BenchResult":
@@ -346,7 +355,7 @@ class BenchResult:
                 vals = [
                     _num(r.time_s), _num(r.cpu_s), "1" if r.solved else "0", str(STATUSES.index(r.status)), _num(r.cost_s),
                     _num(r.length_um), _num(r.rotation_rad), str(r.waypoints), _num(r.min_gap_um), str(r.seed),
-                    str(r.iterations), str(r.samples),
+                    str(r.iterations), str(r.samples), str(r.expansions),
                 ]
                 lines.append("; ".join(vals) + "; ")
             lines.append(".")

@@ -43,6 +43,11 @@ def test_process_engine_matches_serial(serial_table, tmp_path):
     # A* is deterministic; RRT* is seeded and cut by a wall-clock limit: compare what is not timing
     assert got[astar].equals(serial_table[astar])
     assert got["solved"].all()
+    # the planners' work counters are columns: A* expansions, RRT* iterations and samples
+    df = load(tmp_path / "p.db")
+    assert (df[df["planner"] == "astar"]["expansions"] > 0).all()
+    assert (df[df["planner"] == "rrtstar"]["iterations"] > 0).all()
+    assert set(df["plan_status"]) == {"exact"}
     assert set(load(tmp_path / "p.db")["worker"].str.split(":").str[1]) != set()
 
 
