@@ -27,6 +27,7 @@ import numpy as np
 
 from .errors import OptionError
 from .options import is_number
+from .table_cache import cached_arrays
 from .units import kt_pn_um
 
 SPEED_OF_LIGHT_UM_S = 2.99792458e14
@@ -109,6 +110,15 @@ def _fresnel(cos_i, cos_t, m):
 
 @lru_cache(maxsize=16)
 def _ray_optics_table(relative_index: float, sin_alpha_max: float, n_alpha: int = 120, n_phi: int = 96):
+    """:func:`_compute_ray_optics_table`, kept in memory and on disk (:mod:`cellgrip.table_cache`:
+    seconds of numpy per process otherwise)."""
+    params = (relative_index, sin_alpha_max, n_alpha, n_phi, RAY_TABLE_MAX_U, RAY_TABLE_POINTS)
+    return cached_arrays("ray-optics", params,
+                         lambda: _compute_ray_optics_table(relative_index, sin_alpha_max, n_alpha, n_phi),
+                         code=(_compute_ray_optics_table, _fresnel))
+
+
+def _compute_ray_optics_table(relative_index: float, sin_alpha_max: float, n_alpha: int = 120, n_phi: int = 96):
     """Dimensionless lateral force Q(u), u = x/a, of a focused beam on a sphere (ray optics).
 
     The beam is a cone of rays converging on the focus in the sphere's equatorial plane, the

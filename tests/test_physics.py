@@ -180,3 +180,29 @@ def test_min_power_law_is_casadi_friendly(p):
     expr = min_power_w(v, 3, p)
     f = ca.Function("P", [v], [expr])
     assert float(f(8.5)) == pytest.approx(min_power_w(8.5, 3, p))
+
+
+def test_ray_optics_table_from_the_disk_cache_is_bit_identical(tmp_path, monkeypatch):
+    """The disk cache returns the computed table exactly; a change of parameters is another file;
+    ``CELLGRIP_CACHE_DIR=off`` computes without writing."""
+    from cellgrip import physics
+    from cellgrip.table_cache import cached_arrays
+
+    monkeypatch.setenv("CELLGRIP_CACHE_DIR", str(tmp_path))
+    calls = []
+
+    def compute():
+        calls.append(1)
+        return physics._compute_ray_optics_table(1.1, 0.9, 12, 8)
+
+    code = (physics._compute_ray_optics_table, physics._fresnel)
+    first = cached_arrays("ray-optics-test", (1.1, 0.9, 12, 8), compute, code)
+    again = cached_arrays("ray-optics-test", (1.1, 0.9, 12, 8), compute, code)
+    assert len(calls) == 1 and len(list(tmp_path.glob("ray-optics-test-*.npz"))) == 1
+    for a, b in zip(first, again):
+        assert a.dtype == b.dtype and np.array_equal(a, b)
+    cached_arrays("ray-optics-test", (1.2, 0.9, 12, 8), lambda: physics._compute_ray_optics_table(1.2, 0.9, 12, 8), code)
+    assert len(list(tmp_path.glob("ray-optics-test-*.npz"))) == 2
+    monkeypatch.setenv("CELLGRIP_CACHE_DIR", "off")
+    cached_arrays("ray-optics-test", (1.1, 0.9, 12, 8), compute, code)
+    assert len(calls) == 2
