@@ -28,6 +28,7 @@ Per-trial time series (episode studies with ``save_logs``) go beside the databas
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import socket
@@ -208,6 +209,23 @@ class Store:
                                 (spec.name, spec.kind, spec.text, spec.hash, version, _now(), _now())).lastrowid
             added = self._add(c, sid, trials)
         return sid, added
+
+    def side_study(self, name: str, kind: str, note: str) -> int:
+        """Id of the study ``name`` that holds trials added by a tool rather than a spec (for
+        example ``cellgrip select``), created on first use; it never becomes the store's
+        current study, so ``status`` and ``report`` keep reading the study the user ran.
+
+        ``note`` is stored as its spec text (a comment saying where its trials come from).
+        """
+        with self.write() as c:
+            row = c.execute("SELECT id FROM studies WHERE name = ? ORDER BY id LIMIT 1", (name,)).fetchone()
+            if row is not None:
+                return int(row[0])
+            text = note if note.endswith("\n") else note + "\n"
+            return int(c.execute(
+                "INSERT INTO studies(name, kind, spec_text, spec_hash, code_version, created, updated, current) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, 0)",
+                (name, kind, text, hashlib.sha256(text.encode()).hexdigest(), code_version(), _now(), _now())).lastrowid)
 
     def add_trials(self, study_id: int, trials: Iterable[Trial]) -> int:
         """Add trials to a study (existing keys are shared, not duplicated); how many are new to it."""

@@ -5,10 +5,6 @@ is created on first use and is not made the store's *current* study (``cellgrip 
 and ``report`` keep reading the sweep the user ran). A trial's key is the hash of its
 parameters, so a trial any study of the store ran — the shipped sweep, another request — is
 reused, and trials run here are visible to every study that asks for them.
-
-The harness has no call to add a study without a spec (``Store.register`` takes one and makes
-it current), so :func:`selection_study` inserts that row itself; it is the only place this
-package writes to the store outside the harness's API.
 """
 
 from __future__ import annotations
@@ -30,21 +26,8 @@ _SPEC_TEXT = "# trials added by cellgrip select (studies.selection); not a spec 
 
 
 def selection_study(store: Store) -> int:
-    """Id of the store's selection study (created, not current, if missing)."""
-    row = store.con.execute("SELECT id FROM studies WHERE name = ? ORDER BY id LIMIT 1", (STUDY_NAME,)).fetchone()
-    if row is not None:
-        return int(row[0])
-    from datetime import datetime, timezone
-
-    now = datetime.now(timezone.utc).isoformat(timespec="seconds")
-    import hashlib
-
-    with store.write() as c:
-        return int(c.execute(
-            "INSERT INTO studies(name, kind, spec_text, spec_hash, code_version, created, updated, current) "
-            "VALUES (?, ?, ?, ?, ?, ?, ?, 0)",
-            (STUDY_NAME, "episode", _SPEC_TEXT, hashlib.sha256(_SPEC_TEXT.encode()).hexdigest(), code_version(),
-             now, now)).lastrowid)
+    """Id of the store's selection study (a side study: created on first use, never current)."""
+    return store.side_study(STUDY_NAME, "episode", _SPEC_TEXT)
 
 
 class StoreSource:
