@@ -15,7 +15,7 @@ from typing import Sequence
 
 from studies.harness.engines import make_engine
 from studies.harness.runner import run_trials
-from studies.harness.store import Store, code_version
+from studies.harness.store import Store
 
 from .source import Progress
 
