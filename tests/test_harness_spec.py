@@ -148,3 +148,31 @@ def test_cli_bad_spec_exits_2_with_one_line(run_cli, tmp_path):
     lines = [line for line in r.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and "grid.formation" in lines[0], r.stderr
     assert not (tmp_path / "s.db").exists()  # stopped before the store was touched
+
+
+def test_transport_spacing_is_a_parameter_checked_against_table_one():
+    """A transport study can sweep the formation's spacing; a spacing outside Table I's valid
+    range stops the spec with the key and the range; the run uses the spacing."""
+    from cellgrip.sim.transport import run_transport
+    from studies.harness.params import transport_inputs
+
+    text = """
+[study]
+name = "spacing"
+kind = "transport"
+[grid]
+formation = ["G4"]
+spacing_um = [%s]
+[fixed]
+speed_um_s = 5.0
+distance_um = 2.0
+per_trap_sample_w = 0.01
+"""
+    spec = parse_spec(text % "5.0, 6.5")
+    pts = spec.points()
+    assert [p["spacing_um"] for p in pts] == [5.0, 6.5] and len({spec.trial(p).key for p in pts}) == 2
+    ts, power, seed, physics = transport_inputs(pts[1])
+    assert ts.formation(ts.physics(physics)).spacing == 6.5
+    assert run_transport(ts, power, seed, physics).time_s > 0
+    with pytest.raises(SpecError, match=r"grid\.spacing_um: .*spacing of G4 must be in \["):
+        parse_spec(text % "1.0")

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import OptionError
+from ..errors import FormationError, OptionError
 from ..formations import Formation
 from ..options import is_number
 from ..outcomes import BEAD_LOST, CELL_LEFT_GRIPPER, GOAL_REACHED
@@ -32,7 +32,7 @@ class TransportSpec:
     Attributes
     ----------
     kind
-        Formation kind (``"G2"`` … ``"G6"``); default spacing, heading +X.
+        Formation kind (``"G2"`` … ``"G6"``), heading +X.
     speed_um_s
         Mean trap speed, µm/s.
     distance_um
@@ -60,6 +60,11 @@ class TransportSpec:
         10–90 % response time of the SLM's liquid crystal, s (:class:`~cellgrip.sim.slm.SlmSwitching`:
         each tick's jump dims the traps and passes through intermediate positions). 0: the
         hologram changes at once.
+    spacing_um
+        Table I's spacing ``d`` of the formation, µm; ``None`` (default): every bead touches the
+        object (:func:`cellgrip.formations.default_spacing`). It must lie in the kind's valid
+        range for the run's radii (:func:`cellgrip.formations.spacing_range`), which
+        :meth:`formation` checks.
     """
 
     kind: str
@@ -72,9 +77,12 @@ class TransportSpec:
     object_kind: str = "bead"
     beads_at_object_height: bool = False
     slm_response_s: float = 0.0
+    spacing_um: float | None = None
 
     def __post_init__(self) -> None:
         Formation(self.kind)
+        if self.spacing_um is not None and not (is_number(self.spacing_um) and self.spacing_um > 0):
+            raise OptionError(f"TransportSpec.spacing_um must be a positive number of µm or None; got {self.spacing_um!r}")
         if self.object_kind not in ("bead", "cell"):
             raise ValueError(f"TransportSpec.object_kind must be 'bead' or 'cell'; got {self.object_kind!r}")
         if not (math.isfinite(self.slm_response_s) and 0 <= self.slm_response_s <= 0.7 / self.update_rate_hz):
@@ -89,6 +97,20 @@ class TransportSpec:
         if self.beads_at_object_height:
             p = dataclasses.replace(p, bead_gap_um=p.resting_gap_um(self.object_kind))
         return p
+
+    def formation(self, params: PhysicalParams | None = None) -> Formation:
+        """The gripper of this run for the radii of ``params``.
+
+        Raises
+        ------
+        FormationError
+            For a spacing outside the kind's valid range (the message gives the range).
+        """
+        p = params or PhysicalParams()
+        try:
+            return Formation(self.kind, spacing=self.spacing_um, bead_radius=p.bead_radius_um, cell_radius=p.cell_radius_um)
+        except FormationError as exc:
+            raise FormationError(f"TransportSpec.spacing_um: {exc}") from None
 
     def switching(self):
         """The SLM switch model, or ``None`` for instantaneous holograms."""
@@ -151,7 +173,7 @@ def run_transport(spec: TransportSpec, per_trap_sample_w: float, seed: int,
         Start of the cell, µm.
     """
     p = spec.physics(params)
-    form = Formation(spec.kind, bead_radius=p.bead_radius_um, cell_radius=p.cell_radius_um)
+    form = spec.formation(p)
     x0, y0 = float(start_um[0]), float(start_um[1])
     beads0 = form.beads(x0, y0, 0.0)
     sim = Simulator(p, seed=seed)

@@ -381,11 +381,11 @@ def transport_inputs(params: Mapping[str, Any]) -> tuple:
 
     spec_fields = {f.name for f in dataclasses.fields(TransportSpec)} - {"kind"}
     kw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in params.items() if k in spec_fields}
-    if "spacing_um" in params and "spacing_um" not in spec_fields:
-        raise OptionError("spacing_um: the transport does not take a spacing yet (TransportSpec has no such field)")
     spec = TransportSpec(params["formation"], **kw)
+    physics = physics_of(params)
+    spec.formation(spec.physics(physics))  # a spacing outside Table I's range fails here, before any trial
     power = params.get("per_trap_sample_w")
-    return spec, power, int(params.get("seed", 0)), physics_of(params)
+    return spec, power, int(params.get("seed", 0)), physics
 
 
 __all__ = ["Param", "REQUIRED", "ROLES", "check_options", "declared", "episode_inputs", "plan_problem",
