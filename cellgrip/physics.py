@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -475,6 +475,14 @@ class PhysicalParams:
         """
         if n_traps < 1:
             raise ValueError(f"n_traps must be ≥ 1; got {n_traps!r}")
+        key = ("hologram_efficiency", n_traps, kind)
+        eta = self._memo.get(key)
+        if eta is None:
+            eta = self._memo[key] = self._hologram_efficiency(n_traps, kind)
+        return eta
+
+    def _hologram_efficiency(self, n_traps: int, kind: str | None) -> float:
+        """:meth:`hologram_efficiency` without the check and the cache."""
         if self.hologram == "per_spot_loss":
             return self.hologram_efficiency_1 / (1.0 + self.hologram_loss_per_spot * (n_traps - 1))
         from .hologram_table import TABLE
@@ -484,6 +492,13 @@ class PhysicalParams:
             return float(form["weakest_efficiency"])
         rings = TABLE["rings"]
         return float(rings[min(int(n_traps), max(rings))]["weakest_efficiency"])
+
+    @cached_property
+    def _memo(self) -> dict:
+        """Values derived from the (frozen) fields, computed once per instance: the hologram
+        efficiency per ``(n_traps, kind)`` and the intensity table per radius. Not a field: it
+        takes no part in ``==``, ``hash``, ``repr`` or :func:`dataclasses.replace`."""
+        return {}
 
     def per_trap_power_w(self, total_laser_power_w: float, n_traps: int, kind: str | None = None) -> float:
         """Per-trap power at the sample for an equal split: η_sample · η_hologram(n) · P / n, W."""
@@ -539,8 +554,12 @@ class PhysicalParams:
         gripped by beads 5 µm away far less.
         """
         a = self._radius(kind, radius_um)
-        table_u, table_i = _intensity_table(round(a, 9), round(self.beam_waist_um, 12), round(self.rayleigh_range_um, 12))
-        return np.interp(np.abs(np.asarray(offset_um, float)), table_u, table_i, right=0.0)
+        key = ("mean_intensity_per_w", a)
+        table = self._memo.get(key)
+        if table is None:
+            table = self._memo[key] = _intensity_table(round(a, 9), round(self.beam_waist_um, 12),
+                                                       round(self.rayleigh_range_um, 12))
+        return np.interp(np.abs(np.asarray(offset_um, float)), table[0], table[1], right=0.0)
 
 
 @lru_cache(maxsize=8)
