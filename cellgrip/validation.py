@@ -1,8 +1,10 @@
-"""Small input checks shared by the settings dataclasses (errors name the field and the range)."""
+"""Small input checks shared by the settings dataclasses (errors name the field and the range),
+the trap arrays of a command and the point-in-rectangle test of a field of view."""
 
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -36,8 +38,27 @@ def trap_arrays(positions_um, powers_w) -> tuple[np.ndarray, np.ndarray]:
     pw = np.asarray(powers_w, float).reshape(-1)
     if len(pw) != len(pos):
         raise ValueError(f"powers_w must have one entry per trap ({len(pos)}); got {len(pw)}")
-    if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(pw))):
+    # (array methods, not np.all/np.any: these run on every trap command)
+    if not (np.isfinite(pos).all() and np.isfinite(pw).all()):
         raise ValueError("trap positions_um and powers_w must be finite")
-    if np.any(pw < 0):
+    if len(pw) and pw.min() < 0:
         raise ValueError(f"powers_w must be ≥ 0 W; got min {pw.min():g} W")
     return pos, pw
+
+
+@lru_cache(maxsize=16)
+def _box_corners(box: tuple) -> tuple[np.ndarray, np.ndarray]:
+    lo, hi = np.array(box[:2], float), np.array(box[2:], float)
+    lo.flags.writeable = hi.flags.writeable = False
+    return lo, hi
+
+
+def inside_box(points_um: np.ndarray, box_um) -> np.ndarray:
+    """Which coordinates of ``(N, 2)`` points lie in ``box_um = (xmin, ymin, xmax, ymax)`` (edges in).
+
+    Returns the ``(N, 2)`` bool array ``[x in [xmin, xmax], y in [ymin, ymax]]``: a point is inside
+    when its row is all true (``.all()`` of the whole array: every point is). Three array operations
+    whatever ``N`` (the rig's field-of-view check and the camera run it on every command and frame).
+    """
+    lo, hi = _box_corners(tuple(box_um))
+    return (points_um >= lo) & (points_um <= hi)

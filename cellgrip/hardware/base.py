@@ -28,7 +28,7 @@ import numpy as np
 from ..errors import RigLimitError
 from ..measurement import Measurement
 from ..slm import SLM_RATE_HZ, SLM_STEP_UM
-from ..validation import trap_arrays
+from ..validation import inside_box, trap_arrays
 
 
 @dataclass(frozen=True)
@@ -180,14 +180,7 @@ class TweezersRig(ABC):
         lim = self._limits
         if len(pos) > lim.max_traps:
             raise RigLimitError(f"max_traps: {len(pos)} traps requested; the rig holds at most {lim.max_traps}")
-        x0, y0, x1, y1 = lim.field_of_view_um
-        outside = (pos[:, 0] < x0) | (pos[:, 0] > x1) | (pos[:, 1] < y0) | (pos[:, 1] > y1)
-        if outside.any():
-            i = int(np.flatnonzero(outside)[0])
-            raise RigLimitError(
-                f"field_of_view_um: trap {i} at ({pos[i, 0]:.3f}, {pos[i, 1]:.3f}) µm is outside the field of view "
-                f"x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}] µm"
-            )
+        self._check_field_of_view(pos)
         total = float(pw.sum())
         if total > lim.max_total_power_w * (1 + 1e-12):
             raise RigLimitError(
@@ -196,15 +189,7 @@ class TweezersRig(ABC):
         q = lim.quantise(pos)
         now = self.time_s
         self._settle(now)
-        ref = self._applied[0]
-        if len(ref) == len(q) and len(q):
-            jump = np.hypot(*(q - ref).T)
-            i = int(np.argmax(jump))
-            if jump[i] > lim.max_step_um + 1e-9:
-                raise RigLimitError(
-                    f"max_step_um: trap {i} would jump {jump[i]:.3f} µm in one SLM tick; the safe step is at most "
-                    f"{lim.max_step_um:g} µm per tick ({lim.max_speed_um_s:g} µm/s at {lim.update_rate_hz:g} Hz)"
-                )
+        self._check_step(q)
         apply_at = lim.next_tick_s(now)
         self._set_traps_hw(q.copy(), pw.copy(), apply_at)
         self._pending = (apply_at, q, pw)
@@ -268,6 +253,34 @@ class TweezersRig(ABC):
             self._applied = (q, pw)
             self._applied_since_s = t_apply
             self._pending = None
+
+    def _check_field_of_view(self, pos: np.ndarray) -> None:
+        """Raise ``RigLimitError("field_of_view_um: ...")`` naming the first trap outside the field."""
+        inside = inside_box(pos, self._limits.field_of_view_um)
+        if inside.all():
+            return
+        i = int(np.flatnonzero(~inside.all(axis=1))[0])
+        x0, y0, x1, y1 = self._limits.field_of_view_um
+        raise RigLimitError(
+            f"field_of_view_um: trap {i} at ({pos[i, 0]:.3f}, {pos[i, 1]:.3f}) µm is outside the field of view "
+            f"x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}] µm"
+        )
+
+    def _check_step(self, q: np.ndarray) -> None:
+        """Raise ``RigLimitError("max_step_um: ...")`` if a trap of the quantised pattern ``q`` would
+        jump further than the safe step from the same trap shown now (same number of traps only)."""
+        ref = self._applied[0]
+        if len(ref) != len(q) or not len(q):
+            return
+        d = q - ref
+        jump = np.hypot(d[:, 0], d[:, 1])
+        lim = self._limits
+        if jump.max() > lim.max_step_um + 1e-9:
+            i = int(np.argmax(jump))
+            raise RigLimitError(
+                f"max_step_um: trap {i} would jump {jump[i]:.3f} µm in one SLM tick; the safe step is at most "
+                f"{lim.max_step_um:g} µm per tick ({lim.max_speed_um_s:g} µm/s at {lim.update_rate_hz:g} Hz)"
+            )
 
     def _check_open(self) -> None:
         if self._closed:
