@@ -22,6 +22,11 @@ from ..sim.slm import SlmSwitching
 from .base import RigLimits, TweezersRig
 
 
+def _radius_groups(radii: np.ndarray) -> list[tuple[float, np.ndarray]]:
+    """``[(radius µm, mask of the particles of that radius)]``, one entry per distinct radius."""
+    return [(float(r), radii == r) for r in np.unique(radii)]
+
+
 class SimulatedRig(TweezersRig):
     """The rig of the paper, simulated.
 
@@ -123,7 +128,8 @@ class SimulatedRig(TweezersRig):
             self._dose = np.append(self._dose, np.zeros(sim.n_particles - len(self._dose)))
         period = 1.0 / self.camera.frame_rate_hz
         while True:
-            t_frame = self._next_unsnapped_frame() * period
+            k = self._next_unsnapped_frame()  # (showing traps and the dose leave the snapshots alone)
+            t_frame = k * period
             t_trap = self._schedule[0][0] if self._schedule else math.inf
             t_next = min(t_frame, t_trap, self._next_dose_t, t_target)
             if t_next > t_target:
@@ -134,8 +140,7 @@ class SimulatedRig(TweezersRig):
             if self._next_dose_t <= t_next + 1e-12:
                 self._accumulate_dose()
                 self._next_dose_t += self.dose_interval_s
-            k = self._next_unsnapped_frame()
-            if k * period <= t_next + 1e-12:
+            if t_frame <= t_next + 1e-12:
                 self._snapshots[k] = sim.positions
             if t_next >= t_target:
                 break
@@ -151,7 +156,10 @@ class SimulatedRig(TweezersRig):
             _, q_show, factor = stages[0]
         else:
             q_show = q
-        sim.set_traps(q_show, sim.params.sample_power_w(pw) * (1.0 if factor is None else factor))
+        sample_w = sim.params.sample_power_w(pw)
+        if factor is not None:
+            sample_w = sample_w * factor
+        sim._load_traps(q_show, sample_w)  # the command was checked by set_traps
         self._laser_powers = pw
         if entry[3] is None:
             self._shown_positions = np.asarray(q, float)
@@ -170,13 +178,16 @@ class SimulatedRig(TweezersRig):
             return
         pos = sim.positions
         if self._dose_groups is None or self._dose_groups[0] != sim.n_particles:
-            radii = sim.radii
-            self._dose_groups = (sim.n_particles, [(float(r), radii == r) for r in np.unique(radii)])
+            self._dose_groups = (sim.n_particles, _radius_groups(sim.radii))
         d = np.hypot(pos[:, None, 0] - traps[None, :, 0], pos[:, None, 1] - traps[None, :, 1])
-        rate = np.zeros(len(pos))
-        for r, sel in self._dose_groups[1]:
-            intensity = sim.params.mean_intensity_per_w(d[sel], kind="cell", radius_um=r)
-            rate[sel] = intensity @ sample_w
+        groups = self._dose_groups[1]
+        if len(groups) == 1:  # one radius: no gather and scatter
+            rate = sim.params.mean_intensity_per_w(d, kind="cell", radius_um=groups[0][0]) @ sample_w
+        else:
+            rate = np.zeros(len(pos))
+            for r, sel in groups:
+                intensity = sim.params.mean_intensity_per_w(d[sel], kind="cell", radius_um=r)
+                rate[sel] = intensity @ sample_w
         self._dose[: len(rate)] += rate * self.dose_interval_s
 
     # -- laser books ---------------------------------------------------------------------------

@@ -171,6 +171,7 @@ class Simulator:
         self.free_block_steps = 64
         self._nl_alloc(0, 0)
         self._tables, self._ds, self._u_max = _force_tables(self.params)
+        self._force_per_w_pn = self.params.force_per_w_pn()
         self._max_stiffness_pn_um = min(self.params.drag_pn_s_um(self.params.bead_radius_um, self.params.bead_gap_um),
                                         self.params.drag_pn_s_um(self.params.cell_radius_um, self.params.cell_gap_um)) / (20.0 * self.dt_s)
 
@@ -283,7 +284,12 @@ class Simulator:
             For wrong shapes, non-finite values, negative powers, or a trap too stiff for the
             time step (``dt ≤ τ/20``; the message gives the largest power allowed).
         """
-        pos, pw = trap_arrays(positions_um, powers_w)
+        self._load_traps(*trap_arrays(positions_um, powers_w))
+
+    def _load_traps(self, pos: np.ndarray, pw: np.ndarray) -> None:
+        """:meth:`set_traps` of arrays already checked by :func:`~cellgrip.validation.trap_arrays`
+        (float ``(k, 2)`` and ``(k,)``, finite, powers ≥ 0); the time-step check still applies.
+        For trusted callers (the simulated rig, which checked the command)."""
         if len(pw):
             p_max = float(pw.max())
             if self._stiffness_at[0] != p_max:  # the same powers tick after tick: one look-up
@@ -297,7 +303,7 @@ class Simulator:
                 )
         self._traps = np.ascontiguousarray(pos)
         self._trap_powers = pw.copy()
-        self._trap_scale = pw * self.params.force_per_w_pn()
+        self._trap_scale = pw * self._force_per_w_pn
         if len(self._tpairs) < max(self.n_particles * len(pw), 1):
             self._nl_alloc(self.n_particles, len(pw))
         self._nl_valid[0] = 0
