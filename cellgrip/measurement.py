@@ -46,5 +46,18 @@ class Measurement:
         if self.received_s is None:
             object.__setattr__(self, "received_s", float(self.t_s))
 
+    @classmethod
+    def _of_arrays(cls, t_s: float, positions: np.ndarray, radii: np.ndarray, ids: np.ndarray | None,
+                   received_s: float) -> Measurement:
+        """A measurement of arrays that already are what ``__post_init__`` makes of its input (float
+        ``(k, 2)`` positions, float ``(k,)`` radii, int ``(k,)`` ids or ``None``; float times), taken
+        as they are without conversions: for trusted producers, one frame at a time
+        (:meth:`cellgrip.sim.Camera.observe`)."""
+        m = object.__new__(cls)
+        for name, value in (("t_s", t_s), ("positions", positions), ("radii", radii), ("ids", ids),
+                            ("received_s", received_s)):
+            object.__setattr__(m, name, value)
+        return m
+
     def __len__(self) -> int:
         return len(self.positions)

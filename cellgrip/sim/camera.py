@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..measurement import Measurement
+from ..validation import inside_box
 
 
 @dataclass(frozen=True)
@@ -81,15 +82,13 @@ class Camera:
         noise = rng.normal(0.0, self.noise_um, size=(n, 2)) if self.noise_um > 0 else np.zeros((n, 2))
         rnoise = rng.normal(0.0, self.radius_noise_um, size=n) if self.radius_noise_um > 0 else np.zeros(n)
         if field_of_view_um is not None:
-            x0, y0, x1, y1 = field_of_view_um
-            seen &= (pos[:, 0] >= x0) & (pos[:, 0] <= x1) & (pos[:, 1] >= y0) & (pos[:, 1] <= y1)
-        idx = np.flatnonzero(seen)
+            inside = inside_box(pos, field_of_view_um)
+            if not inside.all():  # (mostly every particle is in the field)
+                seen &= inside.all(axis=1)
+        idx = seen.nonzero()[0]
         if len(idx) < n:
             pos, rad, noise, rnoise = pos[idx], rad[idx], noise[idx], rnoise[idx]
-        return Measurement(
-            t_s=float(t_s),
-            positions=pos + noise,
-            radii=np.maximum(rad + rnoise, 0.0),
-            ids=idx if self.with_ids else None,
-            received_s=float(t_s) + self.latency_s,
-        )
+        radii = rad + rnoise
+        np.maximum(radii, 0.0, out=radii)
+        t_s = float(t_s)
+        return Measurement._of_arrays(t_s, pos + noise, radii, idx if self.with_ids else None, t_s + self.latency_s)
