@@ -38,10 +38,11 @@ def trap_arrays(positions_um, powers_w) -> tuple[np.ndarray, np.ndarray]:
     pw = np.asarray(powers_w, float).reshape(-1)
     if len(pw) != len(pos):
         raise ValueError(f"powers_w must have one entry per trap ({len(pos)}); got {len(pw)}")
-    # (array methods, not np.all/np.any: these run on every trap command)
-    if not (np.isfinite(pos).all() and np.isfinite(pw).all()):
+    # plain floats: a command holds a few traps, and numpy reductions cost µs each
+    powers = pw.tolist()
+    if not (all(map(math.isfinite, pos.ravel().tolist())) and all(map(math.isfinite, powers))):
         raise ValueError("trap positions_um and powers_w must be finite")
-    if len(pw) and pw.min() < 0:
+    if powers and min(powers) < 0:
         raise ValueError(f"powers_w must be ≥ 0 W; got min {pw.min():g} W")
     return pos, pw
 
