@@ -62,6 +62,25 @@ def test_rig_refuses_each_limit_by_name():
     rig.set_traps([[50.0, 50.0]], [0.1])
 
 
+def test_refused_commands_name_the_trap_and_change_nothing():
+    rig, beads = make_rig()
+    rig.set_traps(beads, [0.1, 0.1])
+    rig.read(), rig.read(), rig.read()
+    shown = rig.traps
+    with pytest.raises(RigLimitError, match=r"trap 1 at \(160\.000, 20\.000\) µm is outside"):
+        rig.set_traps([[20.0, 20.0], [160.0, 20.0], [-1.0, 20.0]], [0.1, 0.1, 0.1])
+    with pytest.raises(RigLimitError, match="trap 1 would jump 1.200 µm"):
+        rig.set_traps(beads + [[0.3, 0.0], [1.2, 0.0]], [0.1, 0.1])
+    for pos, w in [([[20.0, math.nan], [25.0, 20.0]], [0.1, 0.1]), (beads, [0.1, math.inf])]:
+        with pytest.raises(ValueError, match="finite"):
+            rig.set_traps(pos, w)
+    with pytest.raises(ValueError, match="got min -0.1 W"):
+        rig.set_traps(beads, [0.1, -0.1])
+    rig.read()
+    np.testing.assert_array_equal(rig.traps[0], shown[0])
+    np.testing.assert_array_equal(rig.commanded_traps[1], shown[1])
+
+
 def test_positions_are_quantised_to_the_min_step():
     rig, _ = make_rig()
     rig.set_traps([[10.07, 20.02], [30.0, 31.234]], [0.1, 0.1])

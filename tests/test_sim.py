@@ -217,6 +217,11 @@ def test_validation_errors():
         sim.set_traps([[0, 0]], [0.01, 0.02])
     with pytest.raises(ValueError, match="too stiff"):
         sim.set_traps([[0, 0]], [1.0])
+    for bad_pos, bad_w, what in [([[0, math.nan]], [0.01], "finite"), ([[0, 0]], [math.inf], "finite"),
+                                 ([[0, 0]], [-0.01], "≥ 0")]:
+        with pytest.raises(ValueError, match=what):
+            sim.set_traps(bad_pos, bad_w)
+    assert len(sim.traps[0]) == 0  # a refused command leaves the traps as they were
     with pytest.raises(ValueError, match="workspace_um"):
         Simulator(P, workspace_um=(0, 0, -1, 5))
     with pytest.raises(ValueError, match="noise"):
@@ -246,3 +251,40 @@ def test_camera_noise_misses_ids_and_latency():
     assert Camera(with_ids=False).observe(true, np.full(2000, 2.5), 0.0, rng).ids is None
     with pytest.raises(ValueError, match="miss_probability"):
         Camera(miss_probability=1.0)
+
+
+def test_camera_field_of_view_shortcut_and_measurement_arrays():
+    """A frame with every particle inside the field equals one without a field (same draws); a
+    frame with some outside drops exactly those; the arrays are what ``Measurement`` makes."""
+    cam = Camera(miss_probability=0.2)
+    true = np.column_stack([np.linspace(1.0, 99.0, 40), np.linspace(-5.0, 5.0, 40)])
+    radii = np.full(40, 2.5)
+    free = cam.observe(true, radii, 0.5, np.random.default_rng(4))
+    boxed = cam.observe(true, radii, 0.5, np.random.default_rng(4), field_of_view_um=(0, -5, 100, 5))
+    for a, b in [(free.positions, boxed.positions), (free.radii, boxed.radii), (free.ids, boxed.ids)]:
+        np.testing.assert_array_equal(a, b)
+    part = cam.observe(true, radii, 0.5, np.random.default_rng(4), field_of_view_um=(0, -5, 50, 0))
+    inside = (true[:, 0] <= 50) & (true[:, 1] <= 0)
+    np.testing.assert_array_equal(part.ids, [i for i in free.ids if inside[i]])
+    np.testing.assert_array_equal(part.positions, free.positions[inside[free.ids]])
+    rebuilt = Measurement(part.t_s, part.positions, part.radii, part.ids, part.received_s)
+    for name in ("positions", "radii", "ids"):
+        a, b = getattr(part, name), getattr(rebuilt, name)
+        assert a.dtype == b.dtype and a.shape == b.shape
+    assert isinstance(part.t_s, float) and part.received_s == pytest.approx(0.52)
+
+
+def test_physical_params_cache_is_per_instance_and_invisible():
+    """The cached hologram efficiencies and intensity tables follow the fields and take no part in
+    equality, hashing or replace."""
+    import dataclasses
+
+    p = PhysicalParams()
+    eta = p.hologram_efficiency(3)
+    lossy = dataclasses.replace(p, hologram="per_spot_loss")
+    assert lossy.hologram_efficiency(3) == pytest.approx(1.0 / (1.0 + 2 * lossy.hologram_loss_per_spot))
+    assert p.hologram_efficiency(3) == eta != lossy.hologram_efficiency(3)
+    assert p == PhysicalParams() and hash(p) == hash(PhysicalParams())
+    np.testing.assert_array_equal(p.sample_power_w([0.1, 0.2, 0.3]), p.sample_efficiency * eta * np.array([0.1, 0.2, 0.3]))
+    near = p.mean_intensity_per_w(1.0, radius_um=2.5)
+    assert p.mean_intensity_per_w(1.0, radius_um=4.0) < near == p.mean_intensity_per_w(-1.0, radius_um=2.5)
