@@ -58,8 +58,9 @@ def inside_box(points_um: np.ndarray, box_um) -> np.ndarray:
     """Which coordinates of ``(N, 2)`` points lie in ``box_um = (xmin, ymin, xmax, ymax)`` (edges in).
 
     Returns the ``(N, 2)`` bool array ``[x in [xmin, xmax], y in [ymin, ymax]]``: a point is inside
-    when its row is all true (``.all()`` of the whole array: every point is). Three array operations
-    whatever ``N`` (the rig's field-of-view check and the camera run it on every command and frame).
+    when its row is all true; every point is when ``np.count_nonzero`` of it is its size (cheaper
+    than ``.all()``). Three array operations whatever ``N`` (the rig's field-of-view check and the
+    camera run it on every command and frame).
     """
     lo, hi = _box_corners(tuple(box_um))
     return (points_um >= lo) & (points_um <= hi)

@@ -257,7 +257,7 @@ class TweezersRig(ABC):
     def _check_field_of_view(self, pos: np.ndarray) -> None:
         """Raise ``RigLimitError("field_of_view_um: ...")`` naming the first trap outside the field."""
         inside = inside_box(pos, self._limits.field_of_view_um)
-        if inside.all():
+        if np.count_nonzero(inside) == inside.size:
             return
         i = int(np.flatnonzero(~inside.all(axis=1))[0])
         x0, y0, x1, y1 = self._limits.field_of_view_um

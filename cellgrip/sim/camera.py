@@ -83,7 +83,7 @@ class Camera:
         rnoise = rng.normal(0.0, self.radius_noise_um, size=n) if self.radius_noise_um > 0 else np.zeros(n)
         if field_of_view_um is not None:
             inside = inside_box(pos, field_of_view_um)
-            if not inside.all():  # (mostly every particle is in the field)
+            if np.count_nonzero(inside) < inside.size:  # (mostly every particle is in the field)
                 seen &= inside.all(axis=1)
         idx = seen.nonzero()[0]
         if len(idx) < n:
