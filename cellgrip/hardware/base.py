@@ -96,7 +96,8 @@ class RigLimits:
 
     def quantise(self, positions_um) -> np.ndarray:
         """Round positions to the SLM's ``min_step_um`` grid (origin at 0), µm."""
-        return np.round(np.asarray(positions_um, float) / self.min_step_um) * self.min_step_um
+        # np.rint is np.round's decimals=0 case without its Python wrapper (halves to even)
+        return np.rint(np.asarray(positions_um, float) / self.min_step_um) * self.min_step_um
 
     def next_tick_s(self, t_s: float) -> float:
         """The first SLM tick strictly after ``t_s``, s."""
