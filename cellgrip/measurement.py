@@ -47,7 +47,7 @@ class Measurement:
             object.__setattr__(self, "received_s", float(self.t_s))
 
     @classmethod
-    def _of_arrays(cls, t_s: float, positions: np.ndarray, radii: np.ndarray, ids: np.ndarray | None,
+    def of_checked_arrays(cls, t_s: float, positions: np.ndarray, radii: np.ndarray, ids: np.ndarray | None,
                    received_s: float) -> Measurement:
         """A measurement of arrays that already are what ``__post_init__`` makes of its input (float
         ``(k, 2)`` positions, float ``(k,)`` radii, int ``(k,)`` ids or ``None``; float times), taken

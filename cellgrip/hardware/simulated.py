@@ -159,7 +159,7 @@ class SimulatedRig(TweezersRig):
         sample_w = sim.params.sample_power_w(pw)
         if factor is not None:
             sample_w = sample_w * factor
-        sim._load_traps(q_show, sample_w)  # the command was checked by set_traps
+        sim.set_checked_traps(q_show, sample_w)  # the command was checked by set_traps
         self._laser_powers = pw
         if entry[3] is None:
             self._shown_positions = np.asarray(q, float)

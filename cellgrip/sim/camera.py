@@ -91,4 +91,4 @@ class Camera:
         radii = rad + rnoise
         np.maximum(radii, 0.0, out=radii)
         t_s = float(t_s)
-        return Measurement._of_arrays(t_s, pos + noise, radii, idx if self.with_ids else None, t_s + self.latency_s)
+        return Measurement.of_checked_arrays(t_s, pos + noise, radii, idx if self.with_ids else None, t_s + self.latency_s)

@@ -284,9 +284,9 @@ class Simulator:
             For wrong shapes, non-finite values, negative powers, or a trap too stiff for the
             time step (``dt ≤ τ/20``; the message gives the largest power allowed).
         """
-        self._load_traps(*trap_arrays(positions_um, powers_w))
+        self.set_checked_traps(*trap_arrays(positions_um, powers_w))
 
-    def _load_traps(self, pos: np.ndarray, pw: np.ndarray) -> None:
+    def set_checked_traps(self, pos: np.ndarray, pw: np.ndarray) -> None:
         """:meth:`set_traps` of arrays already checked by :func:`~cellgrip.validation.trap_arrays`
         (float ``(k, 2)`` and ``(k,)``, finite, powers ≥ 0); the time-step check still applies.
         For trusted callers (the simulated rig, which checked the command)."""
