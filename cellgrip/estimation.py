@@ -41,9 +41,10 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import Any, ClassVar, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
+from numba import njit
 from scipy.optimize import linear_sum_assignment
 
 from .errors import OptionError
@@ -54,6 +55,7 @@ from .registry import Registry
 from .validation import check_positive as _check_positive
 
 _BIG = 1e12
+_MAX_PLANS = 1024  # id patterns whose correction plans are kept (dropped all at once beyond)
 
 
 @dataclass(frozen=True)
@@ -217,6 +219,11 @@ class Estimate:
         ``(m,)`` track ids (stable while a track lives).
     births, deaths
         Number of obstacle tracks started and ended by this update.
+
+    Notes
+    -----
+    An estimator that makes one per camera frame can build it with :meth:`isotropic`: the
+    covariance matrices are then made from the variances when first read.
     """
 
     t_s: float
@@ -232,6 +239,38 @@ class Estimate:
     obstacle_ids: np.ndarray
     births: int = 0
     deaths: int = 0
+
+    @classmethod
+    def isotropic(cls, *, t_s: float, received_s: float, cell: np.ndarray, cell_var_um2: float, cell_missed: int,
+                  beads: np.ndarray, bead_vars_um2: np.ndarray, bead_missed: np.ndarray, obstacles: np.ndarray,
+                  obstacle_vars: np.ndarray, obstacle_ids: np.ndarray, births: int = 0,
+                  deaths: int = 0) -> "Estimate":
+        """An estimate of isotropic covariances: ``cell_cov = cell_var_um2·I`` and
+        ``bead_covs[i] = bead_vars_um2[i]·I`` (µm², ``bead_vars_um2`` ``(n,)``), built when first read.
+
+        For a trusted caller (an estimator, once per frame): the fields are taken as given, with
+        the documented types and shapes, and the matrices most readers never look at cost
+        nothing. The other parameters are the constructor's.
+        """
+        e = object.__new__(cls)
+        e.__dict__.update(t_s=t_s, received_s=received_s, cell=cell, cell_missed=cell_missed, beads=beads,
+                          bead_missed=bead_missed, obstacles=obstacles, obstacle_vars=obstacle_vars,
+                          obstacle_ids=obstacle_ids, births=births, deaths=deaths,
+                          _isotropic_vars=(cell_var_um2, bead_vars_um2))
+        return e
+
+    def __getattr__(self, name: str):
+        # only called for attributes not set: the covariances of an estimate made by isotropic()
+        variances = self.__dict__.get("_isotropic_vars")
+        if variances is None or name not in ("cell_cov", "bead_covs"):
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        cell_var, bead_vars = variances
+        if name == "cell_cov":
+            value = np.array([[cell_var, 0.0], [0.0, cell_var]])
+        else:
+            value = bead_vars[:, None, None] * np.eye(2)
+        self.__dict__[name] = value
+        return value
 
     @property
     def obstacle_covs(self) -> np.ndarray:
@@ -287,18 +326,24 @@ class _CellFilter:
 
     Attributes
     ----------
-    x
-        ``(2,)`` state, µm.
+    x0, x1
+        State, µm (plain floats: the per-frame arithmetic is a handful of scalar operations;
+        :attr:`x` is the ``(2,)`` array).
     p
         Per-axis variance, µm².
     """
 
-    __slots__ = ("x", "p", "r2")
+    __slots__ = ("x0", "x1", "p", "r2")
 
     def __init__(self, xy, var: float, r2: float):
-        self.x = np.array(xy, dtype=float).reshape(2)
+        self.x0, self.x1 = np.array(xy, dtype=float).reshape(2).tolist()
         self.p = float(var)
         self.r2 = float(r2)
+
+    @property
+    def x(self) -> np.ndarray:
+        """``(2,)`` state, µm (a new array)."""
+        return np.array((self.x0, self.x1))
 
     @property
     def P(self) -> np.ndarray:
@@ -306,26 +351,91 @@ class _CellFilter:
         return np.array([[self.p, 0.0], [0.0, self.p]])
 
     def predict(self, q: float, u=None) -> None:
-        """``x ← x + u`` (``u`` µm, optional), ``p ← p + q`` (µm²)."""
+        """``x ← x + u`` (``u`` a pair, µm, optional), ``p ← p + q`` (µm²)."""
         if u is not None:
-            self.x = self.x + u
+            self.x0 = self.x0 + u[0]
+            self.x1 = self.x1 + u[1]
         self.p = self.p + q
 
     def update(self, z) -> None:
-        """Correct with a detection ``z`` ``(2,)`` µm of variance ``r2`` per axis."""
+        """Correct with a detection ``z`` (a pair, µm) of variance ``r2`` per axis."""
         p, r2 = self.p, self.r2
         s = p + r2
         k = p * (s / (s * s))
-        self.x = self.x + k * (z - self.x)
+        self.x0 = self.x0 + k * (z[0] - self.x0)
+        self.x1 = self.x1 + k * (z[1] - self.x1)
         i_k = 1.0 - k
         self.p = i_k * p * i_k + k * r2 * k
 
 
-@dataclass
-class _Command:
+class _Command(NamedTuple):
+    """A trap command as the estimator keeps it: when it lands (s), the traps ``(n, 2)`` µm and the
+    commanded cell centre ``(x, y)`` µm (floats) or ``None``."""
+
     applied_at_s: float
     traps: np.ndarray
-    centre: np.ndarray | None
+    centre: tuple[float, float] | None
+
+
+class _Plan(NamedTuple):
+    """The index arrays of one correction step (see :meth:`KalmanEstimator._make_plan`)."""
+
+    j_cell: int  # the cell's detection, -1: missed
+    rows: np.ndarray  # bank rows corrected ...
+    dets: np.ndarray  # ... by these detections
+    new: np.ndarray  # unassigned detections: obstacle births
+
+
+# -- the bank's per-frame loops, compiled (the numpy expressions they replace, element by element, in
+# the same order: the same numbers; a frame costs a few dispatches instead of dozens of small array ops)
+@njit(cache=True)
+def _relax_rows(x, var, n, a, c, traps, aa, qv):
+    """Rows ``0..n-1`` relax towards ``traps``: ``x ← x·a + c·T``, ``var ← var·aa + qv``
+    (``c = 1 − a``, ``aa = a²``, ``qv = (kT/k)(1 − a²)``)."""
+    for i in range(n):
+        x[i, 0] = x[i, 0] * a + c * traps[i, 0]
+        x[i, 1] = x[i, 1] * a + c * traps[i, 1]
+        var[i] = var[i] * aa + qv
+
+
+@njit(cache=True, inline="always")
+def _ends(x, missed, i, max_missed, box):
+    """Row ``i`` has missed ``max_missed`` frames or left the box ``(xmin, ymin, xmax, ymax)``."""
+    return missed[i] >= max_missed or x[i, 0] < box[0] or x[i, 1] < box[1] or x[i, 0] > box[2] or x[i, 1] > box[3]
+
+
+@njit(cache=True, boundscheck=True)  # rows and dets index arrays: an IndexError, never a stray write
+def _correct_rows(x, var, hits, missed, radius, rows, dets, z, zr, r2, first_obstacle, max_missed, box):
+    """Every row misses a frame; ``rows`` are corrected by detections ``dets`` of ``z`` (variance
+    ``r2``): ``k = v/(v + r2)``, ``x ← x + k·(z − x)``, ``v ← v·(1 − k)``, a hit; obstacle rows
+    (``≥ first_obstacle``) also move their radius a fifth of the way to the detection's.
+    Returns how many obstacle rows now end (:func:`_ends`)."""
+    for i in range(len(missed)):
+        missed[i] += 1
+    for j in range(len(rows)):
+        r, d = rows[j], dets[j]
+        v = var[r]
+        k = v / (v + r2)
+        x[r, 0] = x[r, 0] + k * (z[d, 0] - x[r, 0])
+        x[r, 1] = x[r, 1] + k * (z[d, 1] - x[r, 1])
+        var[r] = v * (1.0 - k)
+        hits[r] += 1
+        missed[r] = 0
+        if r >= first_obstacle:
+            radius[r] = radius[r] + 0.2 * (zr[d] - radius[r])
+    n_end = 0
+    for i in range(first_obstacle, len(missed)):
+        n_end += _ends(x, missed, i, max_missed, box)
+    return n_end
+
+
+@njit(cache=True)
+def _alive_rows(x, missed, first_obstacle, max_missed, box):
+    """The rows that live on: those before ``first_obstacle`` and the others that do not end."""
+    alive = np.ones(len(missed), np.bool_)
+    for i in range(first_obstacle, len(missed)):
+        alive[i] = not _ends(x, missed, i, max_missed, box)
+    return alive
 
 
 class _Bank:
@@ -333,8 +443,9 @@ class _Bank:
 
     Row ``i`` holds the state ``x[i]`` (µm) and per-axis variance ``var[i]`` (µm²) of one
     track. With isotropic process and measurement noise the covariance stays ``var·I``, so the
-    Kalman equations reduce to elementwise array operations (identical to a filterpy
-    ``KalmanFilter`` with ``F = a·I``, ``B = b·I``, ``H = I``: see ``tests/test_estimation.py``).
+    Kalman equations reduce to elementwise operations on rows (identical to a filterpy
+    ``KalmanFilter`` with ``F = a·I``, ``B = b·I``, ``H = I``: see ``tests/test_estimation.py``),
+    run by compiled loops (:func:`_relax_rows`, :func:`_correct_rows`).
     """
 
     _FIELDS = ("ids", "x", "var", "radius", "hits", "missed", "ext")
@@ -365,19 +476,23 @@ class _Bank:
         self.missed = np.concatenate([self.missed, np.zeros(k, int)])
         self.ext = np.concatenate([self.ext, np.broadcast_to(np.asarray(ext, int), (k,))])
 
-    def predict(self, rows, a, bu, q) -> None:
-        """``x ← a·x + bu``, ``var ← a²·var + q`` on ``rows`` (a slice or index array)."""
-        self.x[rows] = np.asarray(a)[..., None] * self.x[rows] + bu if np.ndim(a) else a * self.x[rows] + bu
-        self.var[rows] = np.square(a) * self.var[rows] + q
+    def relax(self, n: int, a: float, traps: np.ndarray, qv: float) -> None:
+        """Rows ``0..n-1`` take an Ornstein–Uhlenbeck step towards ``traps`` ``(n, 2)`` µm:
+        ``x ← a·x + (1 − a)·T``, ``var ← a²·var + qv`` (µm²)."""
+        _relax_rows(self.x, self.var, n, a, 1.0 - a, traps, a * a, qv)
 
-    def correct(self, rows: np.ndarray, z: np.ndarray, r2: float) -> None:
-        """Kalman update of ``rows`` with detections ``z`` ``(k, 2)`` of variance ``r2``."""
-        v, x = self.var[rows], self.x[rows]
-        k = v / (v + r2)
-        self.x[rows] = x + k[:, None] * (z - x)
-        self.var[rows] = v * (1.0 - k)
-        self.hits[rows] += 1
-        self.missed[rows] = 0
+    def correct(self, rows: np.ndarray, z: np.ndarray, dets: np.ndarray, zr: np.ndarray, r2: float,
+                first_obstacle: int, max_missed: int, box: np.ndarray) -> int:
+        """A frame: every row misses it except ``rows``, corrected by the detections ``z[dets]``
+        µm (variance ``r2`` µm², radii ``zr[dets]``); returns how many rows from
+        ``first_obstacle`` on now end (``max_missed`` misses, or out of ``box``
+        ``(xmin, ymin, xmax, ymax)`` µm). See :func:`_correct_rows`."""
+        return _correct_rows(self.x, self.var, self.hits, self.missed, self.radius, rows, dets, z, zr, r2,
+                             first_obstacle, max_missed, box)
+
+    def alive(self, first_obstacle: int, max_missed: int, box: np.ndarray) -> np.ndarray:
+        """``(len,)`` mask of the rows that do not end (the criterion of :meth:`correct`)."""
+        return _alive_rows(self.x, self.missed, first_obstacle, max_missed, box)
 
 
 class KalmanEstimator:
@@ -467,6 +582,7 @@ class KalmanEstimator:
         cfg = self.config
         var = (cfg.initial_sigma_um if sigma_um is None else sigma_um) ** 2
         self._r2 = cfg.measurement_variance_um2
+        self._drive2 = cfg.drive_noise**2
         self._cell = _CellFilter(cell_xy, var, self._r2)
         self._cell_missed = 0
         self._cell_ext = -1
@@ -475,12 +591,10 @@ class KalmanEstimator:
         self._next_id = 0
         self._t = float(t_s)
         self._commands.clear()
-        self._eye2 = np.eye(2)
-        self._id_cache = None
+        self._plans: dict[bytes, _Plan] = {}
         self._flow = np.asarray(cfg.flow_um_s, float)
-        if cfg.field_of_view_um is not None:
-            self._fov_lo = np.array(cfg.field_of_view_um[:2])
-            self._fov_hi = np.array(cfg.field_of_view_um[2:])
+        fov = cfg.field_of_view_um
+        self._fov_box = np.array((-np.inf, -np.inf, np.inf, np.inf) if fov is None else fov, float)
         self._ready = True
 
     def apply(self, traps_um, applied_at_s: float, centre_um=None) -> None:
@@ -496,140 +610,141 @@ class KalmanEstimator:
             Commanded cell position (the formation state's centre), µm; drives the cell model.
         """
         traps = np.asarray(traps_um, float).reshape(-1, 2)
-        centre = None if centre_um is None else np.asarray(centre_um, float).reshape(2)
-        if self._commands and self._commands[-1].applied_at_s >= applied_at_s:
-            # a later command for the same tick replaces the earlier one
-            while self._commands and self._commands[-1].applied_at_s >= applied_at_s:
-                self._commands.pop()
-        self._commands.append(_Command(float(applied_at_s), traps, centre))
+        centre = None if centre_um is None else tuple(np.asarray(centre_um, float).reshape(2).tolist())
+        applied_at_s = float(applied_at_s)
+        commands = self._commands
+        while commands and commands[-1].applied_at_s >= applied_at_s:
+            commands.pop()  # a later command for the same tick replaces the earlier one
+        commands.append(_Command(applied_at_s, traps, centre))
 
     def _command_at(self, t_s: float) -> _Command | None:
-        found = None
+        """The latest command that has landed by ``t_s`` (within 1e-12 s), else ``None``."""
+        t_s = t_s + 1e-12
         for c in reversed(self._commands):
-            if c.applied_at_s <= t_s + 1e-12:
-                found = c
-                break
-        return found
+            if c.applied_at_s <= t_s:
+                return c
+        return None
 
     # -- the verb -------------------------------------------------------------------------------
     def update(self, measurement: Measurement) -> Estimate:
         """Predict every track to the frame time, associate the detections, correct, manage tracks."""
         if not self._ready:
             raise OptionError("KalmanEstimator.update called before reset(cell_xy, bead_xy): the gripper's identity is unknown")
-        cfg = self.config
         t = float(measurement.t_s)
-        dt = max(t - self._t, 0.0)
-        self._predict(t, dt)
+        dt = t - self._t
+        if dt > 0:
+            self._predict(t, dt)
         self._t = t
-
-        z, zr = measurement.positions, measurement.radii
-        ids = measurement.ids
-        nb = self.n_beads
-        bank = self._bank
-        plan = None
-        cached = False
-        if ids is not None:
-            key = (ids.tobytes(), self._cell_ext, bank.ext.tobytes())
-            if self._id_cache is not None and self._id_cache[0] == key:
-                plan, cached = self._id_cache[1], True
-            else:
-                tracks, dets = self._associate_ids(ids, z, zr)
-                plan = self._update_plan(tracks, dets, len(z))
-                if (np.concatenate([[self._cell_ext], bank.ext]) >= 0).all():
-                    self._id_cache = (key, plan)
-        else:
-            plan = self._update_plan(*self._associate(z, zr), len(z))
-        j_cell, rows, d, obs_rows, obs_dets, new = plan
-
-        if j_cell >= 0:
-            self._cell.update(z[j_cell])
-            self._cell_missed = 0
-            if ids is not None:
-                self._cell_ext = int(ids[j_cell])
-        else:
-            self._cell_missed += 1
-        bank.missed += 1
-        if len(rows):
-            bank.correct(rows, z[d], self._r2)
-            if len(obs_rows):
-                bank.radius[obs_rows] += 0.2 * (zr[obs_dets] - bank.radius[obs_rows])
-            if ids is not None and not cached:  # a cached plan was made with these ids: ext[rows] == ids[d]
-                bank.ext[rows] = ids[d]
-
-        # track management (obstacle rows only)
-        before = len(bank)
-        deaths = 0
-        if before > nb:
-            alive = bank.missed < cfg.max_missed_frames
-            if cfg.field_of_view_um is not None:
-                alive &= ~((bank.x < self._fov_lo) | (bank.x > self._fov_hi)).any(axis=1)
-            alive[:nb] = True
-            deaths = int(before - np.count_nonzero(alive))
-            if deaths:
-                bank.keep(alive)
-                self._id_cache = None
-        if len(new):
-            new_ids = np.arange(self._next_id, self._next_id + len(new))
-            self._next_id += len(new)
-            ext = ids[new] if ids is not None else -1
-            bank.add(new_ids, z[new], self._r2, zr[new], ext)
-            self._id_cache = None
-        return self._estimate(measurement, births=len(new), deaths=deaths)
+        z, zr, ids = measurement.positions, measurement.radii, measurement.ids
+        plan, by_id = self._plan(z, zr, ids)
+        deaths = self._correct(plan, z, zr, None if by_id else ids)
+        births = self._start_tracks(plan.new, z, zr, ids)
+        return self._estimate(measurement, births=births, deaths=deaths)
 
     # -- internals ------------------------------------------------------------------------------
-    def _update_plan(self, tracks: np.ndarray, dets: np.ndarray, n_det: int):
-        """Index arrays of one correction step: cell detection, bank rows and their detections,
-        the obstacle rows among them, and the unassigned detections (births)."""
-        nb = self.n_beads
+    def _plan(self, z: np.ndarray, zr: np.ndarray, ids: np.ndarray | None) -> tuple[_Plan, bool]:
+        """The correction plan of a frame and whether it follows from the ids alone.
+
+        With every track labelled, association by id depends on the ids only (not on the
+        estimates), so its plan is kept per id pattern until a track starts or ends; a frame
+        whose detections were seen in that order before costs a dictionary look-up.
+        """
+        if ids is None:
+            return self._make_plan(*self._associate(z, zr), len(z)), False
+        key = ids.tobytes()
+        plan = self._plans.get(key)
+        if plan is not None:
+            return plan, True
+        by_id = self._cell_ext >= 0 and bool((self._bank.ext >= 0).all())
+        plan = self._make_plan(*self._associate_ids(ids, z, zr), len(z))
+        if by_id:
+            if len(self._plans) >= _MAX_PLANS:
+                self._plans.clear()
+            self._plans[key] = plan
+        return plan, by_id
+
+    def _make_plan(self, tracks: np.ndarray, dets: np.ndarray, n_det: int) -> _Plan:
+        """Index arrays of one correction step: cell detection, bank rows and their detections, and
+        the unassigned detections (births)."""
         cell_hit = tracks == 0
         j_cell = int(dets[cell_hit][0]) if cell_hit.any() else -1
-        rows = tracks[~cell_hit] - 1
-        d = dets[~cell_hit]
-        is_obs = rows >= nb
         assigned = np.zeros(n_det, bool)
         assigned[dets] = True
-        return j_cell, rows, d, rows[is_obs], d[is_obs], np.flatnonzero(~assigned)
+        return _Plan(j_cell, tracks[~cell_hit] - 1, dets[~cell_hit], np.flatnonzero(~assigned))
+
+    def _correct(self, plan: _Plan, z: np.ndarray, zr: np.ndarray, learn_ids: np.ndarray | None) -> int:
+        """Correct the cell and the bank rows of ``plan``, end the obstacle tracks missed too long or
+        out of the field of view, and return how many ended. Tracks learn the ids ``learn_ids``
+        of their detections (``None``: nothing to learn)."""
+        j = plan.j_cell
+        if j >= 0:
+            self._cell.update(z[j].tolist())
+            self._cell_missed = 0
+            if learn_ids is not None:
+                self._cell_ext = int(learn_ids[j])
+        else:
+            self._cell_missed += 1
+        bank, nb, max_missed = self._bank, self.n_beads, self.config.max_missed_frames
+        deaths = bank.correct(plan.rows, z, plan.dets, zr, self._r2, nb, max_missed, self._fov_box)
+        if learn_ids is not None and len(plan.rows):
+            bank.ext[plan.rows] = learn_ids[plan.dets]
+        if deaths:
+            bank.keep(bank.alive(nb, max_missed, self._fov_box))
+            self._plans.clear()
+        return deaths
+
+    def _start_tracks(self, new: np.ndarray, z: np.ndarray, zr: np.ndarray, ids: np.ndarray | None) -> int:
+        """Start obstacle tracks at the detections ``new``; how many started."""
+        if not len(new):
+            return 0
+        new_ids = np.arange(self._next_id, self._next_id + len(new))
+        self._next_id += len(new)
+        ext = ids[new] if ids is not None else -1
+        self._bank.add(new_ids, z[new], self._r2, zr[new], ext)
+        self._plans.clear()
+        return len(new)
 
     def _predict(self, t: float, dt: float) -> None:
+        """Every track from the previous frame time to ``t`` (``dt`` > 0 s later)."""
         cfg = self.config
-        if dt <= 0:
-            return
-        nb = self.n_beads
-        bank = self._bank
         cmd_now = self._command_at(t)
         cmd_then = self._command_at(self._t)
         # cell: random walk driven by the commanded centre's displacement
         q = 2.0 * cfg.cell_diffusion_um2_s * dt
         if cmd_now is not None and cmd_now.centre is not None and cmd_then is not None and cmd_then.centre is not None \
                 and cmd_now is not cmd_then:
-            u = cmd_now.centre - cmd_then.centre
-            q += cfg.drive_noise**2 * float(u[0] * u[0] + u[1] * u[1])
-            self._cell.predict(q, u)
+            (x1, y1), (x0, y0) = cmd_now.centre, cmd_then.centre
+            ux, uy = x1 - x0, y1 - y0
+            q += self._drive2 * (ux * ux + uy * uy)
+            self._cell.predict(q, (ux, uy))
         else:
             self._cell.predict(q)
-        # beads: OU towards the trap in force, or a random walk driven by the trap displacement
-        # (in place on views of the bank: the same equations as _Bank.predict, fewer temporaries)
-        if nb:
-            traps = cmd_now.traps if cmd_now is not None and len(cmd_now.traps) == nb else None
-            xb, vb = bank.x[:nb], bank.var[:nb]
-            if traps is not None and cfg.trap_relaxation_s is not None:
-                a = math.exp(-dt / cfg.trap_relaxation_s)
-                xb *= a
-                xb += (1.0 - a) * traps
-                vb *= a * a
-                vb += cfg.trap_variance_um2 * (1.0 - a * a)
-            else:
-                if traps is not None and cmd_then is not None and len(cmd_then.traps) == nb:
-                    du = traps - cmd_then.traps
-                    xb += du
-                    vb += 2.0 * cfg.bead_diffusion_um2_s * dt + (cfg.drive_noise**2) * (du**2).sum(axis=1)
-                else:
-                    vb += 2.0 * cfg.bead_diffusion_um2_s * dt
-        # obstacles: vectorised random walk with a known flow
+        if self.n_beads:
+            self._predict_beads(dt, cmd_now, cmd_then)
+        # obstacles: vectorised random walk with a known flow (in place on views of the bank)
+        nb, bank = self.n_beads, self._bank
         if len(bank) > nb:
+            xo, vo = bank.x[nb:], bank.var[nb:]
             if cfg.flow_um_s != (0.0, 0.0):
-                bank.x[nb:] += self._flow * dt
-            bank.var[nb:] += 2.0 * cfg.obstacle_diffusion_um2_s * dt
+                xo += self._flow * dt
+            vo += 2.0 * cfg.obstacle_diffusion_um2_s * dt
+
+    def _predict_beads(self, dt: float, cmd_now: _Command | None, cmd_then: _Command | None) -> None:
+        """The gripper beads: OU towards the trap in force, or a random walk driven by the trap
+        displacement (in place on views of the bank)."""
+        cfg, nb, bank = self.config, self.n_beads, self._bank
+        traps = cmd_now.traps if cmd_now is not None and len(cmd_now.traps) == nb else None
+        if traps is not None and cfg.trap_relaxation_s is not None:
+            a = math.exp(-dt / cfg.trap_relaxation_s)
+            bank.relax(nb, a, traps, cfg.trap_variance_um2 * (1.0 - a * a))
+            return
+        xb, vb = bank.x[:nb], bank.var[:nb]
+        if traps is not None and cmd_then is not None and len(cmd_then.traps) == nb:
+            du = traps - cmd_then.traps
+            xb += du
+            vb += 2.0 * cfg.bead_diffusion_um2_s * dt + (cfg.drive_noise**2) * (du**2).sum(axis=1)
+        else:
+            vb += 2.0 * cfg.bead_diffusion_um2_s * dt
 
     def _associate(self, z: np.ndarray, zr: np.ndarray, rows_allowed=None, cols_allowed=None) -> tuple[np.ndarray, np.ndarray]:
         """Gated global nearest-neighbour assignment; ``(tracks, detections)`` index arrays.
@@ -691,24 +806,28 @@ class KalmanEstimator:
         return tracks, dets
 
     def _estimate(self, measurement: Measurement, births: int, deaths: int) -> Estimate:
+        """The :class:`Estimate` of the tracks now (copies: the bank changes in place)."""
         bank = self._bank
         nb = self.n_beads
-        eye = self._eye2
-        obs_rows = slice(nb, None)
-        ox, orad, ovar, oid = bank.x[obs_rows], bank.radius[obs_rows], bank.var[obs_rows], bank.ids[obs_rows]
-        confirmed = bank.hits[obs_rows] >= self.config.confirm_hits if self.config.confirm_hits > 1 else None
-        if confirmed is not None and not confirmed.all():
-            ox, orad, ovar, oid = ox[confirmed], orad[confirmed], ovar[confirmed], oid[confirmed]
-        return Estimate(
+        ox, orad, ovar, oid = bank.x[nb:], bank.radius[nb:], bank.var[nb:], bank.ids[nb:]
+        if self.config.confirm_hits > 1:
+            confirmed = bank.hits[nb:] >= self.config.confirm_hits
+            if not confirmed.all():
+                ox, orad, ovar, oid = ox[confirmed], orad[confirmed], ovar[confirmed], oid[confirmed]
+        obstacles = np.empty((len(ox), 3))
+        obstacles[:, :2] = ox
+        obstacles[:, 2] = orad
+        cell = self._cell
+        return Estimate.isotropic(
             t_s=float(measurement.t_s),
             received_s=float(measurement.received_s),
-            cell=self._cell.x.copy(),
-            cell_cov=self._cell.P,
+            cell=cell.x,
+            cell_var_um2=cell.p,
             cell_missed=int(self._cell_missed),
             beads=bank.x[:nb].copy(),
-            bead_covs=bank.var[:nb, None, None] * eye,
+            bead_vars_um2=bank.var[:nb].copy(),
             bead_missed=bank.missed[:nb].copy(),
-            obstacles=np.column_stack([ox, orad]),
+            obstacles=obstacles,
             obstacle_vars=ovar.copy(),
             obstacle_ids=oid.copy(),
             births=births,

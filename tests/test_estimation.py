@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -64,13 +66,14 @@ def test_bank_matches_filterpy():
         kf = KalmanFilter(dim_x=2, dim_z=2)
         kf.x, kf.P, kf.H, kf.R = x.copy(), np.eye(2) * 0.3, np.eye(2), np.eye(2) * 0.01
         kfs.append(kf)
+    no_box = np.array([-np.inf, -np.inf, np.inf, np.inf])
     for _ in range(20):
         a = math.exp(-DT / 0.05)
         trap = rng.normal(size=(5, 2))
         q = 0.002 * (1 - a * a)
-        bank.predict(slice(None), a, (1 - a) * trap, q)
+        bank.relax(5, a, trap, q)
         z = rng.normal(size=(5, 2))
-        bank.correct(np.arange(5), z, 0.01)
+        assert bank.correct(np.arange(5), z, np.arange(5), np.full(5, 2.5), 0.01, 5, 3, no_box) == 0
         for kf, t, zz in zip(kfs, trap, z):
             kf.predict(u=t, B=np.eye(2) * (1 - a), F=np.eye(2) * a, Q=np.eye(2) * q)
             kf.update(zz)
@@ -291,3 +294,103 @@ def test_cell_filter_matches_filterpy(inverse):
                 assert np.array_equal(cf.x, kf.x) and np.array_equal(cf.P, kf.P)
         np.testing.assert_allclose(cf.x, kf.x, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(cf.P, kf.P, rtol=1e-12, atol=1e-15)
+
+
+def test_bank_loops_are_the_array_expressions_bit_for_bit():
+    """The compiled bank steps give the numbers of the numpy expressions they replace, exactly
+    (no fused multiply-add, same operation order): an episode's records do not depend on them."""
+    rng = np.random.default_rng(5)
+    n, nb = 12, 3
+    bank = _Bank()
+    bank.add(np.arange(n), rng.normal(size=(n, 2)) * 40 + 50, rng.uniform(0.001, 0.3, n), rng.uniform(2, 3, n), -1)
+    bank.missed[:] = rng.integers(0, 4, n)
+    x, var, radius, hits, missed = (a.copy() for a in (bank.x, bank.var, bank.radius, bank.hits, bank.missed))
+    # OU step of the beads: in place on views, as the estimator did with arrays
+    a, traps, tv = math.exp(-DT / 0.013), rng.normal(size=(nb, 2)) + 50, 0.0007
+    xb, vb = x[:nb], var[:nb]
+    xb *= a
+    xb += (1.0 - a) * traps
+    vb *= a * a
+    vb += tv * (1.0 - a * a)
+    bank.relax(nb, a, traps, tv * (1.0 - a * a))
+    assert np.array_equal(bank.x, x) and np.array_equal(bank.var, var)
+    # correction of some rows, radius filter of the obstacle rows among them, track ends
+    rows = np.array([0, 2, 4, 5, 9, 11])
+    dets = rng.permutation(8)[: len(rows)]
+    z, zr = rng.normal(size=(8, 2)) * 40 + 50, rng.uniform(2, 3, 8)
+    box = np.array([20.0, 20.0, 80.0, 80.0])
+    missed += 1
+    v, xr = var[rows], x[rows]
+    k = v / (v + 0.0004)
+    x[rows] = xr + k[:, None] * (z[dets] - xr)
+    var[rows] = v * (1.0 - k)
+    hits[rows] += 1
+    missed[rows] = 0
+    obs = rows >= nb
+    radius[rows[obs]] += 0.2 * (zr[dets[obs]] - radius[rows[obs]])
+    alive = (missed < 3) & ~((x < box[:2]) | (x > box[2:])).any(axis=1)
+    alive[:nb] = True
+    ended = bank.correct(rows, z, dets, zr, 0.0004, nb, 3, box)
+    for got, want in zip((bank.x, bank.var, bank.radius, bank.hits, bank.missed), (x, var, radius, hits, missed)):
+        assert np.array_equal(got, want)
+    assert 0 < ended == np.count_nonzero(~alive) and np.array_equal(bank.alive(nb, 3, box), alive)
+
+
+def _labelled_frames(rng, n_frames=120):
+    """Labelled detections of a cell, 3 beads and 8 obstacles jittering in place, a few missed per
+    frame (so the same id patterns come back); the first obstacle is never seen after frame 40
+    (its track ends and the rows after it move up)."""
+    cell, beads, obs = _scene(rng, n_obs=9)
+    truth0 = np.vstack([cell, beads, obs[:8]])
+    frames = []
+    for k in range(1, n_frames + 1):
+        truth = truth0 + rng.normal(0, 0.05, truth0.shape)
+        seen = rng.random(len(truth)) > 0.08
+        seen[4] &= k < 40
+        keep = np.flatnonzero(seen)
+        frames.append(Measurement(k * DT, truth[keep], np.full(len(keep), 2.5), ids=keep + 100))
+    return cell, beads, frames
+
+
+def _fields(e: Estimate) -> dict:
+    return {f.name: getattr(e, f.name) for f in dataclasses.fields(Estimate)}
+
+
+def test_id_plans_kept_per_pattern_give_the_estimates_of_fresh_plans():
+    """Association by id is planned once per id pattern while every track is labelled; a frame
+    with a pattern seen before gives exactly what planning afresh gives."""
+    cell, beads, frames = _labelled_frames(np.random.default_rng(8))
+    cfg = EstimatorConfig(field_of_view_um=(0.0, 0.0, 120.0, 120.0))
+    kept, fresh = _kalman(cfg, 3), _kalman(cfg, 3)
+    kept.reset(cell, beads)
+    fresh.reset(cell, beads)
+    deaths = 0
+    for m in frames:
+        fresh._plans.clear()
+        a, b = _fields(kept.update(m)), _fields(fresh.update(m))
+        deaths += a["deaths"]
+        for name, value in a.items():
+            assert np.array_equal(value, b[name]), name
+    assert deaths == 1 and 0 < len(kept._plans) < len(frames)
+
+
+def test_isotropic_estimate_is_the_constructed_one():
+    rng = np.random.default_rng(2)
+    cell, beads, bead_var = rng.normal(size=2), rng.normal(size=(3, 2)), rng.uniform(0.01, 0.1, 3)
+    common = dict(t_s=1.5, received_s=1.6, cell=cell, cell_missed=0, beads=beads, bead_missed=np.zeros(3, int),
+                  obstacles=np.zeros((0, 3)), obstacle_vars=np.zeros(0), obstacle_ids=np.zeros(0, int), births=1)
+    made = Estimate(cell_cov=np.array([[0.02, 0.0], [0.0, 0.02]]), bead_covs=bead_var[:, None, None] * np.eye(2),
+                    **common)
+    lazy = Estimate.isotropic(cell_var_um2=0.02, bead_vars_um2=bead_var, **common)
+    for e in (lazy, pickle.loads(pickle.dumps(Estimate.isotropic(cell_var_um2=0.02, bead_vars_um2=bead_var,
+                                                                   **common)))):
+        want = _fields(made)
+        assert set(dataclasses.asdict(e)) == set(want)
+        for name, value in _fields(e).items():
+            assert np.array_equal(value, want[name]), name
+    assert lazy.cell_sigma_um == made.cell_sigma_um and lazy.deaths == 0
+    assert np.array_equal(dataclasses.replace(lazy, t_s=2.0).bead_covs, made.bead_covs)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        lazy.cell_cov = np.eye(2)
+    with pytest.raises(AttributeError, match="no attribute 'covs'"):
+        lazy.covs
