@@ -387,25 +387,30 @@ class _Plan(NamedTuple):
 
 
 # -- the bank's per-frame loops, compiled (the numpy expressions they replace, element by element, in
-# the same order: the same numbers; a frame costs a few dispatches instead of dozens of small array ops)
+# the same order: the same numbers; a frame costs a few dispatches instead of dozens of small array ops).
+# ``disc`` is the bank's ``(N, 3)`` [x, y, radius] array.
 @njit(cache=True)
-def _relax_rows(x, var, n, a, c, traps, aa, qv):
+def _relax_rows(disc, var, n, a, c, traps, aa, qv, q_rest):
     """Rows ``0..n-1`` relax towards ``traps``: ``x ← x·a + c·T``, ``var ← var·aa + qv``
-    (``c = 1 − a``, ``aa = a²``, ``qv = (kT/k)(1 − a²)``)."""
+    (``c = 1 − a``, ``aa = a²``, ``qv = (kT/k)(1 − a²)``); the other rows diffuse,
+    ``var ← var + q_rest``."""
     for i in range(n):
-        x[i, 0] = x[i, 0] * a + c * traps[i, 0]
-        x[i, 1] = x[i, 1] * a + c * traps[i, 1]
+        disc[i, 0] = disc[i, 0] * a + c * traps[i, 0]
+        disc[i, 1] = disc[i, 1] * a + c * traps[i, 1]
         var[i] = var[i] * aa + qv
+    for i in range(n, len(var)):
+        var[i] = var[i] + q_rest
 
 
 @njit(cache=True, inline="always")
-def _ends(x, missed, i, max_missed, box):
+def _ends(disc, missed, i, max_missed, box):
     """Row ``i`` has missed ``max_missed`` frames or left the box ``(xmin, ymin, xmax, ymax)``."""
-    return missed[i] >= max_missed or x[i, 0] < box[0] or x[i, 1] < box[1] or x[i, 0] > box[2] or x[i, 1] > box[3]
+    x, y = disc[i, 0], disc[i, 1]
+    return missed[i] >= max_missed or x < box[0] or y < box[1] or x > box[2] or y > box[3]
 
 
 @njit(cache=True, boundscheck=True)  # rows and dets index arrays: an IndexError, never a stray write
-def _correct_rows(x, var, hits, missed, radius, rows, dets, z, zr, r2, first_obstacle, max_missed, box):
+def _correct_rows(disc, var, hits, missed, rows, dets, z, zr, r2, first_obstacle, max_missed, box):
     """Every row misses a frame; ``rows`` are corrected by detections ``dets`` of ``z`` (variance
     ``r2``): ``k = v/(v + r2)``, ``x ← x + k·(z − x)``, ``v ← v·(1 − k)``, a hit; obstacle rows
     (``≥ first_obstacle``) also move their radius a fifth of the way to the detection's.
@@ -416,25 +421,25 @@ def _correct_rows(x, var, hits, missed, radius, rows, dets, z, zr, r2, first_obs
         r, d = rows[j], dets[j]
         v = var[r]
         k = v / (v + r2)
-        x[r, 0] = x[r, 0] + k * (z[d, 0] - x[r, 0])
-        x[r, 1] = x[r, 1] + k * (z[d, 1] - x[r, 1])
+        disc[r, 0] = disc[r, 0] + k * (z[d, 0] - disc[r, 0])
+        disc[r, 1] = disc[r, 1] + k * (z[d, 1] - disc[r, 1])
         var[r] = v * (1.0 - k)
         hits[r] += 1
         missed[r] = 0
         if r >= first_obstacle:
-            radius[r] = radius[r] + 0.2 * (zr[d] - radius[r])
+            disc[r, 2] = disc[r, 2] + 0.2 * (zr[d] - disc[r, 2])
     n_end = 0
     for i in range(first_obstacle, len(missed)):
-        n_end += _ends(x, missed, i, max_missed, box)
+        n_end += _ends(disc, missed, i, max_missed, box)
     return n_end
 
 
 @njit(cache=True)
-def _alive_rows(x, missed, first_obstacle, max_missed, box):
+def _alive_rows(disc, missed, first_obstacle, max_missed, box):
     """The rows that live on: those before ``first_obstacle`` and the others that do not end."""
     alive = np.ones(len(missed), np.bool_)
     for i in range(first_obstacle, len(missed)):
-        alive[i] = not _ends(x, missed, i, max_missed, box)
+        alive[i] = not _ends(disc, missed, i, max_missed, box)
     return alive
 
 
@@ -446,18 +451,36 @@ class _Bank:
     Kalman equations reduce to elementwise operations on rows (identical to a filterpy
     ``KalmanFilter`` with ``F = a·I``, ``B = b·I``, ``H = I``: see ``tests/test_estimation.py``),
     run by compiled loops (:func:`_relax_rows`, :func:`_correct_rows`).
+
+    Attributes
+    ----------
+    disc
+        ``(N, 3)`` ``[x, y, radius]`` µm per row (what an estimate reports of an obstacle);
+        :attr:`x` and :attr:`radius` are views of it.
+    var, ids, hits, missed, ext
+        ``(N,)`` variance µm², track id, detections so far, consecutive misses, external
+        (detection) id or -1.
     """
 
-    _FIELDS = ("ids", "x", "var", "radius", "hits", "missed", "ext")
+    _FIELDS = ("ids", "disc", "var", "hits", "missed", "ext")
 
     def __init__(self) -> None:
         self.ids = np.zeros(0, int)
-        self.x = np.zeros((0, 2))
+        self.disc = np.zeros((0, 3))
         self.var = np.zeros(0)
-        self.radius = np.zeros(0)
         self.hits = np.zeros(0, int)
         self.missed = np.zeros(0, int)
-        self.ext = np.zeros(0, int)  # external ids (-1: none)
+        self.ext = np.zeros(0, int)
+
+    @property
+    def x(self) -> np.ndarray:
+        """``(N, 2)`` positions, µm (a view of :attr:`disc`)."""
+        return self.disc[:, :2]
+
+    @property
+    def radius(self) -> np.ndarray:
+        """``(N,)`` radii, µm (a view of :attr:`disc`)."""
+        return self.disc[:, 2]
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -468,18 +491,20 @@ class _Bank:
 
     def add(self, ids, x, var, radius, ext) -> None:
         k = len(ids)
+        disc = np.empty((k, 3))
+        disc[:, :2] = np.asarray(x, float).reshape(-1, 2)
+        disc[:, 2] = radius
         self.ids = np.concatenate([self.ids, ids])
-        self.x = np.vstack([self.x, np.asarray(x, float).reshape(-1, 2)])
+        self.disc = np.vstack([self.disc, disc])
         self.var = np.concatenate([self.var, np.broadcast_to(np.asarray(var, float), (k,))])
-        self.radius = np.concatenate([self.radius, np.broadcast_to(np.asarray(radius, float), (k,))])
         self.hits = np.concatenate([self.hits, np.ones(k, int)])
         self.missed = np.concatenate([self.missed, np.zeros(k, int)])
         self.ext = np.concatenate([self.ext, np.broadcast_to(np.asarray(ext, int), (k,))])
 
-    def relax(self, n: int, a: float, traps: np.ndarray, qv: float) -> None:
+    def relax(self, n: int, a: float, traps: np.ndarray, qv: float, q_rest: float = 0.0) -> None:
         """Rows ``0..n-1`` take an Ornstein–Uhlenbeck step towards ``traps`` ``(n, 2)`` µm:
-        ``x ← a·x + (1 − a)·T``, ``var ← a²·var + qv`` (µm²)."""
-        _relax_rows(self.x, self.var, n, a, 1.0 - a, traps, a * a, qv)
+        ``x ← a·x + (1 − a)·T``, ``var ← a²·var + qv`` (µm²); the others ``var ← var + q_rest``."""
+        _relax_rows(self.disc, self.var, n, a, 1.0 - a, traps, a * a, qv, q_rest)
 
     def correct(self, rows: np.ndarray, z: np.ndarray, dets: np.ndarray, zr: np.ndarray, r2: float,
                 first_obstacle: int, max_missed: int, box: np.ndarray) -> int:
@@ -487,12 +512,12 @@ class _Bank:
         µm (variance ``r2`` µm², radii ``zr[dets]``); returns how many rows from
         ``first_obstacle`` on now end (``max_missed`` misses, or out of ``box``
         ``(xmin, ymin, xmax, ymax)`` µm). See :func:`_correct_rows`."""
-        return _correct_rows(self.x, self.var, self.hits, self.missed, self.radius, rows, dets, z, zr, r2,
-                             first_obstacle, max_missed, box)
+        return _correct_rows(self.disc, self.var, self.hits, self.missed, rows, dets, z, zr, r2, first_obstacle,
+                             max_missed, box)
 
     def alive(self, first_obstacle: int, max_missed: int, box: np.ndarray) -> np.ndarray:
-        """``(len,)`` mask of the rows that do not end (the criterion of :meth:`correct`)."""
-        return _alive_rows(self.x, self.missed, first_obstacle, max_missed, box)
+        """``(N,)`` mask of the rows that do not end (the criterion of :meth:`correct`)."""
+        return _alive_rows(self.disc, self.missed, first_obstacle, max_missed, box)
 
 
 class KalmanEstimator:
@@ -719,25 +744,26 @@ class KalmanEstimator:
             self._cell.predict(q, (ux, uy))
         else:
             self._cell.predict(q)
-        if self.n_beads:
-            self._predict_beads(dt, cmd_now, cmd_then)
-        # obstacles: vectorised random walk with a known flow (in place on views of the bank)
+        # gripper beads: OU towards the trap in force (the obstacles diffuse in the same pass), or a
+        # random walk driven by the trap displacement; obstacles: random walks with a known flow
         nb, bank = self.n_beads, self._bank
-        if len(bank) > nb:
-            xo, vo = bank.x[nb:], bank.var[nb:]
-            if cfg.flow_um_s != (0.0, 0.0):
-                xo += self._flow * dt
-            vo += 2.0 * cfg.obstacle_diffusion_um2_s * dt
-
-    def _predict_beads(self, dt: float, cmd_now: _Command | None, cmd_then: _Command | None) -> None:
-        """The gripper beads: OU towards the trap in force, or a random walk driven by the trap
-        displacement (in place on views of the bank)."""
-        cfg, nb, bank = self.config, self.n_beads, self._bank
+        q_obstacle = 2.0 * cfg.obstacle_diffusion_um2_s * dt
+        if cfg.flow_um_s != (0.0, 0.0) and len(bank) > nb:
+            xo = bank.x[nb:]
+            xo += self._flow * dt
         traps = cmd_now.traps if cmd_now is not None and len(cmd_now.traps) == nb else None
         if traps is not None and cfg.trap_relaxation_s is not None:
             a = math.exp(-dt / cfg.trap_relaxation_s)
-            bank.relax(nb, a, traps, cfg.trap_variance_um2 * (1.0 - a * a))
-            return
+            bank.relax(nb, a, traps, cfg.trap_variance_um2 * (1.0 - a * a), q_obstacle)
+        else:
+            self._walk_beads(dt, traps, cmd_then)
+            vo = bank.var[nb:]
+            vo += q_obstacle
+
+    def _walk_beads(self, dt: float, traps: np.ndarray | None, cmd_then: _Command | None) -> None:
+        """The gripper beads as random walks, moved by the trap displacement since the previous
+        frame when both commands are known (in place on views of the bank)."""
+        cfg, nb, bank = self.config, self.n_beads, self._bank
         xb, vb = bank.x[:nb], bank.var[:nb]
         if traps is not None and cmd_then is not None and len(cmd_then.traps) == nb:
             du = traps - cmd_then.traps
@@ -809,14 +835,11 @@ class KalmanEstimator:
         """The :class:`Estimate` of the tracks now (copies: the bank changes in place)."""
         bank = self._bank
         nb = self.n_beads
-        ox, orad, ovar, oid = bank.x[nb:], bank.radius[nb:], bank.var[nb:], bank.ids[nb:]
+        obstacles, ovar, oid = bank.disc[nb:], bank.var[nb:], bank.ids[nb:]
         if self.config.confirm_hits > 1:
             confirmed = bank.hits[nb:] >= self.config.confirm_hits
             if not confirmed.all():
-                ox, orad, ovar, oid = ox[confirmed], orad[confirmed], ovar[confirmed], oid[confirmed]
-        obstacles = np.empty((len(ox), 3))
-        obstacles[:, :2] = ox
-        obstacles[:, 2] = orad
+                obstacles, ovar, oid = obstacles[confirmed], ovar[confirmed], oid[confirmed]
         cell = self._cell
         return Estimate.isotropic(
             t_s=float(measurement.t_s),
@@ -824,10 +847,10 @@ class KalmanEstimator:
             cell=cell.x,
             cell_var_um2=cell.p,
             cell_missed=int(self._cell_missed),
-            beads=bank.x[:nb].copy(),
+            beads=bank.disc[:nb, :2].copy(),
             bead_vars_um2=bank.var[:nb].copy(),
             bead_missed=bank.missed[:nb].copy(),
-            obstacles=obstacles,
+            obstacles=obstacles.copy(),
             obstacle_vars=ovar.copy(),
             obstacle_ids=oid.copy(),
             births=births,

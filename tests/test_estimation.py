@@ -305,14 +305,15 @@ def test_bank_loops_are_the_array_expressions_bit_for_bit():
     bank.add(np.arange(n), rng.normal(size=(n, 2)) * 40 + 50, rng.uniform(0.001, 0.3, n), rng.uniform(2, 3, n), -1)
     bank.missed[:] = rng.integers(0, 4, n)
     x, var, radius, hits, missed = (a.copy() for a in (bank.x, bank.var, bank.radius, bank.hits, bank.missed))
-    # OU step of the beads: in place on views, as the estimator did with arrays
-    a, traps, tv = math.exp(-DT / 0.013), rng.normal(size=(nb, 2)) + 50, 0.0007
-    xb, vb = x[:nb], var[:nb]
+    # OU step of the beads and diffusion of the others: in place on views, as the estimator did with arrays
+    a, traps, tv, q = math.exp(-DT / 0.013), rng.normal(size=(nb, 2)) + 50, 0.0007, 2.0 * 0.08 * DT
+    xb, vb, vo = x[:nb], var[:nb], var[nb:]
     xb *= a
     xb += (1.0 - a) * traps
     vb *= a * a
     vb += tv * (1.0 - a * a)
-    bank.relax(nb, a, traps, tv * (1.0 - a * a))
+    vo += q
+    bank.relax(nb, a, traps, tv * (1.0 - a * a), q)
     assert np.array_equal(bank.x, x) and np.array_equal(bank.var, var)
     # correction of some rows, radius filter of the obstacle rows among them, track ends
     rows = np.array([0, 2, 4, 5, 9, 11])
