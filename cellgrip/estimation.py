@@ -368,13 +368,16 @@ class _CellFilter:
         self.p = i_k * p * i_k + k * r2 * k
 
 
-class _Command(NamedTuple):
+class _Command:
     """A trap command as the estimator keeps it: when it lands (s), the traps ``(n, 2)`` µm and the
-    commanded cell centre ``(x, y)`` µm (floats) or ``None``."""
+    commanded cell centre ``[x, y]`` µm (floats) or ``None``."""
 
-    applied_at_s: float
-    traps: np.ndarray
-    centre: tuple[float, float] | None
+    __slots__ = ("applied_at_s", "traps", "centre")
+
+    def __init__(self, applied_at_s: float, traps: np.ndarray, centre: list[float] | None):
+        self.applied_at_s = applied_at_s
+        self.traps = traps
+        self.centre = centre
 
 
 class _Plan(NamedTuple):
@@ -635,7 +638,7 @@ class KalmanEstimator:
             Commanded cell position (the formation state's centre), µm; drives the cell model.
         """
         traps = np.asarray(traps_um, float).reshape(-1, 2)
-        centre = None if centre_um is None else tuple(np.asarray(centre_um, float).reshape(2).tolist())
+        centre = None if centre_um is None else np.asarray(centre_um, float).reshape(2).tolist()
         applied_at_s = float(applied_at_s)
         commands = self._commands
         while commands and commands[-1].applied_at_s >= applied_at_s:
