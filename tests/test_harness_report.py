@@ -143,3 +143,19 @@ def test_store_query_finds_trials_by_parameters(store):
         assert s.query("plan", planner="prm") == []
         row = s.query("plan", planner="astar", formation="G6", seed=1)[0]
         assert row["status"] == "done" and row["result"]["cost_s"] == pytest.approx(80.0)
+
+
+def test_report_groups_by_a_swept_option(tmp_path):
+    """An option sweep (``options.planner.astar.headings``) is a grid parameter the report groups
+    by, although the trials hold it as ``planner_options.headings``; other planners get ``None``."""
+    from studies.harness.report import write_report
+
+    text = SPEC.replace('formation = ["G2", "G6"]', 'formation = ["G6"]\n"options.planner.astar.headings" = [8, 16]')
+    text = text.replace("count = 3", "count = 1") + '[[exclude]]\nplanner = "rrtstar"\n"options.planner.astar.headings" = 16\n'
+    db = tmp_path / "sweep.db"
+    assert run_study(parse_spec(text), db).done == 3
+    write_report(db, tmp_path / "rep")
+    rows = list(csv.DictReader(open(tmp_path / "rep" / "summary.csv")))
+    assert sorted((r["planner"], r["options.planner.astar.headings"]) for r in rows) == [
+        ("astar", "16"), ("astar", "8"), ("rrtstar", "")]
+    assert all(r["runs"] == "1" for r in rows)

@@ -82,6 +82,26 @@ def group_keys(spec) -> list[str]:
     return [k for k in spec.grid if k != "seed"]
 
 
+def with_sweeps(recs: list[dict], spec) -> list[dict]:
+    """The records with a column for every option swept in the grid (``options.ROLE.NAME.OPT``).
+
+    A trial holds its options as ``ROLE_options.OPT`` (:mod:`.export`); the sweep's column is
+    that value for the trials of component ``NAME`` and ``None`` for the others (a ``rules``
+    trial in a sweep of ``options.controller.mpc.mode``), so the report groups and compares by it.
+    """
+    sweeps = [k for k in spec.grid if k.startswith("options.")]
+    if not sweeps:
+        return recs
+    out = []
+    for r in recs:
+        r = dict(r)
+        for key in sweeps:
+            role, name, opt = key[len("options."):].split(".", 2)
+            r[key] = r.get(f"{role}_options.{opt}") if r.get(role) == name else None
+        out.append(r)
+    return out
+
+
 def summary_rows(recs: list[dict], kind: str, keys: list[str]) -> list[dict]:
     """One row per combination: runs, errors, success with its Wilson interval, medians with CIs."""
     groups: dict[tuple, list[dict]] = {}
@@ -151,7 +171,7 @@ def markdown(store: Store) -> tuple[str, list[dict], list]:
     """The report's Markdown text, its summary rows and its comparisons."""
     st, spec = store.study(), _spec(store)
     kind, keys = spec.kind, group_keys(spec)
-    recs = records(store)
+    recs = with_sweeps(records(store), spec)
     counts = store.counts(st["id"])
     text = [f"# Study `{st['name']}` ({kind})", "",
             f"{spec.description}".strip(), "",
@@ -221,12 +241,12 @@ def write_report(store_path: str | Path, out_dir: str | Path, plots: bool = True
                       "ratio_b_over_a": r.ratio, "wilcoxon_p": r.p_value, "better": r.better or ""}
                      for c, label, r, _ in comps]
         paths.append(write_text(out / "comparisons.csv", _csv(comp_rows)))
-        recs = records(store)
+        spec = _spec(store)
+        recs = with_sweeps(records(store), spec)
         paths.append(write_text(out / "trials.csv", _csv(recs)))
         if plots and rows:
             from . import plots as P
 
-            spec = _spec(store)
             paths += P.draw(store, spec, rows, recs, out)
     return paths
 
@@ -244,4 +264,4 @@ def _csv(rows: list[dict]) -> str:
     return buf.getvalue()
 
 
-__all__ = ["comparisons", "markdown", "status_text", "summary_rows", "write_report"]
+__all__ = ["comparisons", "markdown", "status_text", "summary_rows", "with_sweeps", "write_report"]
