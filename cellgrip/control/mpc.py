@@ -10,9 +10,11 @@ field of view and clear of the obstacle estimates. Such ticks are labelled ``tra
 
 ``mode="min_dose"`` makes the total laser power a decision variable with the laser energy
 ``Σ P·Δt`` in the cost and ``|u| ≤ (a + b·P)·Δt`` as the speed bound (the identified hold speed,
-:func:`~cellgrip.control.mpc_model.hold_speed_line`), between ``min_power_fraction`` of the
-budget and the budget; non-QP ticks use the lowest power whose bound covers their largest trap
-jump.
+:func:`~cellgrip.control.mpc_model.hold_speed_line`), between a floor and the budget; non-QP
+ticks use the lowest power whose bound covers their largest trap jump. The floor is
+``min_power_fraction`` of the budget, or the power the bound needs at the scenario speed if
+that is more: the QP settles at its floor, and creeping below the scenario speed saves no
+energy per distance (docs/mpc.md §3).
 
 A solve that fails, is infeasible or exceeds ``solve_budget_ms`` falls back to the rules step for
 that tick (counted in :attr:`MPCController.fallbacks`); a solver failure never ends an episode.
@@ -61,7 +63,8 @@ class MPCSettings(RulesSettings):
     w_energy: float = option(0.1, "min_dose: weight of the laser energy, per (budget W · tick)", ge=0)
     shape_tol_um: float = option(0.75, "soft bound on the cell's offset from its place in the formation, µm", gt=0)
     clearance_um: float = option(0.1, "gap the obstacle half-planes keep (never more than the present gap), µm", ge=0)
-    min_power_fraction: float = option(0.3, "min_dose: lowest total power, as a fraction of the budget", gt=0, le=1)
+    min_power_fraction: float = option(0.3, "min_dose: lowest total power, as a fraction of the budget (never below "
+                                "the power the escape bound needs at the scenario speed)", gt=0, le=1)
     max_lead_um: float = option(1.0, "largest lead of the reference over the cell that progress lost builds up, µm", ge=0)
     drift_gain: float = option(0.1, "gain of the per-tick drift estimate from the one-tick prediction error", ge=0, le=1)
 
@@ -93,6 +96,8 @@ class MPCController(RulesController):
         line = hold_speed_line(f.kind)  # identified escape bound v ≤ a + b·P, µm/s
         self._hold = line if line is not None else (0.0, context.escape_speed_um_s() / context.power_w)
         self._p_min_w = st.min_power_fraction * budget if self._min_dose else budget
+        if self._min_dose:  # never below the power the escape bound needs at the scenario speed
+            self._p_min_w = self._power_for_speed(context.speed_um_s * st.speed_factor)
         weights = QPWeights(track=st.w_track, dev=st.w_dev, smooth=st.w_smooth, slack=st.w_slack,
                             energy=st.w_energy / (budget * context.tick_s) if self._min_dose else 0.0)
         a_dt, b_dt = self._hold[0] * context.tick_s, self._hold[1] * context.tick_s
@@ -155,9 +160,13 @@ class MPCController(RulesController):
         """Lowest total power whose speed bound covers the largest trap jump of this tick, W."""
         old = self.formation.beads(*before)
         jump = float(np.hypot(*(traps - old).T).max()) if len(traps) else 0.0
+        return self._power_for_speed(jump / self.context.tick_s)
+
+    def _power_for_speed(self, speed_um_s: float) -> float:
+        """Lowest total power whose identified escape bound ``a + b·P`` covers ``speed_um_s``,
+        within the floor and the budget, W."""
         a, b = self._hold
-        speed = jump / self.context.tick_s
-        need = (speed - a) / b if b > 0 else (self._p_min_w if speed <= a else self._budget_w)
+        need = (speed_um_s - a) / b if b > 0 else (self._p_min_w if speed_um_s <= a else self._budget_w)
         return float(min(max(need, self._p_min_w), self._budget_w))
 
     # -- translation by the QP ------------------------------------------------------------------------
@@ -239,7 +248,8 @@ class MPCController(RulesController):
         e0 = (beads.mean(axis=0) - nominal.mean(axis=0)) if len(beads) == len(nominal) else np.zeros(2)
         d0 = cell - x0
         lo, hi = self._box(x0, theta)
-        lb = self._half_planes(x0, theta, np.asarray(getattr(est, "obstacles", np.zeros((0, 3))), float))
+        lb = self._half_planes(x0, theta, np.asarray(getattr(est, "obstacles", np.zeros((0, 3))), float),
+                               x0 + (ref - cell))
         speed = None if self._min_dose else (self._hold[0] + self._hold[1] * self._budget_w) * ctx.tick_s
         data = QPData(x0=x0, e0=e0, d0=d0, u_prev=self._u_prev.copy(), ref=ref, G=G, H=H, w=w + self._drift, phi=self._phi,
                       step_um=ctx.safe_step_um, speed_um=speed, lo=lo, hi=hi, lb=lb, shape_tol_um=self.settings.shape_tol_um,
@@ -259,8 +269,16 @@ class MPCController(RulesController):
         hi = np.minimum(hi, np.array([wx1, wy1]) - np.maximum((off + r).max(axis=0), f.cell_radius))
         return np.minimum(lo, x0), np.maximum(hi, x0)
 
-    def _half_planes(self, x0: np.ndarray, theta: float, obstacles: np.ndarray) -> np.ndarray:
-        """Bounds ``lb_j`` of the half-planes ``n_j·X ≥ lb_j`` keeping the footprint off the obstacles."""
+    def _half_planes(self, x0: np.ndarray, theta: float, obstacles: np.ndarray,
+                     path_um: np.ndarray | None = None) -> np.ndarray:
+        """Bounds ``lb_j`` of the half-planes ``n_j·X ≥ lb_j`` keeping the footprint off the obstacles.
+
+        ``path_um`` ``(N, 2)``: the formation states the reference asks for (the reference cell
+        positions shifted by the present cell offset). A row never asks for more than the present
+        gap, nor for more than the reference itself keeps: the episode's plan decides how close
+        the path passes an obstacle (it pushes free obstacles aside when diffusion closed the
+        way, docs/mpc.md), and the rows keep the QP's own deviations from it off the obstacles.
+        """
         lb = np.full(N_HALF_PLANES, -RELAXED_UM)
         if len(obstacles) == 0:
             return lb
@@ -278,6 +296,8 @@ class MPCController(RulesController):
             support = float(np.max(-cen @ n + discs[:, 2]))  # footprint's extent towards the obstacle
             need = float(n @ np.array([ox, oy])) + r + self.settings.clearance_um + support
             now = float(n @ x0)
+            if path_um is not None and len(path_um):
+                now = min(now, float(np.min(path_um @ n)))
             lb[j] = max(lb[j], min(need, now))  # never more than today's gap: always feasible
         return lb
 
