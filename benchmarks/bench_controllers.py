@@ -228,12 +228,16 @@ def table(path: str) -> str:
     head = ("| suite | formation | controller | runs | success | time ratio | max dev µm | laser J | dose J/µm² "
             "| ctrl median / p99 ms | fallbacks |\n|---|---|---|---|---|---|---|---|---|---|---|")
     out = [head]
+
+    def fmt(v, spec=""):
+        return "—" if v is None else format(v, spec)
+
     for r in rows:
         who = r["controller"] + ("" if r["mode"] in ("-", "track") else f" ({r['mode']})")
-        out.append(f"| {r['suite']} | {r['formation']} | {who} | {r['runs']} | {r['success_rate']:.2f} | "
-                   f"{r['median_time_ratio'] if r['median_time_ratio'] is not None else '—'} | "
-                   f"{r['median_max_cell_dev_um']} | {r['median_laser_energy_j']} | {r['median_dose_j_um2']:.3g} | "
-                   f"{r['controller_median_ms']:.2f} / {r['controller_p99_ms']:.1f} | {r['fallbacks']} |")
+        out.append(f"| {r['suite']} | {r['formation']} | {who} | {r['runs']} | {fmt(r['success_rate'], '.2f')} | "
+                   f"{fmt(r['median_time_ratio'])} | {fmt(r['median_max_cell_dev_um'])} | "
+                   f"{fmt(r['median_laser_energy_j'])} | {fmt(r['median_dose_j_um2'], '.3g')} | "
+                   f"{fmt(r['controller_median_ms'], '.2f')} / {fmt(r['controller_p99_ms'], '.1f')} | {r['fallbacks']} |")
     return "\n".join(out)
 
 
