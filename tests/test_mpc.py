@@ -157,8 +157,8 @@ WORLD_OUTCOMES = {("min_dose", "G2"): {1: 3}}
 """Seeds replaced in :func:`test_delivers_the_cell_on_fig5`, and why (measured, docs/mpc.md §5).
 
 ``min_dose``/G2, seed 1 → seed 3: at t = 72 s an obstacle bead diffuses onto the goal (its
-centre within 1 µm of the goal point) while the cell is 25 µm away and ahead of the plan (time
-ratio 0.84); the replan then finds the goal in collision, the formation holds, and the episode
+centre within 1 µm of the goal point) while the cell is 25 µm away, about 70 % of the way at
+59 % of the plan's time; the replan then finds the goal in collision, the formation holds, and the episode
 loop ends it as ``no_path`` after its 30 s of patience (``no_path_patience_s``) with the bead
 still there. No controller can deliver into an occupied goal; the benchmark keeps the seed (a
 failed delivery there). The obstacles' paths depend on the whole episode (the same seed with
@@ -169,9 +169,9 @@ seed 1 stall against an obstacle, during which it drifted onto the goal) are con
 
 
 G3_MIN_DOSE_SLOW = pytest.mark.xfail(strict=True, reason=(
-    "known defect (docs/mpc.md §3): a G3 in min_dose creeps (time ratio 1.2-1.8 on seeds 0-2: at "
-    "the floor power the cell follows the formation at ~0.6 um/s); seed 0 is still on its way at "
-    "t = 237 s when an obstacle bead blocks the goal pose for the loop's 30 s patience (no_path)"))
+    "known defect (docs/mpc.md §3): a G3 in min_dose is slow (time ratios 1.37 and 1.21 on seeds "
+    "1 and 2: the cell follows the formation poorly at the floor power); seed 0 is still on its way "
+    "at t = 237 s when an obstacle bead blocks the goal pose for the loop's 30 s patience (no_path)"))
 
 
 @pytest.mark.slow
