@@ -180,9 +180,7 @@ def obstacle_gaps(footprint: "Footprint", state, obstacles) -> np.ndarray:
 
 def discs_gap(centres, radii, obstacles, workspace) -> float:
     """Smallest surface gap (µm) of free discs (centres ``(k, 2)``, radii ``(k,)``) to obstacles and walls."""
-    c = _points(centres)
-    r = np.ascontiguousarray(np.asarray(radii, dtype=np.float64).reshape(-1))
-    return float(MK.discs_gap(c, r, obstacle_array(obstacles), workspace_array(workspace)))
+    return DiscsGap(radii, workspace)(_points(centres), obstacles)
 
 
 class DiscsGap:

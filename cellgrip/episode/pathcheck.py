@@ -113,15 +113,9 @@ class PathCheck:
         self.footprint = footprint
         self.workspace = workspace
         self.horizon_um = horizon_um
-        self.checks = 0
 
     def check(self, state, remaining, obstacles, required_um: float) -> float:
         """Gap (µm, ≥ ``required_um``) of the remaining path within the horizon, or raise
-        :class:`PathInvalidError`."""
-        self.checks += 1
-        state = np.asarray(state, float)
-        gap = remaining_path_gap(self.footprint, state, path_within(state, remaining, self.horizon_um), obstacles,
-                                 self.workspace)
-        if gap < required_um:
-            raise PathInvalidError(gap, required_um)
-        return gap
+        :class:`PathInvalidError` (:func:`check_remaining_path` on :func:`path_within`)."""
+        return check_remaining_path(self.footprint, state, path_within(state, remaining, self.horizon_um), obstacles,
+                                    self.workspace, required_um)
