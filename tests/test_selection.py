@@ -28,19 +28,26 @@ TIME_S = {"G2": 60.0, "G3": 50.0, "G4": 30.0, "G6": 32.0}
 DOSE_PER_W_S = {"G2": 4e-7, "G3": 1e-7, "G4": 2e-7, "G6": 1e-7}
 
 
+WIDE_POWER, WIDE_DOSE = 1.5, 0.5
+"""Model: a formation at a wider spacing than Table I's default needs 1.5× the power and puts half
+the dose per watt-second on the cell."""
+
+
 def model(kind: str, params: dict) -> dict:
     """Outcome of one trial in the model."""
     f = params["formation"]
+    wide = "spacing_um" in params
     if kind == "transport":
-        need = per_trap_sample_w(f, THRESHOLD_W[f], params["physics.cell_radius_um"])
+        need = per_trap_sample_w(f, THRESHOLD_W[f] * (WIDE_POWER if wide else 1.0), params["physics.cell_radius_um"])
         return {"success": params["per_trap_sample_w"] >= need * (1 - 1e-9), "outcome": "ok", "time_s": 14.0}
     p = params["laser_power_w"]
     ok = params["seed"] % FAIL_EVERY[f] != FAIL_EVERY[f] - 1
     if f == "G4" and p < 1.2 * THRESHOLD_W["G4"]:  # G4 needs one escalation in closed loop
         ok = params["seed"] % 2 == 0
     t = TIME_S[f] + params["seed"] % 3
+    dose = DOSE_PER_W_S[f] * (WIDE_DOSE if wide else 1.0) * p * t
     return {"success": ok, "outcome": "goal_reached" if ok else "bead_lost", "transport_time_s": t,
-            "laser_energy_j": p * t, "exposure_dose_j_um2": DOSE_PER_W_S[f] * p * t}
+            "laser_energy_j": p * t, "exposure_dose_j_um2": dose}
 
 
 class ModelEngine(SerialEngine):
@@ -84,6 +91,53 @@ def test_request_names_the_field_and_range(field, value):
     kw = {"scenario": "straight", "speed_um_s": 7.0, field: value}
     with pytest.raises(OptionError, match=field):
         SelectionRequest(**kw)
+
+
+@pytest.mark.parametrize("spacings,match", [((("G4", 7.2),), r"G4 must be in \[5, 7.071\)"),
+                                            ((("G4", 4.0),), "spacing of G4"), ((("G5", 6.0),), "spacings"),
+                                            ((("G6",),), "spacings")])
+def test_request_spacings_name_the_range(spacings, match):
+    with pytest.raises(OptionError, match=match):
+        SelectionRequest("straight", 7.0, spacings=spacings)
+
+
+def test_spread_spacings_stay_inside_table1_and_default_is_always_a_candidate():
+    from cellgrip.formations import spacing_range
+    from studies.selection.request import spread_spacings
+
+    extra = spread_spacings(("G2", "G3", "G4", "G6"), 3, 4.0)
+    assert len(extra) == 8
+    for kind, d in extra:
+        lo, hi = spacing_range(kind, 2.5, 4.0)
+        assert lo < d < hi
+    req = SelectionRequest("fig5", 7.0, cell_radius_um=4.0, spacings=extra + (("G4", Formation("G4", cell_radius=4.0).spacing),))
+    labels = [c.label for c in req.candidates]
+    assert labels[:3] == ["G2", f"G2@{extra[0][1]:g}", f"G2@{extra[1][1]:g}"] and len(labels) == 12
+
+
+def test_a_wider_spacing_is_a_candidate_and_wins_on_its_own_evidence(tmp_path):
+    """G6 at 7 µm needs 1.5× the power but halves the dose per W·s in the model: the lowest dose."""
+    base = answer(SelectionRequest("straight", 7.0), tmp_path / "s.db")
+    assert base.winner == "G6"
+    sel = answer(SelectionRequest("straight", 7.0, spacings=(("G6", 7.0),)), tmp_path / "s.db")
+    assert list(sel.evidence) == ["G2", "G3", "G4", "G6", "G6@7"]
+    ev = sel.evidence["G6@7"]
+    assert (ev.kind, ev.spacing_um) == ("G6", 7.0)
+    assert ev.min_power_w == pytest.approx(level_power_w(level_at_least(WIDE_POWER * THRESHOLD_W["G6"])))
+    assert sel.winner == "G6@7" and sel.decision.ranking[:2] == ("G6@7", "G6")
+    assert ev.dose_j_um2 < sel.evidence["G6"].dose_j_um2
+    assert sel.evidence["G6"] == base.evidence["G6"]  # the default-spacing walk reused, unchanged
+    from studies.harness.store import Store
+
+    with Store(tmp_path / "s.db") as st:
+        sid = st.con.execute("SELECT id FROM studies WHERE name = ?", (STUDY_NAME,)).fetchone()[0]
+        rows = st.rows(sid)
+    wide = [r for r in rows if "spacing_um" in r["params"]]
+    assert len(rows) == base.trials_run + sel.trials_run and len(wide) == sel.trials_run  # only the new candidate ran
+    assert all(r["params"]["spacing_um"] == 7.0 and r["params"]["formation"] == "G6" for r in wide)
+    assert sel.trials_run >= ev.transport_trials + ev.episode_trials
+    out = sel.to_dict()
+    assert (out["recommendation"], out["formation"], out["spacing_um"]) == ("G6@7", "G6", 7.0)
 
 
 def test_rule_follows_the_dose_budget():
@@ -240,11 +294,21 @@ def test_cli_answers_from_the_store_and_exits_1_naming_the_closest(run_cli, tmp_
 
 
 @pytest.mark.parametrize("args", [["--speed", "0"], ["--speed", "7", "--min-success", "2"],
-                                  ["--speed", "7", "--formations", "G7"], ["--map", "--speeds", "4,x"]])
+                                  ["--speed", "7", "--formations", "G7"], ["--map", "--speeds", "4,x"],
+                                  ["--speed", "7", "--spacings", "0"], ["--speed", "7", "--spacing", "G4=9"],
+                                  ["--speed", "7", "--spacing", "G4"]])
 def test_cli_malformed_request_exits_2_with_one_line(run_cli, args):
     r = run_cli("select", "straight", *args)
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and "error" in r.stderr
+
+
+def test_cli_spacing_candidates_from_the_store(run_cli, tmp_path):
+    _fill(tmp_path / "s.db", SelectionRequest("straight", 7.0, spacings=(("G6", 7.0),)))
+    r = run_cli("select", "straight", "--speed", "7", "--spacing", "G6=7", "--store", "s.db")
+    assert r.returncode == 0, r.stderr
+    assert "recommended: G6@7 (spacing 7.00 µm)" in r.stdout and "0 were missing" in r.stdout
+    assert any(line.startswith("G6@7 ") for line in r.stdout.splitlines())
 
 
 def test_cli_unknown_scenario_exits_2(run_cli):

@@ -31,6 +31,11 @@ def add_parser(sub):
     p.add_argument("--cell-radius", type=float, default=2.5, metavar="UM", help="cell radius, µm (default 2.5)")
     p.add_argument("--min-success", type=float, default=0.9, metavar="P", help="success probability required (default 0.9)")
     p.add_argument("--formations", default="G2,G3,G4,G6", help="candidate formations (default G2,G3,G4,G6)")
+    p.add_argument("--spacings", type=int, default=1, metavar="N",
+                   help="spacings per formation: Table I's default and N-1 more, evenly towards the top of its "
+                        "valid range for the cell radius (default 1: the default only)")
+    p.add_argument("--spacing", action="append", default=[], metavar="KIND=UM[,UM...]",
+                   help="further candidate spacings of one formation, µm (repeatable; e.g. --spacing G4=5.5,6)")
     p.add_argument("--half-width", type=float, default=0.1, help="target ± of the success intervals (default 0.1)")
     p.add_argument("--transport-seeds", type=int, default=10, help="seeds per power level of the bisection (default 10)")
     p.add_argument("--max-episode-seeds", type=int, default=48, help="most episodes per formation and power (default 48)")
@@ -59,10 +64,31 @@ def request_from(args, speed_um_s=None):
     speed = args.speed if speed_um_s is None else speed_um_s
     if speed is None:
         raise OptionError("--speed UM_S is required (or give --map)")
-    return SelectionRequest(
+    base = SelectionRequest(
         args.scenario, speed, max_power_w=args.max_power, max_dose_j_um2=args.max_dose, max_time_s=args.max_time,
         cell_radius_um=args.cell_radius, min_success=args.min_success, formations=tuple(args.formations.split(",")),
         half_width=args.half_width, transport_seeds=args.transport_seeds, max_episode_seeds=args.max_episode_seeds)
+    return base.replace(spacings=_spacings(args, base))
+
+
+def _spacings(args, req) -> tuple:
+    """The ``(kind, µm)`` candidates of ``--spacings N`` and ``--spacing KIND=UM,...``."""
+    from cellgrip.errors import OptionError
+    from studies.selection.request import spread_spacings
+
+    try:
+        out = list(spread_spacings(req.formations, args.spacings, req.cell_radius_um))
+    except OptionError as exc:
+        raise OptionError(f"--{exc}") from None
+    for text in args.spacing:
+        kind, _, values = str(text).partition("=")
+        try:
+            out += [(kind.strip(), float(v)) for v in values.split(",") if v.strip()]
+        except ValueError:
+            raise OptionError(f"--spacing must be KIND=UM[,UM...] (e.g. G4=5.5,6); got {text!r}") from None
+        if not values.strip():
+            raise OptionError(f"--spacing must be KIND=UM[,UM...] (e.g. G4=5.5,6); got {text!r}")
+    return tuple(out)
 
 
 def run(args) -> int:
@@ -120,7 +146,7 @@ def _run_map(args) -> int:
     source = _source(args)
     bar = tqdm(total=0, desc=f"select map {req.scenario}", unit="trial",
                disable=args.quiet or args.store is not None or not sys.stderr.isatty(), leave=False)
-    opts = dict(formations=req.formations, half_width=req.half_width, transport_seeds=req.transport_seeds,
+    opts = dict(formations=req.formations, spacings=req.spacings, half_width=req.half_width, transport_seeds=req.transport_seeds,
                 max_episode_seeds=req.max_episode_seeds, max_dose_j_um2=req.max_dose_j_um2, max_time_s=req.max_time_s)
     try:
         m = maps.build_map(req.scenario, speeds, powers, source, cell_radius_um=req.cell_radius_um,

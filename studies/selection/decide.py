@@ -88,13 +88,14 @@ class Decision:
     rule
         ``"lowest_dose"`` or ``"fastest_under_dose"`` (:data:`RULES`).
     winner
-        Recommended formation kind, or ``None`` when none qualifies.
+        Recommended candidate (its label: the formation kind, ``@spacing`` when not Table I's
+        default), or ``None`` when none qualifies.
     reason
         Why the winner wins (or why nothing does), one sentence.
     closest, closest_constraint
         When nothing qualifies: the closest formation and the constraint it breaks most.
     broken
-        Constraints each formation breaks, by kind.
+        Constraints each candidate breaks, by label.
     ranking
         Qualifying formations in the rule's order.
     """
@@ -117,7 +118,7 @@ class Decision:
 
 def _key(rule: str, ev: FormationEvidence) -> tuple:
     first, second = (ev.dose_j_um2, ev.time_s) if rule == "lowest_dose" else (ev.time_s, ev.dose_j_um2)
-    return (first, second, ev.n_beads, ev.kind)
+    return (first, second, ev.n_beads, ev.label)
 
 
 def decide(req: SelectionRequest, evidence: Mapping[str, FormationEvidence]) -> Decision:
@@ -125,26 +126,26 @@ def decide(req: SelectionRequest, evidence: Mapping[str, FormationEvidence]) -> 
     rule = req.rule
     broken = {k: broken_constraints(req, ev) for k, ev in evidence.items()}
     ok = [ev for k, ev in evidence.items() if not broken[k] and ev.time_s is not None and ev.dose_j_um2 is not None]
-    ranking = tuple(ev.kind for ev in sorted(ok, key=lambda ev: _key(rule, ev)))
+    ranking = tuple(ev.label for ev in sorted(ok, key=lambda ev: _key(rule, ev)))
     if ranking:
         win = evidence[ranking[0]]
-        return Decision(rule, win.kind, _reason(rule, win, [evidence[k] for k in ranking[1:]]), None, None,
+        return Decision(rule, win.label, _reason(rule, win, [evidence[k] for k in ranking[1:]]), None, None,
                         broken, ranking)
-    closest = min(evidence.values(), key=lambda ev: (max(b.excess for b in broken[ev.kind]),
-                                                     len(broken[ev.kind]), ev.n_beads))
-    worst = max(broken[closest.kind], key=lambda b: b.excess)
-    reason = (f"no formation meets the request; the closest is {closest.kind}, which breaks {worst.constraint} "
+    closest = min(evidence.values(), key=lambda ev: (max(b.excess for b in broken[ev.label]),
+                                                     len(broken[ev.label]), ev.n_beads, ev.label))
+    worst = max(broken[closest.label], key=lambda b: b.excess)
+    reason = (f"no formation meets the request; the closest is {closest.label}, which breaks {worst.constraint} "
               f"({worst.message})")
-    return Decision(rule, None, reason, closest.kind, worst.constraint, broken, ())
+    return Decision(rule, None, reason, closest.label, worst.constraint, broken, ())
 
 
 def _reason(rule: str, win: FormationEvidence, others: list[FormationEvidence]) -> str:
     what = (f"dose {win.dose_j_um2:.3g} J/µm²" if rule == "lowest_dose" else f"time {win.time_s:.1f} s")
-    text = f"{win.kind} wins by the rule '{RULES[rule]}': {what}"
+    text = f"{win.label} wins by the rule '{RULES[rule]}': {what}"
     if others:
         nxt = others[0]
         other = f"{nxt.dose_j_um2:.3g} J/µm²" if rule == "lowest_dose" else f"{nxt.time_s:.1f} s"
-        text += f", against {nxt.kind}'s {other} (next of {len(others) + 1} qualifying)"
+        text += f", against {nxt.label}'s {other} (next of {len(others) + 1} qualifying)"
     else:
         text += " (the only qualifying formation)"
     return text

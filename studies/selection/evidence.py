@@ -33,8 +33,10 @@ class FormationEvidence:
 
     Attributes
     ----------
+    label
+        The candidate's name: ``"G4"`` at Table I's default spacing, ``"G4@6.2"`` at 6.2 µm.
     kind, spacing_um, n_beads
-        The formation (default spacing for the request's cell radius), µm.
+        The formation and its spacing for the request's cell radius, µm.
     min_power_w
         Least total laser power of the grid with which the straight 100 µm transport passed
         (⌈min_success · 10⌉ of 10 seeds), W; ``None`` if none up to the budget did.
@@ -62,6 +64,7 @@ class FormationEvidence:
         How the formation's walk ended (see :class:`~studies.selection.plan_trials.FormationWalk`).
     """
 
+    label: str
     kind: str
     spacing_um: float
     n_beads: int
@@ -98,7 +101,7 @@ def summarise(req: SelectionRequest, walk: FormationWalk) -> FormationEvidence:
     """The evidence of one finished (or partial) walk."""
     from .direct import direct_trapping
 
-    f = Formation(walk.kind, cell_radius=req.cell_radius_um)
+    f = Formation(walk.kind, spacing=walk.spacing_um, cell_radius=req.cell_radius_um)
     at_min = walk.transport.get(walk.min_level)
     tally = walk.evidence_tally
     succ = runs = errors = 0
@@ -111,7 +114,7 @@ def summarise(req: SelectionRequest, walk: FormationWalk) -> FormationEvidence:
     lo, hi = tally.interval if tally is not None else (0.0, 1.0)
     direct = direct_trapping(req.speed_um_s, req.cell_radius_um) if time_s is not None else None
     return FormationEvidence(
-        kind=walk.kind, spacing_um=float(f.spacing), n_beads=f.n,
+        label=walk.label, kind=walk.kind, spacing_um=float(f.spacing), n_beads=f.n,
         min_power_w=None if walk.min_level is None else level_power_w(walk.min_level),
         min_power_above_w=None if walk.bracket_low_level is None else level_power_w(walk.bracket_low_level),
         transport_successes=at_min.successes if at_min else 0, transport_runs=at_min.runs if at_min else 0,
@@ -130,8 +133,8 @@ def summarise(req: SelectionRequest, walk: FormationWalk) -> FormationEvidence:
 
 
 def gather(req: SelectionRequest, rows: Mapping[str, dict]) -> tuple[dict[str, FormationEvidence], frozenset]:
-    """Evidence of every candidate formation from ``rows`` (key → store row), by kind, and the
-    keys of the trials it rests on."""
+    """Evidence of every candidate from ``rows`` (key → store row), by label, and the keys of the
+    trials it rests on."""
     walks = walk_all(req, rows)
     keys = frozenset(k for w in walks.values() for k in w.keys)
     return {k: summarise(req, w) for k, w in walks.items()}, keys

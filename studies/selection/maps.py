@@ -16,7 +16,7 @@ from typing import Any, Callable, Sequence
 
 from cellgrip.formations import KINDS
 
-from .request import SelectionRequest
+from .request import SelectionRequest, kind_of
 from .select import Selection, select
 
 COLORS = {"G2": "#4c72b0", "G3": "#dd8452", "G4": "#55a868", "G6": "#c44e52", None: "#d9d9d9"}
@@ -120,10 +120,15 @@ def plot_map(m: SelectionMap, path) -> None:
     from cellgrip.physics import PAPER_TABLE2_MIN_POWER_W, PAPER_TABLE2_SPEEDS_UM_S
 
     order = [None, *KINDS]
-    codes = np.array([[order.index(w) for w in row] for row in m.winners], float).T
+    codes = np.array([[order.index(None if w is None else kind_of(w)) for w in row] for row in m.winners], float).T
     fig, ax = plt.subplots(figsize=(6.0, 4.4))
     ax.pcolormesh(_edges(m.speeds_um_s, False), _edges(m.powers_w, True), codes,
                   cmap=ListedColormap([COLORS[k] for k in order]), vmin=-0.5, vmax=len(order) - 0.5, alpha=0.85)
+    for i, v in enumerate(m.speeds_um_s):  # a winner at another spacing than Table I's default: its label
+        for j, p in enumerate(m.powers_w):
+            w = m.winners[i][j]
+            if w is not None and w != kind_of(w):
+                ax.text(v, p, w.split("@", 1)[1] + " µm", ha="center", va="center", fontsize=6)
     for kind in KINDS:
         pts = [(v, s.evidence[kind].min_power_w) for v, s in zip(m.speeds_um_s, m.full)
                if kind in s.evidence and s.evidence[kind].min_power_w is not None]
@@ -136,7 +141,9 @@ def plot_map(m: SelectionMap, path) -> None:
     ax.set_xlabel("transport speed (µm/s)")
     ax.set_ylabel("laser power budget (W, total)")
     ax.set_title(f"Recommended formation: {m.scenario}, cell radius {m.cell_radius_um:g} µm, "
-                 f"success ≥ {m.min_success:g}", fontsize=9)
+                 f"success ≥ {m.min_success:g}" + ("\n(text: spacing of a winner not at Table I's default)"
+                                                  if any(w and "@" in w for row in m.winners for w in row) else ""),
+                 fontsize=9)
     handles = [Patch(color=COLORS[k], label=k) for k in KINDS] + [Patch(color=COLORS[None], label="none")]
     handles += [plt.Line2D([], [], color="k", marker="o", ms=4, label="simulated P_min (straight)"),
                 plt.Line2D([], [], ls="", marker="s", mfc="white", mec="k", label="paper Table II")]
@@ -149,12 +156,14 @@ def plot_map(m: SelectionMap, path) -> None:
 
 
 def pareto_points(m: SelectionMap) -> list[dict]:
-    """``{kind, speed_um_s, time_s, dose_j_um2, pareto}`` per formation and speed (full budget, successful)."""
+    """``{label, kind, speed_um_s, time_s, dose_j_um2, pareto}`` per candidate and speed (full budget,
+    successful)."""
     pts = []
     for v, s in zip(m.speeds_um_s, m.full):
-        for kind, ev in s.evidence.items():
-            if ev.time_s is not None and ev.dose_j_um2 is not None and not s.decision.broken[kind]:
-                pts.append({"kind": kind, "speed_um_s": v, "time_s": ev.time_s, "dose_j_um2": ev.dose_j_um2})
+        for label, ev in s.evidence.items():
+            if ev.time_s is not None and ev.dose_j_um2 is not None and not s.decision.broken[label]:
+                pts.append({"label": label, "kind": ev.kind, "speed_um_s": v, "time_s": ev.time_s,
+                            "dose_j_um2": ev.dose_j_um2})
     for p in pts:
         p["pareto"] = not any(q["time_s"] <= p["time_s"] and q["dose_j_um2"] <= p["dose_j_um2"]
                               and (q["time_s"], q["dose_j_um2"]) != (p["time_s"], p["dose_j_um2"]) for q in pts)
@@ -172,10 +181,13 @@ def plot_pareto(m: SelectionMap, path) -> None:
 
     pts = pareto_points(m)
     fig, ax = plt.subplots(figsize=(5.5, 4.0))
-    for kind in KINDS:
-        mine = [p for p in pts if p["kind"] == kind]
+    labels = sorted({p["label"] for p in pts}, key=lambda k: (kind_of(k), k))
+    for label in labels:
+        mine = [p for p in pts if p["label"] == label]
         if mine:
-            ax.plot([p["time_s"] for p in mine], [p["dose_j_um2"] for p in mine], "o-", color=COLORS[kind], label=kind)
+            style = "o-" if label == kind_of(label) else "^:"
+            ax.plot([p["time_s"] for p in mine], [p["dose_j_um2"] for p in mine], style, color=COLORS[kind_of(label)],
+                    label=label)
             for p in mine:
                 ax.annotate(f"{p['speed_um_s']:g}", (p["time_s"], p["dose_j_um2"]), fontsize=6, xytext=(3, 3),
                             textcoords="offset points")
@@ -195,9 +207,10 @@ def plot_pareto(m: SelectionMap, path) -> None:
 
 def format_map(m: SelectionMap) -> str:
     """The map as a text table: one row per power budget (highest first), one column per speed."""
+    w = max([7] + [len(x) + 2 for row in m.winners for x in row if x])  # "G4@6.25" needs more than 7
     lines = [f"recommended formation — {m.scenario}, cell radius {m.cell_radius_um:g} µm, success ≥ {m.min_success:g}",
-             "budget W \\ speed µm/s " + "".join(f"{v:>7g}" for v in m.speeds_um_s)]
+             "budget W \\ speed µm/s " + "".join(f"{v:>{w}g}" for v in m.speeds_um_s)]
     for j in reversed(range(len(m.powers_w))):
-        lines.append(f"{m.powers_w[j]:>22g} " + "".join(f"{(m.winners[i][j] or '—'):>7}" for i in range(len(m.speeds_um_s))))
+        lines.append(f"{m.powers_w[j]:>22g} " + "".join(f"{(m.winners[i][j] or '—'):>{w}}" for i in range(len(m.speeds_um_s))))
     lines.append(f"{m.trials_read} trials ({m.trials_run} run now) in {m.wall_s:.0f} s")
     return "\n".join(lines)

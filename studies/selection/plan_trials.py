@@ -1,6 +1,6 @@
 """Which trials decide a request: one deterministic walk per formation over the store's rows.
 
-For each candidate formation the walk has two stages, both on the power grid of
+For each candidate (a formation at one Table I spacing) the walk has two stages, both on the power grid of
 :mod:`studies.selection.trials`:
 
 1. **Minimum power** — the Table II bisection, generalised to the request's speed and cell
@@ -28,7 +28,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-from .request import SelectionRequest
+from .request import Candidate, SelectionRequest
 from .stats import half_width, wilson
 from .trials import MIN_LEVEL, episode_trial, level_at_most, quasi_static_level, transport_trial
 
@@ -86,8 +86,8 @@ class FormationWalk:
 
     Attributes
     ----------
-    kind
-        Formation kind.
+    kind, spacing_um
+        Formation kind and Table I spacing (µm; ``None``: the default).
     transport
         Bisection levels tested, by level.
     min_level
@@ -106,6 +106,7 @@ class FormationWalk:
     """
 
     kind: str
+    spacing_um: float | None = None
     transport: dict = field(default_factory=dict)
     min_level: int | None = None
     bracket_low_level: int | None = None
@@ -117,6 +118,11 @@ class FormationWalk:
     @property
     def done(self) -> bool:
         return self.stop is not None
+
+    @property
+    def label(self) -> str:
+        """The candidate's name (:attr:`~studies.selection.request.Candidate.label`)."""
+        return Candidate(self.kind, self.spacing_um).label
 
     @property
     def keys(self) -> set[str]:
@@ -141,11 +147,13 @@ def _success(row: dict) -> bool:
     return row.get("status") == "done" and bool(res.get("success"))
 
 
-def _tally_transport(req: SelectionRequest, kind: str, level: int, rows) -> tuple[LevelTally, list]:
+def _tally_transport(req: SelectionRequest, walk: FormationWalk, level: int, rows) -> tuple[LevelTally, list]:
     n_seeds, need = req.transport_seeds, req.transport_required
     tally = LevelTally(level)
+    make = lambda s: transport_trial(walk.kind, req.speed_um_s, level, s, req.cell_radius_um,  # noqa: E731
+                                     walk.spacing_um)
     for seed in range(n_seeds):
-        t = transport_trial(kind, req.speed_um_s, level, seed, req.cell_radius_um)
+        t = make(seed)
         row = _read(rows, t)
         if row is None:
             break
@@ -159,7 +167,7 @@ def _tally_transport(req: SelectionRequest, kind: str, level: int, rows) -> tupl
     fails = tally.runs - tally.successes
     decisive = max(2, min(need - tally.successes, n_seeds - need + 1 - fails))
     seeds = range(tally.runs, min(n_seeds, tally.runs + decisive))
-    return tally, [transport_trial(kind, req.speed_um_s, level, s, req.cell_radius_um) for s in seeds]
+    return tally, [make(s) for s in seeds]
 
 
 def _count(tally: LevelTally, row: dict) -> None:
@@ -176,7 +184,7 @@ def _bisect(req: SelectionRequest, walk: FormationWalk, rows) -> list:
     cap = level_at_most(req.power_budget_w)
     level = min(quasi_static_level(walk.kind, req.speed_um_s, req.cell_radius_um) + BRACKET_STEP, cap)
     while True:
-        tally, pending = _tally_transport(req, walk.kind, level, rows)
+        tally, pending = _tally_transport(req, walk, level, rows)
         walk.transport[level] = tally
         if tally.verdict is None:
             return pending
@@ -232,10 +240,10 @@ def _checkpoint(req: SelectionRequest, tally: LevelTally) -> str | None:
     return None
 
 
-def _tally_episodes(req: SelectionRequest, kind: str, level: int, rows) -> tuple[LevelTally, list]:
+def _tally_episodes(req: SelectionRequest, walk: FormationWalk, level: int, rows) -> tuple[LevelTally, list]:
     tally = LevelTally(level)
-    make = lambda s: episode_trial(kind, req.scenario, req.speed_um_s, level, s, req.cell_radius_um,  # noqa: E731
-                                   req.planner, req.controller)
+    make = lambda s: episode_trial(walk.kind, req.scenario, req.speed_um_s, level, s, req.cell_radius_um,  # noqa: E731
+                                   req.planner, req.controller, walk.spacing_um)
     while tally.runs < req.max_episode_seeds:
         chunk = range(tally.runs, min(req.max_episode_seeds, tally.runs + EPISODE_CHUNK))
         trials = [make(s) for s in chunk]
@@ -259,7 +267,7 @@ def _closed_loop(req: SelectionRequest, walk: FormationWalk, rows) -> list:
     levels = [walk.min_level + i * ESCALATION_STEP for i in range(MAX_ESCALATIONS + 1)]
     levels = [k for k in levels if k <= cap]
     for level in levels:
-        tally, pending = _tally_episodes(req, walk.kind, level, rows)
+        tally, pending = _tally_episodes(req, walk, level, rows)
         walk.episodes.append(tally)
         walk.operating_level = level
         if tally.verdict is None:
@@ -274,9 +282,12 @@ def _closed_loop(req: SelectionRequest, walk: FormationWalk, rows) -> list:
     return []
 
 
-def walk_formation(req: SelectionRequest, kind: str, rows: Mapping[str, dict]) -> FormationWalk:
-    """The walk of one formation over ``rows`` (key → row with ``status`` and ``result``)."""
-    walk = FormationWalk(kind)
+def walk_formation(req: SelectionRequest, candidate: Candidate | str, rows: Mapping[str, dict]) -> FormationWalk:
+    """The walk of one candidate (or formation kind at its default spacing) over ``rows`` (key →
+    row with ``status`` and ``result``)."""
+    if isinstance(candidate, str):
+        candidate = Candidate(candidate)
+    walk = FormationWalk(candidate.kind, candidate.spacing_um)
     walk.pending = _bisect(req, walk, rows)
     if walk.pending:
         return walk
@@ -288,8 +299,8 @@ def walk_formation(req: SelectionRequest, kind: str, rows: Mapping[str, dict]) -
 
 
 def walk_all(req: SelectionRequest, rows: Mapping[str, dict]) -> dict[str, FormationWalk]:
-    """Every candidate formation's walk, by kind."""
-    return {k: walk_formation(req, k, rows) for k in req.formations}
+    """Every candidate's walk, by label (``"G4"``, ``"G4@6.2"``)."""
+    return {c.label: walk_formation(req, c, rows) for c in req.candidates}
 
 
 def next_trials(req: SelectionRequest, rows: Mapping[str, dict]) -> list:

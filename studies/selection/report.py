@@ -27,7 +27,8 @@ def format_selection(sel: Selection) -> str:
     lines.append(f"rule: {dec.rule.replace('_', ' ')} — "
                  + ("a dose budget was given" if dec.rule == "fastest_under_dose" else "no dose budget was given"))
     lines.append("")
-    lines.append(f"{'':4}{'P_min W':>8} {'P W':>7} {'success [95 % CI]':>24} {'time s':>7} {'energy J':>9} "
+    w = max(4, *(len(k) + 1 for k in sel.evidence))
+    lines.append(f"{'':{w}}{'P_min W':>8} {'P W':>7} {'success [95 % CI]':>24} {'time s':>7} {'energy J':>9} "
                  f"{'dose J/µm²':>11} {'direct J/µm² (×)':>20}  ruled out by")
     for kind, ev in sel.evidence.items():
         rate = "—" if ev.success_rate is None else (
@@ -38,7 +39,7 @@ def format_selection(sel: Selection) -> str:
         if ev.direct_dose_j_um2 and ev.dose_j_um2:
             direct += f" ({ev.direct_dose_j_um2 / ev.dose_j_um2:.0f}×)"
         out = "; ".join(b.message for b in dec.broken[kind]) or ("winner" if kind == dec.winner else "—")
-        lines.append(f"{kind:4}{pmin:>8} {_num(ev.power_w, '.3g'):>7} {rate:>24} {_num(ev.time_s, '.1f'):>7} "
+        lines.append(f"{kind:{w}}{pmin:>8} {_num(ev.power_w, '.3g'):>7} {rate:>24} {_num(ev.time_s, '.1f'):>7} "
                      f"{_num(ev.laser_energy_j, '.3g'):>9} {_num(ev.dose_j_um2, '.3g'):>11} {direct:>20}  {out}")
     lines.append("")
     lines.append(f"why: {dec.reason}")

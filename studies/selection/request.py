@@ -14,8 +14,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from cellgrip.errors import OptionError
-from cellgrip.formations import KINDS
+from cellgrip.formations import KINDS, default_spacing, spacing_range
 from cellgrip.hardware.base import RigLimits
+from cellgrip.physics import PhysicalParams
 
 SPEED_RANGE_UM_S = (0.1, 15.0)
 """Valid transport speeds, µm/s: up to the rig's safe jump per SLM tick (1 µm × 15 Hz)."""
@@ -34,6 +35,52 @@ def _number(name: str, value: Any, lo: float, hi: float, *, open_lo: bool = Fals
         left = "(" if open_lo else "["
         raise OptionError(f"{name} must be a number in {left}{lo:g}, {hi:g}]{' or none' if none_ok else ''}; got {value!r}")
     return float(value)
+
+
+BEAD_RADIUS_UM = PhysicalParams().bead_radius_um
+"""Radius of the gripper beads, µm (fixed: 5 µm silica beads)."""
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One gripper a request considers: a formation kind at one Table I spacing.
+
+    Attributes
+    ----------
+    kind
+        Formation kind (``"G2"`` … ``"G6"``).
+    spacing_um
+        Table I spacing ``d``, µm; ``None``: the default (every bead touches the cell).
+    """
+
+    kind: str
+    spacing_um: float | None = None
+
+    @property
+    def label(self) -> str:
+        """``"G4"`` at the default spacing, ``"G4@6.2"`` at 6.2 µm: the name in tables and maps."""
+        return self.kind if self.spacing_um is None else f"{self.kind}@{self.spacing_um:g}"
+
+
+def kind_of(label: str) -> str:
+    """The formation kind of a candidate label (``"G4@6.2"`` → ``"G4"``)."""
+    return label.split("@", 1)[0]
+
+
+def spread_spacings(kinds, steps: int, cell_radius_um: float) -> tuple[tuple[str, float], ...]:
+    """``steps − 1`` further spacings per formation, evenly from the default towards the top of
+    Table I's valid range (the top itself no longer grips), rounded to 0.01 µm.
+
+    ``steps = 1`` gives none (every formation at its default spacing only).
+    """
+    if isinstance(steps, bool) or not isinstance(steps, int) or not (1 <= steps <= 6):
+        raise OptionError(f"spacings must be an integer in [1, 6] (spacings per formation); got {steps!r}")
+    out = []
+    for kind in kinds:
+        d0 = default_spacing(kind, BEAD_RADIUS_UM, cell_radius_um)
+        hi = spacing_range(kind, BEAD_RADIUS_UM, cell_radius_um)[1]
+        out += [(kind, round(d0 + i * (hi - d0) / steps, 2)) for i in range(1, steps)]
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -78,6 +125,7 @@ class SelectionRequest:
     cell_radius_um: float = 2.5
     min_success: float = 0.9
     formations: tuple[str, ...] = KINDS
+    spacings: tuple[tuple[str, float], ...] = ()
     planner: str = "astar"
     controller: str = "rules"
     half_width: float = 0.1
@@ -101,10 +149,37 @@ class SelectionRequest:
         if not kinds or bad or len(set(kinds)) != len(kinds):
             raise OptionError(f"formations must be distinct kinds of {', '.join(KINDS)}; got {self.formations!r}")
         set_("formations", kinds)
+        set_("spacings", self._checked_spacings(kinds))
         for name, lo in (("transport_seeds", 1), ("max_episode_seeds", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not (lo <= v <= 1000):
                 raise OptionError(f"{name} must be an integer in [{lo}, 1000]; got {v!r}")
+
+    def _checked_spacings(self, kinds: tuple[str, ...]) -> tuple[tuple[str, float], ...]:
+        out = set()
+        for item in self.spacings:
+            if not (isinstance(item, (tuple, list)) and len(item) == 2 and item[0] in kinds):
+                raise OptionError(f"spacings must be (kind, µm) pairs of the candidate formations "
+                                  f"{', '.join(kinds)}; got {item!r}")
+            kind, d = item
+            lo, hi = spacing_range(kind, BEAD_RADIUS_UM, self.cell_radius_um)
+            ok = isinstance(d, (int, float)) and not isinstance(d, bool) and math.isfinite(d) and lo <= d < hi
+            if not ok:
+                raise OptionError(f"spacings: the spacing of {kind} must be in [{lo:.4g}, {hi:.4g}) µm (Table I, "
+                                  f"cell radius {self.cell_radius_um:g} µm); got {d!r}")
+            d = float(d)
+            if abs(d - default_spacing(kind, BEAD_RADIUS_UM, self.cell_radius_um)) > 1e-9:
+                out.add((kind, d))  # the default spacing is always a candidate
+        return tuple(sorted(out))
+
+    @property
+    def candidates(self) -> tuple[Candidate, ...]:
+        """Every gripper considered: each formation at its default spacing, then its further spacings."""
+        out = []
+        for kind in self.formations:
+            out.append(Candidate(kind))
+            out += [Candidate(kind, d) for k, d in self.spacings if k == kind]
+        return tuple(out)
 
     @property
     def power_budget_w(self) -> float:
@@ -129,6 +204,7 @@ class SelectionRequest:
         """Plain-Python form (for the JSON answer)."""
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if not f.name.startswith("_")}
         d["formations"] = list(self.formations)
+        d["spacings"] = [list(p) for p in self.spacings]
         d["power_budget_w"] = self.power_budget_w
         d["rule"] = self.rule
         return d

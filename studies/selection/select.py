@@ -59,6 +59,7 @@ class Selection:
         return {
             "request": self.request.to_dict(),
             "recommendation": self.decision.winner,
+            "formation": None if self.winner is None else self.evidence[self.winner].kind,
             "spacing_um": None if self.winner is None else self.evidence[self.winner].spacing_um,
             **self.decision.to_dict(),
             "evidence": {k: ev.to_dict() for k, ev in self.evidence.items()},

@@ -58,21 +58,29 @@ def per_trap_sample_w(kind: str, total_w: float, cell_radius_um: float) -> float
     return physics(cell_radius_um).per_trap_power_w(total_w, Formation(kind).n)
 
 
-def transport_params(kind: str, speed_um_s: float, level: int, seed: int, cell_radius_um: float) -> dict[str, Any]:
-    """Parameters of one ``transport`` trial (the harness's names)."""
-    return {
+def transport_params(kind: str, speed_um_s: float, level: int, seed: int, cell_radius_um: float,
+                     spacing_um: float | None = None) -> dict[str, Any]:
+    """Parameters of one ``transport`` trial (the harness's names): the gripped object is the cell
+    (named, not left to :class:`~cellgrip.sim.transport.TransportSpec`'s default, Table II's bead);
+    ``spacing_um`` only when it is not Table I's default."""
+    out = {
         "formation": kind,
         "speed_um_s": float(speed_um_s),
         "per_trap_sample_w": per_trap_sample_w(kind, level_power_w(level), cell_radius_um),
         "seed": int(seed),
         "physics.cell_radius_um": float(cell_radius_um),
+        "object_kind": "cell",
     }
+    if spacing_um is not None:
+        out["spacing_um"] = float(spacing_um)
+    return out
 
 
 def episode_params(kind: str, scenario: str, speed_um_s: float, level: int, seed: int, cell_radius_um: float,
-                   planner: str = "astar", controller: str = "rules") -> dict[str, Any]:
-    """Parameters of one closed-loop ``episode`` trial (the harness's names)."""
-    return {
+                   planner: str = "astar", controller: str = "rules", spacing_um: float | None = None) -> dict[str, Any]:
+    """Parameters of one closed-loop ``episode`` trial (the harness's names; ``spacing_um`` only
+    when it is not Table I's default)."""
+    out = {
         "formation": kind,
         "planner": planner,
         "controller": controller,
@@ -82,11 +90,15 @@ def episode_params(kind: str, scenario: str, speed_um_s: float, level: int, seed
         "laser_power_w": level_power_w(level),
         "physics.cell_radius_um": float(cell_radius_um),
     }
+    if spacing_um is not None:
+        out["spacing_um"] = float(spacing_um)
+    return out
 
 
 @functools.lru_cache(maxsize=1024)
 def quasi_static_level(kind: str, speed_um_s: float, cell_radius_um: float) -> int:
-    """Grid level just above the noise-free escape bound of the transport (the bisection's start)."""
+    """Grid level just above the noise-free escape bound of the transport at Table I's default
+    spacing (the bisection's start; the bisection brackets from there for any spacing)."""
     from cellgrip.physics import min_power_w
 
     return level_at_least(min_power_w(speed_um_s, kind, physics(cell_radius_um)))
@@ -100,13 +112,15 @@ def trial(kind: str, params: dict[str, Any]):
 
 
 @functools.lru_cache(maxsize=65536)
-def transport_trial(kind: str, speed_um_s: float, level: int, seed: int, cell_radius_um: float):
+def transport_trial(kind: str, speed_um_s: float, level: int, seed: int, cell_radius_um: float,
+                    spacing_um: float | None = None):
     """The ``transport`` trial of :func:`transport_params` (cached: walks rebuild it every round)."""
-    return trial("transport", transport_params(kind, speed_um_s, level, seed, cell_radius_um))
+    return trial("transport", transport_params(kind, speed_um_s, level, seed, cell_radius_um, spacing_um))
 
 
 @functools.lru_cache(maxsize=65536)
 def episode_trial(kind: str, scenario: str, speed_um_s: float, level: int, seed: int, cell_radius_um: float,
-                  planner: str = "astar", controller: str = "rules"):
+                  planner: str = "astar", controller: str = "rules", spacing_um: float | None = None):
     """The ``episode`` trial of :func:`episode_params` (cached)."""
-    return trial("episode", episode_params(kind, scenario, speed_um_s, level, seed, cell_radius_um, planner, controller))
+    return trial("episode", episode_params(kind, scenario, speed_um_s, level, seed, cell_radius_um, planner, controller,
+                                           spacing_um))
