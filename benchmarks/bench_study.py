@@ -11,8 +11,11 @@ default 2). The serial run comes after one unrecorded warm-up episode in this pr
 kernels, physics tables). ``overhead_ms_per_trial`` is the harness's own time per trivial trial
 (A* on the open scenario, serial): the study's wall minus the trials' own wall, per trial.
 ``resume_ok``: running the finished study again runs nothing and the store holds each trial once.
-Targets (issue 10): overhead ≤ 20 ms, process ≥ 1.7×, dask ≥ 1.6× serial with 2 workers. On a
-shared machine the walls are noisy. Run: ``python benchmarks/bench_study.py``.
+With ``--repeat N`` (default 2) the engines run in turn N times, each time into a fresh store, and
+each wall is the shortest of its N (as ``timeit`` reports the best of its repeats): the same
+engine's wall varies by up to ±30 % from run to run on this 2-core virtual machine, more than the
+differences between engines. Targets (issue 10): overhead ≤ 20 ms, process ≥ 1.7×, dask ≥ 1.6×
+serial with 2 workers. Run: ``python benchmarks/bench_study.py``.
 """
 
 from __future__ import annotations
@@ -70,6 +73,7 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", type=int, default=5, help="seeds per formation (default 5: 20 episodes)")
     parser.add_argument("--workers", type=int, default=2, help="workers of the parallel engines (default 2)")
     parser.add_argument("--engines", default="serial,process,dask", help="engines to time (default all)")
+    parser.add_argument("--repeat", type=int, default=2, help="runs per engine, the shortest counts (default 2)")
     args = parser.parse_args(argv)
     spec = parse_spec(EPISODES.format(seeds=args.seeds))
     engines = args.engines.split(",")
@@ -81,19 +85,24 @@ def main(argv=None) -> int:
         from studies.episodes import run_episode
 
         run_episode("fig5", "G3", seed=1000, config=EpisodeConfig(timeout_s=2.0))  # warm-up
-        for name in ("serial", "process", "dask"):
-            if name not in engines:
-                continue
-            t0 = time.perf_counter()
-            s = run_study(spec, folder / f"{name}.db", engine=name, workers=args.workers, progress=False)
-            out[f"{name}_wall_s"] = round(time.perf_counter() - t0, 2)
-            out[f"{name}_failed"] = s.failed
+        walls: dict[str, list[float]] = {}
+        for rep in range(max(1, args.repeat)):
+            for name in ("serial", "process", "dask"):
+                if name not in engines:
+                    continue
+                t0 = time.perf_counter()
+                s = run_study(spec, folder / f"{name}-{rep}.db", engine=name, workers=args.workers, progress=False)
+                walls.setdefault(name, []).append(time.perf_counter() - t0)
+                out[f"{name}_failed"] = s.failed
+        for name, w in walls.items():
+            out[f"{name}_wall_s"] = round(min(w), 2)
+            out[f"{name}_walls_s"] = [round(v, 2) for v in w]
         for name in ("process", "dask"):
             if f"{name}_wall_s" in out and "serial_wall_s" in out:
                 out[f"{name}_speedup"] = round(out["serial_wall_s"] / out[f"{name}_wall_s"], 2)
         first = next(e for e in ("serial", "process", "dask") if e in engines)
-        again = run_study(spec, folder / f"{first}.db", progress=False)
-        con = sqlite3.connect(folder / f"{first}.db")
+        again = run_study(spec, folder / f"{first}-0.db", progress=False)
+        con = sqlite3.connect(folder / f"{first}-0.db")
         n, distinct = con.execute("SELECT COUNT(*), COUNT(DISTINCT key) FROM results_episode").fetchone()
         con.close()
         out["resume_ok"] = again.done == 0 and again.failed == 0 and n == distinct == out["trials"] - out[f"{first}_failed"]

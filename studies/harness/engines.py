@@ -149,7 +149,8 @@ class DaskEngine:
             env = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
             from .trials import THREAD_ENV
 
-            with dask.config.set({"distributed.nanny.pre-spawn-environ": {**env, **THREAD_ENV}}):
+            with dask.config.set({"distributed.nanny.pre-spawn-environ": {**env, **THREAD_ENV},
+                                  "distributed.worker.profile.enabled": False}):
                 self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                              dashboard_address=None, silence_logs=logging.ERROR)
             self.client = Client(self._cluster)
