@@ -121,6 +121,50 @@ def test_figure_runs_the_shipped_table2_study():
     assert shipped.bisection == preset.bisection
 
 
+def test_table2_is_a_slice_of_the_formation_selection_sweep():
+    """Every Table II point (the preset's defaults) is a point of the shipped sweep, with the same bisection."""
+    from studies.harness import load_spec, parse_spec
+    from studies.harness.presets import SWEEP_SPEC, table2_spec_text
+
+    sweep = load_spec(SWEEP_SPEC)
+    preset = parse_spec(table2_spec_text(["G2", "G3", "G4", "G6"], [7.0, 8.5, 10.0], 10, 9, 100.0, 0.03,
+                                         PhysicalParams(), table2.transport_settings()))
+    sweep_keys = {sweep.trial(p).key for p in sweep.points()}
+    assert {preset.trial(p).key for p in preset.points()} <= sweep_keys
+    assert preset.bisection == sweep.bisection
+    beads = [p for p in sweep.points() if p["object_kind"] == "bead"]
+    assert {(p["formation"], p["speed_um_s"]) for p in preset.points()} < {(p["formation"], p["speed_um_s"]) for p in beads}
+
+
+def test_table2_reads_the_sweep_store_without_running_and_keeps_the_sweep_current(tmp_path):
+    """A reduced sweep (G3 at 10 µm/s, 8 µm, 2 seeds) run as a study; Table II with the same settings then
+    runs nothing in that store, gives the sweep's bisection result, and the store's current study stays the sweep."""
+    from studies.harness import parse_spec, run_study
+    from studies.harness.presets import _toml, sweep_spec_data, table2_points
+    from studies.harness.store import Store
+
+    data = sweep_spec_data()
+    data["grid"] = {"formation": ["G3"], "speed_um_s": [10.0], "physics.cell_radius_um": [2.5],
+                    "object_kind": ["bead"], "beads_at_object_height": [True]}
+    data.pop("exclude")
+    data["fixed"]["distance_um"] = 8.0
+    data["bisection"].update(seeds=2, required=2, rel_tol=0.2)
+    sweep = parse_spec(_toml(data), source="reduced sweep")
+    db = tmp_path / "sweep.db"
+    first = run_study(sweep, db, progress=False)
+    assert first.done > 0
+    found = table2_points(["G3"], [10.0], 2, 2, 8.0, 0.2, workers=1, progress=False, params=PhysicalParams(),
+                          store=db, transport=table2.transport_settings())
+    with Store(db) as st:
+        assert st.current_study()["name"] == "formation-selection"
+        n_trials = st.con.execute("SELECT COUNT(*) FROM trials").fetchone()[0]
+        assert st.con.execute("SELECT COUNT(*) FROM trials WHERE status = 'done'").fetchone()[0] == n_trials
+    assert n_trials == first.done  # nothing new ran for Table II
+    direct = min_sample_power_w(TransportSpec("G3", 10.0, distance_um=8.0, **table2.transport_settings()),
+                                seeds=range(2), required=2, rel_tol=0.2)
+    assert found[("G3", 10.0)].per_trap_sample_w == direct.per_trap_sample_w
+
+
 def test_figure_search_is_the_direct_search():
     """Over the harness, with the figure's transport (bead, beads at its height), the same powers and decisions."""
     res = table2.compute(formations="G3", speeds="10", seeds=2, required=2, distance_um=8.0, rel_tol=0.2, workers=1)

@@ -37,6 +37,7 @@ class RunSummary:
     lost_claims: int = 0
     wall_s: float = 0.0
     engine: str = "serial"
+    study_id: int | None = None
 
     def line(self) -> str:
         return (f"{self.done} done, {self.failed} failed, {self.requeued} requeued in {self.wall_s:.1f} s "
@@ -73,10 +74,17 @@ class _Progress:
                             dynamic_ncols=True, file=sys.stderr)
             self._postfix()
 
-    def grow(self, n: int) -> None:
+    def grow(self, n: int, counts: Mapping[str, int] | None = None) -> None:
+        """``n`` trials more; with ``counts`` (the study's, from the store) those already done count."""
         self.total += n
+        if counts is not None:
+            finished = counts["done"] + counts["failed"]
+            if self.bar is not None and finished > self.done + self.failed:
+                self.bar.update(finished - self.done - self.failed)
+            self.done, self.failed = counts["done"], counts["failed"]
         if self.bar is not None and n:
             self.bar.total = self.total
+            self._postfix()
             self.bar.refresh()
 
     def update(self, status: str) -> None:
@@ -134,15 +142,17 @@ def run(store: Store, study_id: int, engine, *, context: Mapping[str, Any] | Non
         while True:
             free = engine.slots - len(inflight)
             claimed = store.claim(study_id, worker, free) if free > 0 else []
+            added = 0
             if free > len(claimed) and feeder is not None and fed_since:
                 added = feeder(store)
-                fed_since = False
-                bar.grow(added)
+                # what it added may be done already (a trial another study of the store ran): feed again
+                fed_since = added > 0
+                bar.grow(added, store.counts(study_id) if added else None)
                 if added:
                     claimed += store.claim(study_id, worker, free - len(claimed))
             for key, kind, params in claimed:
                 inflight[engine.submit(kind, params, ctx)] = (key, time.monotonic())
-            if not inflight:
+            if not inflight and not added:
                 break
             for handle in engine.wait(list(inflight), 1.0):
                 key, _ = inflight.pop(handle)
@@ -206,7 +216,7 @@ def _enforce_timeouts(store: Store, engine, worker: str, inflight: dict, timeout
 # -- the study command --------------------------------------------------------------------------
 def run_study(spec, store_path: str | Path, engine: str = "serial", workers: int | None = None,
               scheduler: str | None = None, retry_failed: bool = False, force: bool = False,
-              progress: bool = True, echo: Callable[[str], None] | None = None) -> RunSummary:
+              progress: bool = True, echo: Callable[[str], None] | None = None, side: bool = False) -> RunSummary:
     """Run a study: check the spec, record it in the store, run what is not done.
 
     Parameters
@@ -226,6 +236,10 @@ def run_study(spec, store_path: str | Path, engine: str = "serial", workers: int
         Progress bar on a terminal.
     echo
         Where to say what happens (one line each); default: nothing.
+    side
+        Run it as a side study of the store (:meth:`~studies.harness.store.Store.side_study`,
+        named ``spec.name``): the store's current study stays what it is, every trial another
+        study of the store has done is reused — how a preset reads one slice of a larger sweep.
     """
     from . import bisection
     from .params import serial_only
@@ -239,7 +253,11 @@ def run_study(spec, store_path: str | Path, engine: str = "serial", workers: int
             old = parse_spec(old_text, check=False)
             return bisection.is_growth(old, spec)
 
-        sid, added = store.register(spec, trials, force=force, grows=grows)
+        if side:
+            sid = store.side_study(spec.name, spec.kind, spec.text)
+            added = store.add_trials(sid, trials)
+        else:
+            sid, added = store.register(spec, trials, force=force, grows=grows)
         if retry_failed:
             n = store.retry_failed(sid)
             say(f"{n} failed trials back to pending")
@@ -258,6 +276,7 @@ def run_study(spec, store_path: str | Path, engine: str = "serial", workers: int
         finally:
             eng.close()
         say(summary.line())
+        summary.study_id = sid
         return summary
 
 
