@@ -140,6 +140,16 @@ def test_a_wider_spacing_is_a_candidate_and_wins_on_its_own_evidence(tmp_path):
     assert (out["recommendation"], out["formation"], out["spacing_um"]) == ("G6@7", "G6", 7.0)
 
 
+def test_a_success_shortfall_says_how_the_episodes_failed(tmp_path):
+    """G2 fails seed 19 at every power in the model: with min_success 1 it is ruled out on success, by a bead lost."""
+    sel = answer(SelectionRequest("straight", 7.0, min_success=1.0, half_width=0.05, max_episode_seeds=24),
+                 tmp_path / "s.db")
+    ev = sel.evidence["G2"]
+    assert ev.stop == "success" and ev.failure_outcomes == {"bead_lost": 1} and ev.runs == 24
+    (b,) = sel.decision.broken["G2"]
+    assert b.constraint == "success" and b.message.endswith("(bead_lost 1)")
+
+
 def test_rule_follows_the_dose_budget():
     assert SelectionRequest("fig5", 7.0).rule == "lowest_dose"
     assert SelectionRequest("fig5", 7.0, max_dose_j_um2=1e-5).rule == "fastest_under_dose"

@@ -68,8 +68,10 @@ def broken_constraints(req: SelectionRequest, ev: FormationEvidence) -> list[Bro
         return out
     if ev.success_rate is None or ev.success_rate < req.min_success - 1e-12:
         rate = ev.success_rate or 0.0
+        how = ", ".join(f"{k} {n}" for k, n in ev.failure_outcomes.items())
         out.append(Broken("success", rate, req.min_success, (req.min_success - rate) / req.min_success,
-                          f"success {rate:.2f} [{ev.success_low:.2f}, {ev.success_high:.2f}] < {req.min_success:g}"))
+                          f"success {rate:.2f} [{ev.success_low:.2f}, {ev.success_high:.2f}] < {req.min_success:g}"
+                          + (f" ({how})" if how else "")))
     if req.max_time_s is not None and ev.time_s is not None and ev.time_s > req.max_time_s:
         out.append(Broken("time", ev.time_s, req.max_time_s, ev.time_s / req.max_time_s - 1.0,
                           f"time {ev.time_s:.1f} s > {req.max_time_s:g} s"))

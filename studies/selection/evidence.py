@@ -56,6 +56,9 @@ class FormationEvidence:
     direct_dose_j_um2, direct_power_w, direct_margin
         Dose of trapping the cell directly over the same time (J/µm²), the power of that trap
         (W) and its margin over the escape bound.
+    failure_outcomes
+        How the failed episodes at ``power_w`` ended (outcome → count; ``"error"`` for a trial
+        that raised).
     power_levels_w
         Closed-loop powers tried, in order, W.
     transport_trials, episode_trials
@@ -86,6 +89,7 @@ class FormationEvidence:
     direct_dose_j_um2: float | None
     direct_power_w: float | None
     direct_margin: float | None
+    failure_outcomes: Mapping[str, int]
     power_levels_w: tuple[float, ...]
     transport_trials: int
     episode_trials: int
@@ -94,7 +98,18 @@ class FormationEvidence:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["power_levels_w"] = list(self.power_levels_w)
+        d["failure_outcomes"] = dict(self.failure_outcomes)
         return d
+
+
+def _failure_outcomes(tally) -> dict[str, int]:
+    """Outcome → count of the failed runs of a tally, most common first."""
+    out: dict[str, int] = {}
+    for res in tally.results:
+        if res is None or not res.get("success"):
+            name = "error" if res is None else str(res.get("outcome") or "failed")
+            out[name] = out.get(name, 0) + 1
+    return dict(sorted(out.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
 def summarise(req: SelectionRequest, walk: FormationWalk) -> FormationEvidence:
@@ -125,6 +140,7 @@ def summarise(req: SelectionRequest, walk: FormationWalk) -> FormationEvidence:
         direct_dose_j_um2=None if direct is None else direct.dose_j_um2(time_s),
         direct_power_w=None if direct is None else direct.laser_power_w,
         direct_margin=None if direct is None else direct.margin,
+        failure_outcomes=_failure_outcomes(tally) if tally is not None else {},
         power_levels_w=tuple(level_power_w(t.level) for t in walk.episodes),
         transport_trials=sum(t.runs for t in walk.transport.values()),
         episode_trials=sum(t.runs for t in walk.episodes),
