@@ -58,7 +58,7 @@ def table2_spec_text(kinds: Sequence[str], speeds: Sequence[float], seeds: int, 
     The fixed settings and the bisection are the sweep's, so with the defaults (10 seeds, 9
     required, 3 %, 100 µm, Table II's speeds) every trial is one of the sweep's. ``params``:
     physical parameters (those differing from the defaults become ``physics.*`` settings; the
-    cell radius is always named, as in the sweep); ``transport``: further
+    cell radius is named in any case, as in the sweep); ``transport``: further
     :class:`~cellgrip.sim.transport.TransportSpec` fields (another object or SLM response leaves
     the slice).
     """
@@ -71,7 +71,7 @@ def table2_spec_text(kinds: Sequence[str], speeds: Sequence[float], seeds: int, 
         default = PhysicalParams()
         for f in dataclasses.fields(params):
             v = getattr(params, f.name)
-            if v != getattr(default, f.name) or f.name == "cell_radius_um":
+            if v != getattr(default, f.name):
                 fixed[f"physics.{f.name}"] = v
     bisection = {**sweep["bisection"], "seeds": int(seeds), "required": int(required), "rel_tol": float(rel_tol)}
     return _toml({

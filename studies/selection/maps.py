@@ -121,7 +121,7 @@ def plot_map(m: SelectionMap, path) -> None:
 
     order = [None, *KINDS]
     codes = np.array([[order.index(None if w is None else kind_of(w)) for w in row] for row in m.winners], float).T
-    fig, ax = plt.subplots(figsize=(6.0, 4.4))
+    fig, ax = plt.subplots(figsize=(7.4, 4.4))
     ax.pcolormesh(_edges(m.speeds_um_s, False), _edges(m.powers_w, True), codes,
                   cmap=ListedColormap([COLORS[k] for k in order]), vmin=-0.5, vmax=len(order) - 0.5, alpha=0.85)
     for i, v in enumerate(m.speeds_um_s):  # a winner at another spacing than Table I's default: its label
@@ -147,7 +147,7 @@ def plot_map(m: SelectionMap, path) -> None:
     handles = [Patch(color=COLORS[k], label=k) for k in KINDS] + [Patch(color=COLORS[None], label="none")]
     handles += [plt.Line2D([], [], color="k", marker="o", ms=4, label="simulated P_min (straight)"),
                 plt.Line2D([], [], ls="", marker="s", mfc="white", mec="k", label="paper Table II")]
-    ax.legend(handles=handles, fontsize=7, loc="lower right", ncol=2)
+    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     ax.set_xlim(_edges(m.speeds_um_s, False)[0], _edges(m.speeds_um_s, False)[-1])
     ax.set_ylim(_edges(m.powers_w, True)[0], _edges(m.powers_w, True)[-1])
     fig.tight_layout()
