@@ -12,9 +12,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ..measurement import Measurement
-from ..validation import inside_box
 
 
 @dataclass(frozen=True)
@@ -77,18 +77,47 @@ class Camera:
         """
         pos = np.asarray(positions_um, float).reshape(-1, 2)
         rad = np.asarray(radii_um, float).reshape(-1)
+        if len(rad) != len(pos):
+            raise ValueError(f"radii_um must have one entry per particle ({len(pos)}); got {len(rad)}")
         n = len(pos)
-        seen = rng.random(n) >= self.miss_probability
+        box = _NO_BOX if field_of_view_um is None else np.asarray(field_of_view_um, float).reshape(4)
+        u = rng.random(n)
         noise = rng.normal(0.0, self.noise_um, size=(n, 2)) if self.noise_um > 0 else np.zeros((n, 2))
         rnoise = rng.normal(0.0, self.radius_noise_um, size=n) if self.radius_noise_um > 0 else np.zeros(n)
-        if field_of_view_um is not None:
-            inside = inside_box(pos, field_of_view_um)
-            if np.count_nonzero(inside) < inside.size:  # (mostly every particle is in the field)
-                seen &= inside.all(axis=1)
-        idx = seen.nonzero()[0]
-        if len(idx) < n:
-            pos, rad, noise, rnoise = pos[idx], rad[idx], noise[idx], rnoise[idx]
-        radii = rad + rnoise
-        np.maximum(radii, 0.0, out=radii)
+        seen_pos, radii, idx = _detect(pos, rad, u, noise, rnoise, self.miss_probability, box,
+                                       field_of_view_um is not None)
         t_s = float(t_s)
-        return Measurement.of_checked_arrays(t_s, pos + noise, radii, idx if self.with_ids else None, t_s + self.latency_s)
+        return Measurement.of_checked_arrays(t_s, seen_pos, radii, idx if self.with_ids else None, t_s + self.latency_s)
+
+
+_NO_BOX = np.zeros(4)
+
+
+@njit(cache=True)
+def _detect(pos, rad, u, noise, rnoise, miss_probability, box, has_box):
+    """Detected centres ``(k, 2)`` µm, radii ``(k,)`` µm and particle indices ``(k,)`` of one frame.
+
+    Particle ``i`` is seen when ``u[i] ≥ miss_probability`` and (when ``has_box``) it lies in
+    the box ``(xmin, ymin, xmax, ymax)`` µm (edges in); its detection is ``pos[i] + noise[i]``
+    with the radius ``max(rad[i] + rnoise[i], 0)``.
+    """
+    n = pos.shape[0]
+    k = 0
+    seen = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        seen[i] = u[i] >= miss_probability and not (
+            has_box and not (box[0] <= pos[i, 0] <= box[2] and box[1] <= pos[i, 1] <= box[3]))
+        k += seen[i]
+    out_pos = np.empty((k, 2))
+    out_rad = np.empty(k)
+    ids = np.empty(k, dtype=np.int64)
+    j = 0
+    for i in range(n):
+        if seen[i]:
+            out_pos[j, 0] = pos[i, 0] + noise[i, 0]
+            out_pos[j, 1] = pos[i, 1] + noise[i, 1]
+            r = rad[i] + rnoise[i]
+            out_rad[j] = r if (r >= 0.0 or math.isnan(r)) else 0.0  # np.maximum(r, 0.0)
+            ids[j] = i
+            j += 1
+    return out_pos, out_rad, ids
