@@ -563,13 +563,20 @@ class PhysicalParams:
         the cell receives; a directly trapped cell (offset 0) gets ≈ 1.5/(πa²) per W, a cell
         gripped by beads 5 µm away far less.
         """
+        offsets, values = self.mean_intensity_table(kind, radius_um)
+        return np.interp(np.abs(np.asarray(offset_um, float)), offsets, values, right=0.0)
+
+    def mean_intensity_table(self, kind: str = "cell", radius_um: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The table :meth:`mean_intensity_per_w` interpolates linearly (0 past its end): lateral
+        offsets ``(M,)`` µm (increasing from 0) and the mean intensity per watt at each ``(M,)``,
+        1/µm². Computed once per radius; do not modify."""
         a = self._radius(kind, radius_um)
         key = ("mean_intensity_per_w", a)
         table = self._memo.get(key)
         if table is None:
             table = self._memo[key] = _intensity_table(round(a, 9), round(self.beam_waist_um, 12),
                                                        round(self.rayleigh_range_um, 12))
-        return np.interp(np.abs(np.asarray(offset_um, float)), table[0], table[1], right=0.0)
+        return table
 
 
 @lru_cache(maxsize=8)

@@ -287,3 +287,27 @@ def test_slm_switching_must_end_within_a_tick():
         SimulatedRig(sim, slm_switching=SlmSwitching(0.05))
     with pytest.raises(TypeError, match="slm_switching"):
         SimulatedRig(sim, slm_switching=0.01)
+
+
+def test_compiled_dose_intensity_equals_mean_intensity_per_w():
+    """The rig's compiled dose look-up is ``mean_intensity_per_w`` of the trap distances, exactly:
+    several radii, offsets on the table's grid points and past its end, a NaN position."""
+    from cellgrip.hardware.simulated import _dose_tables, _mean_intensity
+
+    p = PhysicalParams()
+    rng = np.random.default_rng(3)
+    radii = rng.choice([2.5, 4.0, 5.0], size=40)
+    traps = rng.uniform(0.0, 60.0, size=(5, 2))
+    pos = rng.uniform(-20.0, 80.0, size=(40, 2))
+    grid = p.mean_intensity_table("cell", 2.5)[0]
+    on_grid = np.flatnonzero(radii == 2.5)[:3]
+    pos[on_grid] = traps[0] + np.column_stack([grid[[0, 7, -1]], np.zeros(3)])
+    pos[5] = np.nan
+    d = np.hypot(pos[:, None, 0] - traps[None, :, 0], pos[:, None, 1] - traps[None, :, 1])
+    expected = np.zeros_like(d)
+    for r in np.unique(radii):
+        expected[radii == r] = p.mean_intensity_per_w(d[radii == r], kind="cell", radius_um=float(r))
+    _, offsets, values, group_of = _dose_tables(p, radii)
+    got = _mean_intensity(pos, traps, offsets, values, group_of)
+    np.testing.assert_array_equal(got, expected)
+    assert (got == 0.0).any() and np.isnan(got[5]).all()

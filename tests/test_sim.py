@@ -288,3 +288,26 @@ def test_physical_params_cache_is_per_instance_and_invisible():
     np.testing.assert_array_equal(p.sample_power_w([0.1, 0.2, 0.3]), p.sample_efficiency * eta * np.array([0.1, 0.2, 0.3]))
     near = p.mean_intensity_per_w(1.0, radius_um=2.5)
     assert p.mean_intensity_per_w(1.0, radius_um=4.0) < near == p.mean_intensity_per_w(-1.0, radius_um=2.5)
+
+
+def test_camera_frame_equals_the_numpy_draws_it_is_made_of():
+    """The compiled detection pass gives exactly what the array expressions give: the same draws
+    (``random(n)``, ``normal((n, 2))``, ``normal(n)``), the same sums and clipping, misses and
+    field of view; radii clipped at 0."""
+    cam = Camera(noise_um=0.05, miss_probability=0.3, radius_noise_um=2.0)
+    true = np.random.default_rng(1).uniform(-10.0, 110.0, size=(300, 2))
+    radii = np.full(300, 1.0)
+    box = (0.0, 0.0, 100.0, 90.0)
+    m = cam.observe(true, radii, 0.25, np.random.default_rng(7), field_of_view_um=box)
+    rng = np.random.default_rng(7)
+    seen = rng.random(300) >= 0.3
+    noise = rng.normal(0.0, 0.05, size=(300, 2))
+    rnoise = rng.normal(0.0, 2.0, size=300)
+    seen &= (true[:, 0] >= 0) & (true[:, 0] <= 100) & (true[:, 1] >= 0) & (true[:, 1] <= 90)
+    idx = seen.nonzero()[0]
+    np.testing.assert_array_equal(m.ids, idx)
+    np.testing.assert_array_equal(m.positions, true[idx] + noise[idx])
+    np.testing.assert_array_equal(m.radii, np.maximum(radii[idx] + rnoise[idx], 0.0))
+    assert (m.radii == 0.0).any() and m.positions.dtype == float and m.ids.dtype == np.int64
+    with pytest.raises(ValueError, match="radii_um"):
+        cam.observe(true, radii[:-1], 0.0, rng)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from ..measurement import Measurement
 from ..sim import Camera, Simulator
@@ -22,9 +23,61 @@ from ..sim.slm import SlmSwitching
 from .base import RigLimits, TweezersRig
 
 
-def _radius_groups(radii: np.ndarray) -> list[tuple[float, np.ndarray]]:
-    """``[(radius µm, mask of the particles of that radius)]``, one entry per distinct radius."""
-    return [(float(r), radii == r) for r in np.unique(radii)]
+def _dose_tables(params, radii: np.ndarray) -> tuple[list[np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
+    """Per distinct radius: the mask of its particles, and the stacked tables of
+    :meth:`~cellgrip.physics.PhysicalParams.mean_intensity_table` (offsets ``(G, M)`` µm, values
+    ``(G, M)`` 1/µm² of a cell of that radius) with the table row of each particle ``(N,)``."""
+    distinct = np.unique(radii)
+    tables = [params.mean_intensity_table("cell", float(r)) for r in distinct]
+    group_of = np.searchsorted(distinct, radii).astype(np.int64)
+    return ([radii == r for r in distinct], np.array([t[0] for t in tables]), np.array([t[1] for t in tables]),
+            group_of)
+
+
+@njit(cache=True)
+def _interp_right0(x, xp, fp):
+    """``np.interp(x, xp, fp, right=0.0)`` of one value, the same float operations (``xp``
+    strictly increasing)."""
+    n = len(xp)
+    if math.isnan(x):
+        return x
+    if x > xp[n - 1]:
+        return 0.0
+    if x < xp[0]:
+        return fp[0]
+    if x == xp[n - 1]:
+        return fp[n - 1]
+    lo, hi = 0, n - 1  # xp[lo] <= x < xp[hi]
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if xp[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    if xp[lo] == x:
+        return fp[lo]
+    slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo])
+    r = slope * (x - xp[lo]) + fp[lo]
+    if math.isnan(r):  # numpy tries the other end
+        r = slope * (x - xp[lo + 1]) + fp[lo + 1]
+        if math.isnan(r) and fp[lo] == fp[lo + 1]:
+            r = fp[lo]
+    return r
+
+
+@njit(cache=True)
+def _mean_intensity(pos, traps, offsets, values, group_of):
+    """``(N, K)`` mean intensity per watt of trap j's beam in particle i, 1/µm²: the table of the
+    particle's radius (row ``group_of[i]`` of ``offsets``, ``values``) at the distance
+    ``hypot(pos[i] − traps[j])`` (as :meth:`~cellgrip.physics.PhysicalParams.mean_intensity_per_w`)."""
+    n, k = pos.shape[0], traps.shape[0]
+    out = np.empty((n, k))
+    for i in range(n):
+        g = group_of[i]
+        for j in range(k):
+            d = math.hypot(pos[i, 0] - traps[j, 0], pos[i, 1] - traps[j, 1])
+            out[i, j] = _interp_right0(d, offsets[g], values[g])
+    return out
 
 
 class SimulatedRig(TweezersRig):
@@ -92,7 +145,7 @@ class SimulatedRig(TweezersRig):
         self._next_frame = int(math.floor(self._clock * self.camera.frame_rate_hz + 1e-9)) + 1
         self._snapshots: dict[int, np.ndarray] = {}
         self._dose = np.zeros(simulator.n_particles)
-        self._dose_groups = None  # (particles, [(radius µm, mask)]): radii are fixed once added
+        self._dose_groups = None  # (particles, masks, tables, row of each particle): radii are fixed once added
         self._next_dose_t = self._clock
         self._laser_powers = np.zeros(0)
         self.trap_log: list[tuple[float, np.ndarray, np.ndarray]] = []
@@ -176,18 +229,16 @@ class SimulatedRig(TweezersRig):
         traps, sample_w = sim.traps
         if len(traps) == 0 or sim.n_particles == 0:
             return
-        pos = sim.positions
         if self._dose_groups is None or self._dose_groups[0] != sim.n_particles:
-            self._dose_groups = (sim.n_particles, _radius_groups(sim.radii))
-        d = np.hypot(pos[:, None, 0] - traps[None, :, 0], pos[:, None, 1] - traps[None, :, 1])
-        groups = self._dose_groups[1]
+            self._dose_groups = (sim.n_particles, *_dose_tables(sim.params, sim.radii))
+        _, groups, offsets, values, group_of = self._dose_groups
+        intensity = _mean_intensity(sim.positions, traps, offsets, values, group_of)
         if len(groups) == 1:  # one radius: no gather and scatter
-            rate = sim.params.mean_intensity_per_w(d, kind="cell", radius_um=groups[0][0]) @ sample_w
+            rate = intensity @ sample_w
         else:
-            rate = np.zeros(len(pos))
-            for r, sel in groups:
-                intensity = sim.params.mean_intensity_per_w(d[sel], kind="cell", radius_um=r)
-                rate[sel] = intensity @ sample_w
+            rate = np.zeros(len(intensity))
+            for sel in groups:
+                rate[sel] = intensity[sel] @ sample_w
         self._dose[: len(rate)] += rate * self.dose_interval_s
 
     # -- laser books ---------------------------------------------------------------------------
