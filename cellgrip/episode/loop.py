@@ -106,6 +106,7 @@ class EpisodeRunner:
         self.footprint = formation.footprint()
         self.workspace = scenario.workspace
         self.goal = np.asarray(scenario.goal[:2], float)
+        self._goal_xy = tuple(self.goal.tolist())
         self.grip_radii = np.concatenate([[formation.cell_radius], np.full(formation.n, formation.bead_radius)])
         self.grip_gap = DiscsGap(self.grip_radii, self.workspace)
         self._grip_centres = np.empty((formation.n + 1, 2))  # estimated cell and beads, µm
@@ -365,15 +366,16 @@ class EpisodeRunner:
         _, traps_now, state_now = st.command_in_force()
         off = est.beads - traps_now
         bead_off = np.hypot(off[:, 0], off[:, 1])
-        cell, goal = est.cell.tolist(), self.goal
-        cell_off = math.hypot(cell[0] - state_now[0], cell[1] - state_now[1])
-        i = int(np.argmax(bead_off))
+        (cx, cy), (gx, gy), (sx, sy) = est.cell.tolist(), self._goal_xy, state_now[:2].tolist()
+        cell_off = math.hypot(cx - sx, cy - sy)
+        i = int(bead_off.argmax())
+        worst = float(bead_off[i])
         if (self.controller.finished and st.blocked_since_s is None
-                and math.hypot(cell[0] - goal[0], cell[1] - goal[1]) <= cfg.goal_tolerance_um):
+                and math.hypot(cx - gx, cy - gy) <= cfg.goal_tolerance_um):
             st.end("goal_reached", f"cell within {cfg.goal_tolerance_um:g} µm of the goal")
-        elif bead_off[i] > self.bead_lost_um or int(est.bead_missed.max()) >= cfg.bead_lost_frames:
-            st.end("bead_lost", f"bead {i} {bead_off[i]:.2f} µm from its trap (limit {self.bead_lost_um:g} µm)"
-                   if bead_off[i] > self.bead_lost_um else f"a bead unseen for {cfg.bead_lost_frames} frames")
+        elif worst > self.bead_lost_um or max(est.bead_missed.tolist()) >= cfg.bead_lost_frames:
+            st.end("bead_lost", f"bead {i} {worst:.2f} µm from its trap (limit {self.bead_lost_um:g} µm)"
+                   if worst > self.bead_lost_um else f"a bead unseen for {cfg.bead_lost_frames} frames")
         else:
             if cell_off > self.cell_escape_um or est.cell_missed >= cfg.bead_lost_frames:
                 st.escape_since_s = st.t_s if st.escape_since_s is None else st.escape_since_s
