@@ -311,3 +311,22 @@ def test_camera_frame_equals_the_numpy_draws_it_is_made_of():
     assert (m.radii == 0.0).any() and m.positions.dtype == float and m.ids.dtype == np.int64
     with pytest.raises(ValueError, match="radii_um"):
         cam.observe(true, radii[:-1], 0.0, rng)
+
+
+def test_advance_with_a_record_equals_two_advances():
+    """``advance_to(t, record_at_s=a)`` is ``advance_to(a)``, ``positions``, ``advance_to(t)`` bit for
+    bit (the scene has trapped, touching and isolated particles), before and after; a record at or
+    before now is the current state, one after ``t`` is refused."""
+    two, one = _scene(3), _scene(3)
+    for a, t in [(0.0133, 0.0333), (0.05, 0.05), (0.071, 0.1), (0.2, 0.29)]:
+        two.advance_to(a)
+        expected = two.positions
+        two.advance_to(t)
+        np.testing.assert_array_equal(one.advance_to(t, record_at_s=a), expected)
+        np.testing.assert_array_equal(one.positions, two.positions)
+        assert one.steps == two.steps
+    np.testing.assert_array_equal(one.advance_to(0.35, record_at_s=0.1), two.positions)
+    two.advance_to(0.35)
+    np.testing.assert_array_equal(one.positions, two.positions)
+    with pytest.raises(ValueError, match="record_at_s"):
+        one.advance_to(0.4, record_at_s=0.5)

@@ -187,6 +187,12 @@ class SimulatedRig(TweezersRig):
             t_next = min(t_frame, t_trap, self._next_dose_t, t_target)
             if t_next > t_target:
                 break
+            if (t_next == t_frame < t_target and t_trap > t_frame + 1e-12
+                    and self._next_dose_t > t_frame + 1e-12):
+                # a frame alone at its time: one simulator call through it to the next event
+                t_end = min((k + 1) * period, t_trap, self._next_dose_t, t_target)
+                self._snapshots[k] = sim.advance_to(t_end, record_at_s=t_frame)
+                continue  # (what happens at t_end, the next pass does)
             sim.advance_to(t_next)
             if self._schedule and self._schedule[0][0] <= t_next + 1e-12:
                 self._show(self._schedule.pop(0))

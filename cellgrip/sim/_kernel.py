@@ -233,7 +233,8 @@ def advance(pos, n_steps, dt, mobility, noise_amp, radii, inv_radius, kind, trap
     noise_kind
         0 Gaussian, 1 uniform (unit variance).
     record_every, out, out_start
-        Every ``record_every`` steps the positions go to ``out[out_start + j]``.
+        Every ``record_every`` steps the positions go to ``out[out_start + j]``, as long as
+        ``out`` has rows left.
     skin, pairs, tpairs, near_wall, ref, counts, valid, active, isolated
         Neighbour-list skin (µm) and storage: (N(N−1)/2, 2) pairs, (K·N, 2) trap–particle
         pairs (trap, particle, table offset), (N,) particles near a wall, (N, 2) positions at the
@@ -260,6 +261,7 @@ def advance(pos, n_steps, dt, mobility, noise_amp, radii, inv_radius, kind, trap
     zx = ZIG_X
     zr = ZIG_RATIO
     n_rec = 0
+    max_rec = out.shape[0] - out_start
     lag = 0
     if valid[0] == 0:
         _build_lists(pos, radii, traps, u_max, skin, walls, has_walls, pairs, tpairs, near_wall, ref, counts,
@@ -338,7 +340,7 @@ def advance(pos, n_steps, dt, mobility, noise_amp, radii, inv_radius, kind, trap
             if ddx * ddx + ddy * ddy > half_skin2:
                 rebuild = True
         lag += 1
-        recording = record_every > 0 and (step + 1) % record_every == 0
+        recording = record_every > 0 and (step + 1) % record_every == 0 and n_rec < max_rec
         if lag >= block or recording or rebuild or step == n_steps - 1:
             if _flush_isolated(pos, lag, dt, noise_amp, drift, rng, ref, half_skin2, counts, isolated):
                 rebuild = True

@@ -360,10 +360,28 @@ class Simulator:
         """Number of steps closest to ``duration_s``."""
         return int(round(duration_s / self.dt_s))
 
-    def advance_to(self, t_s: float) -> None:
-        """Advance without recording to the first step at or after ``t_s`` (s)."""
+    def advance_to(self, t_s: float, record_at_s: float | None = None) -> np.ndarray | None:
+        """Advance without recording to the first step at or after ``t_s`` (s).
+
+        With ``record_at_s`` (s, not after ``t_s``), return the positions ``(N, 2)`` µm at the
+        first step at or after it: bit for bit what ``advance_to(record_at_s)``, ``positions``,
+        ``advance_to(t_s)`` give, in one kernel call (the call boundary and the record are both
+        points where the kernel settles its free-diffusion blocks).
+        """
         n = int(math.ceil(t_s / self.dt_s - 1e-9)) - self._steps
-        self._advance(n, 0, None)
+        if record_at_s is None:
+            self._advance(n, 0, None)
+            return None
+        n_first = int(math.ceil(record_at_s / self.dt_s - 1e-9)) - self._steps
+        if n_first > max(n, 0):
+            raise ValueError(f"record_at_s must not be after t_s={t_s!r} s; got {record_at_s!r}")
+        if n_first <= 0:
+            snapshot = self.positions
+            self._advance(n, 0, None)
+            return snapshot
+        out = np.empty((1, self.n_particles, 2))
+        self._advance(n, n_first, out)
+        return out[0]
 
     def run(self, duration_s: float, record_every_s: float | None = None) -> Trajectory:
         """Advance by ``duration_s`` seconds and return the recorded trajectory.
