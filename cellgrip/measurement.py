@@ -54,9 +54,7 @@ class Measurement:
         as they are without conversions: for trusted producers, one frame at a time
         (:meth:`cellgrip.sim.Camera.observe`)."""
         m = object.__new__(cls)
-        for name, value in (("t_s", t_s), ("positions", positions), ("radii", radii), ("ids", ids),
-                            ("received_s", received_s)):
-            object.__setattr__(m, name, value)
+        m.__dict__.update(t_s=t_s, positions=positions, radii=radii, ids=ids, received_s=received_s)
         return m
 
     def __len__(self) -> int:

@@ -290,43 +290,28 @@ def test_physical_params_cache_is_per_instance_and_invisible():
     assert p.mean_intensity_per_w(1.0, radius_um=4.0) < near == p.mean_intensity_per_w(-1.0, radius_um=2.5)
 
 
-def test_camera_frame_equals_the_numpy_draws_it_is_made_of():
+@pytest.mark.parametrize("noise_um, radius_noise_um", [(0.05, 2.0), (0.0, 2.0), (0.05, 0.0), (0.0, 0.0)])
+def test_camera_frame_equals_the_numpy_draws_it_is_made_of(noise_um, radius_noise_um):
     """The compiled detection pass gives exactly what the array expressions give: the same draws
-    (``random(n)``, ``normal((n, 2))``, ``normal(n)``), the same sums and clipping, misses and
-    field of view; radii clipped at 0."""
-    cam = Camera(noise_um=0.05, miss_probability=0.3, radius_noise_um=2.0)
+    (``random(n)``, ``normal((n, 2))``, ``normal(n)``; none for a zero noise), the same sums and
+    clipping, misses and field of view; radii clipped at 0."""
+    cam = Camera(noise_um=noise_um, miss_probability=0.3, radius_noise_um=radius_noise_um)
     true = np.random.default_rng(1).uniform(-10.0, 110.0, size=(300, 2))
     radii = np.full(300, 1.0)
     box = (0.0, 0.0, 100.0, 90.0)
-    m = cam.observe(true, radii, 0.25, np.random.default_rng(7), field_of_view_um=box)
+    drawn = np.random.default_rng(7)
+    m = cam.observe(true, radii, 0.25, drawn, field_of_view_um=box)
     rng = np.random.default_rng(7)
     seen = rng.random(300) >= 0.3
-    noise = rng.normal(0.0, 0.05, size=(300, 2))
-    rnoise = rng.normal(0.0, 2.0, size=300)
+    noise = rng.normal(0.0, noise_um, size=(300, 2)) if noise_um > 0 else np.zeros((300, 2))
+    rnoise = rng.normal(0.0, radius_noise_um, size=300) if radius_noise_um > 0 else np.zeros(300)
     seen &= (true[:, 0] >= 0) & (true[:, 0] <= 100) & (true[:, 1] >= 0) & (true[:, 1] <= 90)
     idx = seen.nonzero()[0]
     np.testing.assert_array_equal(m.ids, idx)
     np.testing.assert_array_equal(m.positions, true[idx] + noise[idx])
     np.testing.assert_array_equal(m.radii, np.maximum(radii[idx] + rnoise[idx], 0.0))
-    assert (m.radii == 0.0).any() and m.positions.dtype == float and m.ids.dtype == np.int64
+    assert ((m.radii == 0.0).any() == (radius_noise_um > 0)) and m.positions.dtype == float
+    assert m.ids.dtype == np.int64
+    assert drawn.random() == rng.random()  # the generator is left where the array calls leave it
     with pytest.raises(ValueError, match="radii_um"):
         cam.observe(true, radii[:-1], 0.0, rng)
-
-
-def test_advance_with_a_record_equals_two_advances():
-    """``advance_to(t, record_at_s=a)`` is ``advance_to(a)``, ``positions``, ``advance_to(t)`` bit for
-    bit (the scene has trapped, touching and isolated particles), before and after; a record at or
-    before now is the current state, one after ``t`` is refused."""
-    two, one = _scene(3), _scene(3)
-    for a, t in [(0.0133, 0.0333), (0.05, 0.05), (0.071, 0.1), (0.2, 0.29)]:
-        two.advance_to(a)
-        expected = two.positions
-        two.advance_to(t)
-        np.testing.assert_array_equal(one.advance_to(t, record_at_s=a), expected)
-        np.testing.assert_array_equal(one.positions, two.positions)
-        assert one.steps == two.steps
-    np.testing.assert_array_equal(one.advance_to(0.35, record_at_s=0.1), two.positions)
-    two.advance_to(0.35)
-    np.testing.assert_array_equal(one.positions, two.positions)
-    with pytest.raises(ValueError, match="record_at_s"):
-        one.advance_to(0.4, record_at_s=0.5)

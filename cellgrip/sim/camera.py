@@ -82,24 +82,30 @@ class Camera:
         n = len(pos)
         box = _NO_BOX if field_of_view_um is None else np.asarray(field_of_view_um, float).reshape(4)
         u = rng.random(n)
-        noise = rng.normal(0.0, self.noise_um, size=(n, 2)) if self.noise_um > 0 else np.zeros((n, 2))
-        rnoise = rng.normal(0.0, self.radius_noise_um, size=n) if self.radius_noise_um > 0 else np.zeros(n)
-        seen_pos, radii, idx = _detect(pos, rad, u, noise, rnoise, self.miss_probability, box,
-                                       field_of_view_um is not None)
+        # the draws of rng.normal(0, noise_um, (n, 2)) then rng.normal(0, radius_noise_um, n), in
+        # one call: numpy's normal is loc + scale · standard normal, element by element
+        noisy = self.noise_um > 0
+        n_std = (2 * n if noisy else 0) + (n if self.radius_noise_um > 0 else 0)
+        std = rng.standard_normal(n_std) if n_std else _NO_DRAWS
+        seen_pos, radii, idx = _detect(pos, rad, u, std, noisy, self.noise_um, self.radius_noise_um,
+                                       self.miss_probability, box, field_of_view_um is not None)
         t_s = float(t_s)
         return Measurement.of_checked_arrays(t_s, seen_pos, radii, idx if self.with_ids else None, t_s + self.latency_s)
 
 
 _NO_BOX = np.zeros(4)
+_NO_DRAWS = np.zeros(0)
 
 
 @njit(cache=True)
-def _detect(pos, rad, u, noise, rnoise, miss_probability, box, has_box):
+def _detect(pos, rad, u, std, noisy, noise_um, radius_noise_um, miss_probability, box, has_box):
     """Detected centres ``(k, 2)`` µm, radii ``(k,)`` µm and particle indices ``(k,)`` of one frame.
 
     Particle ``i`` is seen when ``u[i] ≥ miss_probability`` and (when ``has_box``) it lies in
-    the box ``(xmin, ymin, xmax, ymax)`` µm (edges in); its detection is ``pos[i] + noise[i]``
-    with the radius ``max(rad[i] + rnoise[i], 0)``.
+    the box ``(xmin, ymin, xmax, ymax)`` µm (edges in). ``std`` holds the standard normal draws:
+    ``2n`` for the position noise when ``noisy``, then ``n`` for the radius noise when there is
+    any; the detection is ``pos[i] + (0 + noise_um · ξ)`` with the radius
+    ``max(rad[i] + (0 + radius_noise_um · ξ'), 0)`` (numpy's ``normal`` and ``maximum``).
     """
     n = pos.shape[0]
     k = 0
@@ -108,15 +114,18 @@ def _detect(pos, rad, u, noise, rnoise, miss_probability, box, has_box):
         seen[i] = u[i] >= miss_probability and not (
             has_box and not (box[0] <= pos[i, 0] <= box[2] and box[1] <= pos[i, 1] <= box[3]))
         k += seen[i]
+    r0 = 2 * n if noisy else 0  # first radius draw
     out_pos = np.empty((k, 2))
     out_rad = np.empty(k)
     ids = np.empty(k, dtype=np.int64)
     j = 0
     for i in range(n):
         if seen[i]:
-            out_pos[j, 0] = pos[i, 0] + noise[i, 0]
-            out_pos[j, 1] = pos[i, 1] + noise[i, 1]
-            r = rad[i] + rnoise[i]
+            nx = 0.0 + noise_um * std[2 * i] if noisy else 0.0
+            ny = 0.0 + noise_um * std[2 * i + 1] if noisy else 0.0
+            out_pos[j, 0] = pos[i, 0] + nx
+            out_pos[j, 1] = pos[i, 1] + ny
+            r = rad[i] + (0.0 + radius_noise_um * std[r0 + i] if len(std) > r0 else 0.0)
             out_rad[j] = r if (r >= 0.0 or math.isnan(r)) else 0.0  # np.maximum(r, 0.0)
             ids[j] = i
             j += 1

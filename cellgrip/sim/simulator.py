@@ -163,6 +163,7 @@ class Simulator:
         self._trap_scale = np.zeros(0)
         self._steps = 0
         self._mobility: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._kernel_args: tuple[tuple, tuple] | None = None
         self._stiffness_at = (math.nan, math.nan)  # (largest trap power W, its stiffness pN/µm)
         self._no_record = np.zeros((1, 1, 2))
         self.skin_um = 0.5
@@ -184,6 +185,7 @@ class Simulator:
         self._active = np.zeros(max(n, 1), dtype=np.int64)
         self._isolated = np.zeros(max(n, 1), dtype=np.int64)
         self._nl_valid[0] = 0
+        self._kernel_args = None
 
     # -- particles -----------------------------------------------------------------------------
     def add_particle(self, x: float, y: float, radius: float | None = None, kind: str = "bead",
@@ -228,6 +230,7 @@ class Simulator:
         self._drag = np.append(self._drag, gamma)
         self._nl_alloc(len(self._radii), len(self._traps))
         self._mobility = None
+        self._kernel_args = None
         return len(self._radii) - 1
 
     @property
@@ -307,6 +310,7 @@ class Simulator:
         if len(self._tpairs) < max(self.n_particles * len(pw), 1):
             self._nl_alloc(self.n_particles, len(pw))
         self._nl_valid[0] = 0
+        self._kernel_args = None
 
     @property
     def traps(self) -> tuple[np.ndarray, np.ndarray]:
@@ -334,19 +338,26 @@ class Simulator:
                 self._no_record = np.zeros((1, max(self.n_particles, 1), 2))
             out = self._no_record  # the kernel writes nothing with record_every = 0
             record_every = 0
+        world, lists = self._kernel_args if self._kernel_args is not None else self._make_kernel_args()
+        n_rec = _kernel.advance(self._pos, int(n_steps), self.dt_s, *world, _kernel.NOISE_KINDS[self.noise],
+                                int(record_every), out, int(out_start), self.skin_um, *lists,
+                                int(self.free_block_steps), self._tconst)
+        self._steps += int(n_steps)
+        return n_rec
+
+    def _make_kernel_args(self) -> tuple[tuple, tuple]:
+        """The kernel's arguments that stay while no particle or trap is added and no trap changes:
+        ``(mobility … rng)`` and the neighbour-list storage ``(pairs … isolated)`` (cached until then)."""
         if self._mobility is None:
             self._mobility = self._particle_constants()
         mob, amp, inv_r = self._mobility
-        n_rec = _kernel.advance(
-            self._pos, int(n_steps), self.dt_s, mob, amp, self._radii, inv_r, self._kind_codes,
-            self._traps, self._trap_scale, self._tables, self._ds, self._u_max, self.params.contact_stiffness_pn_um,
-            self._walls, self._has_walls, self._flow, self._rng, _kernel.NOISE_KINDS[self.noise],
-            int(record_every), out, int(out_start), self.skin_um, self._pairs, self._tpairs,
-            self._near_wall, self._ref, self._nl_counts, self._nl_valid, self._active, self._isolated,
-            int(self.free_block_steps), self._tconst,
-        )
-        self._steps += int(n_steps)
-        return n_rec
+        world = (mob, amp, self._radii, inv_r, self._kind_codes, self._traps, self._trap_scale, self._tables,
+                 self._ds, self._u_max, self.params.contact_stiffness_pn_um, self._walls, self._has_walls,
+                 self._flow, self._rng)
+        lists = (self._pairs, self._tpairs, self._near_wall, self._ref, self._nl_counts, self._nl_valid,
+                 self._active, self._isolated)
+        self._kernel_args = (world, lists)
+        return self._kernel_args
 
     def _particle_constants(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Mobility 1/γ (µm/(pN·s)), noise amplitude √(2kT·dt/γ) (µm) and 1/radius (1/µm) of
