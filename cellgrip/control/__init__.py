@@ -31,6 +31,7 @@ MANEUVERS = ("retain", "rotate", "translate", "hold")
 their own (see :func:`is_maneuver_label`)."""
 
 _LABEL = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+_PAPER_LABELS = frozenset(MANEUVERS)
 
 
 def is_maneuver_label(label: object) -> bool:
@@ -39,6 +40,8 @@ def is_maneuver_label(label: object) -> bool:
     A controller that does not think in the paper's maneuvers (an MPC) reports its own label;
     records count it, plots give it a colour of its own.
     """
+    if type(label) is str and label in _PAPER_LABELS:  # (every tick of the rules controller)
+        return True
     return isinstance(label, str) and _LABEL.fullmatch(label) is not None
 
 

@@ -209,6 +209,7 @@ class RulesController:
         if w.ndim != 2 or w.shape[1] != 3 or len(w) == 0:
             raise OptionError(f"waypoints must be an (m, 3) array with m >= 1; got shape {np.shape(waypoints)}")
         self._waypoints = w
+        self._wl = w.tolist()  # the same numbers as plain floats, for the per-tick tests
         self._p = 1 if len(w) > 1 else len(w)  # (i): W_1; W_0 is where the path starts
         self._rotating_to = None
 
@@ -216,16 +217,17 @@ class RulesController:
     def _reached(self, cell: np.ndarray, p: int) -> bool:
         """Step (ii) for waypoint ``p`` (see the module docstring for the G2/G3 details)."""
         cfg = self.settings
-        w = self._waypoints
-        wp = w[p]
-        dist = math.hypot(cell[0] - wp[0], cell[1] - wp[1])
+        wl = self._wl
+        wx, wy, wth = wl[p]
+        cx, cy = cell.tolist()
+        dist = math.hypot(cx - wx, cy - wy)
         if not self._turns:
             return dist <= cfg.w_th_um
-        last = p == len(w) - 1
-        seg = wp[:2] - w[p - 1, :2] if p > 0 else np.zeros(2)
-        seg_len = math.hypot(seg[0], seg[1])
+        last = p == len(wl) - 1
+        sx, sy = (wx - wl[p - 1][0], wy - wl[p - 1][1]) if p > 0 else (0.0, 0.0)
+        seg_len = math.hypot(sx, sy)
         rotation_wp = seg_len <= 1e-9
-        dth = abs(_wrap(self._x[2] - wp[2]))
+        dth = abs(_wrap(float(self._x[2]) - wth))
         if rotation_wp:
             # an in-place rotation is done when the heading is (rotations land exactly on their
             # target); it does not move the cell, whose drift meanwhile the next translation
@@ -235,9 +237,10 @@ class RulesController:
             return True
         # a translation target the cell has already passed, close to its line (the last one
         # also within approach_um)
-        u = seg / seg_len
-        rel = cell - wp[:2]
-        passed = float(rel @ u) >= 0.0 and abs(rel[0] * u[1] - rel[1] * u[0]) <= cfg.w_th_um
+        ux, uy = sx / seg_len, sy / seg_len
+        rx, ry = cx - wx, cy - wy
+        # (the dot product stays numpy's: it may fuse the multiply-adds)
+        passed = float(np.array((rx, ry)) @ np.array((ux, uy))) >= 0.0 and abs(rx * uy - ry * ux) <= cfg.w_th_um
         return passed and (not last or (dist <= cfg.approach_um and dth <= 0.5 * self._step_rad))
 
     def bead_deviation(self, estimate, cell_xy=None) -> np.ndarray:
@@ -273,12 +276,15 @@ class RulesController:
     # -- maneuvers --------------------------------------------------------------------------
     def _retain(self, cell: np.ndarray) -> str:
         """(iv) formation state re-centred on the cell (at most one safe step per tick)."""
-        d = cell - self._x[:2]
-        dist = float(math.hypot(d[0], d[1]))
+        x = self._x
+        (cx, cy), (x0, y0) = cell.tolist(), x[:2].tolist()
+        dx, dy = cx - x0, cy - y0
+        dist = math.hypot(dx, dy)
         cap = self._max_step_um
         if dist > cap:
-            d *= cap / dist
-        self._x[:2] += d
+            f = cap / dist
+            dx, dy = dx * f, dy * f
+        x[0], x[1] = x0 + dx, y0 + dy
         self._rotating_to = None
         return "retain"
 
@@ -291,12 +297,15 @@ class RulesController:
         return "rotate"
 
     def _translate_towards(self, cell: np.ndarray, wp: np.ndarray) -> str:
-        d = wp[:2] - cell
-        dist = float(math.hypot(d[0], d[1]))
+        (wx, wy), (cx, cy) = wp[:2].tolist(), cell.tolist()
+        dx, dy = wx - cx, wy - cy
+        dist = math.hypot(dx, dy)
         if dist <= 0:
             return "translate"
-        step = min(self._step_um, dist, self._max_step_um)
-        self._x[:2] += d * (step / dist)
+        f = min(self._step_um, dist, self._max_step_um) / dist
+        x = self._x
+        x0, y0 = x[:2].tolist()
+        x[0], x[1] = x0 + dx * f, y0 + dy * f
         return "translate"
 
     def _act(self, cell: np.ndarray, wp: np.ndarray) -> str:
@@ -308,19 +317,20 @@ class RulesController:
             if abs(_wrap(self._rotating_to - self._x[2])) > 1e-12:
                 return self._rotate_towards(self._rotating_to)
             self._rotating_to = None
-        d = wp[:2] - cell
-        dist = float(math.hypot(d[0], d[1]))
-        rotation_wp = self._p > 0 and math.hypot(*(wp[:2] - self._waypoints[self._p - 1, :2])) <= 1e-9
+        (wx, wy, wth), (cx, cy) = wp.tolist(), cell.tolist()
+        dx, dy = wx - cx, wy - cy
+        dist = math.hypot(dx, dy)
+        p = self._p
+        rotation_wp = p > 0 and math.hypot(wx - self._wl[p - 1][0], wy - self._wl[p - 1][1]) <= 1e-9
         if dist <= cfg.w_th_um or rotation_wp:
             # at the waypoint's position: only its heading is missing
-            self._rotating_to = float(wp[2])
+            self._rotating_to = wth
             return self._rotate_towards(self._rotating_to)
-        err = _wrap(math.atan2(d[1], d[0]) - self._x[2])
+        err = _wrap(math.atan2(dy, dx) - float(self._x[2]))
         behind = abs(err) > 0.5 * math.pi
         if (abs(err) > cfg.heading_tol_rad and dist > cfg.approach_um) or (behind and not self._can_back):
-            self._rotating_to = float(math.atan2(d[1], d[0]))
+            self._rotating_to = math.atan2(dy, dx)
             return self._rotate_towards(self._rotating_to)
         return self._translate_towards(cell, wp)
-
 
 __all__ = ["RulesController", "RulesSettings", "compress_waypoints"]

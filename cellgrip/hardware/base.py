@@ -28,7 +28,7 @@ import numpy as np
 from ..errors import RigLimitError
 from ..measurement import Measurement
 from ..slm import SLM_RATE_HZ, SLM_STEP_UM
-from ..validation import inside_box, trap_arrays
+from ..validation import trap_arrays
 
 
 @dataclass(frozen=True)
@@ -257,11 +257,13 @@ class TweezersRig(ABC):
 
     def _check_field_of_view(self, pos: np.ndarray) -> None:
         """Raise ``RigLimitError("field_of_view_um: ...")`` naming the first trap outside the field."""
-        inside = inside_box(pos, self._limits.field_of_view_um)
-        if np.count_nonzero(inside) == inside.size:
-            return
-        i = int(np.flatnonzero(~inside.all(axis=1))[0])
         x0, y0, x1, y1 = self._limits.field_of_view_um
+        # plain floats: a command holds a few traps (and they are finite: checked before)
+        for i, (x, y) in enumerate(pos.tolist()):
+            if not (x0 <= x <= x1 and y0 <= y <= y1):
+                break
+        else:
+            return
         raise RigLimitError(
             f"field_of_view_um: trap {i} at ({pos[i, 0]:.3f}, {pos[i, 1]:.3f}) µm is outside the field of view "
             f"x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}] µm"
