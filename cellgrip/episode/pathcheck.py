@@ -46,9 +46,10 @@ def remaining_path_gap(footprint: Footprint, state, waypoints, obstacles, worksp
     state = np.asarray(state, float).reshape(3)
     w = np.asarray(waypoints, float).reshape(-1, 3)
     n = len(w)
-    turn_first = n > 0 and not footprint.rotation_invariant \
-        and abs(wrap_angle_scalar(float(w[0, 2] - state[2]))) > 1e-9 \
-        and math.hypot(w[0, 0] - state[0], w[0, 1] - state[1]) > 1e-9
+    turn_first = False
+    if n > 0 and not footprint.rotation_invariant:
+        (x0, y0, th0), (x1, y1, th1) = state.tolist(), w[0].tolist()
+        turn_first = abs(wrap_angle_scalar(th1 - th0)) > 1e-9 and math.hypot(x1 - x0, y1 - y0) > 1e-9
     # the states of the polyline: the start, (a formation off its path mid-turn turns in place
     # first, then moves: G2/G3) and the waypoints
     s = np.empty((n + 1 + turn_first, 3))
@@ -62,7 +63,7 @@ def remaining_path_gap(footprint: Footprint, state, waypoints, obstacles, worksp
     mixed = np.zeros(len(s) - 1, dtype=np.bool_)
     gap = float(MK.polyline_gap(s, footprint.rotation_invariant, kf.local, kf.rho, kf.radii, kf.reach, obs,
                                 workspace_array(workspace), mixed))
-    if mixed.any():
+    if np.count_nonzero(mixed):
         for i in np.flatnonzero(mixed):
             gap = min(gap, segment_gap(footprint, s[i], s[i + 1], obs, workspace))
     return gap
@@ -113,9 +114,10 @@ class PathCheck:
         self.footprint = footprint
         self.workspace = workspace
         self.horizon_um = horizon_um
+        self._workspace = workspace_array(workspace)
 
     def check(self, state, remaining, obstacles, required_um: float) -> float:
         """Gap (µm, ≥ ``required_um``) of the remaining path within the horizon, or raise
         :class:`PathInvalidError` (:func:`check_remaining_path` on :func:`path_within`)."""
         return check_remaining_path(self.footprint, state, path_within(state, remaining, self.horizon_um), obstacles,
-                                    self.workspace, required_um)
+                                    self._workspace, required_um)
