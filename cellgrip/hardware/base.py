@@ -278,7 +278,7 @@ class TweezersRig(ABC):
         d = q - ref
         jump = np.hypot(d[:, 0], d[:, 1])
         lim = self._limits
-        if jump.max() > lim.max_step_um + 1e-9:
+        if max(jump.tolist()) > lim.max_step_um + 1e-9:  # (finite: the positions were checked)
             i = int(np.argmax(jump))
             raise RigLimitError(
                 f"max_step_um: trap {i} would jump {jump[i]:.3f} µm in one SLM tick; the safe step is at most "

@@ -294,7 +294,7 @@ class Simulator:
         (float ``(k, 2)`` and ``(k,)``, finite, powers ≥ 0); the time-step check still applies.
         For trusted callers (the simulated rig, which checked the command)."""
         if len(pw):
-            p_max = float(pw.max())
+            p_max = max(pw.tolist())  # (finite: checked by trap_arrays)
             if self._stiffness_at[0] != p_max:  # the same powers tick after tick: one look-up
                 self._stiffness_at = (p_max, self.params.trap_stiffness_pn_um(p_max))
             k_max = self._stiffness_at[1]
