@@ -4,7 +4,6 @@ the trap arrays of a command and the point-in-rectangle test of a field of view.
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 
 import numpy as np
 
@@ -45,22 +44,3 @@ def trap_arrays(positions_um, powers_w) -> tuple[np.ndarray, np.ndarray]:
     if powers and min(powers) < 0:
         raise ValueError(f"powers_w must be ≥ 0 W; got min {pw.min():g} W")
     return pos, pw
-
-
-@lru_cache(maxsize=16)
-def _box_corners(box: tuple) -> tuple[np.ndarray, np.ndarray]:
-    lo, hi = np.array(box[:2], float), np.array(box[2:], float)
-    lo.flags.writeable = hi.flags.writeable = False
-    return lo, hi
-
-
-def inside_box(points_um: np.ndarray, box_um) -> np.ndarray:
-    """Which coordinates of ``(N, 2)`` points lie in ``box_um = (xmin, ymin, xmax, ymax)`` (edges in).
-
-    Returns the ``(N, 2)`` bool array ``[x in [xmin, xmax], y in [ymin, ymax]]``: a point is inside
-    when its row is all true; every point is when ``np.count_nonzero`` of it is its size (cheaper
-    than ``.all()``). Three array operations whatever ``N`` (the rig's field-of-view check and the
-    camera run it on every command and frame).
-    """
-    lo, hi = _box_corners(tuple(box_um))
-    return (points_um >= lo) & (points_um <= hi)
