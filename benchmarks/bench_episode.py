@@ -17,7 +17,10 @@ simulator times) and runs to the episode's final simulator time, with no camera,
 controller or laser books. Its trajectory is statistically, not bit-for-bit, the episode's (the
 kernel is called in other chunks; scripted events are not replayed). ``overhead_ratio`` is
 ``episode_wall_s / sim_only_wall_s`` (``overhead_ratio_cpu`` the same with CPU times): what
-everything around the physics costs. Both are measured in the same run.
+everything around the physics costs. Both are measured in the same run: with ``--repeat N``
+(default 3) the episode and its sim-only replay run in turn N times and each wall is the
+shortest of its N (the same code's wall varies by ±30 % from run to run on this 2-core virtual
+machine; ``*_walls_s`` list them all).
 
 Targets: wall ≤ 5 s, both medians ≤ 1 ms (issue 4); overhead ratio ≤ 2.5 (issue 10).
 Run: ``python benchmarks/bench_episode.py``.
@@ -67,16 +70,23 @@ def main(argv=None) -> int:
     parser.add_argument("--formation", default="G3", help="formation (default G3)")
     parser.add_argument("--scenario", default="fig5", help="scenario (default fig5)")
     parser.add_argument("--seed", type=int, default=1, help="episode seed (default 1)")
+    parser.add_argument("--repeat", type=int, default=3, help="runs of each, the shortest counts (default 3)")
     args = parser.parse_args(argv)
     sc, f = load_scenario(args.scenario), Formation(args.formation)
     # warm-up: compile the simulator and planner kernels, build the physics tables
     episode(sc, f, args.seed + 1000, EpisodeConfig(timeout_s=2.0))
-    w0, c0 = time.perf_counter(), time.process_time()
-    rig, res = episode(sc, f, args.seed)
-    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
-    sim_wall, sim_cpu, sim_steps = sim_only(sc, f, args.seed, rig.trap_log, rig.simulator.t)
-    if sim_steps != rig.simulator.steps:
-        raise RuntimeError(f"sim-only reference took {sim_steps} steps, the episode {rig.simulator.steps}")
+    walls, cpus, sim_walls, sim_cpus = [], [], [], []
+    for _ in range(max(1, args.repeat)):
+        w0, c0 = time.perf_counter(), time.process_time()
+        rig, res = episode(sc, f, args.seed)
+        walls.append(time.perf_counter() - w0)
+        cpus.append(time.process_time() - c0)
+        sim_wall, sim_cpu, sim_steps = sim_only(sc, f, args.seed, rig.trap_log, rig.simulator.t)
+        if sim_steps != rig.simulator.steps:
+            raise RuntimeError(f"sim-only reference took {sim_steps} steps, the episode {rig.simulator.steps}")
+        sim_walls.append(sim_wall)
+        sim_cpus.append(sim_cpu)
+    wall, cpu, sim_wall, sim_cpu = min(walls), min(cpus), min(sim_walls), min(sim_cpus)
     rec = res.record
     print(json.dumps({
         "episode_wall_s": round(wall, 3),
@@ -97,6 +107,8 @@ def main(argv=None) -> int:
         "cycles": rec.cycles,
         "frames": rec.frames,
         "sim_steps": sim_steps,
+        "episode_walls_s": [round(v, 3) for v in walls],
+        "sim_only_walls_s": [round(v, 3) for v in sim_walls],
     }))
     return 0
 
