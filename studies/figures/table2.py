@@ -14,7 +14,9 @@ per-speed factor. See ``docs/table2.md``.
 
 The bisections run as the Table II study of the harness (:func:`studies.harness.presets.table2_points`,
 the search of :mod:`studies.harness.bisection`): with ``--store`` the transports stay in a store and a
-rerun resumes there; ``studies/specs/table2.toml`` is the same study as a spec file.
+rerun resumes there; ``studies/specs/table2.toml`` is the same study as a spec file. It is the bead
+slice of the formation-selection sweep (``studies/specs/formation-selection.toml``): the same trials,
+so the sweep's store answers it.
 """
 
 from __future__ import annotations
@@ -64,7 +66,8 @@ def add_arguments(parser) -> None:
                         help="LC response time of the SLM, ms (0: instant; default: the model default)")
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     parser.add_argument("--store", default=None, metavar="STORE",
-                        help="harness store (SQLite) of the transports: a rerun resumes there (default: a temporary one)")
+                        help="harness store (SQLite) of the transports: a rerun resumes there, and a store of the "
+                             "formation-selection sweep answers from its bead slice (default: a temporary one)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
