@@ -45,7 +45,6 @@ from typing import Any, ClassVar, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 from numba import njit
-from scipy.optimize import linear_sum_assignment
 
 from .errors import OptionError
 from .measurement import Measurement
@@ -806,6 +805,10 @@ class KalmanEstimator:
         if sub_ok.sum() == len(rows) == len(cols):
             r, c = np.nonzero(sub_ok)
             return rows[r], cols[c]
+        # imported here: scipy.optimize takes ≈ 1.2 s to import, and labelled detections (the
+        # simulated rig's default) never need it — every fresh worker process would pay it
+        from scipy.optimize import linear_sum_assignment
+
         cost = np.where(sub_ok, d2[rows][:, cols] / s[rows, None] + np.log(s[rows, None]), _BIG)
         r, c = linear_sum_assignment(cost)
         good = sub_ok[r, c]
