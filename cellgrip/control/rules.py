@@ -333,4 +333,5 @@ class RulesController:
             return self._rotate_towards(self._rotating_to)
         return self._translate_towards(cell, wp)
 
+
 __all__ = ["RulesController", "RulesSettings", "compress_waypoints"]
