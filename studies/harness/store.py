@@ -116,6 +116,15 @@ def _q(name: str) -> str:
     return '"' + name.replace('"', '""') + '"'
 
 
+def _insert_study(c: sqlite3.Connection, name: str, kind: str, spec_text: str, spec_hash: str, version: str,
+                  current: bool) -> int:
+    """Insert a studies row (created and updated now); its id."""
+    return int(c.execute(
+        "INSERT INTO studies(name, kind, spec_text, spec_hash, code_version, created, updated, current) "
+        "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+        (name, kind, spec_text, spec_hash, version, _now(), _now(), int(current))).lastrowid)
+
+
 class Store:
     """A study store (created if missing).
 
@@ -204,9 +213,7 @@ class Store:
                           "WHERE id = ?", (spec.text, spec.hash, spec.name, _now(), version, sid))
             else:
                 c.execute("UPDATE studies SET current = 0")
-                sid = c.execute("INSERT INTO studies(name, kind, spec_text, spec_hash, code_version, created, updated) "
-                                "VALUES (?, ?, ?, ?, ?, ?, ?)",
-                                (spec.name, spec.kind, spec.text, spec.hash, version, _now(), _now())).lastrowid
+                sid = _insert_study(c, spec.name, spec.kind, spec.text, spec.hash, version, current=True)
             added = self._add(c, sid, trials)
         return sid, added
 
@@ -222,10 +229,8 @@ class Store:
             if row is not None:
                 return int(row[0])
             text = note if note.endswith("\n") else note + "\n"
-            return int(c.execute(
-                "INSERT INTO studies(name, kind, spec_text, spec_hash, code_version, created, updated, current) "
-                "VALUES (?, ?, ?, ?, ?, ?, ?, 0)",
-                (name, kind, text, hashlib.sha256(text.encode()).hexdigest(), code_version(), _now(), _now())).lastrowid)
+            return _insert_study(c, name, kind, text, hashlib.sha256(text.encode()).hexdigest(), self._version(),
+                                 current=False)
 
     def add_trials(self, study_id: int, trials: Iterable[Trial]) -> int:
         """Add trials to a study (existing keys are shared, not duplicated); how many are new to it."""
