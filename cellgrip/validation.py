@@ -1,5 +1,5 @@
-"""Small input checks shared by the settings dataclasses (errors name the field and the range),
-the trap arrays of a command and the point-in-rectangle test of a field of view."""
+"""Small input checks shared by the settings dataclasses (errors name the field and the range)
+and the trap arrays of a command."""
 
 from __future__ import annotations
 
