@@ -5,6 +5,7 @@ import math
 
 import pytest
 
+from cellgrip.formations import Formation
 from cellgrip.physics import PhysicalParams
 from cellgrip.sim.transport import TransportSpec, min_sample_power_w, run_transport
 from studies.figures import table2
@@ -105,6 +106,15 @@ def test_full_table2(tmp_path):
     for i in range(3):
         assert mp["G2"][i] == min(mp[k][i] for k in mp)
     assert all(math.isfinite(v) for k in mp for v in mp[k])
+
+
+def test_the_gripper_is_sized_for_the_object_it_holds():
+    """A bead object has the beads' radius whatever the cell radius; a cell has its own."""
+    p = PhysicalParams(cell_radius_um=4.0)
+    bead = TransportSpec("G4", 7.0, object_kind="bead").formation(p)
+    cell = TransportSpec("G4", 7.0, object_kind="cell").formation(p)
+    assert bead.cell_radius == p.bead_radius_um and bead.spacing == Formation("G4").spacing
+    assert cell.cell_radius == 4.0 and cell.spacing == Formation("G4", cell_radius=4.0).spacing > bead.spacing
 
 
 def test_figure_runs_the_shipped_table2_study():

@@ -99,7 +99,8 @@ class TransportSpec:
         return p
 
     def formation(self, params: PhysicalParams | None = None) -> Formation:
-        """The gripper of this run for the radii of ``params``.
+        """The gripper of this run around its object (the cell, or a bead of the beads' radius),
+        for the radii of ``params``.
 
         Raises
         ------
@@ -108,7 +109,8 @@ class TransportSpec:
         """
         p = params or PhysicalParams()
         try:
-            return Formation(self.kind, spacing=self.spacing_um, bead_radius=p.bead_radius_um, cell_radius=p.cell_radius_um)
+            held = p.cell_radius_um if self.object_kind == "cell" else p.bead_radius_um
+            return Formation(self.kind, spacing=self.spacing_um, bead_radius=p.bead_radius_um, cell_radius=held)
         except FormationError as exc:
             raise FormationError(f"TransportSpec.spacing_um: {exc}") from None
 
