@@ -75,11 +75,6 @@ TRIAL_TIMEOUT_S = 1800.0
 DEFAULT_STORE = "out/bench-controllers.db"
 
 
-def _toml(value) -> str:
-    """A TOML value (strings, numbers, booleans and lists of them: JSON's spelling is TOML's)."""
-    return json.dumps(list(value) if isinstance(value, tuple) else value)
-
-
 def part_flow(part: str, suite=SUITE) -> list[float]:
     """The flow of a suite part, µm/s (the scenario's own when the part gives none)."""
     scenario, _, flow = suite[part]
@@ -111,6 +106,8 @@ def suite_spec_text(parts, formations, seeds, controllers, suite=SUITE, fixed=No
     timeout_s
         Wall-clock limit of one trial, s.
     """
+    from studies.harness.spec import spec_text
+
     keep = {p: [f for f in suite[p][1] if formations is None or f in formations] for p in parts}
     keep = {p: fs for p, fs in keep.items() if fs}
     if not keep:
@@ -121,28 +118,28 @@ def suite_spec_text(parts, formations, seeds, controllers, suite=SUITE, fixed=No
     forms = list(dict.fromkeys(f for fs in keep.values() for f in fs))
     names = list(dict.fromkeys(CONTROLLERS[c][0] for c in controllers))
     modes = list(dict.fromkeys(CONTROLLERS[c][1] for c in controllers if CONTROLLERS[c][0] == "mpc"))
-    lines = ["[study]", 'name = "bench-controllers"', 'kind = "episode"',
-             'description = "benchmarks/bench_controllers.py: controllers x formations on the suite of docs/mpc.md"',
-             f"trial_timeout_s = {float(timeout_s)!r}", "", "[grid]",
-             f"scenario = {_toml(scenarios)}", f"flow_um_s = {_toml([list(f) for f in flows])}",
-             f"formation = {_toml(forms)}", f"controller = {_toml(names)}"]
+    grid = {"scenario": scenarios, "flow_um_s": [list(f) for f in flows], "formation": forms, "controller": names}
     if modes:
-        lines.append(f'"{MODE_SWEEP}" = {_toml(modes)}')
-    lines += [f"seed = {_toml(sorted(set(int(s) for s in seeds)))}", "", "[fixed]", 'planner = "astar"',
-              'rig = "simulated"']
-    lines += [f'"{k}" = {_toml(v)}' for k, v in (fixed or {}).items()]
-    for s in scenarios:  # scenario x flow pairs that are no part
-        for f in flows:
-            if (s, list(f)) not in combos.values():
-                lines += ["", "[[exclude]]", f"scenario = {_toml(s)}", f"flow_um_s = {_toml(list(f))}"]
+        grid[MODE_SWEEP] = modes
+    grid["seed"] = sorted(set(int(s) for s in seeds))
+    exclude = [{"scenario": s, "flow_um_s": list(f)}  # scenario x flow pairs that are no part
+               for s in scenarios for f in flows if (s, list(f)) not in combos.values()]
     for p, fs in keep.items():  # formations a part does not run
         other = [f for f in forms if f not in fs]
         if other:
-            lines += ["", "[[exclude]]", f"scenario = {_toml(combos[p][0])}", f"flow_um_s = {_toml(combos[p][1])}",
-                      f"formation = {_toml(other)}"]
+            exclude.append({"scenario": combos[p][0], "flow_um_s": combos[p][1], "formation": other})
     if "rules" in names and len(modes) > 1:  # the rules controller has no modes: one trial per seed
-        lines += ["", "[[exclude]]", 'controller = "rules"', f'"{MODE_SWEEP}" = {_toml(modes[1:])}']
-    return "\n".join(lines) + "\n"
+        exclude.append({"controller": "rules", MODE_SWEEP: modes[1:]})
+    data = {
+        "study": {"name": "bench-controllers", "kind": "episode",
+                  "description": "benchmarks/bench_controllers.py: controllers x formations on the suite of docs/mpc.md",
+                  "trial_timeout_s": float(timeout_s)},
+        "grid": grid,
+        "fixed": {"planner": "astar", "rig": "simulated", **(fixed or {})},
+    }
+    if exclude:
+        data["exclude"] = exclude
+    return spec_text(data)
 
 
 def _median(vals):

@@ -150,7 +150,8 @@ def test_table2_reads_the_sweep_store_without_running_and_keeps_the_sweep_curren
     """A reduced sweep (G3 at 10 µm/s, 8 µm, 2 seeds) run as a study; Table II with the same settings then
     runs nothing in that store, gives the sweep's bisection result, and the store's current study stays the sweep."""
     from studies.harness import parse_spec, run_study
-    from studies.harness.presets import _toml, sweep_spec_data, table2_points
+    from studies.harness.presets import sweep_spec_data, table2_points
+    from studies.harness.spec import spec_text
     from studies.harness.store import Store
 
     data = sweep_spec_data()
@@ -159,7 +160,7 @@ def test_table2_reads_the_sweep_store_without_running_and_keeps_the_sweep_curren
     data.pop("exclude")
     data["fixed"]["distance_um"] = 8.0
     data["bisection"].update(seeds=2, required=2, rel_tol=0.2)
-    sweep = parse_spec(_toml(data), source="reduced sweep")
+    sweep = parse_spec(spec_text(data), source="reduced sweep")
     db = tmp_path / "sweep.db"
     first = run_study(sweep, db, progress=False)
     assert first.done > 0

@@ -10,18 +10,13 @@ answers it without running anything.
 from __future__ import annotations
 
 import dataclasses
-import json
 import tempfile
 import tomllib
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator, Mapping, Sequence
 
-import tomli_w
-
-
-def _toml(data: Mapping[str, Any]) -> str:
-    return tomli_w.dumps(json.loads(json.dumps(data)))
+from .spec import spec_text
 
 
 @contextmanager
@@ -74,7 +69,7 @@ def table2_spec_text(kinds: Sequence[str], speeds: Sequence[float], seeds: int, 
             if v != getattr(default, f.name):
                 fixed[f"physics.{f.name}"] = v
     bisection = {**sweep["bisection"], "seeds": int(seeds), "required": int(required), "rel_tol": float(rel_tol)}
-    return _toml({
+    return spec_text({
         "study": {"name": "table2", "kind": "transport", "trial_timeout_s": sweep["study"]["trial_timeout_s"],
                   "description": "Table II: minimum power per formation and speed (bisection over seeded "
                                  "transports), the bead slice of the formation-selection sweep"},
@@ -132,7 +127,7 @@ def bench_spec_text(config) -> str:
     }
     if options:
         data["options"] = {"planner": options}
-    return _toml(data)
+    return spec_text(data)
 
 
 def bench_result(config, progress: bool = True, store: str | Path | None = None, engine: str = "serial",

@@ -417,4 +417,12 @@ def check_trial_params(kind: str, params: Mapping[str, Any], base_dir: str = "",
         raise SpecError(f"{key}: {exc}") from None
 
 
-__all__ = ["BisectionSpec", "StudySpec", "check_trial_params", "load_spec", "parse_spec"]
+def spec_text(data: Mapping[str, Any]) -> str:
+    """The TOML text of spec data (tables ``study``, ``grid``, ``fixed``, a list ``exclude``, ...;
+    tuples are written as arrays) — how tools write the studies they run."""
+    import tomli_w
+
+    return tomli_w.dumps(json.loads(json.dumps(data)))
+
+
+__all__ = ["BisectionSpec", "StudySpec", "check_trial_params", "load_spec", "parse_spec", "spec_text"]
