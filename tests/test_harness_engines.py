@@ -143,10 +143,14 @@ def test_dask_engine_on_an_existing_cluster(tmp_path):
     try:
         procs.append(subprocess.Popen([str(dask_cli), "worker", "--scheduler-file", str(sched_file), "--nthreads", "1",
                                        "--no-dashboard"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        deadline = time.monotonic() + 60
-        while not sched_file.exists() and time.monotonic() < deadline:
-            time.sleep(0.2)
-        address = json.loads(sched_file.read_text())["address"]
+        # The scheduler creates its file and then writes it: wait until it reads as a whole JSON
+        # object (reading between the two once gave an empty string).
+        address, deadline = "", time.monotonic() + 60
+        while not address and time.monotonic() < deadline:
+            try:
+                address = json.loads(sched_file.read_text()).get("address", "")
+            except (FileNotFoundError, json.JSONDecodeError):
+                time.sleep(0.2)
         assert address.startswith("tcp://")
         spec = tmp_path / "s.toml"
         spec.write_text(SPEC.replace('planner = ["astar", "rrtstar"]', 'planner = ["astar"]'))
