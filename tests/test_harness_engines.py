@@ -60,6 +60,23 @@ def test_dask_local_cluster_of_two_workers(serial_table, tmp_path):
     assert got[astar].equals(serial_table[astar]) and got["solved"].all()
 
 
+def test_dask_workers_run_one_numeric_thread():
+    """A worker forked from a coordinator whose BLAS runs two threads runs one (on Linux the
+    LocalCluster forks its workers, which then inherit numpy's started thread pool)."""
+    pytest.importorskip("distributed")
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from studies.harness.engines import DaskEngine
+
+    with threadpool_limits(limits=2):
+        eng = DaskEngine(2)
+    try:
+        per_worker = eng.client.run(lambda: sorted({p["num_threads"] for p in threadpool_info()}))
+    finally:
+        eng.close()
+    assert len(per_worker) == 2 and all(v == [1] for v in per_worker.values()), per_worker
+
+
 BISECTION = """
 [study]
 name = "b"

@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -38,8 +39,17 @@ class TrialTimeout(Exception):
 
 
 def limit_threads() -> None:
-    """Set :data:`THREAD_ENV` in this process's environment (inherited by the workers it starts)."""
+    """One numeric thread in this process and the workers it starts.
+
+    Sets :data:`THREAD_ENV` in the environment (inherited by the workers it starts, read by the
+    numeric libraries when they load) and, where they are loaded already (a worker forked from a
+    process that imported numpy), limits their thread pools through ``threadpoolctl``.
+    """
     os.environ.update(THREAD_ENV)
+    if "numpy" in sys.modules:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(limits=1)  # kept for the life of the process (no restore)
 
 
 @contextmanager
