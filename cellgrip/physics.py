@@ -580,7 +580,18 @@ class PhysicalParams:
 
 
 @lru_cache(maxsize=8)
-def _intensity_table(radius_um: float, w0_um: float, zr_um: float, n_z: int = 800, n_r: int = 301):
+def _intensity_table(radius_um: float, w0_um: float, zr_um: float):
+    """:func:`_compute_intensity_table`, kept in memory and on disk (:mod:`cellgrip.table_cache`;
+    0.2–0.4 s per process otherwise, the first dose sample of every study worker). Its
+    values come from ``scipy.special.chndtr``: scipy's version is part of the key."""
+    from importlib.metadata import version
+
+    params = (radius_um, w0_um, zr_um, 800, 301, version("scipy"))
+    return cached_arrays("mean-intensity", params, lambda: _compute_intensity_table(radius_um, w0_um, zr_um),
+                         code=(_compute_intensity_table,))
+
+
+def _compute_intensity_table(radius_um: float, w0_um: float, zr_um: float, n_z: int = 800, n_r: int = 301):
     """Volume-averaged Gaussian-beam intensity in a sphere vs the lateral offset of the focus.
 
     The power of a Gaussian spot of 1/e² radius w (σ = w/2 per axis) falling on a disc of radius

@@ -206,3 +206,21 @@ def test_ray_optics_table_from_the_disk_cache_is_bit_identical(tmp_path, monkeyp
     monkeypatch.setenv("CELLGRIP_CACHE_DIR", "off")
     cached_arrays("ray-optics-test", (1.1, 0.9, 12, 8), compute, code)
     assert len(calls) == 2
+
+
+def test_dose_intensity_table_from_the_disk_cache_is_bit_identical(tmp_path, monkeypatch):
+    """The mean-intensity table the simulated rig books the dose with is written to the disk
+    cache once and read back exactly as computed."""
+    from cellgrip import physics
+
+    monkeypatch.setenv("CELLGRIP_CACHE_DIR", str(tmp_path))
+    args = (2.5, 0.4, 0.6)
+    computed = physics._compute_intensity_table(*args)
+    physics._intensity_table.cache_clear()
+    first = physics._intensity_table(*args)
+    physics._intensity_table.cache_clear()
+    again = physics._intensity_table(*args)
+    physics._intensity_table.cache_clear()
+    assert len(list(tmp_path.glob("mean-intensity-*.npz"))) == 1
+    for a, b, c in zip(computed, first, again):
+        assert a.dtype == c.dtype and np.array_equal(a, b) and np.array_equal(a, c)
