@@ -60,6 +60,41 @@ def test_dask_local_cluster_of_two_workers(serial_table, tmp_path):
     assert got[astar].equals(serial_table[astar]) and got["solved"].all()
 
 
+def test_a_dead_worker_replaces_its_pool_once():
+    """A killed pool process loses every trial in flight in that pool; the first lost trial
+    replaces the pool, the second leaves the new pool — and the trial already given to it — alone
+    (replacing it again killed that trial, and a chain of such losses once failed a study)."""
+    import concurrent.futures as cf
+    import os
+    import signal
+    import time
+
+    from studies.harness.engines import ProcessEngine, WorkerLost
+
+    quick = {"planner": "astar", "formation": "G4", "scenario": "open", "seed": 0}
+    long = {"planner": "astar", "controller": "rules", "formation": "G3", "scenario": "fig5", "seed": 1}
+    eng = ProcessEngine(2)
+    try:
+        cf.wait([eng.submit("plan", dict(quick, seed=i), {}) for i in range(2)])  # both workers up
+        a, b = (eng.submit("episode", dict(long, seed=s), {}) for s in (1, 2))
+        time.sleep(0.5)
+        broken = eng._pool
+        os.kill(next(iter(broken._processes)), signal.SIGKILL)
+        cf.wait([a, b])
+        with pytest.raises(WorkerLost):
+            eng.outcome(a)
+        renewed = eng._pool
+        assert renewed is not broken
+        c = eng.submit("plan", dict(quick, seed=5), {})
+        with pytest.raises(WorkerLost):
+            eng.outcome(b)
+        assert eng._pool is renewed
+        cf.wait([c], timeout=120)
+        assert eng.outcome(c)["status"] == "done"
+    finally:
+        eng.close()
+
+
 def test_dask_workers_run_one_numeric_thread():
     """A worker forked from a coordinator whose BLAS runs two threads runs one (on Linux the
     LocalCluster forks its workers, which then inherit numpy's started thread pool)."""

@@ -197,6 +197,22 @@ def test_kill_9_of_a_pool_worker_requeues_its_trial(tmp_path):
     assert {s for _, s, _ in trials} == {"done"} and len(results) == len(set(results)) == 300
 
 
+def test_a_trial_whose_worker_keeps_dying_fails_on_its_last_attempt(tmp_path):
+    """``release`` puts a lost trial back until its last attempt and says when it failed it (the
+    runner counts it as failed then, not as requeued); a trial no longer this worker's is left."""
+    spec = _spec(1)
+    with Store(tmp_path / "s.db") as st:
+        sid, _ = st.register(spec, spec.trials())
+        failed = []
+        for _ in range(3):
+            ((key, _, _),) = st.claim(sid, "w", 1)
+            failed.append(st.release(key, "w", "worker process died", max_attempts=3))
+        assert failed == [False, False, True]
+        assert st.release(key, "w", "again", max_attempts=3) is False
+        row = next(r for r in st.rows() if r["key"] == key)
+        assert row["status"] == "failed" and "attempt 3 of 3" in row["error"]
+
+
 def test_run_trials_reuses_the_store_and_runs_only_missing_ones(tmp_path):
     from studies.harness import Trial, run_trials
 
@@ -214,3 +230,4 @@ def test_run_trials_reuses_the_store_and_runs_only_missing_ones(tmp_path):
         assert {r["key"]: r["finished"] for r in rows[:2]} == before  # reused, not rerun
         assert sum(r["attempts"] for r in rows) == 3
         assert len(store.query("plan", formation="G4")) == 3
+

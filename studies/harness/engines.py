@@ -3,8 +3,10 @@
 An engine has ``slots`` (trials it runs at once), ``submit(kind, params, context) -> handle``,
 ``wait(handles, timeout_s) -> done handles``, ``outcome(handle)`` (the dict of
 :func:`studies.harness.trials.execute`, or :class:`WorkerLost` when the process running it
-died), ``drop(handle)`` and ``close()``. :func:`studies.harness.runner.run` is the one loop that
-claims trials from the store, feeds an engine and commits each result as it completes.
+died; the engine recovers from that itself), ``drop(handle)``, ``restart()`` (new workers,
+after a trial hung past its timeout) and ``close()``. :func:`studies.harness.runner.run` is the
+one loop that claims trials from the store, feeds an engine and commits each result as it
+completes.
 
 Every worker runs one numeric thread (:data:`studies.harness.trials.THREAD_ENV` is set before
 it imports numpy); numba kernels are compiled once per checkout (``cache=True``) and loaded
@@ -79,19 +81,29 @@ class ProcessEngine:
 
     def submit(self, kind, params, context):
         try:
-            return self._pool.submit(execute, kind, params, context)
+            fut = self._pool.submit(execute, kind, params, context)
         except cf.process.BrokenProcessPool:
             self.restart()
-            return self._pool.submit(execute, kind, params, context)
+            fut = self._pool.submit(execute, kind, params, context)
+        fut.cellgrip_pool = self._pool  # the pool it runs in (see outcome)
+        return fut
 
     def wait(self, handles, timeout_s: float):
         done, _ = cf.wait(list(handles), timeout=timeout_s, return_when=cf.FIRST_COMPLETED)
         return list(done)
 
     def outcome(self, handle) -> dict:
+        """The trial's result; :class:`WorkerLost` when a process of its pool died.
+
+        A dead process breaks its whole pool: every trial in flight there is lost. The first of
+        them replaces the pool; the others find it replaced already and leave the new pool
+        (and the trials the runner has given it since) alone.
+        """
         try:
             return handle.result()
         except cf.process.BrokenProcessPool as exc:
+            if getattr(handle, "cellgrip_pool", None) is self._pool:
+                self.restart()
             raise WorkerLost(f"worker process died ({exc.__class__.__name__})") from None
 
     def drop(self, handle) -> None:

@@ -175,9 +175,11 @@ def _complete(store: Store, engine, worker: str, key: str, handle, max_attempts:
     try:
         outcome = engine.outcome(handle)
     except WorkerLost as exc:
-        store.release(key, worker, str(exc), max_attempts)
-        summary.requeued += 1
-        engine.restart()
+        if store.release(key, worker, str(exc), max_attempts):
+            summary.failed += 1
+            bar.update("failed")
+        else:
+            summary.requeued += 1
         return
     if outcome.get("log") is not None:
         store.write_log(key, outcome["log"])

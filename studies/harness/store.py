@@ -298,13 +298,18 @@ class Store:
             kind = c.execute("SELECT kind FROM trials WHERE key = ?", (key,)).fetchone()[0]
             self._write_result(c, kind, key, outcome["result"])
 
-    def release(self, key: str, worker: str, error: str, max_attempts: int) -> None:
-        """A trial whose worker died: back to pending, or failed after ``max_attempts``."""
+    def release(self, key: str, worker: str, error: str, max_attempts: int) -> bool:
+        """A trial whose worker died: back to pending, or failed after ``max_attempts``;
+        whether it failed."""
         with self.write() as c:
-            c.execute("UPDATE trials SET status = CASE WHEN attempts >= ? THEN 'failed' ELSE 'pending' END, "
+            cur = c.execute("UPDATE trials SET status = CASE WHEN attempts >= ? THEN 'failed' ELSE 'pending' END, "
                       "error = CASE WHEN attempts >= ? THEN ? ELSE error END, worker = NULL, lease_until = NULL "
                       "WHERE key = ? AND status = 'running' AND worker = ?",
                       (max_attempts, max_attempts, f"{error} (attempt {max_attempts} of {max_attempts})", key, worker))
+            if cur.rowcount == 0:  # not this worker's trial any more
+                return False
+            row = c.execute("SELECT status FROM trials WHERE key = ?", (key,)).fetchone()
+        return row["status"] == "failed"
 
     def reset_stale(self) -> int:
         """Put back to pending every trial whose runner is gone; how many."""
