@@ -125,6 +125,24 @@ def _insert_study(c: sqlite3.Connection, name: str, kind: str, spec_text: str, s
         (name, kind, spec_text, spec_hash, version, _now(), _now(), int(current))).lastrowid)
 
 
+def _use_wal(con: sqlite3.Connection, timeout_s: float = 60.0) -> None:
+    """Put the database in WAL mode (a setting kept in the file).
+
+    The switch needs the file to itself for a moment and SQLite does not wait for that: when
+    runners open a new store at once, all but one see "database is locked". They retry until it
+    is switched (on a WAL database the pragma changes nothing and takes no lock).
+    """
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            con.execute("PRAGMA journal_mode=WAL")
+            return
+        except sqlite3.OperationalError as exc:
+            if "locked" not in str(exc) or time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
+
+
 class Store:
     """A study store (created if missing).
 
@@ -139,7 +157,7 @@ class Store:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.con = sqlite3.connect(str(self.path), timeout=60.0, isolation_level=None, check_same_thread=False)
         self.con.row_factory = sqlite3.Row
-        self.con.execute("PRAGMA journal_mode=WAL")
+        _use_wal(self.con)
         self.con.execute("PRAGMA synchronous=NORMAL")
         self.con.execute("PRAGMA busy_timeout=60000")
         with self.write() as c:
