@@ -97,7 +97,8 @@ def test_a_dead_worker_replaces_its_pool_once():
 
 def test_dask_workers_run_one_numeric_thread():
     """A worker forked from a coordinator whose BLAS runs two threads runs one (on Linux the
-    LocalCluster forks its workers, which then inherit numpy's started thread pool)."""
+    LocalCluster forks its workers, which then inherit numpy's started thread pool); the
+    coordinator keeps its two."""
     pytest.importorskip("distributed")
     from threadpoolctl import threadpool_info, threadpool_limits
 
@@ -105,7 +106,9 @@ def test_dask_workers_run_one_numeric_thread():
 
     with threadpool_limits(limits=2):
         eng = DaskEngine(2)
+        mine = {p["num_threads"] for p in threadpool_info()}
     try:
+        assert mine == {2}  # the coordinator's caller keeps its threads
         per_worker = eng.client.run(lambda: sorted({p["num_threads"] for p in threadpool_info()}))
     finally:
         eng.close()

@@ -61,7 +61,7 @@ class SerialEngine:
 
 
 def _init_worker() -> None:
-    limit_threads()
+    limit_threads(loaded=True)
 
 
 class ProcessEngine:
@@ -153,7 +153,7 @@ def _thread_limit_plugin():
         name = "cellgrip-thread-limit"
 
         def setup(self, worker) -> None:
-            limit_threads()
+            limit_threads(loaded=True)
 
     return ThreadLimit()
 

@@ -321,9 +321,9 @@ class Store:
         whether it failed."""
         with self.write() as c:
             cur = c.execute("UPDATE trials SET status = CASE WHEN attempts >= ? THEN 'failed' ELSE 'pending' END, "
-                      "error = CASE WHEN attempts >= ? THEN ? ELSE error END, worker = NULL, lease_until = NULL "
-                      "WHERE key = ? AND status = 'running' AND worker = ?",
-                      (max_attempts, max_attempts, f"{error} (attempt {max_attempts} of {max_attempts})", key, worker))
+                            "error = CASE WHEN attempts >= ? THEN ? ELSE error END, worker = NULL, lease_until = NULL "
+                            "WHERE key = ? AND status = 'running' AND worker = ?",
+                            (max_attempts, max_attempts, f"{error} (attempt {max_attempts} of {max_attempts})", key, worker))
             if cur.rowcount == 0:  # not this worker's trial any more
                 return False
             row = c.execute("SELECT status FROM trials WHERE key = ?", (key,)).fetchone()

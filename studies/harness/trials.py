@@ -38,15 +38,16 @@ class TrialTimeout(Exception):
     """A trial ran past the study's ``trial_timeout_s``."""
 
 
-def limit_threads() -> None:
-    """One numeric thread in this process and the workers it starts.
+def limit_threads(*, loaded: bool = False) -> None:
+    """One numeric thread in the workers this process starts (and, with ``loaded``, in itself).
 
     Sets :data:`THREAD_ENV` in the environment (inherited by the workers it starts, read by the
-    numeric libraries when they load) and, where they are loaded already (a worker forked from a
-    process that imported numpy), limits their thread pools through ``threadpoolctl``.
+    numeric libraries when they load). With ``loaded`` — in a worker, never in a coordinator,
+    whose caller's numpy keeps its threads — the thread pools of libraries loaded already (a
+    worker forked from a process that imported numpy) are limited too, through ``threadpoolctl``.
     """
     os.environ.update(THREAD_ENV)
-    if "numpy" in sys.modules:
+    if loaded and "numpy" in sys.modules:
         from threadpoolctl import threadpool_limits
 
         threadpool_limits(limits=1)  # kept for the life of the process (no restore)
