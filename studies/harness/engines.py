@@ -183,7 +183,7 @@ class DaskEngine:
                                   "distributed.worker.profile.enabled": False,
                                   "distributed.worker.multiprocessing-method": _start_method()}):
                 self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                             dashboard_address=None, silence_logs=logging.ERROR)
+                                             dashboard_address=":0", silence_logs=logging.ERROR)
             self.client = Client(self._cluster)
         try:
             self.client.register_plugin(_thread_limit_plugin())
