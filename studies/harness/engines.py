@@ -9,7 +9,8 @@ one loop that claims trials from the store, feeds an engine and commits each res
 completes.
 
 Every worker runs one numeric thread (:data:`studies.harness.trials.THREAD_ENV` is set before
-it imports numpy); numba kernels are compiled once per checkout (``cache=True``) and loaded
+it imports numpy; a forked Dask worker, which inherits numpy loaded, has its thread pools
+limited instead); numba kernels are compiled once per checkout (``cache=True``) and loaded
 once per worker.
 """
 
