@@ -232,31 +232,33 @@ def test_run_trials_reuses_the_store_and_runs_only_missing_ones(tmp_path):
         assert len(store.query("plan", formation="G4")) == 3
 
 
-def _open_store(path, barrier, results):
-    barrier.wait()
-    try:
-        with Store(path) as st:
-            st.con.execute("SELECT COUNT(*) FROM trials").fetchone()
-        results.put("ok")
-    except Exception as exc:  # noqa: BLE001 - reported to the test
-        results.put(f"{type(exc).__name__}: {exc}")
+def _open_stores(folder, rounds, barrier, results):
+    for r in range(rounds):
+        barrier.wait()
+        try:
+            with Store(folder / f"s{r}.db") as st:
+                st.con.execute("SELECT COUNT(*) FROM trials").fetchone()
+            results.put("ok")
+        except Exception as exc:  # noqa: BLE001 - reported to the test
+            results.put(f"{type(exc).__name__}: {exc}")
 
 
 def test_runners_opening_a_new_store_at_once_all_open_it(tmp_path):
-    """Four processes opening the same new store at the same moment all succeed (switching the
-    file to WAL mode once made all but one of them fail with "database is locked")."""
+    """Four processes opening the same new store at the same moment all succeed, 15 stores in a
+    row (switching the file to WAL mode once made all but one of them fail with "database is
+    locked")."""
     import multiprocessing as mp
 
-    if "fork" not in mp.get_all_start_methods():
-        pytest.skip("needs the fork start method")
-    ctx = mp.get_context("fork")
-    outcomes = []
-    for round_ in range(15):
-        barrier, results = ctx.Barrier(4), ctx.Queue()
-        procs = [ctx.Process(target=_open_store, args=(tmp_path / f"s{round_}.db", barrier, results)) for _ in range(4)]
+    ctx = mp.get_context("spawn")  # fresh processes: nothing of this (threaded) test process is inherited
+    rounds, barrier, results = 15, ctx.Barrier(4), ctx.Queue()
+    procs = [ctx.Process(target=_open_stores, args=(tmp_path, rounds, barrier, results)) for _ in range(4)]
+    for p in procs:
+        p.start()
+    try:
+        outcomes = [results.get(timeout=120) for _ in range(4 * rounds)]
+    finally:
         for p in procs:
-            p.start()
-        outcomes += [results.get(timeout=120) for _ in procs]
-        for p in procs:
-            p.join(timeout=60)
-    assert outcomes == ["ok"] * 60, sorted(set(outcomes))
+            p.join(timeout=30)
+            if p.is_alive():
+                p.kill()
+    assert outcomes == ["ok"] * (4 * rounds), sorted(set(outcomes))
