@@ -60,6 +60,37 @@ def test_dask_local_cluster_of_two_workers(serial_table, tmp_path):
     assert got[astar].equals(serial_table[astar]) and got["solved"].all()
 
 
+EPISODES = """
+[study]
+name = "episodes"
+kind = "episode"
+[grid]
+formation = ["G3", "G6"]
+seed = {start = 0, count = 2}
+[fixed]
+planner = "astar"
+controller = "rules"
+scenario = "open"
+"""
+
+_RUN_COLUMNS = ("wall_s", "worker", "host", "pid", "started", "finished", "lease_until", "attempts", "code_version")
+
+
+def test_episodes_in_forked_dask_workers_equal_serial_ones(tmp_path):
+    """Every result column of closed-loop episodes run on a LocalCluster (forked workers on
+    Linux, one BLAS thread) equals the serial run's, bit for bit (timings aside)."""
+    pytest.importorskip("distributed")
+    tables = {}
+    for engine in ("serial", "dask"):
+        assert run_study(parse_spec(EPISODES), tmp_path / f"{engine}.db", engine=engine, workers=2).done == 4
+        df = load(tmp_path / f"{engine}.db").sort_values("key").reset_index(drop=True)
+        keep = [c for c in df.columns if c not in _RUN_COLUMNS and not c.endswith(("_cpu_s", "_ms"))]
+        tables[engine] = df[keep]
+    assert list(tables["serial"].columns) == list(tables["dask"].columns)
+    assert "transport_time_s" in tables["serial"].columns and tables["serial"]["success"].all()
+    assert [c for c in tables["serial"].columns if not tables["serial"][c].equals(tables["dask"][c])] == []
+
+
 def test_a_dead_worker_replaces_its_pool_once():
     """A killed pool process loses every trial in flight in that pool; the first lost trial
     replaces the pool, the second leaves the new pool — and the trial already given to it — alone
