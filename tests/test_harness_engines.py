@@ -111,7 +111,7 @@ def test_a_dead_worker_replaces_its_pool_once():
         time.sleep(0.5)
         broken = eng._pool
         os.kill(next(iter(broken._processes)), signal.SIGKILL)
-        cf.wait([a, b])
+        cf.wait([a, b], timeout=120)
         with pytest.raises(WorkerLost):
             eng.outcome(a)
         renewed = eng._pool
