@@ -586,12 +586,18 @@ def _intensity_table(radius_um: float, w0_um: float, zr_um: float):
     values come from ``scipy.special.chndtr``: scipy's version is part of the key."""
     from importlib.metadata import version
 
-    params = (radius_um, w0_um, zr_um, 800, 301, version("scipy"))
-    return cached_arrays("mean-intensity", params, lambda: _compute_intensity_table(radius_um, w0_um, zr_um),
+    n_z, n_r = INTENSITY_TABLE_POINTS
+    params = (radius_um, w0_um, zr_um, n_z, n_r, version("scipy"))
+    return cached_arrays("mean-intensity", params, lambda: _compute_intensity_table(radius_um, w0_um, zr_um, n_z, n_r),
                          code=(_compute_intensity_table,))
 
 
-def _compute_intensity_table(radius_um: float, w0_um: float, zr_um: float, n_z: int = 800, n_r: int = 301):
+INTENSITY_TABLE_POINTS = (800, 301)
+"""Slices along the beam and lateral offsets of the mean-intensity table (the disk cache's key holds them)."""
+
+
+def _compute_intensity_table(radius_um: float, w0_um: float, zr_um: float, n_z: int = INTENSITY_TABLE_POINTS[0],
+                             n_r: int = INTENSITY_TABLE_POINTS[1]):
     """Volume-averaged Gaussian-beam intensity in a sphere vs the lateral offset of the focus.
 
     The power of a Gaussian spot of 1/e² radius w (σ = w/2 per axis) falling on a disc of radius
