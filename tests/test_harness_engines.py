@@ -3,6 +3,14 @@ the bisection study gives the direct search's minimum power."""
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
 import pytest
 
 from studies.harness import load, load_spec, parse_spec, run_study
@@ -76,9 +84,9 @@ scenario = "open"
 _RUN_COLUMNS = ("wall_s", "worker", "host", "pid", "started", "finished", "lease_until", "attempts", "code_version")
 
 
-def test_episodes_in_forked_dask_workers_equal_serial_ones(tmp_path):
-    """Every result column of closed-loop episodes run on a LocalCluster (forked workers on
-    Linux, one BLAS thread) equals the serial run's, bit for bit (timings aside)."""
+def test_episodes_in_dask_workers_equal_serial_ones(tmp_path):
+    """Every result column of closed-loop episodes run on a LocalCluster of 2 workers equals the
+    serial run's, bit for bit (timings aside)."""
     pytest.importorskip("distributed")
     tables = {}
     for engine in ("serial", "dask"):
@@ -124,26 +132,6 @@ def test_a_dead_worker_replaces_its_pool_once():
         assert eng.outcome(c)["status"] == "done"
     finally:
         eng.close()
-
-
-def test_dask_workers_run_one_numeric_thread():
-    """A worker forked from a coordinator whose BLAS runs two threads runs one (on Linux the
-    LocalCluster forks its workers, which then inherit numpy's started thread pool); the
-    coordinator keeps its two."""
-    pytest.importorskip("distributed")
-    from threadpoolctl import threadpool_info, threadpool_limits
-
-    from studies.harness.engines import DaskEngine
-
-    with threadpool_limits(limits=2):
-        eng = DaskEngine(2)
-        mine = {p["num_threads"] for p in threadpool_info()}
-    try:
-        assert mine == {2}  # the coordinator's caller keeps its threads
-        per_worker = eng.client.run(lambda: sorted({p["num_threads"] for p in threadpool_info()}))
-    finally:
-        eng.close()
-    assert len(per_worker) == 2 and all(v == [1] for v in per_worker.values()), per_worker
 
 
 BISECTION = """
@@ -207,28 +195,21 @@ def test_planner_bench_is_a_study_that_resumes(tmp_path):
     assert what(again) == what(first) and again.config is cfg
 
 
-def test_dask_engine_on_an_existing_cluster(tmp_path):
-    """``cellgrip study run --engine dask --scheduler tcp://…`` runs a study on a cluster started
-    apart from it (here a ``dask scheduler`` and one ``dask worker`` process, as Dask's own
-    deployment tools would start them)."""
+@contextmanager
+def _cluster_apart(tmp_path, env, *worker_args):
+    """The address of a ``dask scheduler`` and one ``dask worker`` started as separate processes
+    (as Dask's own deployment tools would start them), stopped afterwards."""
     pytest.importorskip("distributed")
-    import json
-    import os
-    import subprocess
-    import sys
-    import time
-    from pathlib import Path
-
     dask_cli = Path(sys.executable).with_name("dask")
     if not dask_cli.exists():
         pytest.skip("the dask command-line tool is not installed beside this python")
     sched_file = tmp_path / "scheduler.json"
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
     procs = [subprocess.Popen([str(dask_cli), "scheduler", "--scheduler-file", str(sched_file), "--port", "0",
                                "--no-dashboard"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
     try:
         procs.append(subprocess.Popen([str(dask_cli), "worker", "--scheduler-file", str(sched_file), "--nthreads", "1",
-                                       "--no-dashboard"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                                       "--no-dashboard", *worker_args], env=env, stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.DEVNULL))
         # The scheduler creates its file and then writes it: wait until it reads as a whole JSON
         # object (reading between the two once gave an empty string).
         address, deadline = "", time.monotonic() + 60
@@ -238,6 +219,23 @@ def test_dask_engine_on_an_existing_cluster(tmp_path):
             except (FileNotFoundError, json.JSONDecodeError):
                 time.sleep(0.2)
         assert address.startswith("tcp://")
+        yield address
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:  # a worker still closing: no test depends on how it ends
+                p.kill()
+                p.wait(timeout=30)
+
+
+def test_dask_engine_on_an_existing_cluster(tmp_path):
+    """``cellgrip study run --engine dask --scheduler tcp://…`` runs a study on a cluster started
+    apart from it."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    with _cluster_apart(tmp_path, env) as address:
         spec = tmp_path / "s.toml"
         spec.write_text(SPEC.replace('planner = ["astar", "rrtstar"]', 'planner = ["astar"]'))
         db = tmp_path / "s.db"
@@ -245,10 +243,27 @@ def test_dask_engine_on_an_existing_cluster(tmp_path):
                               "--engine", "dask", "--scheduler", address], env=env, capture_output=True, text=True,
                              timeout=240)
         assert run.returncode == 0, run.stderr
-        df = load(db)
-        assert len(df) == 3 and (df["status"] == "done").all() and df["solved"].all()
-    finally:
-        for p in reversed(procs):
-            p.terminate()
-        for p in procs:
-            p.wait(timeout=30)
+    df = load(db)
+    assert len(df) == 3 and (df["status"] == "done").all() and df["solved"].all()
+
+
+def test_workers_of_a_cluster_apart_run_one_numeric_thread(tmp_path):
+    """A worker started elsewhere with numpy loaded and two BLAS threads runs one once the engine
+    has joined its cluster (the environment alone no longer reaches a loaded numpy); the
+    engine's own process keeps its threads."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from studies.harness.engines import DaskEngine
+
+    env = {**os.environ, "OMP_NUM_THREADS": "2", "OPENBLAS_NUM_THREADS": "2"}
+    with _cluster_apart(tmp_path, env, "--preload", "numpy") as address:
+        with threadpool_limits(limits=2):
+            eng = DaskEngine(scheduler=address)
+            mine = {p["num_threads"] for p in threadpool_info()}
+        try:
+            eng.client.wait_for_workers(1, timeout=60)  # (one that joins later gets the plugin too)
+            per_worker = eng.client.run(lambda: sorted({p["num_threads"] for p in threadpool_info()}))
+        finally:
+            eng.close()
+    assert mine == {2}
+    assert len(per_worker) == 1 and all(v == [1] for v in per_worker.values()), per_worker

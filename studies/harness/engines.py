@@ -9,8 +9,8 @@ one loop that claims trials from the store, feeds an engine and commits each res
 completes.
 
 Every worker runs one numeric thread (:data:`studies.harness.trials.THREAD_ENV` is set before
-it imports numpy; a forked Dask worker, which inherits numpy loaded, has its thread pools
-limited instead); numba kernels are compiled once per checkout (``cache=True``) and loaded
+it imports numpy; in a worker of a cluster started elsewhere, numpy may be loaded already, and
+the plugin of :class:`DaskEngine` limits its thread pools instead); numba kernels are compiled once per checkout (``cache=True``) and loaded
 once per worker.
 """
 
@@ -20,7 +20,6 @@ import concurrent.futures as cf
 import logging
 import multiprocessing as mp
 import os
-import sys
 from typing import Any, Mapping
 
 from cellgrip.errors import OptionError
@@ -62,7 +61,7 @@ class SerialEngine:
 
 
 def _init_worker() -> None:
-    limit_threads(loaded=True)
+    limit_threads()  # (spawned: numpy loaded after THREAD_ENV was inherited, one thread already)
 
 
 class ProcessEngine:
@@ -129,29 +128,9 @@ class ProcessEngine:
         self._pool.shutdown(wait=False, cancel_futures=True)
 
 
-def _start_method() -> str:
-    """How the LocalCluster's nannies start their workers: ``fork`` on Linux, where a worker
-    then starts without importing ``distributed`` again (measured: a 2-worker cluster up in
-    0.3–0.6 s instead of 2.4–2.6 s, and closed in 0.1 s instead of 0.8–1.0 s); Dask's
-    configured method elsewhere (``spawn`` by default; macOS system libraries are not fork-safe).
-
-    A forked worker inherits the coordinator's open store connection and never uses it (workers
-    return results; only the coordinator writes), and :func:`~studies.harness.trials.limit_threads`
-    in its plugin limits the numeric thread pools numpy had already started. Forking a threaded
-    process carries the usual risk of a lock held by another thread at that instant; the
-    coordinator's other threads are idle when the cluster starts (checked: 25 cluster starts
-    beside two threads writing to SQLite, and 5 runs in which a worker was killed and its nanny
-    forked a new one mid-study, all trials done).
-    """
-    import dask
-
-    if sys.platform.startswith("linux"):
-        return "fork"
-    return str(dask.config.get("distributed.worker.multiprocessing-method", "spawn"))
-
-
 def _thread_limit_plugin():
-    """A Dask worker plugin setting one numeric thread in every worker of a cluster."""
+    """A Dask worker plugin setting one numeric thread in every worker of a cluster (the
+    environment for what the worker loads later, ``threadpoolctl`` for a numpy it has loaded)."""
     from distributed.diagnostics.plugin import WorkerPlugin
 
     class ThreadLimit(WorkerPlugin):
@@ -185,8 +164,7 @@ class DaskEngine:
             from .trials import THREAD_ENV
 
             with dask.config.set({"distributed.nanny.pre-spawn-environ": {**env, **THREAD_ENV},
-                                  "distributed.worker.profile.enabled": False,
-                                  "distributed.worker.multiprocessing-method": _start_method()}):
+                                  "distributed.worker.profile.enabled": False}):
                 self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                              dashboard_address=":0", silence_logs=logging.ERROR)
             self.client = Client(self._cluster)

@@ -44,7 +44,7 @@ def limit_threads(*, loaded: bool = False) -> None:
     Sets :data:`THREAD_ENV` in the environment (inherited by the workers it starts, read by the
     numeric libraries when they load). With ``loaded`` — in a worker, never in a coordinator,
     whose caller's numpy keeps its threads — the thread pools of libraries loaded already (a
-    worker forked from a process that imported numpy) are limited too, through ``threadpoolctl``.
+    Dask worker started elsewhere, with numpy imported) are limited too, through ``threadpoolctl``.
     """
     os.environ.update(THREAD_ENV)
     if loaded and "numpy" in sys.modules:
