@@ -67,7 +67,7 @@ class PlanningProblem:
     rotation_cost
         Whether the ``|Δθ|/ω`` term of Eq. 6 counts for G2/G3. ``False`` plans by length only
         (path 1 of Fig. 5).
-    footprint
+    footprint_override
         Override of the formation's footprint (for example one disc holding every formation,
         so that all formations follow the same path).
     """

@@ -1,0 +1,37 @@
+site_name: cellgrip
+site_description: Planning and closed-loop control of indirect optical-tweezers cell transport with bead gripper formations
+docs_dir: docs
+theme:
+  name: readthedocs
+  navigation_depth: 3
+strict: true
+markdown_extensions:
+  - tables
+  - toc:
+      permalink: true
+  - admonition
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: numpy
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            members_order: source
+            heading_level: 2
+            show_if_no_docstring: false
+            filters: ["!^_"]
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+nav:
+  - Home: index.md
+  - API reference:
+      - cellgrip: api/cellgrip.md
