@@ -33,5 +33,27 @@ validation:
   anchors: warn
 nav:
   - Home: index.md
+  - Getting started: getting-started.md
+  - Scenarios: scenarios.md
+  - Formations: formations.md
+  - Planners: planners.md
+  - Closed loop: closed-loop.md
+  - Controllers:
+      - Rules and MPC: controllers.md
+      - The MPC controller: mpc.md
+  - Studies: studies.md
+  - Formation selection: selection.md
+  - Reproducing the paper:
+      - Figures and Table II: paper.md
+      - Table II physics: table2.md
+  - Hardware and plug-ins:
+      - Hardware: hardware.md
+      - Plug-ins: plugins.md
+  - Physics: physics.md
+  - Benchmarks: benchmarks.md
+  - Design: design.md
   - API reference:
       - cellgrip: api/cellgrip.md
+      - Simulation and control: api/simulation.md
+      - Planners: api/planners.md
+      - Studies: api/studies.md
