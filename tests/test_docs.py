@@ -30,3 +30,15 @@ def test_docs_build_strict(tmp_path):
                  "studies.harness.run_study"):
         assert f'id="{name}"' in api, name
     assert (site / "index.html").is_file()
+
+
+def test_readme_links_exist():
+    """Every relative link and image of the README names a file of the checkout."""
+    import re
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    targets = re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text) + re.findall(r'<img src="([^"]+)"', text)
+    local = [t for t in targets if "://" not in t]
+    assert local, "the README links no page of the docs"
+    missing = [t for t in local if not (ROOT / t).exists()]
+    assert not missing, missing
