@@ -10,6 +10,7 @@ markdown_extensions:
   - toc:
       permalink: true
   - admonition
+  - attr_list
 plugins:
   - search
   - mkdocstrings:
