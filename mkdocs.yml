@@ -5,6 +5,8 @@ theme:
   name: readthedocs
   navigation_depth: 3
 strict: true
+extra_css:
+  - stylesheets/extra.css
 markdown_extensions:
   - tables
   - toc:
