@@ -1,4 +1,4 @@
-"""Speed of the lattice A* planner on ``scenarios/fig5.toml``; prints one JSON line.
+"""Speed of the lattice A* planner on ``cellgrip/scenarios/fig5.toml``; prints one JSON line.
 
 * **G3, 8 headings, Eq. 6 with rotation cost.** Median wall time of ``AStarPlanner().plan``
   after warm-up (numba compiled and cached), against the plain ``heapq`` reference of

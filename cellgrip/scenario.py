@@ -31,6 +31,8 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import dataclass
+from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
@@ -304,16 +306,17 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
     scenario = Scenario.from_dict(data, source=str(p))
     if not scenario.name:
-        scenario = scenario.replace(name=p.stem)
+        scenario = scenario.replace(name=Path(p.name).stem)
     return scenario
 
 
-def shipped_scenarios_dir() -> Path:
-    """Folder of the scenarios shipped with the toolkit (``scenarios/`` of the checkout)."""
-    return Path(__file__).resolve().parent.parent / "scenarios"
+def shipped_scenarios_dir() -> Traversable:
+    """Folder of the scenarios shipped with the toolkit: the package data ``cellgrip/scenarios/``
+    (read through :mod:`importlib.resources`, so it works from an installed wheel)."""
+    return resources.files("cellgrip") / "scenarios"
 
 
-def resolve_scenario_path(path: str | Path) -> Path:
+def resolve_scenario_path(path: str | Path) -> Path | Traversable:
     """The file for ``path``, or the shipped scenario of that name."""
     p = Path(path)
     if p.is_file():
@@ -327,4 +330,5 @@ def resolve_scenario_path(path: str | Path) -> Path:
 
 def list_shipped() -> list[str]:
     """Names of the shipped scenarios."""
-    return sorted(p.stem for p in shipped_scenarios_dir().glob("*.toml"))
+    return sorted(f.name.removesuffix(".toml") for f in shipped_scenarios_dir().iterdir()
+                  if f.name.endswith(".toml") and f.is_file())

@@ -1,6 +1,6 @@
 """Fig. 5: two A* paths on one layout, path 1 by length only and path 2 by the full Eq. 6.
 
-The paper gives no coordinates for Fig. 5; ``scenarios/fig5.toml`` is a *reconstructed* layout
+The paper gives no coordinates for Fig. 5; ``cellgrip/scenarios/fig5.toml`` is a *reconstructed* layout
 designed so that the qualitative result holds (path 2 is faster for G2/G3, path 1 for G4/G6)
 with numbers near the paper's. Both paths are planned once for a single disc that holds every
 formation's footprint, with the G2/G3 motion model (translate along the heading, rotate in
