@@ -20,16 +20,31 @@ sample:
 
 slmsuite (which pulls in OpenCV) is an optional dependency (``pip install cellgrip[holo]``),
 imported only inside :func:`spot_stats`. The values the physics model uses are computed once by
-``studies/holograms.py`` and stored with their settings in :mod:`cellgrip.hologram_table`; the
-model never needs slmsuite at run time. See ``docs/table2.md`` ("Holograms").
+``studies/holograms.py`` and stored with their settings in the package data file
+``cellgrip/data/hologram_table.json``, read at import into :data:`TABLE`; the model never needs
+slmsuite at run time. See ``docs/table2.md`` ("Holograms").
+
+:data:`TABLE` holds:
+
+* ``TABLE['formations'][kind]`` — ``n``, efficiency, uniformity and weakest-trap efficiency of the
+  formation's WGS hologram (default spacing);
+* ``TABLE['rings'][n]`` — the same for ``n`` spots on a ring (integer keys; used for any other
+  pattern);
+* ``TABLE['switch'][kind][speed]`` — relative trap intensity and progress along the jump while the
+  SLM switches one tick's translation at that speed (µm/s, key as ``f"{v:g}"``); ``s`` is the LC
+  progress 0…1;
+* ``TABLE['settings']`` — the :class:`HologramSettings` and the rest of what produced the values.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import asdict, dataclass
+from importlib import resources
 
 import numpy as np
+
 
 
 @dataclass(frozen=True)
@@ -246,3 +261,23 @@ def switch_profile(positions_um, shift_um, settings: HologramSettings | None = N
         prog_s.append(float(np.mean(prog)))
     return {"s": [float(v) for v in s_values], "intensity": inten_s, "progress": prog_s,
             "shift_um": [float(v) for v in np.asarray(shift_um, float)]}
+
+
+def table_to_json(table: dict) -> str:
+    """The text of ``cellgrip/data/hologram_table.json`` for ``table`` (floats as their exact repr)."""
+    return json.dumps(table, indent=1, allow_nan=False) + "\n"
+
+
+def table_from_json(text: str) -> dict:
+    """The table from the text of :func:`table_to_json` (``rings`` keyed by integer again)."""
+    table = json.loads(text)
+    table["rings"] = {int(n): v for n, v in table["rings"].items()}
+    return table
+
+
+def _read_table() -> dict:
+    return table_from_json((resources.files("cellgrip") / "data" / "hologram_table.json").read_text(encoding="utf-8"))
+
+
+TABLE: dict = _read_table()
+"""The computed spot-hologram values (see the module docstring), read from the package data."""

@@ -3,18 +3,17 @@
 For each formation's trap pattern (default spacing) and for rings of 1–12 spots, the WGS spot
 hologram of :func:`cellgrip.hologram.spot_stats`; for each formation and each Table II speed, the
 switch profile of one SLM tick's translation (:func:`cellgrip.hologram.switch_profile`). Writes
-:mod:`cellgrip.hologram_table` (a small Python module of values and the settings that produced
-them) and prints it as a table::
+the package data file ``cellgrip/data/hologram_table.json`` (the values and the settings that
+produced them, read at import into :data:`cellgrip.hologram.TABLE`) and prints it as a table::
 
     python studies/holograms.py                 # 512² SLM, ~2–5 min on 2 busy cores
-    python studies/holograms.py --slm-pixels 128 --out /tmp/table.py   # a quick check
+    python studies/holograms.py --slm-pixels 128 --out /tmp/table.json   # a quick check
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import pprint
 import time
 from pathlib import Path
 
@@ -22,7 +21,7 @@ import numpy as np
 
 from cellgrip.files import write_text
 from cellgrip.formations import KINDS, Formation
-from cellgrip.hologram import HologramSettings, optimise_phase, spot_stats, switch_profile
+from cellgrip.hologram import HologramSettings, optimise_phase, spot_stats, switch_profile, table_to_json
 from cellgrip.physics import PAPER_TABLE2_SPEEDS_UM_S
 
 RING_RADIUS_UM = 5.0
@@ -34,7 +33,8 @@ RING_SIZES = tuple(range(1, 13))
 SLM_RATE_HZ = 15.0
 """SLM update rate of the BioRyx 200 (the paper): the jump per tick is ``v / 15 Hz``."""
 
-TABLE_MODULE = Path(__file__).resolve().parents[1] / "cellgrip" / "hologram_table.py"
+TABLE_FILE = Path(__file__).resolve().parents[1] / "cellgrip" / "data" / "hologram_table.json"
+"""The package data file the table is written to by default (in the checkout)."""
 
 
 def ring(n: int, radius_um: float = RING_RADIUS_UM) -> np.ndarray:
@@ -80,21 +80,6 @@ def _slmsuite_version() -> str:
     return version("slmsuite")
 
 
-def module_text(table: dict) -> str:
-    """The source of :mod:`cellgrip.hologram_table`."""
-    body = pprint.pformat(table, width=110, sort_dicts=False)
-    return (
-        '"""Computed spot-hologram values (written by ``studies/holograms.py``; do not edit by hand).\n\n'
-        "``TABLE['formations'][kind]``: efficiency, uniformity and weakest-trap efficiency of the\n"
-        "formation's WGS hologram; ``TABLE['rings'][n]``: the same for n spots on a ring (any other\n"
-        "pattern); ``TABLE['switch'][kind][speed]``: relative trap intensity and progress along the\n"
-        "jump while the SLM switches one tick's translation (``s`` = LC progress 0…1). Settings in\n"
-        "``TABLE['settings']``. See ``docs/table2.md`` (\"Holograms\").\n"
-        '"""\n\n'
-        f"TABLE = {body}\n"
-    )
-
-
 def format_table(table: dict) -> str:
     """Efficiency, uniformity and mid-switch intensity per formation."""
     lines = ["formation  n  efficiency  uniformity  weakest  min intensity during a switch (7 / 8.5 / 10 µm/s)"]
@@ -110,11 +95,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--slm-pixels", type=int, default=HologramSettings.slm_pixels)
     ap.add_argument("--iterations", type=int, default=HologramSettings.iterations)
-    ap.add_argument("--out", type=Path, default=TABLE_MODULE, help="module to write (default cellgrip/hologram_table.py)")
+    ap.add_argument("--out", type=Path, default=TABLE_FILE,
+                    help="JSON file to write (default cellgrip/data/hologram_table.json)")
     args = ap.parse_args(argv)
     settings = HologramSettings(slm_pixels=args.slm_pixels, iterations=args.iterations)
     table = compute(settings)
-    write_text(args.out, module_text(table))
+    write_text(args.out, table_to_json(table))
     print(format_table(table))
     print(f"wrote {args.out}")
     return 0

@@ -7,9 +7,11 @@ squares (:func:`cellgrip.control.mpc_ident.fit_gains`), and scores the fit on a 
 (another seed, 1 µm/s — the scenarios' speed —, a direction between the identified ones): the RMS error of the 10-tick
 open-loop prediction of the cell, next to the naive model "the cell keeps its offset".
 
-Prints one JSON line per fit and, at the end, the ``FITTED_GAINS`` table to paste into
-``cellgrip/control/mpc_model.py``; ``--out FILE`` also writes everything as JSON. Results and
-how to read them: docs/mpc.md. Run::
+Prints one JSON line per fit and writes the fitted tables (gains, lag factors, hold speeds) to
+the package data file ``cellgrip/data/mpc_model.json`` that :mod:`cellgrip.control.mpc_model`
+reads at import (``--model FILE`` writes another file; with ``--formations`` only those
+formations' entries of the file are replaced); ``--out FILE`` also writes the whole report as
+JSON. Results and how to read them: docs/mpc.md. Run::
 
     python studies/identify_mpc.py [--duration 15] [--seed 0] [--out out/mpc_ident.json]
 """
@@ -19,19 +21,22 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from pprint import pformat
+from pathlib import Path
 
 import numpy as np
 
 from cellgrip.control.mpc_ident import fit_gains, held_ticks, prediction_error, simulate_push, tau_from_phi
 from cellgrip.control.mpc_model import (IDENT_DIRECTIONS_DEG, IDENT_SPEEDS_UM_S, LOW_POWER_FRACTION,
-                                        lag_time_constant_s)
-from cellgrip.files import write_json
+                                        lag_time_constant_s, model_from_json, model_to_json)
+from cellgrip.files import write_json, write_text
 from cellgrip.formations import KINDS, Formation
 from cellgrip.physics import PAPER_TABLE2_MIN_POWER_W, PhysicalParams
 
 HELD_OUT_SPEED_UM_S = 1.0
 HELD_OUT_SEED_OFFSET = 1000
+
+MODEL_FILE = Path(__file__).resolve().parents[1] / "cellgrip" / "data" / "mpc_model.json"
+"""The package data file the fitted tables are written to by default (in the checkout)."""
 
 
 def level_power_w(kind: str, level: str) -> float:
@@ -80,11 +85,24 @@ def held_out(kind: str, level: str, rows: list[dict], duration_s: float, seed: i
             "phi": phi}
 
 
+def merged_model(path: Path, fitted: dict, lag: dict, hold: dict, seed: int, duration_s: float) -> dict:
+    """The model of the data file ``path`` (if it exists) with the formations of ``fitted``,
+    ``lag`` and ``hold`` replaced, and the identification settings of this run."""
+    model = (model_from_json(path.read_text(encoding="utf-8")) if path.is_file() else
+             {"fitted_gains": {}, "fitted_lag_phi": {}, "fitted_hold_speeds": {}})
+    model["identification"] = {"seed": seed, "duration_s": duration_s}
+    for key, new in (("fitted_gains", fitted), ("fitted_lag_phi", lag), ("fitted_hold_speeds", hold)):
+        model[key] = {**model[key], **new}
+    return model
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=15.0, help="simulated seconds per push (default 15)")
     ap.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     ap.add_argument("--formations", default=",".join(KINDS), help="comma-separated kinds (default all)")
+    ap.add_argument("--model", type=Path, default=MODEL_FILE,
+                    help="model data file to write (default cellgrip/data/mpc_model.json)")
     ap.add_argument("--out", default=None, help="also write the results as JSON to this file")
     args = ap.parse_args(argv)
     fitted: dict = {}
@@ -108,9 +126,8 @@ def main(argv=None) -> int:
             pushed = rows[:1] if Formation(kind).needs_rotation else rows
             vmax = min(max(r["held_speeds_um_s"], default=0.0) for r in pushed)
             hold.setdefault(kind, {})[level] = (round(level_power_w(kind, level), 4), vmax)
-    print("FITTED_GAINS = " + pformat(fitted, width=110))
-    print("FITTED_LAG_PHI = " + pformat(lag, width=110))
-    print("FITTED_HOLD_SPEEDS = " + pformat(hold, width=110))
+    write_text(args.model, model_to_json(merged_model(args.model, fitted, lag, hold, args.seed, args.duration)))
+    print(f"wrote {args.model}")
     if args.out:
         gains_json = {k: {lv: {str(d): g for d, g in t.items()} for lv, t in v.items()} for k, v in fitted.items()}
         write_json(args.out, {**report, "fitted_gains": gains_json, "fitted_lag_phi": lag,

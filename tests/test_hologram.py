@@ -5,7 +5,7 @@ import pytest
 
 from cellgrip.formations import Formation
 from cellgrip.hologram import HologramSettings, far_field, spot_pixels, spot_stats, switch_profile
-from cellgrip.hologram_table import TABLE
+from cellgrip.hologram import TABLE
 
 slmsuite = pytest.importorskip("slmsuite", reason="the hologram computation needs cellgrip[holo]")
 
@@ -57,3 +57,18 @@ def test_stored_table_is_what_slmsuite_computes():
         st = spot_stats(Formation(kind).beads(0, 0, 0), s)
         for key in ("efficiency", "uniformity", "weakest_efficiency"):
             assert st[key] == pytest.approx(TABLE["formations"][kind][key], abs=2e-3)
+
+
+def test_generator_writes_a_table_that_loads(tmp_path):
+    from cellgrip.hologram import table_from_json, table_to_json
+    from studies import holograms
+
+    out = tmp_path / "hologram_table.json"
+    assert holograms.main(["--slm-pixels", "128", "--iterations", "3", "--out", str(out)]) == 0
+    text = out.read_text(encoding="utf-8")
+    table = table_from_json(text)
+    assert table_to_json(table) == text
+    assert table["settings"]["slm_pixels"] == 128 and table["settings"]["iterations"] == 3
+    for key in ("formations", "rings", "switch"):
+        assert list(table[key]) == list(TABLE[key])
+    assert 0.75 < table["formations"]["G4"]["efficiency"] < 0.97

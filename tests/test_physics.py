@@ -111,7 +111,7 @@ def test_power_split(p):
 
 
 def test_computed_hologram_efficiency(p):
-    from cellgrip.hologram_table import TABLE
+    from cellgrip.hologram import TABLE
 
     assert p.hologram == "computed"
     for kind, n in (("G2", 2), ("G3", 3), ("G4", 4), ("G6", 6)):

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from cellgrip.hologram_table import TABLE
+from cellgrip.hologram import TABLE
 from cellgrip.sim.slm import SlmSwitching, mean_switch_profile
 
 

@@ -5,7 +5,8 @@ at the SLM rate (traps on the rig's 0.15 µm grid), along one direction at one s
 random excitation across and along it; :func:`fit_gains` fits the contact-coupling gains and the
 bead lag factor by least squares; :func:`prediction_error` scores a model on a held-out push
 (N-tick open-loop prediction of the cell). The script ``studies/identify_mpc.py`` runs the whole
-identification and writes the table of :data:`~cellgrip.control.mpc_model.FITTED_GAINS`
+identification and writes the model data file ``cellgrip/data/mpc_model.json`` that
+:data:`~cellgrip.control.mpc_model.FITTED_GAINS` and the other fitted tables are read from
 (docs/mpc.md).
 """
 

@@ -15,14 +15,18 @@ State at SLM tick k (all µm, world frame):
 
 The gains are identified from the simulator (:func:`identify` and the script
 ``studies/identify_mpc.py``; fitted values, residuals and how to rerun: ``docs/mpc.md``) and
-stored in :data:`FITTED_GAINS` per formation, power level and push direction relative to the
-formation's body frame; :func:`gains_for` looks them up using the formation's symmetry.
+stored in the package data file ``cellgrip/data/mpc_model.json``, read at import into
+:data:`FITTED_GAINS` (per formation, power level and push direction relative to the formation's
+body frame), :data:`FITTED_LAG_PHI` and :data:`FITTED_HOLD_SPEEDS`; :func:`gains_for` looks the
+gains up using the formation's symmetry.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
+from importlib import resources
 
 import numpy as np
 
@@ -46,40 +50,50 @@ mirror-symmetric) these cover every direction; G2/G3 only translate roughly alon
 IDENT_SPEEDS_UM_S = (0.5, 1.0, 1.5)
 """Push speeds of the identification, µm/s."""
 
-# Identification output of ``studies/identify_mpc.py`` (seed 0; see docs/mpc.md for the fit's
-# residuals and how to rerun): kind -> power level -> direction (deg) ->
-# (g_par, g_perp, h_par, h_perp, w_par_um). Not hand-tuned: rerun the script to refresh them.
-FITTED_GAINS: dict[str, dict[str, dict[float, tuple[float, float, float, float, float]]]] = {'G2': {'low': {0.0: (0.6873, 0.4139, 0.0854, 0.0299, 0.0056), 30.0: (0.602, 0.5099, 0.0756, 0.0, -0.003)},
-        'table2': {0.0: (0.7209, 0.549, 0.1692, 0.062, 0.0158), 30.0: (0.5311, 0.0, 0.1668, 0.0, 0.0086)}},
- 'G3': {'low': {0.0: (0.0, 0.7158, 0.0412, 0.1304, 0.0228), 30.0: (0.3825, 1.1342, 0.0308, 0.0009, 0.0096)},
-        'table2': {0.0: (0.0, 0.6331, 0.2649, 0.3615, 0.0187),
-                   30.0: (0.5674, 0.8522, 0.1585, 0.0707, 0.005)}},
- 'G4': {'low': {0.0: (0.3795, 0.2419, 0.1315, 0.126, 0.0086),
-                22.5: (0.2667, 0.3306, 0.1752, 0.1328, 0.0025),
-                45.0: (0.3064, 0.8885, 0.2, 0.2173, -0.0002)},
-        'table2': {0.0: (0.4616, 0.6449, 0.6708, 0.3022, -0.0),
-                   22.5: (0.532, 0.6712, 0.5355, 0.2547, -0.0017),
-                   45.0: (0.5144, 0.489, 0.5759, 0.7503, -0.0047)}},
- 'G6': {'low': {0.0: (0.3537, 0.0, 0.3228, 0.6006, 0.0009),
-                15.0: (0.3112, 0.5919, 0.2774, 0.2787, 0.0031),
-                30.0: (0.5973, 0.5772, 0.1566, 0.1553, 0.004)},
-        'table2': {0.0: (0.7134, 0.5836, 0.6654, 0.6991, -0.0041),
-                   15.0: (0.76, 0.7994, 0.4576, 0.4882, -0.0029),
-                   30.0: (0.6336, 0.6757, 0.6656, 0.465, -0.0025)}}}
+def model_to_json(model: dict) -> str:
+    """The text of ``cellgrip/data/mpc_model.json`` for ``model`` (keys ``identification``,
+    ``fitted_gains``, ``fitted_lag_phi``, ``fitted_hold_speeds``, as :func:`model_from_json`
+    returns them); floats as their exact repr."""
+    gains = {k: {lv: {repr(float(d)): list(g) for d, g in t.items()} for lv, t in v.items()}
+             for k, v in model["fitted_gains"].items()}
+    hold = {k: {lv: list(pt) for lv, pt in v.items()} for k, v in model["fitted_hold_speeds"].items()}
+    data = {"identification": model["identification"], "fitted_gains": gains,
+            "fitted_lag_phi": model["fitted_lag_phi"], "fitted_hold_speeds": hold}
+    return json.dumps(data, indent=1, allow_nan=False) + "\n"
 
-# Bead lag factor φ per tick (same script; τ = −Δt/ln φ, compared with γ/k in docs/mpc.md).
-FITTED_LAG_PHI: dict[str, dict[str, float]] = {'G2': {'low': 0.8482, 'table2': 0.5529},
- 'G3': {'low': 0.7408, 'table2': 0.4117},
- 'G4': {'low': 0.7259, 'table2': 0.3347},
- 'G6': {'low': 0.7077, 'table2': 0.291}}
 
-# Points of the escape bound: per power level, (total laser power W, fastest speed µm/s at which
-# the formation held its cell in every pushed direction of the identification; same script).
-# Lower bounds: 1.5 µm/s was the fastest speed tried. :func:`hold_speed_line` joins them.
-FITTED_HOLD_SPEEDS: dict[str, dict[str, tuple[float, float]]] = {'G2': {'low': (0.06, 1.5), 'table2': (0.2, 1.5)},
- 'G3': {'low': (0.12, 0.5), 'table2': (0.4, 1.5)},
- 'G4': {'low': (0.18, 1.5), 'table2': (0.6, 1.5)},
- 'G6': {'low': (0.3, 1.5), 'table2': (1.0, 1.5)}}
+def model_from_json(text: str) -> dict:
+    """The model tables from the text of :func:`model_to_json`: directions as float keys, gain
+    rows and hold-speed points as tuples."""
+    data = json.loads(text)
+    gains = {k: {lv: {float(d): tuple(g) for d, g in t.items()} for lv, t in v.items()}
+             for k, v in data["fitted_gains"].items()}
+    hold = {k: {lv: tuple(pt) for lv, pt in v.items()} for k, v in data["fitted_hold_speeds"].items()}
+    return {"identification": data["identification"], "fitted_gains": gains,
+            "fitted_lag_phi": data["fitted_lag_phi"], "fitted_hold_speeds": hold}
+
+
+def _read_model() -> dict:
+    return model_from_json((resources.files("cellgrip") / "data" / "mpc_model.json").read_text(encoding="utf-8"))
+
+
+MODEL = _read_model()
+"""The identified model as read from the package data file ``cellgrip/data/mpc_model.json``
+(written by ``studies/identify_mpc.py``): ``identification`` (its ``seed`` and ``duration_s``
+per push) and the tables below."""
+
+FITTED_GAINS: dict[str, dict[str, dict[float, tuple[float, float, float, float, float]]]] = MODEL["fitted_gains"]
+"""Contact-coupling gains: kind -> power level -> push direction (deg, body frame) ->
+``(g_par, g_perp, h_par, h_perp, w_par_um)`` (see :class:`PushGains`). Identification output (seed 0;
+docs/mpc.md has the fit's residuals and how to rerun), not hand-tuned: rerun the script to refresh them."""
+
+FITTED_LAG_PHI: dict[str, dict[str, float]] = MODEL["fitted_lag_phi"]
+"""Bead lag factor φ per tick: kind -> power level -> φ (``τ = −Δt/ln φ``, compared with ``γ/k`` in docs/mpc.md)."""
+
+FITTED_HOLD_SPEEDS: dict[str, dict[str, tuple[float, float]]] = MODEL["fitted_hold_speeds"]
+"""Points of the escape bound: kind -> power level -> (total laser power W, fastest speed µm/s at
+which the formation held its cell in every pushed direction of the identification). Lower bounds:
+1.5 µm/s was the fastest speed tried. :func:`hold_speed_line` joins them."""
 
 
 def hold_speed_line(kind: str, table: dict | None = None) -> tuple[float, float] | None:
@@ -205,5 +219,6 @@ def predict(x0, e0, d0, u_seq, gains: PushGains, psi_rad: float, phi: float, dri
     return {"x": x, "e": e, "d": d, "cell": x + d}
 
 
-__all__ = ["FITTED_GAINS", "FITTED_HOLD_SPEEDS", "FITTED_LAG_PHI", "IDENT_DIRECTIONS_DEG", "IDENT_SPEEDS_UM_S", "LOW_POWER_FRACTION", "POWER_LEVELS",
-           "PushGains", "gains_for", "hold_speed_line", "lag_factor", "lag_time_constant_s", "predict"]
+__all__ = ["FITTED_GAINS", "FITTED_HOLD_SPEEDS", "FITTED_LAG_PHI", "IDENT_DIRECTIONS_DEG", "IDENT_SPEEDS_UM_S", "LOW_POWER_FRACTION",
+           "MODEL", "POWER_LEVELS", "PushGains", "gains_for", "hold_speed_line", "lag_factor",
+           "lag_time_constant_s", "model_from_json", "model_to_json", "predict"]
