@@ -16,8 +16,9 @@ $(BIN)/activate: pyproject.toml
 demo: $(BIN)/activate
 	$(BIN)/cellgrip demo --out $(OUT)
 
+# the fast suite and the wheel-install check (tests/test_install.py, marked slow and install)
 test: $(BIN)/activate
-	$(BIN)/python -m pytest -q -n 2 -m "not slow"
+	$(BIN)/python -m pytest -q -n 2 -m "not slow or install"
 
 test-all: $(BIN)/activate
 	$(BIN)/python -m pytest -q -n 2

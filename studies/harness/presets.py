@@ -13,6 +13,7 @@ import dataclasses
 import tempfile
 import tomllib
 from contextlib import contextmanager
+from importlib import resources
 from pathlib import Path
 from typing import Any, Iterator, Mapping, Sequence
 
@@ -33,8 +34,8 @@ def _engine(workers: int) -> str:
 
 
 # -- Table II -----------------------------------------------------------------------------------
-SWEEP_SPEC = Path(__file__).resolve().parents[1] / "specs" / "formation-selection.toml"
-"""The formation-selection sweep Table II is a slice of."""
+SWEEP_SPEC = resources.files("studies") / "specs" / "formation-selection.toml"
+"""The formation-selection sweep Table II is a slice of (package data of ``studies``)."""
 
 TABLE2_SLICE = {"object_kind": "bead", "beads_at_object_height": True, "physics.cell_radius_um": 2.5}
 """Table II's settings within the sweep: the 5 µm silica bead (the beads' radius), gripped at its height."""
@@ -42,7 +43,7 @@ TABLE2_SLICE = {"object_kind": "bead", "beads_at_object_height": True, "physics.
 
 def sweep_spec_data() -> dict[str, Any]:
     """The shipped formation-selection sweep as TOML data."""
-    return tomllib.loads(SWEEP_SPEC.read_text())
+    return tomllib.loads(SWEEP_SPEC.read_text(encoding="utf-8"))
 
 
 def table2_spec_text(kinds: Sequence[str], speeds: Sequence[float], seeds: int, required: int,
