@@ -29,7 +29,8 @@ from studies.episodes import run_episode
 
 SCENARIOS = ("fig5", "open", "cluttered", "narrow", "blocked")
 KINDS = ("G2", "G3", "G4", "G6")
-TIMING = {"planning_cpu_s", "control_cpu_s", "estimator_cpu_s", "controller_median_ms", "estimator_median_ms"}
+TIMING = {"planning_cpu_s", "control_cpu_s", "estimator_cpu_s", "controller_median_ms", "controller_p99_ms",
+          "estimator_median_ms"}
 EPISODES = (("fig5", "G2", 1), ("fig5", "G3", 0), ("fig5", "G6", 0), ("open", "G4", 0), ("cluttered", "G4", 1))
 
 
