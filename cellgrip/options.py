@@ -225,6 +225,13 @@ class Settings:
         return {name: getattr(self, name) for name in self.names()}
 
 
+@dataclass(frozen=True)
+class NoOptions(Settings):
+    """The settings of a component that takes no options."""
+
+    component: ClassVar[str] = "component"
+
+
 def options_table(settings_cls: type[Settings]) -> str:
     """The declared options of ``settings_cls`` as an aligned plain-text table."""
     rows = [("option", "type", "default", "valid", "description")]
@@ -237,4 +244,4 @@ def options_table(settings_cls: type[Settings]) -> str:
     return "\n".join(line.rstrip() for line in lines)
 
 
-__all__ = ["Declaration", "Settings", "is_integer", "is_number", "option", "options_table"]
+__all__ = ["Declaration", "NoOptions", "Settings", "is_integer", "is_number", "option", "options_table"]

@@ -20,13 +20,14 @@ It holds no dynamics (that is :mod:`cellgrip.sim`) and no rig limits (:mod:`cell
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from functools import cached_property, lru_cache
+from typing import ClassVar
 
 import numpy as np
 
 from .errors import OptionError
-from .options import is_number
+from .options import Settings, option
 from .table_cache import cached_arrays
 from .units import kt_pn_um
 
@@ -188,7 +189,7 @@ HOLOGRAM_MODELS = ("computed", "per_spot_loss")
 
 
 @dataclass(frozen=True)
-class PhysicalParams:
+class PhysicalParams(Settings):
     """Every physical value of the simulator, with its source (``docs/physics.md``).
 
     Units: µm, s, pN, W unless a name says otherwise. Edit with :func:`dataclasses.replace`.
@@ -266,74 +267,47 @@ class PhysicalParams:
         tracking at ≈ 107 nm/px; docs/physics.md).
     """
 
-    temperature_k: float = 293.15
-    viscosity_pa_s: float = 1.002e-3
-    bead_radius_um: float = 2.5
-    cell_radius_um: float = 2.5
-    bead_index: float = 1.46
-    cell_index: float = 1.38
-    medium_index: float = 1.33
-    bead_density_kg_m3: float = 2000.0
-    cell_density_kg_m3: float = 1100.0
-    medium_density_kg_m3: float = 998.0
-    bead_gap_um: float = 1.0
-    cell_gap_um: float = 0.06
-    resting_bead_gap_um: float = 0.0063
-    numerical_aperture: float = 1.25
-    wavelength_um: float = 0.532
-    trap_profile: str = "ray_optics"
-    gaussian_sigma_over_radius: float = 0.8
-    gaussian_peak_q: float = 0.22
-    sample_efficiency: float = 0.0527
-    hologram: str = "computed"
-    hologram_efficiency_1: float = 1.0
-    hologram_loss_per_spot: float = 0.345
-    contact_stiffness_pn_um: float = 100.0
-    max_trap_power_w: float = 0.05
-    dt_s: float | None = None
-    camera_noise_um: float = 0.02
+    component: ClassVar[str] = "physics"
 
-    _POSITIVE = (
-        "temperature_k", "viscosity_pa_s", "bead_radius_um", "cell_radius_um", "bead_index",
-        "cell_index", "medium_index", "bead_density_kg_m3", "cell_density_kg_m3",
-        "medium_density_kg_m3", "bead_gap_um", "cell_gap_um", "resting_bead_gap_um", "wavelength_um",
-        "gaussian_sigma_over_radius", "gaussian_peak_q", "contact_stiffness_pn_um",
-        "max_trap_power_w",
-    )
+    temperature_k: float = option(293.15, "temperature, K", gt=0)
+    viscosity_pa_s: float = option(1.002e-3, "viscosity of the medium, Pa·s", gt=0)
+    bead_radius_um: float = option(2.5, "silica bead radius, µm", gt=0)
+    cell_radius_um: float = option(2.5, "cell radius, µm", gt=0)
+    bead_index: float = option(1.46, "refractive index of the beads (> medium_index)", gt=0)
+    cell_index: float = option(1.38, "refractive index of the cell (> medium_index)", gt=0)
+    medium_index: float = option(1.33, "refractive index of the medium", gt=0)
+    bead_density_kg_m3: float = option(2000.0, "bead density, kg/m³", gt=0)
+    cell_density_kg_m3: float = option(1100.0, "cell density, kg/m³", gt=0)
+    medium_density_kg_m3: float = option(998.0, "medium density, kg/m³", gt=0)
+    bead_gap_um: float = option(1.0, "surface gap of a trapped bead above the coverslip, µm", gt=0)
+    cell_gap_um: float = option(0.06, "surface gap of the cell above the coverslip, µm", gt=0)
+    resting_bead_gap_um: float = option(0.0063, "surface gap of a free bead resting on the coverslip, µm", gt=0)
+    numerical_aperture: float = option(1.25, "effective NA of the trapping beam in water (< medium_index)", gt=0)
+    wavelength_um: float = option(0.532, "trapping laser vacuum wavelength, µm", gt=0)
+    trap_profile: str = option("ray_optics", "lateral trap-force profile", choices=TRAP_PROFILES)
+    gaussian_sigma_over_radius: float = option(0.8, "σ/a of the Gaussian-derivative trap profile", gt=0)
+    gaussian_peak_q: float = option(0.22, "peak lateral efficiency Q of the Gaussian profile", gt=0)
+    sample_efficiency: float = option(0.0527, "fraction of the laser power reaching the sample", gt=0, le=1)
+    hologram: str = option("computed", "how the hologram efficiency is found", choices=HOLOGRAM_MODELS)
+    hologram_efficiency_1: float = option(1.0, "one-spot hologram efficiency (per_spot_loss)", gt=0, le=1)
+    hologram_loss_per_spot: float = option(0.345, "β of the per_spot_loss law", ge=0)
+    contact_stiffness_pn_um: float = option(100.0, "soft-contact stiffness, pN/µm", gt=0)
+    max_trap_power_w: float = option(0.05, "largest per-trap sample power the time step resolves, W", gt=0)
+    dt_s: float | None = option(None, "time step, s (none: derived)", kind=float, gt=0, le=1e-2, none_ok=True)
+    camera_noise_um: float = option(0.02, "default rms detection noise, µm", ge=0)
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name in ("trap_profile", "dt_s", "hologram"):
-                continue
-            if not is_number(v):
-                raise OptionError(f"PhysicalParams.{f.name} must be a finite number; got {v!r}")
-        for name in self._POSITIVE:
-            if getattr(self, name) <= 0:
-                raise OptionError(f"PhysicalParams.{name} must be > 0; got {getattr(self, name)!r}")
-        if self.hologram not in HOLOGRAM_MODELS:
-            raise OptionError(f"PhysicalParams.hologram must be one of {HOLOGRAM_MODELS}; got {self.hologram!r}")
-        if self.trap_profile not in TRAP_PROFILES:
-            raise OptionError(f"PhysicalParams.trap_profile must be one of {TRAP_PROFILES}; got {self.trap_profile!r}")
-        if not (0 < self.numerical_aperture < self.medium_index):
+    def check(self) -> None:
+        if not self.numerical_aperture < self.medium_index:
             raise OptionError(
-                f"PhysicalParams.numerical_aperture must be in (0, medium_index={self.medium_index:g}); "
+                f"physics: option numerical_aperture must be in (0, medium_index={self.medium_index:g}); "
                 f"got {self.numerical_aperture!r}"
             )
-        for name in ("sample_efficiency", "hologram_efficiency_1"):
-            v = getattr(self, name)
-            if not (0 < v <= 1):
-                raise OptionError(f"PhysicalParams.{name} must be in (0, 1]; got {v!r}")
-        if self.hologram_loss_per_spot < 0:
-            raise OptionError(f"PhysicalParams.hologram_loss_per_spot must be ≥ 0; got {self.hologram_loss_per_spot!r}")
         for name in ("bead_index", "cell_index"):
             if getattr(self, name) <= self.medium_index:
                 raise OptionError(
-                    f"PhysicalParams.{name} must exceed medium_index={self.medium_index:g} (a trap must attract "
+                    f"physics: option {name} must exceed medium_index={self.medium_index:g} (a trap must attract "
                     f"the particle); got {getattr(self, name)!r}"
                 )
-        if self.dt_s is not None and not (isinstance(self.dt_s, (int, float)) and 0 < self.dt_s <= 1e-2):
-            raise OptionError(f"PhysicalParams.dt_s must be None or in (0, 0.01] s; got {self.dt_s!r}")
 
     # -- thermal ------------------------------------------------------------------------------
     @property

@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from cellgrip.options import NoOptions
+
 from cellgrip.control import REGISTRY, MANEUVERS, Controller, ControllerContext, TrapCommand, available, make_controller
 from cellgrip.control.rules import RulesController, RulesSettings, compress_waypoints
 from cellgrip.errors import OptionError
@@ -87,6 +89,7 @@ class _Still:
     """A plug-in controller that keeps the traps where the formation starts and says ``track``."""
 
     name = "still"
+    Settings = NoOptions
 
     def __init__(self, context: ControllerContext, **options):
         self.context = context

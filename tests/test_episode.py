@@ -13,6 +13,8 @@ import math
 import numpy as np
 import pytest
 
+from cellgrip.options import NoOptions
+
 import planners
 from cellgrip.episode import (
     OUTCOMES,
@@ -302,6 +304,7 @@ class _Tracker:
     """A plug-in controller that does not think in maneuvers: it glides to the last waypoint ("track")."""
 
     name = "tracker"
+    Settings = NoOptions
 
     def __init__(self, context, **options):
         self.context = context

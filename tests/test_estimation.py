@@ -8,6 +8,8 @@ import pickle
 
 import numpy as np
 import pytest
+
+from cellgrip.options import NoOptions
 from filterpy.kalman import KalmanFilter
 
 from cellgrip.errors import OptionError
@@ -214,6 +216,7 @@ class _Oracle:
     """A plug-in estimator: the detections nearest the last commanded centre and traps, as they are."""
 
     name = "oracle"
+    Settings = NoOptions
 
     def __init__(self, context: EstimatorContext, **options):
         self.context = context

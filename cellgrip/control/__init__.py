@@ -22,6 +22,7 @@ import numpy as np
 
 from ..errors import OptionError
 from ..formations import Formation
+from ..options import Settings
 from ..registry import Registry
 from .context import ControllerContext
 
@@ -91,8 +92,11 @@ class TrapCommand:
 class Controller(Protocol):
     """A formation controller: what the episode loop uses of one.
 
-    Built as ``cls(context, **options)`` (:func:`make_controller`), with ``options`` validated
-    by the class attribute ``Settings`` (a :class:`cellgrip.options.Settings`).
+    Every controller declares its options as the class attribute ``Settings`` (a
+    :class:`cellgrip.options.Settings`; :class:`~cellgrip.options.NoOptions` for none). It is
+    built as ``cls(context, settings=SETTINGS)`` with those options already validated (by
+    :class:`~cellgrip.episode.EpisodeConfig`), or as ``cls(context, **options)``
+    (:func:`make_controller`).
 
     Attributes
     ----------
@@ -157,8 +161,8 @@ def available() -> list[str]:
     return REGISTRY.names()
 
 
-def make_controller(name: str, context: ControllerContext, **options: Any) -> Controller:
-    """The controller registered as ``name``, acting in ``context``, with its own ``options``.
+def make_controller(name: str, context: ControllerContext, settings: Settings | None = None, **options: Any) -> Controller:
+    """The controller registered as ``name``, acting in ``context``, with its own options.
 
     Parameters
     ----------
@@ -166,8 +170,11 @@ def make_controller(name: str, context: ControllerContext, **options: Any) -> Co
         Registry name (:func:`available`).
     context
         Formation, rig limits, Eq. 6 speeds and power budget.
+    settings
+        The controller's options as its validated ``Settings`` object (what
+        :class:`~cellgrip.episode.EpisodeConfig` keeps as ``controller_settings``); or
     options
-        The controller's own options (``cellgrip options controller NAME`` lists them).
+        the same as keywords (``cellgrip options controller NAME`` lists them).
 
     Raises
     ------
@@ -176,6 +183,8 @@ def make_controller(name: str, context: ControllerContext, **options: Any) -> Co
     """
     if not isinstance(context, ControllerContext):
         raise OptionError(f"controller {name!r} needs a ControllerContext; got {type(context).__name__}")
+    if settings is not None:
+        return REGISTRY.create(name, context, settings=settings, **options)
     return REGISTRY.create(name, context, **options)
 
 

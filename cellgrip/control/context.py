@@ -10,15 +10,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 from ..formations import Formation
 from ..hardware.base import RigLimits
 from ..physics import PhysicalParams
-from ..validation import check_positive
+from ..options import Settings, option
 
 
 @dataclass(frozen=True, eq=False)
-class ControllerContext:
+class ControllerContext(Settings):
     """The world a controller acts in.
 
     Attributes
@@ -39,17 +40,18 @@ class ControllerContext:
         Physical parameters (escape speed, stiffness), :class:`~cellgrip.physics.PhysicalParams`.
     """
 
+    component: ClassVar[str] = "controller context"
+
     formation: Formation
     limits: RigLimits
-    speed_um_s: float = 1.0
-    omega_rad_s: float = 0.25
-    power_w: float = 0.2
-    workspace: tuple[float, float, float, float] = (0.0, 0.0, 150.0, 120.0)
+    speed_um_s: float = option(1.0, "linear speed v of Eq. 6, µm/s", gt=0)
+    omega_rad_s: float = option(0.25, "angular speed ω of Eq. 6, rad/s", gt=0)
+    power_w: float = option(0.2, "total laser power budget of the formation's traps, W", gt=0)
+    workspace: tuple[float, float, float, float] = option((0.0, 0.0, 150.0, 120.0),
+                                                          "(xmin, ymin, xmax, ymax) of the scenario, µm", length=4)
     params: PhysicalParams | None = None
 
-    def __post_init__(self) -> None:
-        for name in ("speed_um_s", "omega_rad_s", "power_w"):
-            check_positive(f"ControllerContext.{name}", getattr(self, name))
+    def check(self) -> None:
         if self.params is None:
             object.__setattr__(self, "params", PhysicalParams())
 

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import OptionError
 from ..options import option
 from .context import ControllerContext
 from .mpc_model import FITTED_LAG_PHI, gains_for, hold_speed_line
@@ -83,10 +84,11 @@ class MPCController(RulesController):
     name = "mpc"
     Settings = MPCSettings
 
-    def __init__(self, context: ControllerContext, **options):
-        settings = MPCSettings.from_mapping(options)
-        super().__init__(context, **{k: getattr(settings, k) for k in RulesSettings.names()})
-        self.settings = settings  # a RulesSettings too: the maneuver logic reads its fields
+    def __init__(self, context: ControllerContext, settings: MPCSettings | None = None, **options):
+        if settings is not None and options:
+            raise OptionError("MPCController takes its options either as settings or as keywords, not both")
+        settings = settings if settings is not None else MPCSettings.from_mapping(options)
+        super().__init__(context, settings=settings)  # an MPCSettings is a RulesSettings: the maneuver logic reads its fields
         st, f = self.settings, context.formation
         self._min_dose = st.mode == "min_dose"
         self._level = "low" if self._min_dose else "table2"

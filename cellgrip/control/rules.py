@@ -149,11 +149,13 @@ class RulesController:
     name = "rules"
     Settings = RulesSettings
 
-    def __init__(self, context: ControllerContext, **options):
+    def __init__(self, context: ControllerContext, settings: RulesSettings | None = None, **options):
         if not isinstance(context, ControllerContext):
             raise OptionError(f"RulesController needs a ControllerContext; got {type(context).__name__}")
+        if settings is not None and options:
+            raise OptionError("RulesController takes its options either as settings or as keywords, not both")
         self.context = context
-        self.settings = RulesSettings.from_mapping(options)
+        self.settings = settings if settings is not None else RulesSettings.from_mapping(options)
         formation = context.formation
         self._step_um = context.step_um
         self._step_rad = context.step_rad

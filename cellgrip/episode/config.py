@@ -9,14 +9,14 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, ClassVar, Mapping, Sequence
 
 import numpy as np
 
 from ..errors import OptionError
 from .. import estimation
 from ..hardware.base import RigLimits
-from ..options import is_integer
+from ..options import Settings, option
 from ..slm import SLM_RATE_HZ
 from ..physics import PAPER_TABLE2_MIN_POWER_W, PhysicalParams
 from ..planning import Plan, PlanningProblem
@@ -28,9 +28,13 @@ TABLE2_POWER_7UM_S_W = {kind: row[0] for kind, row in PAPER_TABLE2_MIN_POWER_W.i
 (the smallest powers the paper reports; transport at 1 µm/s needs less)."""
 
 
+def _is_name(value: Any) -> bool:
+    return isinstance(value, str) and bool(value)
+
+
 # -- configuration ----------------------------------------------------------------------------
 @dataclass(frozen=True)
-class EpisodeConfig:
+class EpisodeConfig(Settings):
     """Settings of one closed-loop episode.
 
     Parameters
@@ -108,69 +112,65 @@ class EpisodeConfig:
         fields), on top of what it derives from the rig.
     log_every
         Record the time series every this many control cycles (≥ 1).
+
+    Attributes
+    ----------
+    controller_settings, estimator_settings
+        The components' options as their validated ``Settings`` objects, built once here from
+        ``controller_options`` and ``estimator_options`` (``cellgrip options controller NAME``).
     """
 
-    controller: str = "rules"
-    controller_options: Mapping[str, Any] = field(default_factory=dict)
-    planner_options: Mapping[str, Any] = field(default_factory=dict)
-    plan_clearance_um: float = 2.0
-    check_clearance_um: float = 0.25
-    check_horizon_um: float | None = 20.0
-    goal_tolerance_um: float = 1.5
-    timeout_s: float | None = None
-    timeout_factor: float = 3.0
-    timeout_margin_s: float = 30.0
-    bead_lost_um: float | None = None
-    bead_lost_frames: int = 15
-    cell_escape_um: float | None = None
-    cell_escape_s: float = 1.0
-    min_replan_interval_s: float = 0.5
-    max_replans: int = 200
-    push_through_um: tuple[float, ...] = (1.0, 2.0)
-    push_gain_s: float | None = 15.0
-    replan_retry_s: float = 1.0
-    no_path_patience_s: float = 30.0
-    laser_power_w: float | None = None
-    trap_model: bool = True
-    estimator: str = "kalman"
-    estimator_options: Mapping[str, Any] = field(default_factory=dict)
-    log_every: int = 1
+    component: ClassVar[str] = "episode"
 
-    def __post_init__(self) -> None:
-        for name in ("controller", "estimator"):
-            v = getattr(self, name)
-            if not isinstance(v, str) or not v:
-                raise OptionError(f"{name} must be a registry name; got {v!r}")
-        for name in ("controller_options", "planner_options", "estimator_options"):
-            v = getattr(self, name)
-            if not isinstance(v, Mapping):
-                raise OptionError(f"{name} must be a mapping of options; got {v!r}")
-            object.__setattr__(self, name, dict(v))
-        for name in ("goal_tolerance_um", "timeout_factor", "cell_escape_s", "replan_retry_s", "no_path_patience_s"):
-            _pos(name, getattr(self, name))
-        for name in ("plan_clearance_um", "check_clearance_um", "timeout_margin_s", "min_replan_interval_s"):
-            _pos(name, getattr(self, name), allow_zero=True)
-        for name in ("timeout_s", "bead_lost_um", "cell_escape_um", "laser_power_w", "check_horizon_um", "push_gain_s"):
-            _pos(name, getattr(self, name), allow_none=True)
+    controller: str = option("rules", "controller registry name", test=_is_name, valid="a registry name")
+    controller_options: Mapping[str, Any] = option({}, "the controller's own options")
+    planner_options: Mapping[str, Any] = option({}, "options passed to the planner")
+    plan_clearance_um: float = option(2.0, "clearance every plan keeps from obstacles and walls, µm", ge=0)
+    check_clearance_um: float = option(0.25, "smallest gap a remaining path may keep, µm (<= plan_clearance_um)", ge=0)
+    check_horizon_um: float | None = option(20.0, "length of the remaining path checked each cycle, µm (none: all)",
+                                            kind=float, gt=0, none_ok=True)
+    goal_tolerance_um: float = option(1.5, "success radius around the goal, µm", gt=0)
+    timeout_s: float | None = option(None, "simulated-time budget, s (none: from the first plan)", kind=float, gt=0,
+                                     none_ok=True)
+    timeout_factor: float = option(3.0, "budget = factor × the first plan's Eq. 6 time + margin", gt=0)
+    timeout_margin_s: float = option(30.0, "margin of the budget, s", ge=0)
+    bead_lost_um: float | None = option(None, "a bead farther than this from its trap is lost, µm (none: its radius)",
+                                        kind=float, gt=0, none_ok=True)
+    bead_lost_frames: int = option(15, "a bead unseen for this many frames is lost", ge=1)
+    cell_escape_um: float | None = option(None, "cell-to-formation distance that counts as escape, µm (none: its radius)",
+                                          kind=float, gt=0, none_ok=True)
+    cell_escape_s: float = option(1.0, "... for at least this long, s", gt=0)
+    min_replan_interval_s: float = option(0.5, "shortest time between two replans, s", ge=0)
+    max_replans: int = option(200, "replans allowed in one episode", ge=0)
+    push_through_um: tuple[float, ...] = option((1.0, 2.0), "obstacle radius reductions tried when no path is left, µm",
+                                                gt=0)
+    push_gain_s: float | None = option(15.0, "Eq. 6 gain that makes a replan take a smaller margin, s (none: never)",
+                                       kind=float, gt=0, none_ok=True)
+    replan_retry_s: float = option(1.0, "retry interval of planning while no path is found, s", gt=0)
+    no_path_patience_s: float = option(30.0, "time without a path before the episode ends, s", gt=0)
+    laser_power_w: float | None = option(None, "total laser power, W (none: Table II's 7 µm/s row)", kind=float,
+                                         gt=0, none_ok=True)
+    trap_model: bool = option(True, "estimate gripper beads with the trap model when the physics is known")
+    estimator: str = option("kalman", "estimator registry name", test=_is_name, valid="a registry name")
+    estimator_options: Mapping[str, Any] = option({}, "the estimator's own options")
+    log_every: int = option(1, "record the time series every this many control cycles", ge=1)
+
+    def check(self) -> None:
         if self.check_clearance_um > self.plan_clearance_um:
-            raise OptionError(f"check_clearance_um must be <= plan_clearance_um ({self.plan_clearance_um:g} µm); got {self.check_clearance_um:g}")
-        for name in ("bead_lost_frames", "log_every"):
-            v = getattr(self, name)
-            if not is_integer(v) or v < 1:
-                raise OptionError(f"{name} must be an integer >= 1; got {v!r}")
-        if not is_integer(self.max_replans) or self.max_replans < 0:
-            raise OptionError(f"max_replans must be an integer >= 0; got {self.max_replans!r}")
-        push = tuple(float(v) for v in self.push_through_um)
-        if not all(math.isfinite(v) and v > 0 for v in push):
-            raise OptionError(f"push_through_um must be positive finite µm; got {self.push_through_um!r}")
-        object.__setattr__(self, "push_through_um", push)
-        try:
-            valid = estimation.REGISTRY.settings(self.estimator).names()
-        except OptionError:
-            valid = None  # an estimator without declared options checks its own when built
-        unknown = sorted(set(self.estimator_options) - set(valid)) if valid is not None else []
+            raise OptionError(f"episode: option check_clearance_um must be <= plan_clearance_um "
+                              f"({self.plan_clearance_um:g} µm); got {self.check_clearance_um:g}")
+        from ..control import REGISTRY as controllers
+
+        # the components' options, validated once here and kept (not fields: the config's
+        # identity is its declared options)
+        object.__setattr__(self, "controller_settings",
+                           controllers.settings(self.controller).from_mapping(self.controller_options))
+        valid = estimation.REGISTRY.settings(self.estimator).names()
+        unknown = sorted(set(self.estimator_options) - set(valid))
         if unknown:
             raise OptionError(f"unknown estimator option {unknown[0]!r} of {self.estimator}; valid: {', '.join(sorted(valid))}")
+        object.__setattr__(self, "estimator_settings",
+                           estimation.REGISTRY.settings(self.estimator).from_mapping(self.estimator_options))
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-Python form."""

@@ -98,7 +98,7 @@ class EpisodeRunner:
         self.rig, self.scenario, self.formation, self.cfg = rig, scenario, formation, cfg
         self.seed, self.on_frame, self.progress, self.world = seed, on_frame, progress, world
         self.context = controller_context(rig, scenario, formation, cfg)
-        self.controller: Controller = make_controller(cfg.controller, self.context, **cfg.controller_options)
+        self.controller: Controller = make_controller(cfg.controller, self.context, settings=cfg.controller_settings)
         est_ctx = estimator_context(rig, formation, self.context.power_per_trap_w, cfg.trap_model)
         self.estimator: Estimator = make_estimator(cfg.estimator, est_ctx, **cfg.estimator_options)
         self.planner_name = getattr(planner, "name", type(planner).__name__)

@@ -25,14 +25,15 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..errors import RigLimitError
+from ..errors import OptionError, RigLimitError
 from ..measurement import Measurement
+from ..options import Settings, option
 from ..slm import SLM_RATE_HZ, SLM_STEP_UM
 from ..validation import trap_arrays
 
 
 @dataclass(frozen=True)
-class RigLimits:
+class RigLimits(Settings):
     """Limits of a holographic tweezers rig (defaults: the BioRyx 200 of the paper).
 
     Attributes
@@ -58,31 +59,27 @@ class RigLimits:
         Most traps one hologram may hold. 200 (the BioRyx 200's name).
     """
 
-    update_rate_hz: float = SLM_RATE_HZ
-    min_step_um: float = SLM_STEP_UM
-    max_step_um: float = 1.0
-    field_of_view_um: tuple[float, float, float, float] = (0.0, 0.0, 150.0, 120.0)
-    max_total_power_w: float = 2.0
-    max_traps: int = 200
+    component: ClassVar[str] = "limits"
 
-    def __post_init__(self) -> None:
-        for name in ("update_rate_hz", "min_step_um", "max_step_um", "max_total_power_w"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"RigLimits.{name} must be a positive finite number; got {v!r}")
+    update_rate_hz: float = option(SLM_RATE_HZ, "SLM hologram update rate, Hz", gt=0)
+    min_step_um: float = option(SLM_STEP_UM, "smallest trap displacement the SLM resolves, µm", gt=0)
+    max_step_um: float = option(1.0, "largest safe jump of one trap between two ticks, µm (>= min_step_um)", gt=0)
+    field_of_view_um: tuple[float, float, float, float] = option(
+        (0.0, 0.0, 150.0, 120.0), "(xmin, ymin, xmax, ymax) the traps and the camera reach, µm", length=4)
+    max_total_power_w: float = option(2.0, "cap on the total laser power, W", gt=0)
+    max_traps: int = option(200, "most traps one hologram may hold", ge=1)
+
+    def check(self) -> None:
         if self.max_step_um < self.min_step_um:
-            raise ValueError(
-                f"RigLimits.max_step_um must be ≥ min_step_um={self.min_step_um:g} µm; got {self.max_step_um!r}"
+            raise OptionError(
+                f"limits: option max_step_um must be >= min_step_um={self.min_step_um:g} µm; got {self.max_step_um!r}"
             )
-        fov = tuple(float(v) for v in np.asarray(self.field_of_view_um, float).reshape(-1))
-        if len(fov) != 4 or not all(math.isfinite(v) for v in fov) or fov[2] <= fov[0] or fov[3] <= fov[1]:
-            raise ValueError(
-                f"RigLimits.field_of_view_um must be (xmin, ymin, xmax, ymax) µm with xmax > xmin and "
+        x0, y0, x1, y1 = self.field_of_view_um
+        if x1 <= x0 or y1 <= y0:
+            raise OptionError(
+                f"limits: option field_of_view_um must be (xmin, ymin, xmax, ymax) µm with xmax > xmin and "
                 f"ymax > ymin; got {self.field_of_view_um!r}"
             )
-        object.__setattr__(self, "field_of_view_um", fov)
-        if not (isinstance(self.max_traps, int) and self.max_traps >= 1):
-            raise ValueError(f"RigLimits.max_traps must be an integer ≥ 1; got {self.max_traps!r}")
 
     @property
     def tick_period_s(self) -> float:

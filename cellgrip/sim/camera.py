@@ -10,15 +10,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from numba import njit
 
 from ..measurement import Measurement
+from ..options import Settings, option
 
 
 @dataclass(frozen=True)
-class Camera:
+class Camera(Settings):
     """A tracking camera.
 
     Attributes
@@ -38,22 +40,14 @@ class Camera:
         Whether detections carry the particle index as an identity (a labelling tracker).
     """
 
-    frame_rate_hz: float = 30.0
-    noise_um: float = 0.02
-    latency_s: float = 0.02
-    miss_probability: float = 0.01
-    radius_noise_um: float = 0.05
-    with_ids: bool = True
+    component: ClassVar[str] = "camera"
 
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.frame_rate_hz) and 0 < self.frame_rate_hz <= 10_000):
-            raise ValueError(f"Camera.frame_rate_hz must be in (0, 10000] Hz; got {self.frame_rate_hz!r}")
-        for name in ("noise_um", "latency_s", "radius_noise_um"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"Camera.{name} must be a finite number ≥ 0; got {v!r}")
-        if not (0 <= self.miss_probability < 1):
-            raise ValueError(f"Camera.miss_probability must be in [0, 1); got {self.miss_probability!r}")
+    frame_rate_hz: float = option(30.0, "frames per second, Hz", gt=0, le=10_000)
+    noise_um: float = option(0.02, "rms Gaussian error of each detected coordinate, µm", ge=0)
+    latency_s: float = option(0.02, "delay from exposure to delivery, s", ge=0)
+    miss_probability: float = option(0.01, "probability that a particle is not detected in a frame", ge=0, lt=1)
+    radius_noise_um: float = option(0.05, "rms error of the apparent radius, µm", ge=0)
+    with_ids: bool = option(True, "detections carry the particle index as an identity")
 
     @property
     def frame_period_s(self) -> float:
