@@ -132,7 +132,8 @@ def option(default: Any, doc: str, *, kind: type | None = None, gt: float | None
     Parameters
     ----------
     default
-        The default value (``None`` needs ``none_ok=True`` and an explicit ``kind``).
+        The default value (``None`` needs ``none_ok=True`` and an explicit ``kind``);
+        :data:`dataclasses.MISSING` for a required option (with an explicit ``kind``).
     doc
         One line saying what the option does, with its unit.
     kind
@@ -153,6 +154,8 @@ def option(default: Any, doc: str, *, kind: type | None = None, gt: float | None
     """
     if test is not None and valid is None:
         raise TypeError("option(test=...) needs valid=, the valid values in words")
+    if default is dataclasses.MISSING and kind is None:
+        raise TypeError("a required option (default MISSING) needs an explicit kind")
     if kind is None:
         if default is None:
             raise TypeError("option(None, ...) needs an explicit kind")
@@ -161,6 +164,8 @@ def option(default: Any, doc: str, *, kind: type | None = None, gt: float | None
         raise TypeError(f"option kind must be one of {_KINDS}; got {kind!r}")
     decl = Declaration(kind, doc, gt, ge, lt, le, tuple(choices) if choices is not None else None, none_ok, length,
                        test, valid)
+    if default is dataclasses.MISSING:
+        return dataclasses.field(metadata={"option": decl})
     if isinstance(default, (dict, list)):
         frozen = tuple(default) if isinstance(default, list) else None
         if frozen is not None:
@@ -197,7 +202,12 @@ class Settings:
             decl = f.metadata.get("option")
             if decl is None:
                 continue
-            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+            if f.default is not dataclasses.MISSING:
+                default = f.default
+            elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+                default = f.default_factory()  # type: ignore[misc]
+            else:
+                default = dataclasses.MISSING  # required
             out.append((f.name, default, decl))
         return out
 

@@ -21,7 +21,6 @@ from ..slm import SLM_RATE_HZ
 from ..physics import PAPER_TABLE2_MIN_POWER_W, PhysicalParams
 from ..planning import Plan, PlanningProblem
 from ..units import wrap_angle
-from ..validation import check_positive as _pos
 
 TABLE2_POWER_7UM_S_W = {kind: row[0] for kind, row in PAPER_TABLE2_MIN_POWER_W.items()}
 """Total laser power (W) of Table II's 7 µm/s row: the default operating power per formation
@@ -227,7 +226,7 @@ class ManualWaypoints:
 
 # -- the simulated world ------------------------------------------------------------------------
 @dataclass(frozen=True)
-class ScriptedEvent:
+class ScriptedEvent(Settings):
     """A scripted change of the simulated world at a set time (for tests and figures).
 
     Parameters
@@ -243,13 +242,16 @@ class ScriptedEvent:
         ``(x, y)`` the particle is moved to, µm (a placement).
     """
 
-    t_s: float
-    target: str
-    displacement_um: tuple[float, float] | None = None
-    position_um: tuple[float, float] | None = None
+    component: ClassVar[str] = "scripted event"
 
-    def __post_init__(self) -> None:
-        _pos("t_s", self.t_s, allow_zero=True)
+    t_s: float = option(dataclasses.MISSING, "simulated time at which it happens, s", kind=float, ge=0)
+    target: str = option(dataclasses.MISSING, "cell, bead:<i> or obstacle:<j>", kind=str)
+    displacement_um: tuple[float, float] | None = option(None, "(dx, dy) added to the position, µm", kind=tuple,
+                                                         length=2, none_ok=True)
+    position_um: tuple[float, float] | None = option(None, "(x, y) the particle is moved to, µm", kind=tuple,
+                                                     length=2, none_ok=True)
+
+    def check(self) -> None:
         if (self.displacement_um is None) == (self.position_um is None):
             raise OptionError("ScriptedEvent needs exactly one of displacement_um or position_um")
         kind, _, idx = self.target.partition(":")
@@ -258,7 +260,7 @@ class ScriptedEvent:
 
 
 @dataclass(frozen=True)
-class WorldConfig:
+class WorldConfig(Settings):
     """The simulated world around a scenario.
 
     Parameters
@@ -281,22 +283,18 @@ class WorldConfig:
         traps move only at ticks, and at µm/s the beads move little within one).
     """
 
+    component: ClassVar[str] = "world"
+
     physics: PhysicalParams = field(default_factory=PhysicalParams)
     limits: RigLimits = field(default_factory=RigLimits)
     camera: Any = None
-    flow_um_s: tuple[float, float] = (0.0, 0.0)
-    obstacle_kind: str = "bead"
+    flow_um_s: tuple[float, float] = option((0.0, 0.0), "uniform flow (vx, vy) advecting every particle, µm/s",
+                                            length=2)
+    obstacle_kind: str = option("bead", "particle kind of the scenario's obstacles", choices=("bead", "cell"))
     events: Sequence[ScriptedEvent] = ()
-    dose_interval_s: float = 1.0 / SLM_RATE_HZ
+    dose_interval_s: float = option(1.0 / SLM_RATE_HZ, "sampling interval of the exposure-dose integral, s", gt=0)
 
-    def __post_init__(self) -> None:
-        _pos("dose_interval_s", self.dose_interval_s)
-        if self.obstacle_kind not in ("bead", "cell"):
-            raise OptionError(f"obstacle_kind must be 'bead' or 'cell'; got {self.obstacle_kind!r}")
-        flow = tuple(float(v) for v in self.flow_um_s)
-        if len(flow) != 2 or not all(math.isfinite(v) for v in flow):
-            raise OptionError(f"flow_um_s must be two finite numbers (vx, vy) µm/s; got {self.flow_um_s!r}")
-        object.__setattr__(self, "flow_um_s", flow)
+    def check(self) -> None:
         object.__setattr__(self, "events", tuple(sorted(self.events, key=lambda e: e.t_s)))
 
     def to_dict(self) -> dict[str, Any]:

@@ -11,14 +11,16 @@ found by bisection over the per-trap power at the sample, with the same seeds at
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
 from ..errors import FormationError, OptionError
 from ..formations import Formation
-from ..options import is_number
+from ..options import Settings, is_number, option
 from ..outcomes import BEAD_LOST, CELL_LEFT_GRIPPER, GOAL_REACHED
 from ..physics import PhysicalParams
 from ..slm import SLM_RATE_HZ, SLM_STEP_UM
@@ -26,7 +28,7 @@ from .simulator import Simulator
 
 
 @dataclass(frozen=True)
-class TransportSpec:
+class TransportSpec(Settings):
     """A straight-line transport run.
 
     Attributes
@@ -67,27 +69,26 @@ class TransportSpec:
         :meth:`formation` checks.
     """
 
-    kind: str
-    speed_um_s: float
-    distance_um: float = 100.0
-    update_rate_hz: float = SLM_RATE_HZ
-    min_step_um: float = SLM_STEP_UM
-    settle_s: float = 0.5
-    grip_tolerance_um: float = 1.25
-    object_kind: str = "bead"
-    beads_at_object_height: bool = False
-    slm_response_s: float = 0.0
-    spacing_um: float | None = None
+    component: ClassVar[str] = "transport"
 
-    def __post_init__(self) -> None:
+    kind: str = option(dataclasses.MISSING, "formation kind: G2, G3, G4 or G6", kind=str)
+    speed_um_s: float = option(dataclasses.MISSING, "mean trap speed, µm/s", kind=float, gt=0)
+    distance_um: float = option(100.0, "length of the line, µm", gt=0)
+    update_rate_hz: float = option(SLM_RATE_HZ, "SLM tick rate, Hz", gt=0)
+    min_step_um: float = option(SLM_STEP_UM, "SLM position grid, µm", gt=0)
+    settle_s: float = option(0.5, "time at rest before the traps move, s", ge=0)
+    grip_tolerance_um: float = option(1.25, "largest sideways deviation of the object from its place, µm", gt=0)
+    object_kind: str = option("bead", "the gripped object", choices=("bead", "cell"))
+    beads_at_object_height: bool = option(False, "the gripper beads sit at the object's height")
+    slm_response_s: float = option(0.0, "10–90 % response time of the SLM's liquid crystal, s", ge=0)
+    spacing_um: float | None = option(None, "Table I's spacing d, µm (none: beads touch the object)", kind=float,
+                                      gt=0, none_ok=True)
+
+    def check(self) -> None:
         Formation(self.kind)
-        if self.spacing_um is not None and not (is_number(self.spacing_um) and self.spacing_um > 0):
-            raise OptionError(f"TransportSpec.spacing_um must be a positive number of µm or None; got {self.spacing_um!r}")
-        if self.object_kind not in ("bead", "cell"):
-            raise ValueError(f"TransportSpec.object_kind must be 'bead' or 'cell'; got {self.object_kind!r}")
-        if not (math.isfinite(self.slm_response_s) and 0 <= self.slm_response_s <= 0.7 / self.update_rate_hz):
-            raise ValueError(f"TransportSpec.slm_response_s must be in [0, {0.7 / self.update_rate_hz:.3g}] s "
-                             f"(the switch must end within the SLM tick); got {self.slm_response_s!r}")
+        if self.slm_response_s > 0.7 / self.update_rate_hz:
+            raise OptionError(f"transport: option slm_response_s must be in [0, {0.7 / self.update_rate_hz:.3g}] s "
+                              f"(the switch must end within the SLM tick); got {self.slm_response_s!r}")
 
     def physics(self, params: PhysicalParams | None = None) -> PhysicalParams:
         """The physical parameters the run simulates: ``params`` with the beads' height of this run."""

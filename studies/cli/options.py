@@ -2,24 +2,16 @@
 
 Also home of :func:`parse_options`, the ``-O KEY=VALUE`` parser the other sub-commands share.
 A component's options are its ``Settings`` class (:mod:`cellgrip.options`), found through the
-registry of its kind (:meth:`cellgrip.registry.Registry.settings`), so plug-ins registered
-through entry points are listed like the built-ins.
+registry of its kind (:mod:`studies.components`), so plug-ins registered through entry points are
+listed like the built-ins.
 """
 
 from __future__ import annotations
 
-import importlib
 import json
 
 from cellgrip.errors import OptionError
-
-REGISTRIES = {
-    "planner": ("planners", "REGISTRY"),
-    "controller": ("cellgrip.control", "REGISTRY"),
-    "estimator": ("cellgrip.estimation", "REGISTRY"),
-}
-"""Component kind → (module, attribute) of its registry; imported only when asked for."""
-
+from studies.components import REGISTRIES, registry
 
 def parse_options(items: list[str] | None) -> dict:
     """``["headings=16", "seed=3"]`` → ``{"headings": 16, "seed": 3}`` (JSON values, else strings)."""
@@ -35,21 +27,10 @@ def parse_options(items: list[str] | None) -> dict:
     return out
 
 
-def registry(kind: str):
-    """The :class:`~cellgrip.registry.Registry` of component ``kind`` (``"planner"``, ...)."""
-    if kind not in REGISTRIES:
-        raise OptionError(f"unknown component kind {kind!r}; choose from {', '.join(REGISTRIES)}")
-    module, attr = REGISTRIES[kind]
-    found = getattr(importlib.import_module(module), attr, None)
-    if found is None:
-        raise OptionError(f"this version of cellgrip has no {kind} registry ({module}.{attr})")
-    return found
-
-
 def add_parser(sub):
     p = sub.add_parser(
         "options",
-        help="list the options a planner, controller or estimator accepts",
+        help="list the options a planner, controller, estimator or rig accepts",
         description="Print the declared options of a component (name, type, default, valid values, "
                     "description): the keys accepted by -O/-C of `cellgrip plan` and `cellgrip run`. "
                     "Without NAME, list the registered components of KIND.",

@@ -99,5 +99,5 @@ def run(args) -> int:
     print(f"parameters of a {args.kind} trial (required: {', '.join(REQUIRED[args.kind])}; component options go in "
           f"[options.ROLE.NAME] or the grid as \"options.ROLE.NAME.OPTION\"):")
     for name, p in params.items():
-        print(f"  {name.ljust(width)}  {p.describe():<22} {p.doc}")
+        print(f"  {name.ljust(width)}  {p.range_text():<22} {p.doc}")
     return 0

@@ -48,14 +48,27 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from cellgrip.errors import CellgripError, SpecError
+from cellgrip.options import Declaration
 
 from . import params as P
 from .keys import KINDS, Trial, canonical_json
 
 TOP_KEYS = ("study", "grid", "fixed", "options", "exclude", "bisection")
-STUDY_KEYS = {"name": str, "kind": str, "description": str, "trial_timeout_s": float, "max_attempts": int,
-              "save_logs": bool}
-BISECTION_KEYS = {"seeds": int, "seed_start": int, "required": int, "rel_tol": float, "failure_modes": bool}
+STUDY_KEYS = {
+    "name": Declaration(str, "name of the study"),
+    "kind": Declaration(str, "plan, episode or transport"),
+    "description": Declaration(str, "what the study is for"),
+    "trial_timeout_s": Declaration(float, "wall-clock limit of one trial, s"),
+    "max_attempts": Declaration(int, "attempts of a trial whose worker died"),
+    "save_logs": Declaration(bool, "write each episode's time series beside the store"),
+}
+BISECTION_KEYS = {
+    "seeds": Declaration(int, "seeds per power level"),
+    "seed_start": Declaration(int, "first seed"),
+    "required": Declaration(int, "successes a power level needs"),
+    "rel_tol": Declaration(float, "relative width at which the bisection stops"),
+    "failure_modes": Declaration(bool, "record how the runs below the minimum failed"),
+}
 OPTION_PARAMS = {"planner": "planner_options", "controller": "controller_options", "estimator": "estimator_options"}
 """Where each role's options go in a trial's parameters."""
 
@@ -188,7 +201,7 @@ def _build(data: dict, text: str, source: str, base_dir: str, check: bool = True
     for k, v in study.items():
         if k not in STUDY_KEYS:
             raise SpecError(f"study.{k}: unknown key; valid keys are {', '.join(STUDY_KEYS)}")
-        study[k] = P.Param(k, STUDY_KEYS[k]).coerce(v, f"study.{k}")
+        study[k] = P.coerce(STUDY_KEYS[k], v, f"study.{k}")
     for k in ("name", "kind"):
         if not study.get(k):
             raise SpecError(f"study.{k}: missing (required)")
@@ -207,7 +220,7 @@ def _build(data: dict, text: str, source: str, base_dir: str, check: bool = True
     for k, v in _flatten(_table(data, "fixed"), "fixed").items():
         if k in grid:
             raise SpecError(f"fixed.{k}: also in [grid]; give each parameter in one place")
-        fixed[k] = _param(k, declared, f"fixed.{k}").coerce(v, f"fixed.{k}")
+        fixed[k] = P.coerce(_param(k, declared, f"fixed.{k}"), v, f"fixed.{k}")
     options = _options(_table(data, "options"), check)
     exclude = _excludes(data.get("exclude", []), grid, declared)
     bisection = _bisection(data.get("bisection"), kind, grid, fixed)
@@ -244,13 +257,13 @@ def _flatten(table: Mapping, where: str, prefix: str = "") -> dict:
     return out
 
 
-def _param(name: str, declared: Mapping[str, P.Param], where: str) -> P.Param:
+def _param(name: str, declared: Mapping[str, Declaration], where: str) -> Declaration:
     if name.startswith("options."):
         role, _, rest = name[len("options."):].partition(".")
         comp, _, opt = rest.partition(".")
         if role not in P.ROLES or not comp or not opt:
             raise SpecError(f"{where}: an option sweep is named options.ROLE.NAME.OPTION with ROLE one of {', '.join(P.ROLES)}")
-        return P.Param(name, None)
+        return P.ANY
     if name not in declared:
         close = [d for d in declared if d.split(".")[-1] == name.split(".")[-1]]
         hint = f" (did you mean {close[0]}?)" if close else ""
@@ -258,7 +271,7 @@ def _param(name: str, declared: Mapping[str, P.Param], where: str) -> P.Param:
     return declared[name]
 
 
-def _grid(grid: Mapping, declared: Mapping[str, P.Param]) -> dict[str, tuple]:
+def _grid(grid: Mapping, declared: Mapping[str, Declaration]) -> dict[str, tuple]:
     if not grid:
         raise SpecError("[grid]: empty; give at least one parameter with a list of values")
     out = {}
@@ -274,7 +287,7 @@ def _grid(grid: Mapping, declared: Mapping[str, P.Param]) -> dict[str, tuple]:
             raise SpecError(f"{where}: must be a list of values (one value goes in [fixed])")
         if not v:
             raise SpecError(f"{where}: empty list (empty grid)")
-        values = tuple(param.coerce(x, where) for x in v)
+        values = tuple(P.coerce(param, x, where) for x in v)
         seen = set()
         for x in values:
             text = json.dumps(x, sort_keys=True)
@@ -319,8 +332,8 @@ def _excludes(items, grid: Mapping[str, tuple], declared) -> tuple:
             if k not in grid:
                 raise SpecError(f"{where}: not a [grid] parameter; exclusions pick grid values")
             param = _param(k, declared, where)
-            values = v if isinstance(v, list) and param.kind is not list else [v]
-            values = tuple(param.coerce(x, where) for x in values)
+            values = v if isinstance(v, list) and param.kind is not tuple else [v]
+            values = tuple(P.coerce(param, x, where) for x in values)
             for x in values:
                 if x not in grid[k]:
                     raise SpecError(f"{where}: {x!r} is not a value of grid.{k}")
@@ -340,7 +353,7 @@ def _bisection(table, kind: str, grid: Mapping, fixed: Mapping) -> BisectionSpec
     for k, v in table.items():
         if k not in BISECTION_KEYS:
             raise SpecError(f"bisection.{k}: unknown key; valid keys are {', '.join(BISECTION_KEYS)}")
-        vals[k] = P.Param(k, BISECTION_KEYS[k]).coerce(v, f"bisection.{k}")
+        vals[k] = P.coerce(BISECTION_KEYS[k], v, f"bisection.{k}")
     for k in ("per_trap_sample_w", "seed"):
         if k in grid or k in fixed:
             raise SpecError(f"{'grid' if k in grid else 'fixed'}.{k}: set by the bisection; remove it")
