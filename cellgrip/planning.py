@@ -15,13 +15,14 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Protocol, runtime_checkable
+from typing import Any, ClassVar, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
-from .errors import NoPathError, OptionError, PlanValidationError
+from .errors import NoPathError, PlanValidationError
 from .formations import Formation
 from .geometry import Footprint, colliding_discs
+from .options import Settings, option
 from .motion import path_gap, segment_gap, state_gap
 from .scenario import Scenario
 from .units import wrap_angle
@@ -48,7 +49,7 @@ def path_rotation_rad(waypoints) -> float:
 
 
 @dataclass(frozen=True)
-class PlanningProblem:
+class PlanningProblem(Settings):
     """What a planner solves.
 
     Parameters
@@ -72,17 +73,14 @@ class PlanningProblem:
         so that all formations follow the same path).
     """
 
+    component: ClassVar[str] = "planning problem"
+
     scenario: Scenario
     formation: Formation
-    options: Mapping[str, Any] = field(default_factory=dict)
-    clearance_um: float = 0.5
-    rotation_cost: bool = True
+    options: Mapping[str, Any] = option({}, "planner-specific options")
+    clearance_um: float = option(0.5, "margin every footprint disc keeps from obstacles and walls, µm", ge=0)
+    rotation_cost: bool = option(True, "Eq. 6 counts rotation for G2/G3")
     footprint_override: Footprint | None = None
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.clearance_um, (int, float)) and math.isfinite(self.clearance_um) and self.clearance_um >= 0):
-            raise OptionError(f"clearance_um must be a finite number >= 0 µm; got {self.clearance_um!r}")
-        object.__setattr__(self, "options", dict(self.options))
 
     @property
     def footprint(self) -> Footprint:
