@@ -1,5 +1,6 @@
 """The shared option validator of cellgrip.options."""
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,3 +46,34 @@ def test_table_lists_every_option():
     table = options_table(Demo)
     for word in ("time_limit_s", "a number in (0, 3600]", "an integer >= 1 or none", "none", '"auto"'):
         assert word in table
+
+
+def test_every_registered_component_declares_settings():
+    from studies.components import REGISTRIES, registry
+
+    for role in REGISTRIES:
+        reg = registry(role)
+        assert reg.names(), role
+        for name in reg.names():
+            settings = reg.settings(name)
+            assert issubclass(settings, Settings), f"{role} {name}"
+            settings()  # its defaults are valid
+
+
+def test_settings_of_the_episode_and_the_world_declare_every_option():
+    from cellgrip.episode import EpisodeConfig, WorldConfig
+    from cellgrip.hardware.base import RigLimits
+    from cellgrip.physics import PhysicalParams
+    from cellgrip.sim import Camera
+    from cellgrip.sim.transport import TransportSpec
+
+    for cls, undeclared in ((EpisodeConfig, set()), (PhysicalParams, set()), (Camera, set()), (RigLimits, set()),
+                            (WorldConfig, {"physics", "limits", "camera", "events"}), (TransportSpec, set())):
+        names = {f.name for f in dataclasses.fields(cls)}
+        assert names - set(cls.names()) == undeclared, cls.__name__
+    with pytest.raises(OptionError, match="episode: option goal_tolerance_um must be a number > 0; got 0"):
+        EpisodeConfig(goal_tolerance_um=0)
+    with pytest.raises(OptionError, match="controller rules: unknown option 'nope'"):
+        EpisodeConfig(controller_options={"nope": 1})
+    cfg = EpisodeConfig(controller="mpc", controller_options={"horizon": 8})
+    assert cfg.controller_settings.horizon == 8 and cfg.estimator_settings.gate_sigmas > 0

@@ -18,6 +18,7 @@ import numpy as np
 from numba import njit
 
 from ..measurement import Measurement
+from ..options import NoOptions
 from ..sim import Camera, Simulator
 from ..sim.slm import SlmSwitching
 from .base import RigLimits, TweezersRig
@@ -112,6 +113,8 @@ class SimulatedRig(TweezersRig):
     integrated over time (left Riemann sum every ``dose_interval_s``), J/µm². A directly trapped
     cell sits in the focus; a gripped one only sees the flanks of the bead traps' beams.
     """
+
+    Settings = NoOptions  # its world comes from the simulator and WorldConfig; no options of its own
 
     serial_only = False  # every instance is its own simulated world: trials may run in parallel
 
