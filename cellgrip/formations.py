@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import FormationError
+from .geometry import Footprint
 
 KINDS = ("G2", "G3", "G4", "G6")
 """Valid formation kinds."""
@@ -184,10 +185,8 @@ class Formation:
         by = states[:, 1:2] + s[:, None] * ox + c[:, None] * oy
         return np.stack([bx, by], axis=-1)
 
-    def footprint(self):
+    def footprint(self) -> Footprint:
         """The footprint (cell first, then every bead) as a :class:`cellgrip.geometry.Footprint`."""
-        from .geometry import Footprint
-
         discs = np.zeros((self.n + 1, 3))
         discs[0, 2] = self.cell_radius
         discs[1:, :2] = self._offsets

@@ -3,7 +3,8 @@
 A :class:`Footprint` is a set of discs fixed in the formation frame (the cell first, then the
 beads). :func:`colliding_discs` names what the footprint hits at a state (for error
 messages). The gaps of a footprint at a state and along motions are computed by
-:mod:`cellgrip.motion`.
+:mod:`cellgrip.motion` from the arrays the compiled kernels take: :class:`KernelFootprint`,
+:func:`obstacle_array` and :func:`workspace_array`.
 
 Obstacles are ``(m, 3)`` arrays ``[x, y, radius]``; workspaces ``(xmin, ymin, xmax, ymax)``; µm.
 """
@@ -15,9 +16,50 @@ from functools import cached_property
 
 import numpy as np
 
-from .motion import KernelFootprint, obstacle_array
+
+# -- arrays for the kernels -----------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class KernelFootprint:
+    """A footprint as the kernels take it (contiguous float64 arrays, µm).
+
+    Attributes
+    ----------
+    local
+        ``(k, 2)`` disc centres in the formation frame.
+    radii, rho
+        ``(k,)`` disc radii and distances of the centres from the cell centre.
+    reach
+        ``max(rho + radii)``: the radius of the disc about the cell centre that holds the footprint.
+    """
+
+    local: np.ndarray
+    radii: np.ndarray
+    rho: np.ndarray
+    reach: float
+
+    @classmethod
+    def of(cls, footprint: "Footprint") -> "KernelFootprint":
+        """The arrays of ``footprint``."""
+        d = footprint.discs
+        local = np.ascontiguousarray(d[:, :2], dtype=np.float64)
+        radii = np.ascontiguousarray(d[:, 2], dtype=np.float64)
+        rho = np.hypot(local[:, 0], local[:, 1])
+        return cls(local, radii, rho, float((rho + radii).max()))
 
 
+def obstacle_array(obstacles) -> np.ndarray:
+    """Obstacles as a contiguous ``(m, 3)`` float64 array ``[x, y, radius]`` (µm); ``None`` is none."""
+    if obstacles is None:
+        return np.zeros((0, 3))
+    return np.ascontiguousarray(np.asarray(obstacles, dtype=np.float64).reshape(-1, 3))
+
+
+def workspace_array(workspace) -> np.ndarray:
+    """Workspace ``(xmin, ymin, xmax, ymax)`` (µm) as a ``(4,)`` float64 array."""
+    return np.ascontiguousarray(np.asarray(workspace, dtype=np.float64).reshape(4))
+
+
+# -- the footprint --------------------------------------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class Footprint:
     """Discs ``(k, 3)`` ``[dx, dy, radius]`` in the formation frame, in µm.

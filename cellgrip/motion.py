@@ -3,7 +3,8 @@
 The single home of the motion geometry, used by every planner (A*, OMPL, trajopt), by
 :func:`cellgrip.planning.validate_plan`, by the episode's path checks and by the controllers.
 The gaps are computed by the compiled kernels of :mod:`cellgrip.motion_kernels`; this module
-wraps them for numpy arrays and :class:`cellgrip.geometry.Footprint` objects.
+wraps them for numpy arrays and :class:`cellgrip.geometry.Footprint` objects (whose kernel arrays,
+:class:`~cellgrip.geometry.KernelFootprint`, :mod:`cellgrip.geometry` makes).
 
 The motion model (Section IV of the paper):
 
@@ -35,60 +36,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import motion_kernels as MK
+from .geometry import Footprint, KernelFootprint, obstacle_array, workspace_array
 from .units import wrap_angle
 from .units import wrap_angle_scalar as wrap
 
-if TYPE_CHECKING:
-    from .geometry import Footprint
-    from .planning import PlanningProblem
-
 
 # -- arrays for the kernels -----------------------------------------------------------------------
-@dataclass(frozen=True, eq=False)
-class KernelFootprint:
-    """A footprint as the kernels take it (contiguous float64 arrays, µm).
-
-    Attributes
-    ----------
-    local
-        ``(k, 2)`` disc centres in the formation frame.
-    radii, rho
-        ``(k,)`` disc radii and distances of the centres from the cell centre.
-    reach
-        ``max(rho + radii)``: the radius of the disc about the cell centre that holds the footprint.
-    """
-
-    local: np.ndarray
-    radii: np.ndarray
-    rho: np.ndarray
-    reach: float
-
-    @classmethod
-    def of(cls, footprint: "Footprint") -> "KernelFootprint":
-        d = footprint.discs
-        local = np.ascontiguousarray(d[:, :2], dtype=np.float64)
-        radii = np.ascontiguousarray(d[:, 2], dtype=np.float64)
-        rho = np.hypot(local[:, 0], local[:, 1])
-        return cls(local, radii, rho, float((rho + radii).max()))
-
-
-def obstacle_array(obstacles) -> np.ndarray:
-    """Obstacles as a contiguous ``(m, 3)`` float64 array ``[x, y, radius]`` (µm); ``None`` is none."""
-    if obstacles is None:
-        return np.zeros((0, 3))
-    return np.ascontiguousarray(np.asarray(obstacles, dtype=np.float64).reshape(-1, 3))
-
-
-def workspace_array(workspace) -> np.ndarray:
-    """Workspace ``(xmin, ymin, xmax, ymax)`` (µm) as a ``(4,)`` float64 array."""
-    return np.ascontiguousarray(np.asarray(workspace, dtype=np.float64).reshape(4))
-
-
 def _column(values, m: int) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(np.asarray(values, dtype=np.float64), (m,)))
 
@@ -98,7 +55,7 @@ def _points(p) -> np.ndarray:
 
 
 # -- gaps -------------------------------------------------------------------------------------------
-def state_gap(footprint: "Footprint", states, obstacles, workspace) -> np.ndarray:
+def state_gap(footprint: Footprint, states, obstacles, workspace) -> np.ndarray:
     """Smallest surface gap (µm) of the footprint at each state ``(m, 3)``, ``(m,)``.
 
     Negative values mean overlap with an obstacle or a wall.
@@ -108,7 +65,7 @@ def state_gap(footprint: "Footprint", states, obstacles, workspace) -> np.ndarra
     return MK.state_gaps(s, kf.local, kf.radii, kf.reach, obstacle_array(obstacles), workspace_array(workspace))
 
 
-def translation_gap(footprint: "Footprint", theta, p0, p1, obstacles, workspace) -> np.ndarray:
+def translation_gap(footprint: Footprint, theta, p0, p1, obstacles, workspace) -> np.ndarray:
     """Smallest gap (µm) along straight translations ``p0 → p1`` at heading ``theta``, ``(m,)``.
 
     ``theta`` is ``(m,)`` or scalar (rad), ``p0`` and ``p1`` are ``(m, 2)`` (µm). Exact: each
@@ -120,7 +77,7 @@ def translation_gap(footprint: "Footprint", theta, p0, p1, obstacles, workspace)
                                workspace_array(workspace), -np.inf)
 
 
-def rotation_gap(footprint: "Footprint", centre, theta0, theta1, obstacles, workspace) -> np.ndarray:
+def rotation_gap(footprint: Footprint, centre, theta0, theta1, obstacles, workspace) -> np.ndarray:
     """Smallest gap (µm) along in-place rotations from ``theta0`` to ``theta1`` (shortest way), ``(m,)``.
 
     ``centre`` is ``(m, 2)`` (µm), angles ``(m,)`` or scalars (rad). Exact: each bead sweeps an
@@ -132,7 +89,7 @@ def rotation_gap(footprint: "Footprint", centre, theta0, theta1, obstacles, work
                             obstacle_array(obstacles), workspace_array(workspace), -np.inf)
 
 
-def segment_gap(footprint: "Footprint", s0, s1, obstacles, workspace, max_step_um: float = 0.05) -> float:
+def segment_gap(footprint: Footprint, s0, s1, obstacles, workspace, max_step_um: float = 0.05) -> float:
     """Smallest gap (µm) along the motion from state ``s0`` to ``s1`` (each ``(3,)``).
 
     Pure translations and pure in-place rotations are exact. A combined motion (position and
@@ -159,7 +116,7 @@ def segment_gap(footprint: "Footprint", s0, s1, obstacles, workspace, max_step_u
     return float(np.minimum(g[:-1], g[1:]).min() - 0.5 * step)
 
 
-def path_gap(footprint: "Footprint", waypoints, obstacles, workspace, max_step_um: float = 0.05) -> float:
+def path_gap(footprint: Footprint, waypoints, obstacles, workspace, max_step_um: float = 0.05) -> float:
     """Smallest gap (µm) along a whole waypoint path ``(m, 3)`` (every segment and waypoint)."""
     w = np.atleast_2d(np.asarray(waypoints, float))
     gap = float(state_gap(footprint, w, obstacles, workspace).min())
@@ -168,7 +125,7 @@ def path_gap(footprint: "Footprint", waypoints, obstacles, workspace, max_step_u
     return gap
 
 
-def obstacle_gaps(footprint: "Footprint", state, obstacles) -> np.ndarray:
+def obstacle_gaps(footprint: Footprint, state, obstacles) -> np.ndarray:
     """Gap (µm) of each obstacle to the nearest footprint disc at ``state`` ``(3,)``, ``(m,)``.
 
     Walls do not count.
@@ -226,7 +183,9 @@ class CostModel:
     rotation_counts: bool
 
     @classmethod
-    def of(cls, problem: "PlanningProblem") -> "CostModel":
+    def of(cls, problem) -> "CostModel":
+        """Eq. 6 of ``problem``, a :class:`cellgrip.planning.PlanningProblem` (its scenario's
+        speeds, its motion model and whether rotation counts)."""
         sc = problem.scenario
         return cls(sc.speed_um_s, sc.omega_rad_s, problem.heading_motion, problem.counts_rotation)
 

@@ -116,20 +116,3 @@ def min_power_plot(points, keys: list[str], path: Path) -> Path:
     save_figure(fig, path, dpi=120)
     plt.close(fig)
     return path
-
-
-def draw(store, spec, rows: list[dict], recs: list[dict], out: Path) -> list[Path]:
-    """Every plot that fits the study's kind."""
-    from .report import SUCCESS, group_keys
-
-    keys = group_keys(spec)
-    paths = [success_plot(rows, keys, out / "success.png", SUCCESS[spec.kind])]
-    if spec.kind == "episode":
-        paths.append(distributions_plot(recs, keys, out / "distributions.png"))
-    if spec.kind == "plan":
-        paths.append(time_cost_plot(recs, out / "time_cost.png"))
-    if spec.bisection is not None:
-        from .bisection import points
-
-        paths.append(min_power_plot(points(spec, store, store.study()["id"]), keys, out / "min_power.png"))
-    return paths

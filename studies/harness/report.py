@@ -16,6 +16,8 @@ import math
 from pathlib import Path
 from typing import Any
 
+from . import plots as P
+from .bisection import points
 from .export import records
 from .stats import median_ci, paired, wilson
 from .store import Store
@@ -211,8 +213,6 @@ def markdown(store: Store) -> tuple[str, list[dict], list]:
 
 
 def _bisection_md(store: Store, spec) -> list[str]:
-    from .bisection import points
-
     pts = points(spec, store, store.study()["id"])
     keys = group_keys(spec)
     head = keys + ["status", "min power per trap (mW)", "largest failing (mW)", "transports", "below the threshold"]
@@ -245,9 +245,20 @@ def write_report(store_path: str | Path, out_dir: str | Path, plots: bool = True
         recs = with_sweeps(records(store), spec)
         paths.append(write_text(out / "trials.csv", _csv(recs)))
         if plots and rows:
-            from . import plots as P
+            paths += draw(store, spec, rows, recs, out)
+    return paths
 
-            paths += P.draw(store, spec, rows, recs, out)
+
+def draw(store: Store, spec, rows: list[dict], recs: list[dict], out: Path) -> list[Path]:
+    """Every plot of :mod:`.plots` that fits the study's kind, into ``out``; the paths written."""
+    keys = group_keys(spec)
+    paths = [P.success_plot(rows, keys, out / "success.png", SUCCESS[spec.kind])]
+    if spec.kind == "episode":
+        paths.append(P.distributions_plot(recs, keys, out / "distributions.png"))
+    if spec.kind == "plan":
+        paths.append(P.time_cost_plot(recs, out / "time_cost.png"))
+    if spec.bisection is not None:
+        paths.append(P.min_power_plot(points(spec, store, store.study()["id"]), keys, out / "min_power.png"))
     return paths
 
 
@@ -264,4 +275,4 @@ def _csv(rows: list[dict]) -> str:
     return buf.getvalue()
 
 
-__all__ = ["comparisons", "markdown", "status_text", "summary_rows", "with_sweeps", "write_report"]
+__all__ = ["comparisons", "draw", "markdown", "status_text", "summary_rows", "with_sweeps", "write_report"]
