@@ -22,6 +22,7 @@ REGISTRY.register("rrtstar", "planners.ompl_planners:RRTStarPlanner")
 REGISTRY.register("prmstar", "planners.ompl_planners:PRMStarPlanner")
 REGISTRY.register("prm", "planners.ompl_planners:PRMPlanner")
 REGISTRY.register("trajopt", "planners.trajopt:TrajOptPlanner")
+REGISTRY.register("manual", "planners.manual:ManualWaypoints")
 
 _PROBLEM_FIELDS = ("clearance_um", "rotation_cost", "footprint_override")
 

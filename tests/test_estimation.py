@@ -237,7 +237,8 @@ class _Oracle:
 
 
 def test_a_plug_in_estimator_registered_in_the_test_runs_an_episode():
-    from cellgrip.episode import EpisodeConfig, ManualWaypoints, run_episode, simulated_rig
+    from cellgrip.episode import EpisodeConfig, run_episode, simulated_rig
+    from planners.manual import ManualWaypoints
     from cellgrip.formations import Formation
     from cellgrip.scenario import Scenario
 

@@ -25,20 +25,20 @@ when a bead is farther than ``bead_lost_um`` from its trap or unseen for ``bead_
 frames (``bead_lost``), at ``timeout``, or when no path is found (``no_path``). This module
 does not import the planners: the caller hands in a :class:`~cellgrip.planning.Planner`.
 
-The package's modules: :mod:`.config` (episode and world settings, manual waypoints),
+The package's modules: :mod:`.config` (episode settings),
 :mod:`.records` (log, record, result, config hash), :mod:`.pathcheck` (remaining-path checks),
 :mod:`.replan` (planning with its ladder of clearances),
-:mod:`.state` (the running state and books of an episode), :mod:`.world` (simulated rig,
-scripted events, estimator context) and :mod:`.loop` (:func:`run_episode`, one step of Fig. 4
+:mod:`.state` (the running state and books of an episode), :mod:`.world` (world settings,
+simulated rig, scripted events, estimator context) and :mod:`.loop` (:func:`run_episode`, one step of Fig. 4
 per method of :class:`~cellgrip.episode.loop.EpisodeRunner`). The public names are re-exported here.
 """
 
-from .config import TABLE2_POWER_7UM_S_W, EpisodeConfig, ManualWaypoints, ScriptedEvent, WorldConfig
+from .config import TABLE2_POWER_7UM_S_W, EpisodeConfig
 from .loop import EpisodeRunner, controller_context, run_episode
 from .pathcheck import PathCheck, PathInvalidError, check_remaining_path, path_within, remaining_path_gap
 from ..outcomes import OUTCOMES
 from .records import EpisodeLog, EpisodeRecord, EpisodeResult, config_hash
-from .world import estimator_context, simulated_rig
+from .world import ScriptedEvent, WorldConfig, estimator_context, simulated_rig
 
 __all__ = [
     "PathCheck",
@@ -47,7 +47,6 @@ __all__ = [
     "EpisodeRecord",
     "EpisodeResult",
     "EpisodeRunner",
-    "ManualWaypoints",
     "OUTCOMES",
     "PathInvalidError",
     "ScriptedEvent",

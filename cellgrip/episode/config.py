@@ -1,26 +1,17 @@
-"""Episode and simulated-world settings: :class:`EpisodeConfig`, :data:`TABLE2_POWER_7UM_S_W`,
-:class:`ManualWaypoints` (a planner of hand-picked waypoints), :class:`ScriptedEvent`,
-:class:`WorldConfig` and the ``_pos`` validation helper.
-"""
+"""Episode settings: :class:`EpisodeConfig` and :data:`TABLE2_POWER_7UM_S_W` (the default
+operating power per formation)."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import time
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
 
-import numpy as np
-
-from ..errors import OptionError
 from .. import estimation
-from ..hardware.base import RigLimits
+from ..errors import OptionError
 from ..options import is_integer
-from ..slm import SLM_RATE_HZ
-from ..physics import PAPER_TABLE2_MIN_POWER_W, PhysicalParams
-from ..planning import Plan, PlanningProblem
-from ..units import wrap_angle
+from ..physics import PAPER_TABLE2_MIN_POWER_W
 from ..validation import check_positive as _pos
 
 TABLE2_POWER_7UM_S_W = {kind: row[0] for kind, row in PAPER_TABLE2_MIN_POWER_W.items()}
@@ -28,7 +19,6 @@ TABLE2_POWER_7UM_S_W = {kind: row[0] for kind, row in PAPER_TABLE2_MIN_POWER_W.i
 (the smallest powers the paper reports; transport at 1 µm/s needs less)."""
 
 
-# -- configuration ----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class EpisodeConfig:
     """Settings of one closed-loop episode.
@@ -176,139 +166,3 @@ class EpisodeConfig:
         """Plain-Python form."""
         return {f.name: (dict(getattr(self, f.name)) if isinstance(getattr(self, f.name), Mapping) else getattr(self, f.name))
                 for f in dataclasses.fields(self)}
-
-
-# -- manual waypoints ---------------------------------------------------------------------------
-class ManualWaypoints:
-    """A :class:`~cellgrip.planning.Planner` serving hand-picked waypoints (Section VI, Figs. 6–7).
-
-    The paper demonstrates the formation controller "by inputting manually selected waypoints";
-    this planner turns positions ``W_1 … W_k`` into a path from the problem's start: for G2/G3 an
-    in-place rotation to face each next waypoint, then the translation to it (so the path is
-    executable and its Eq. 6 cost is the time of exactly these motions); for G4/G6 straight
-    translations at the start heading. It ignores obstacles: use it in open workspaces.
-
-    Parameters
-    ----------
-    positions_um
-        ``(k, 2)`` waypoint positions, µm.
-    final_heading_rad
-        G2/G3 heading at the last waypoint; ``None`` keeps the heading of the last translation.
-    """
-
-    name = "manual"
-
-    def __init__(self, positions_um, final_heading_rad: float | None = None):
-        p = np.asarray(positions_um, float).reshape(-1, 2)
-        if len(p) == 0 or not np.all(np.isfinite(p)):
-            raise OptionError(f"positions_um must be a non-empty (k, 2) array of finite µm; got {positions_um!r}")
-        self.positions_um = p
-        self.final_heading_rad = final_heading_rad
-
-    def plan(self, problem: PlanningProblem) -> Plan:
-        from ..planning import PlanStats
-
-        t0 = time.perf_counter()
-        x, y, th = problem.scenario.start
-        w = [(x, y, th)]
-        for px, py in self.positions_um:
-            if problem.heading_motion:
-                if math.hypot(px - x, py - y) > 1e-9:
-                    bearing = math.atan2(py - y, px - x)
-                    if abs(float(wrap_angle(bearing - th))) > 1e-12:
-                        th = bearing
-                        w.append((x, y, th))
-            x, y = float(px), float(py)
-            w.append((x, y, th))
-        if problem.heading_motion and self.final_heading_rad is not None and abs(float(wrap_angle(self.final_heading_rad - th))) > 1e-12:
-            w.append((x, y, float(self.final_heading_rad)))
-        return Plan.from_waypoints(problem, w, self.name, PlanStats(wall_time_s=time.perf_counter() - t0))
-
-
-# -- the simulated world ------------------------------------------------------------------------
-@dataclass(frozen=True)
-class ScriptedEvent:
-    """A scripted change of the simulated world at a set time (for tests and figures).
-
-    Parameters
-    ----------
-    t_s
-        Simulated time at which it happens, s.
-    target
-        ``"cell"``, ``"bead:<i>"`` (gripper bead i, formation order) or ``"obstacle:<j>"``
-        (scenario obstacle j).
-    displacement_um
-        ``(dx, dy)`` added to the particle's position, µm (a push); or
-    position_um
-        ``(x, y)`` the particle is moved to, µm (a placement).
-    """
-
-    t_s: float
-    target: str
-    displacement_um: tuple[float, float] | None = None
-    position_um: tuple[float, float] | None = None
-
-    def __post_init__(self) -> None:
-        _pos("t_s", self.t_s, allow_zero=True)
-        if (self.displacement_um is None) == (self.position_um is None):
-            raise OptionError("ScriptedEvent needs exactly one of displacement_um or position_um")
-        kind, _, idx = self.target.partition(":")
-        if kind not in ("cell", "bead", "obstacle") or (kind != "cell" and not idx.isdigit()):
-            raise OptionError(f"ScriptedEvent.target must be 'cell', 'bead:<i>' or 'obstacle:<j>'; got {self.target!r}")
-
-
-@dataclass(frozen=True)
-class WorldConfig:
-    """The simulated world around a scenario.
-
-    Parameters
-    ----------
-    physics
-        :class:`~cellgrip.physics.PhysicalParams` (default physics: Brownian motion at 20 °C).
-    limits
-        Rig limits (BioRyx 200 defaults).
-    camera
-        The camera (:class:`cellgrip.sim.Camera`); ``None``: its defaults.
-    flow_um_s
-        Uniform flow ``(vx, vy)`` advecting every particle, µm/s.
-    obstacle_kind
-        Particle kind of the scenario's obstacles in the simulator (``"bead"`` or ``"cell"``);
-        every obstacle diffuses freely.
-    events
-        :class:`ScriptedEvent` s.
-    dose_interval_s
-        Sampling interval of the rig's exposure-dose integral, s (one SLM tick by default: the
-        traps move only at ticks, and at µm/s the beads move little within one).
-    """
-
-    physics: PhysicalParams = field(default_factory=PhysicalParams)
-    limits: RigLimits = field(default_factory=RigLimits)
-    camera: Any = None
-    flow_um_s: tuple[float, float] = (0.0, 0.0)
-    obstacle_kind: str = "bead"
-    events: Sequence[ScriptedEvent] = ()
-    dose_interval_s: float = 1.0 / SLM_RATE_HZ
-
-    def __post_init__(self) -> None:
-        _pos("dose_interval_s", self.dose_interval_s)
-        if self.obstacle_kind not in ("bead", "cell"):
-            raise OptionError(f"obstacle_kind must be 'bead' or 'cell'; got {self.obstacle_kind!r}")
-        flow = tuple(float(v) for v in self.flow_um_s)
-        if len(flow) != 2 or not all(math.isfinite(v) for v in flow):
-            raise OptionError(f"flow_um_s must be two finite numbers (vx, vy) µm/s; got {self.flow_um_s!r}")
-        object.__setattr__(self, "flow_um_s", flow)
-        object.__setattr__(self, "events", tuple(sorted(self.events, key=lambda e: e.t_s)))
-
-    def to_dict(self) -> dict[str, Any]:
-        from ..sim import Camera
-
-        cam = self.camera if self.camera is not None else Camera()
-        return {
-            "physics": dataclasses.asdict(self.physics),
-            "limits": dataclasses.asdict(self.limits),
-            "camera": dataclasses.asdict(cam),
-            "flow_um_s": list(self.flow_um_s),
-            "obstacle_kind": self.obstacle_kind,
-            "events": [dataclasses.asdict(e) for e in self.events],
-            "dose_interval_s": self.dose_interval_s,
-        }

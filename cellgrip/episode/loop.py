@@ -25,13 +25,13 @@ from ..formations import Formation
 from ..hardware.base import TweezersRig
 from ..planning import Planner, path_length_um, path_rotation_rad
 from ..scenario import Scenario
-from .config import TABLE2_POWER_7UM_S_W, EpisodeConfig, WorldConfig
+from .config import TABLE2_POWER_7UM_S_W, EpisodeConfig
 from ..motion import DiscsGap, obstacle_gaps
 from .pathcheck import PathCheck, PathInvalidError
 from .records import EpisodeLog, EpisodeRecord, EpisodeResult, config_hash
 from .replan import PlanChoice, Replanner
 from .state import EpisodeBooks, EpisodeState, GroundTruth
-from .world import estimator_context
+from .world import WorldConfig, estimator_context
 
 
 def run_episode(

@@ -1,20 +1,115 @@
-"""Setting up the rig for an episode: :func:`simulated_rig` (the scenario as a simulated world),
-the scripted-event hook ``_EventHook`` and :func:`estimator_context` (what the estimator is told
+"""The world of an episode: :class:`WorldConfig` and :class:`ScriptedEvent` (the simulated world
+around a scenario), :func:`simulated_rig` (the scenario as a simulated world), the
+scripted-event hook ``_EventHook`` and :func:`estimator_context` (what the estimator is told
 about the rig).
 """
 
 from __future__ import annotations
 
-from typing import Sequence
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Sequence
 
 import numpy as np
 
 from ..errors import OptionError
 from ..estimation import EstimatorContext
 from ..formations import Formation
-from ..hardware.base import TweezersRig
+from ..hardware.base import RigLimits, TweezersRig
+from ..physics import PhysicalParams
 from ..scenario import Scenario
-from .config import ScriptedEvent, WorldConfig
+from ..slm import SLM_RATE_HZ
+from ..validation import check_positive as _pos
+
+
+@dataclass(frozen=True)
+class ScriptedEvent:
+    """A scripted change of the simulated world at a set time (for tests and figures).
+
+    Parameters
+    ----------
+    t_s
+        Simulated time at which it happens, s.
+    target
+        ``"cell"``, ``"bead:<i>"`` (gripper bead i, formation order) or ``"obstacle:<j>"``
+        (scenario obstacle j).
+    displacement_um
+        ``(dx, dy)`` added to the particle's position, µm (a push); or
+    position_um
+        ``(x, y)`` the particle is moved to, µm (a placement).
+    """
+
+    t_s: float
+    target: str
+    displacement_um: tuple[float, float] | None = None
+    position_um: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        _pos("t_s", self.t_s, allow_zero=True)
+        if (self.displacement_um is None) == (self.position_um is None):
+            raise OptionError("ScriptedEvent needs exactly one of displacement_um or position_um")
+        kind, _, idx = self.target.partition(":")
+        if kind not in ("cell", "bead", "obstacle") or (kind != "cell" and not idx.isdigit()):
+            raise OptionError(f"ScriptedEvent.target must be 'cell', 'bead:<i>' or 'obstacle:<j>'; got {self.target!r}")
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The simulated world around a scenario.
+
+    Parameters
+    ----------
+    physics
+        :class:`~cellgrip.physics.PhysicalParams` (default physics: Brownian motion at 20 °C).
+    limits
+        Rig limits (BioRyx 200 defaults).
+    camera
+        The camera (:class:`cellgrip.sim.Camera`); ``None``: its defaults.
+    flow_um_s
+        Uniform flow ``(vx, vy)`` advecting every particle, µm/s.
+    obstacle_kind
+        Particle kind of the scenario's obstacles in the simulator (``"bead"`` or ``"cell"``);
+        every obstacle diffuses freely.
+    events
+        :class:`ScriptedEvent` s.
+    dose_interval_s
+        Sampling interval of the rig's exposure-dose integral, s (one SLM tick by default: the
+        traps move only at ticks, and at µm/s the beads move little within one).
+    """
+
+    physics: PhysicalParams = field(default_factory=PhysicalParams)
+    limits: RigLimits = field(default_factory=RigLimits)
+    camera: Any = None
+    flow_um_s: tuple[float, float] = (0.0, 0.0)
+    obstacle_kind: str = "bead"
+    events: Sequence[ScriptedEvent] = ()
+    dose_interval_s: float = 1.0 / SLM_RATE_HZ
+
+    def __post_init__(self) -> None:
+        _pos("dose_interval_s", self.dose_interval_s)
+        if self.obstacle_kind not in ("bead", "cell"):
+            raise OptionError(f"obstacle_kind must be 'bead' or 'cell'; got {self.obstacle_kind!r}")
+        flow = tuple(float(v) for v in self.flow_um_s)
+        if len(flow) != 2 or not all(math.isfinite(v) for v in flow):
+            raise OptionError(f"flow_um_s must be two finite numbers (vx, vy) µm/s; got {self.flow_um_s!r}")
+        object.__setattr__(self, "flow_um_s", flow)
+        object.__setattr__(self, "events", tuple(sorted(self.events, key=lambda e: e.t_s)))
+
+    def to_dict(self) -> dict[str, Any]:
+        from ..sim import Camera
+
+        cam = self.camera if self.camera is not None else Camera()
+        return {
+            "physics": dataclasses.asdict(self.physics),
+            "limits": dataclasses.asdict(self.limits),
+            "camera": dataclasses.asdict(cam),
+            "flow_um_s": list(self.flow_um_s),
+            "obstacle_kind": self.obstacle_kind,
+            "events": [dataclasses.asdict(e) for e in self.events],
+            "dose_interval_s": self.dose_interval_s,
+        }
+
 
 class _EventHook:
     """Applies scripted events to the rig's simulator as frames pass."""

@@ -1,7 +1,7 @@
 """Shared machinery of Figs. 6 and 7: a formation driven in closed loop through manual waypoints.
 
 Runs :func:`cellgrip.episode.run_episode` on the simulated rig (default physics: Brownian motion,
-camera noise and latency, the rig's SLM limits) with :class:`cellgrip.episode.ManualWaypoints`
+camera noise and latency, the rig's SLM limits) with :class:`planners.manual.ManualWaypoints`
 in an empty workspace, then draws four panels at chosen moments and the maneuver timeline.
 """
 
@@ -13,10 +13,11 @@ from typing import Callable, Sequence
 import matplotlib.pyplot as plt
 import numpy as np
 
-from cellgrip.episode import EpisodeConfig, ManualWaypoints, ScriptedEvent, WorldConfig, run_episode, simulated_rig
+from cellgrip.episode import EpisodeConfig, ScriptedEvent, WorldConfig, run_episode, simulated_rig
 from cellgrip.files import save_figure, write_json
 from cellgrip.formations import Formation
 from cellgrip.scenario import Scenario
+from planners.manual import ManualWaypoints
 from studies.episode_plots import draw_maneuver_timeline, draw_snapshot, maneuver_color
 
 

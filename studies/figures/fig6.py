@@ -2,7 +2,7 @@
 
 Closed loop on the simulated rig (default physics: Brownian motion, camera noise and latency,
 SLM rate and step limits) with the rules controller of Section V and manual waypoints
-(:class:`cellgrip.episode.ManualWaypoints`) in an empty workspace. The G3 starts facing +x at
+(:class:`planners.manual.ManualWaypoints`) in an empty workspace. The G3 starts facing +x at
 T; W1 lies straight "up" (it must turn a quarter turn, then push), W2 up and to the right.
 Panels: (a) the initial state T, (b) the end of the first rotation (aligned with W1), (c) W1
 reached, (d) W2 reached after a rotation and a translation.
