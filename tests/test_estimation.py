@@ -21,7 +21,7 @@ from cellgrip.estimation import (
     available,
     make_estimator,
 )
-from cellgrip.estimation import _Bank, _CellFilter
+from cellgrip.estimation.filters import CellFilter, FilterBank
 from cellgrip.measurement import Measurement
 
 DT = 1.0 / 15.0
@@ -59,7 +59,7 @@ def test_protocol_and_validation():
 def test_bank_matches_filterpy():
     """The vectorised isotropic bank gives filterpy's KalmanFilter result to 1e-12."""
     rng = np.random.default_rng(3)
-    bank = _Bank()
+    bank = FilterBank()
     bank.add(np.arange(5), rng.normal(size=(5, 2)), 0.3, 2.5, -1)
     kfs = []
     for x in bank.x:
@@ -272,7 +272,7 @@ def test_cell_filter_matches_filterpy(inverse):
     rng = np.random.default_rng(11)
     for trial in range(5):
         x0, var, r2 = rng.normal(size=2) * 50, rng.uniform(0.01, 1.0), rng.uniform(1e-4, 0.1)
-        cf = _CellFilter(x0, var, r2)
+        cf = CellFilter(x0, var, r2)
         kf = KalmanFilter(dim_x=2, dim_z=2)
         if inverse == "adjugate":
             kf.inv = _inv2
@@ -302,7 +302,7 @@ def test_bank_loops_are_the_array_expressions_bit_for_bit():
     (no fused multiply-add, same operation order): an episode's records do not depend on them."""
     rng = np.random.default_rng(5)
     n, nb = 12, 3
-    bank = _Bank()
+    bank = FilterBank()
     bank.add(np.arange(n), rng.normal(size=(n, 2)) * 40 + 50, rng.uniform(0.001, 0.3, n), rng.uniform(2, 3, n), -1)
     bank.missed[:] = rng.integers(0, 4, n)
     x, var, radius, hits, missed = (a.copy() for a in (bank.x, bank.var, bank.radius, bank.hits, bank.missed))

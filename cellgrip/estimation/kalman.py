@@ -1,33 +1,24 @@
-"""State estimation for closed-loop transport: Kalman filters over camera detections.
-
-Holds :class:`EstimatorConfig` (the declared options of the Kalman estimator: noise models,
-gates, track management), :class:`EstimatorContext` (what an estimator is told about the rig and
-the formation), :class:`Estimate` (what the controller and the replanning check read: positions
-and covariances of the gripped cell, the gripper beads and every obstacle), the
-:class:`Estimator` protocol (``reset``, ``apply``, ``update(measurement) -> Estimate``), its
-implementation :class:`KalmanEstimator`, and :data:`REGISTRY`, which finds estimators by name
-(``"kalman"``; plug-ins through the ``cellgrip.estimators`` entry-point group; every estimator
-is built as ``cls(context, **options)``, see :func:`make_estimator`). It does not know the
-simulator: it reads :class:`cellgrip.measurement.Measurement` and, optionally, the trap commands
-(:meth:`KalmanEstimator.apply`) that drive the gripper.
+"""The Kalman estimator (registry name ``kalman``): :class:`KalmanEstimator` and its declared
+options :class:`EstimatorConfig`.
 
 Models (position-only states, µm; every covariance here is isotropic because every noise is)
 
 * **Gripped cell** — a random walk driven by the formation: between frames the cell moves by the
   displacement of the commanded formation centre (control input) plus free diffusion,
   ``Q = 2·D_cell·Δt + (drive_noise·|Δ|)²``. :class:`filterpy.kalman.KalmanFilter`'s equations,
-  computed in scalars (``_CellFilter``: the same numbers, a tenth of the cost).
+  computed in scalars (:class:`~.filters.CellFilter`: the same numbers, a tenth of the cost).
 * **Gripper beads** — with a trap model (``trap_relaxation_s`` τ = γ/k and
   ``trap_variance_um2`` kT/k given) an Ornstein–Uhlenbeck process towards the trap in force:
   ``x ← a·x + (1 − a)·T``, ``a = exp(−Δt/τ)``, ``Q = (kT/k)(1 − a²)``; without one a random
-  walk with ``2·D_bead·Δt``. Rows of the array bank below (filterpy's equations, vectorised).
+  walk with ``2·D_bead·Δt``. Rows of the array bank :class:`~.filters.FilterBank` (filterpy's
+  equations, vectorised).
 * **Obstacles** — free random walks (``2·D_obstacle·Δt``, optionally advected by a known flow),
   batched in arrays: a scalar variance per track makes the filter exact and fully vectorised, so
   hundreds of obstacles cost one numpy pass.
 * **Measurement** — ``z = x + ν``, ``ν ~ N(0, σ²·I)`` with σ = ``measurement_noise_um`` (the
   rig's camera noise).
 
-Unlabelled detections are associated to tracks by a global nearest-neighbour assignment
+Unlabelled detections are associated to tracks (:mod:`.association`) by a global nearest-neighbour assignment
 (:func:`scipy.optimize.linear_sum_assignment`) on the cost ``d²/S + ln S`` inside a gate
 (distance ≤ max(``gate_sigmas``·√S, ``gate_min_um``) and apparent radius within
 ``radius_gate_um``). Labelled detections (``Measurement.ids``) are associated by id. Unassigned
@@ -41,19 +32,18 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, ClassVar, NamedTuple, Protocol, runtime_checkable
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
-from numba import njit
 
-from .errors import OptionError
-from .measurement import Measurement
-from .options import Settings, option
-from .physics import PhysicalParams
-from .registry import Registry
-from .validation import check_positive as _check_positive
+from ..errors import OptionError
+from ..measurement import Measurement
+from ..options import Settings, option
+from .association import by_id, gated_assignment
+from .context import EstimatorContext
+from .estimate import Estimate
+from .filters import CellFilter, FilterBank
 
-_BIG = 1e12
 _MAX_PLANS = 1024  # id patterns whose correction plans are kept (dropped all at once beyond)
 
 
@@ -139,234 +129,6 @@ class EstimatorConfig(Settings):
         return self.measurement_noise_um**2
 
 
-@dataclass(frozen=True, eq=False)
-class EstimatorContext:
-    """What an estimator is told about the gripper and the rig (facts, not tuning).
-
-    An estimator turns these into its own model (:meth:`KalmanEstimator.defaults_for`); its
-    options then override what it derived.
-
-    Attributes
-    ----------
-    n_beads
-        Number of gripper beads (formation order).
-    cell_radius_um, bead_radius_um
-        Radii of the gripped cell and of the beads, µm.
-    field_of_view_um
-        ``(xmin, ymin, xmax, ymax)`` the camera sees, µm; ``None``: unknown.
-    measurement_noise_um
-        The camera's noise per axis of a detected centre, µm; ``None``: unknown.
-    physics
-        The physics of the sample when known (a simulated rig), else ``None``.
-    flow_um_s
-        Known uniform flow ``(vx, vy)``, µm/s; ``None``: none known.
-    power_per_trap_w
-        Laser power of each gripper trap, W (with ``physics``, the trap stiffness).
-    trap_model
-        Model the gripper beads as held by their traps when the physics allows it.
-    """
-
-    n_beads: int = 3
-    cell_radius_um: float = 2.5
-    bead_radius_um: float = 2.5
-    field_of_view_um: tuple[float, float, float, float] | None = None
-    measurement_noise_um: float | None = None
-    physics: PhysicalParams | None = None
-    flow_um_s: tuple[float, float] | None = None
-    power_per_trap_w: float | None = None
-    trap_model: bool = True
-
-    def __post_init__(self) -> None:
-        if isinstance(self.n_beads, bool) or not isinstance(self.n_beads, int) or self.n_beads < 0:
-            raise OptionError(f"EstimatorContext.n_beads must be an integer >= 0; got {self.n_beads!r}")
-        _check_positive("EstimatorContext.cell_radius_um", self.cell_radius_um)
-        _check_positive("EstimatorContext.bead_radius_um", self.bead_radius_um)
-        _check_positive("EstimatorContext.measurement_noise_um", self.measurement_noise_um, allow_none=True,
-                        allow_zero=True)
-        _check_positive("EstimatorContext.power_per_trap_w", self.power_per_trap_w, allow_none=True)
-
-    @classmethod
-    def for_formation(cls, formation, **facts: Any) -> "EstimatorContext":
-        """The context of a :class:`~cellgrip.formations.Formation` (beads and radii) plus ``facts``."""
-        return cls(n_beads=formation.n, cell_radius_um=formation.cell_radius, bead_radius_um=formation.bead_radius,
-                   **facts)
-
-
-@dataclass(frozen=True, eq=False)
-class Estimate:
-    """The estimated state of the workspace at one camera frame.
-
-    Attributes
-    ----------
-    t_s
-        Time of the frame the estimate is for, s (rig clock).
-    received_s
-        When that frame was delivered, s.
-    cell, cell_cov
-        Gripped cell centre ``(2,)`` µm and its covariance ``(2, 2)`` µm².
-    cell_missed
-        Consecutive frames without a detection of the cell (0: seen in this frame).
-    beads, bead_covs
-        Gripper bead centres ``(n, 2)`` µm and covariances ``(n, 2, 2)`` µm², in formation order.
-    bead_missed
-        ``(n,)`` consecutive missed frames per bead.
-    obstacles
-        ``(m, 3)`` ``[x, y, radius]`` µm of the confirmed obstacle tracks.
-    obstacle_vars
-        ``(m,)`` per-axis position variance of each obstacle, µm².
-    obstacle_ids
-        ``(m,)`` track ids (stable while a track lives).
-    births, deaths
-        Number of obstacle tracks started and ended by this update.
-
-    Notes
-    -----
-    An estimator that makes one per camera frame can build it with :meth:`isotropic`: the
-    covariance matrices are then made from the variances when first read.
-    """
-
-    t_s: float
-    received_s: float
-    cell: np.ndarray
-    cell_cov: np.ndarray
-    cell_missed: int
-    beads: np.ndarray
-    bead_covs: np.ndarray
-    bead_missed: np.ndarray
-    obstacles: np.ndarray
-    obstacle_vars: np.ndarray
-    obstacle_ids: np.ndarray
-    births: int = 0
-    deaths: int = 0
-
-    @classmethod
-    def isotropic(cls, *, t_s: float, received_s: float, cell: np.ndarray, cell_var_um2: float, cell_missed: int,
-                  beads: np.ndarray, bead_vars_um2: np.ndarray, bead_missed: np.ndarray, obstacles: np.ndarray,
-                  obstacle_vars: np.ndarray, obstacle_ids: np.ndarray, births: int = 0,
-                  deaths: int = 0) -> "Estimate":
-        """An estimate of isotropic covariances: ``cell_cov = cell_var_um2·I`` and
-        ``bead_covs[i] = bead_vars_um2[i]·I`` (µm², ``bead_vars_um2`` ``(n,)``), built when first read.
-
-        For a trusted caller (an estimator, once per frame): the fields are taken as given, with
-        the documented types and shapes, and the matrices most readers never look at cost
-        nothing. The other parameters are the constructor's.
-        """
-        e = object.__new__(cls)
-        e.__dict__.update(t_s=t_s, received_s=received_s, cell=cell, cell_missed=cell_missed, beads=beads,
-                          bead_missed=bead_missed, obstacles=obstacles, obstacle_vars=obstacle_vars,
-                          obstacle_ids=obstacle_ids, births=births, deaths=deaths,
-                          _isotropic_vars=(cell_var_um2, bead_vars_um2))
-        return e
-
-    def __getattr__(self, name: str):
-        # only called for attributes not set: the covariances of an estimate made by isotropic()
-        variances = self.__dict__.get("_isotropic_vars")
-        if variances is None or name not in ("cell_cov", "bead_covs"):
-            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
-        cell_var, bead_vars = variances
-        if name == "cell_cov":
-            value = np.array([[cell_var, 0.0], [0.0, cell_var]])
-        else:
-            value = bead_vars[:, None, None] * np.eye(2)
-        self.__dict__[name] = value
-        return value
-
-    @property
-    def obstacle_covs(self) -> np.ndarray:
-        """``(m, 2, 2)`` obstacle covariances, µm²."""
-        return self.obstacle_vars[:, None, None] * np.eye(2)
-
-    @property
-    def cell_sigma_um(self) -> float:
-        """RMS per-axis standard deviation of the cell estimate, µm."""
-        return float(math.sqrt(0.5 * np.trace(self.cell_cov)))
-
-
-@runtime_checkable
-class Estimator(Protocol):
-    """An estimator: what the episode loop uses of one.
-
-    Built as ``cls(context, **options)`` (:func:`make_estimator`) with ``options`` validated by
-    the class attribute ``Settings``. Per episode: ``reset`` once with the gripper where it was
-    built, then per frame ``update`` with the measurement and, after each trap command,
-    ``apply``.
-
-    Attributes
-    ----------
-    name
-        Registry name.
-    context
-        The :class:`EstimatorContext` it was built for.
-    """
-
-    name: str
-    context: EstimatorContext
-
-    def reset(self, cell_xy, bead_xy, t_s: float = 0.0) -> None:
-        """Start tracking with the cell at ``cell_xy`` ``(2,)`` and beads at ``bead_xy`` ``(n, 2)``, µm."""
-
-    def apply(self, traps_um, applied_at_s: float, centre_um=None) -> None:
-        """A trap command ``(n, 2)`` µm that takes effect at rig time ``applied_at_s``, s."""
-
-    def update(self, measurement: Measurement) -> Estimate:
-        """The estimate at the measurement's frame."""
-
-
-class _CellFilter:
-    """The gripped cell's Kalman filter: :class:`filterpy.kalman.KalmanFilter` with ``F = B = H = I``
-    and isotropic ``P``, ``Q``, ``R``, in scalars.
-
-    With every matrix a multiple of the identity, filterpy's equations (predict
-    ``x ← Fx + Bu``, ``P ← FPFᵀ + Q``; update with the gain ``K = PHᵀ·S⁻¹`` and Joseph's form
-    ``P ← (I − KH)P(I − KH)ᵀ + KRKᵀ``) keep ``P = p·I``. This computes the diagonal with the same
-    floating-point operations in the same order (``S⁻¹ = s/(s·s)``, the 2×2 adjugate over the
-    determinant), so it gives filterpy's numbers without its per-call matrix products
-    (tests/test_estimation.py compares the two on random sequences).
-
-    Attributes
-    ----------
-    x0, x1
-        State, µm (plain floats: the per-frame arithmetic is a handful of scalar operations;
-        :attr:`x` is the ``(2,)`` array).
-    p
-        Per-axis variance, µm².
-    """
-
-    __slots__ = ("x0", "x1", "p", "r2")
-
-    def __init__(self, xy, var: float, r2: float):
-        self.x0, self.x1 = np.array(xy, dtype=float).reshape(2).tolist()
-        self.p = float(var)
-        self.r2 = float(r2)
-
-    @property
-    def x(self) -> np.ndarray:
-        """``(2,)`` state, µm (a new array)."""
-        return np.array((self.x0, self.x1))
-
-    @property
-    def P(self) -> np.ndarray:
-        """``(2, 2)`` covariance, µm²."""
-        return np.array([[self.p, 0.0], [0.0, self.p]])
-
-    def predict(self, q: float, u=None) -> None:
-        """``x ← x + u`` (``u`` a pair, µm, optional), ``p ← p + q`` (µm²)."""
-        if u is not None:
-            self.x0 = self.x0 + u[0]
-            self.x1 = self.x1 + u[1]
-        self.p = self.p + q
-
-    def update(self, z) -> None:
-        """Correct with a detection ``z`` (a pair, µm) of variance ``r2`` per axis."""
-        p, r2 = self.p, self.r2
-        s = p + r2
-        k = p * (s / (s * s))
-        self.x0 = self.x0 + k * (z[0] - self.x0)
-        self.x1 = self.x1 + k * (z[1] - self.x1)
-        i_k = 1.0 - k
-        self.p = i_k * p * i_k + k * r2 * k
-
-
 class _Command:
     """A trap command as the estimator keeps it: when it lands (s), the traps ``(n, 2)`` µm and the
     commanded cell centre ``[x, y]`` µm (floats) or ``None``."""
@@ -388,140 +150,6 @@ class _Plan(NamedTuple):
     new: np.ndarray  # unassigned detections: obstacle births
 
 
-# -- the bank's per-frame loops, compiled (the numpy expressions they replace, element by element, in
-# the same order: the same numbers; a frame costs a few dispatches instead of dozens of small array ops).
-# ``disc`` is the bank's ``(N, 3)`` [x, y, radius] array.
-@njit(cache=True)
-def _relax_rows(disc, var, n, a, c, traps, aa, qv, q_rest):
-    """Rows ``0..n-1`` relax towards ``traps``: ``x ← x·a + c·T``, ``var ← var·aa + qv``
-    (``c = 1 − a``, ``aa = a²``, ``qv = (kT/k)(1 − a²)``); the other rows diffuse,
-    ``var ← var + q_rest``."""
-    for i in range(n):
-        disc[i, 0] = disc[i, 0] * a + c * traps[i, 0]
-        disc[i, 1] = disc[i, 1] * a + c * traps[i, 1]
-        var[i] = var[i] * aa + qv
-    for i in range(n, len(var)):
-        var[i] = var[i] + q_rest
-
-
-@njit(cache=True, inline="always")
-def _ends(disc, missed, i, max_missed, box):
-    """Row ``i`` has missed ``max_missed`` frames or left the box ``(xmin, ymin, xmax, ymax)``."""
-    x, y = disc[i, 0], disc[i, 1]
-    return missed[i] >= max_missed or x < box[0] or y < box[1] or x > box[2] or y > box[3]
-
-
-@njit(cache=True, boundscheck=True)  # rows and dets index arrays: an IndexError, never a stray write
-def _correct_rows(disc, var, hits, missed, rows, dets, z, zr, r2, first_obstacle, max_missed, box):
-    """Every row misses a frame; ``rows`` are corrected by detections ``dets`` of ``z`` (variance
-    ``r2``): ``k = v/(v + r2)``, ``x ← x + k·(z − x)``, ``v ← v·(1 − k)``, a hit; obstacle rows
-    (``≥ first_obstacle``) also move their radius a fifth of the way to the detection's.
-    Returns how many obstacle rows now end (:func:`_ends`)."""
-    for i in range(len(missed)):
-        missed[i] += 1
-    for j in range(len(rows)):
-        r, d = rows[j], dets[j]
-        v = var[r]
-        k = v / (v + r2)
-        disc[r, 0] = disc[r, 0] + k * (z[d, 0] - disc[r, 0])
-        disc[r, 1] = disc[r, 1] + k * (z[d, 1] - disc[r, 1])
-        var[r] = v * (1.0 - k)
-        hits[r] += 1
-        missed[r] = 0
-        if r >= first_obstacle:
-            disc[r, 2] = disc[r, 2] + 0.2 * (zr[d] - disc[r, 2])
-    n_end = 0
-    for i in range(first_obstacle, len(missed)):
-        n_end += _ends(disc, missed, i, max_missed, box)
-    return n_end
-
-
-@njit(cache=True)
-def _alive_rows(disc, missed, first_obstacle, max_missed, box):
-    """The rows that live on: those before ``first_obstacle`` and the others that do not end."""
-    alive = np.ones(len(missed), np.bool_)
-    for i in range(first_obstacle, len(missed)):
-        alive[i] = not _ends(disc, missed, i, max_missed, box)
-    return alive
-
-
-class _Bank:
-    """A bank of independent 2-D Kalman filters with isotropic covariances, as arrays.
-
-    Row ``i`` holds the state ``x[i]`` (µm) and per-axis variance ``var[i]`` (µm²) of one
-    track. With isotropic process and measurement noise the covariance stays ``var·I``, so the
-    Kalman equations reduce to elementwise operations on rows (identical to a filterpy
-    ``KalmanFilter`` with ``F = a·I``, ``B = b·I``, ``H = I``: see ``tests/test_estimation.py``),
-    run by compiled loops (:func:`_relax_rows`, :func:`_correct_rows`).
-
-    Attributes
-    ----------
-    disc
-        ``(N, 3)`` ``[x, y, radius]`` µm per row (what an estimate reports of an obstacle);
-        :attr:`x` and :attr:`radius` are views of it.
-    var, ids, hits, missed, ext
-        ``(N,)`` variance µm², track id, detections so far, consecutive misses, external
-        (detection) id or -1.
-    """
-
-    _FIELDS = ("ids", "disc", "var", "hits", "missed", "ext")
-
-    def __init__(self) -> None:
-        self.ids = np.zeros(0, int)
-        self.disc = np.zeros((0, 3))
-        self.var = np.zeros(0)
-        self.hits = np.zeros(0, int)
-        self.missed = np.zeros(0, int)
-        self.ext = np.zeros(0, int)
-
-    @property
-    def x(self) -> np.ndarray:
-        """``(N, 2)`` positions, µm (a view of :attr:`disc`)."""
-        return self.disc[:, :2]
-
-    @property
-    def radius(self) -> np.ndarray:
-        """``(N,)`` radii, µm (a view of :attr:`disc`)."""
-        return self.disc[:, 2]
-
-    def __len__(self) -> int:
-        return len(self.ids)
-
-    def keep(self, mask: np.ndarray) -> None:
-        for name in self._FIELDS:
-            setattr(self, name, getattr(self, name)[mask])
-
-    def add(self, ids, x, var, radius, ext) -> None:
-        k = len(ids)
-        disc = np.empty((k, 3))
-        disc[:, :2] = np.asarray(x, float).reshape(-1, 2)
-        disc[:, 2] = radius
-        self.ids = np.concatenate([self.ids, ids])
-        self.disc = np.vstack([self.disc, disc])
-        self.var = np.concatenate([self.var, np.broadcast_to(np.asarray(var, float), (k,))])
-        self.hits = np.concatenate([self.hits, np.ones(k, int)])
-        self.missed = np.concatenate([self.missed, np.zeros(k, int)])
-        self.ext = np.concatenate([self.ext, np.broadcast_to(np.asarray(ext, int), (k,))])
-
-    def relax(self, n: int, a: float, traps: np.ndarray, qv: float, q_rest: float = 0.0) -> None:
-        """Rows ``0..n-1`` take an Ornstein–Uhlenbeck step towards ``traps`` ``(n, 2)`` µm:
-        ``x ← a·x + (1 − a)·T``, ``var ← a²·var + qv`` (µm²); the others ``var ← var + q_rest``."""
-        _relax_rows(self.disc, self.var, n, a, 1.0 - a, traps, a * a, qv, q_rest)
-
-    def correct(self, rows: np.ndarray, z: np.ndarray, dets: np.ndarray, zr: np.ndarray, r2: float,
-                first_obstacle: int, max_missed: int, box: np.ndarray) -> int:
-        """A frame: every row misses it except ``rows``, corrected by the detections ``z[dets]``
-        µm (variance ``r2`` µm², radii ``zr[dets]``); returns how many rows from
-        ``first_obstacle`` on now end (``max_missed`` misses, or out of ``box``
-        ``(xmin, ymin, xmax, ymax)`` µm). See :func:`_correct_rows`."""
-        return _correct_rows(self.disc, self.var, self.hits, self.missed, rows, dets, z, zr, r2, first_obstacle,
-                             max_missed, box)
-
-    def alive(self, first_obstacle: int, max_missed: int, box: np.ndarray) -> np.ndarray:
-        """``(N,)`` mask of the rows that do not end (the criterion of :meth:`correct`)."""
-        return _alive_rows(self.disc, self.missed, first_obstacle, max_missed, box)
-
-
 class KalmanEstimator:
     """Kalman tracking of the gripped cell, the gripper beads and the obstacles.
 
@@ -541,8 +169,8 @@ class KalmanEstimator:
     measurement. :meth:`update` before :meth:`reset` raises: which detection is the gripped
     cell cannot be guessed.
 
-    The cell has a filter of its own (``_CellFilter``: filterpy's equations in scalars). The gripper beads and the
-    obstacles share one array bank (:class:`_Bank`; beads in rows ``0..n-1``, which never end):
+    The cell has a filter of its own (``CellFilter``: filterpy's equations in scalars). The gripper beads and the
+    obstacles share one array bank (:class:`FilterBank`; beads in rows ``0..n-1``, which never end):
     a filterpy object costs about 0.1 ms per predict/update, which for a G6 and 40 obstacles
     would exceed the 66 ms SLM period budget of a study by far.
     """
@@ -610,10 +238,10 @@ class KalmanEstimator:
         var = (cfg.initial_sigma_um if sigma_um is None else sigma_um) ** 2
         self._r2 = cfg.measurement_variance_um2
         self._drive2 = cfg.drive_noise**2
-        self._cell = _CellFilter(cell_xy, var, self._r2)
+        self._cell = CellFilter(cell_xy, var, self._r2)
         self._cell_missed = 0
         self._cell_ext = -1
-        self._bank = _Bank()
+        self._bank = FilterBank()
         self._bank.add(np.arange(-self.n_beads, 0), bead_xy, var, self.bead_radius, -1)
         self._next_id = 0
         self._t = float(t_s)
@@ -775,67 +403,31 @@ class KalmanEstimator:
             vb += 2.0 * cfg.bead_diffusion_um2_s * dt
 
     def _associate(self, z: np.ndarray, zr: np.ndarray, rows_allowed=None, cols_allowed=None) -> tuple[np.ndarray, np.ndarray]:
-        """Gated global nearest-neighbour assignment; ``(tracks, detections)`` index arrays.
+        """Gated global nearest-neighbour assignment (:func:`.association.gated_assignment`);
+        ``(tracks, detections)`` index arrays.
 
         Track 0 is the cell, tracks ``1..n`` the beads, then the obstacles. ``rows_allowed`` and
         ``cols_allowed`` (boolean masks) restrict the tracks and detections considered.
         """
-        cfg = self.config
-        empty = np.zeros(0, int)
         if len(z) == 0:
+            empty = np.zeros(0, int)
             return empty, empty
-        bank = self._bank
+        cfg, bank = self.config, self._bank
         pos = np.vstack([self._cell.x[None, :], bank.x])
         var = np.concatenate([[0.5 * (self._cell.p + self._cell.p)], bank.var])
         rad = np.concatenate([[self.cell_radius], bank.radius])
-        s = var + self._r2
-        d2 = (pos[:, None, 0] - z[None, :, 0]) ** 2 + (pos[:, None, 1] - z[None, :, 1]) ** 2
-        gate = np.maximum(cfg.gate_sigmas**2 * s, cfg.gate_min_um**2)
-        ok = (d2 <= gate[:, None]) & (np.abs(rad[:, None] - zr[None, :]) <= cfg.radius_gate_um)
-        if rows_allowed is not None:
-            ok &= rows_allowed[:, None]
-        if cols_allowed is not None:
-            ok &= cols_allowed[None, :]
-        rows = np.flatnonzero(ok.any(axis=1))
-        if len(rows) == 0:
-            return empty, empty
-        cols = np.flatnonzero(ok.any(axis=0))
-        sub_ok = ok[rows][:, cols]
-        # one candidate per row and column: no assignment problem to solve
-        if sub_ok.sum() == len(rows) == len(cols):
-            r, c = np.nonzero(sub_ok)
-            return rows[r], cols[c]
-        # imported here: scipy.optimize takes ≈ 1.2 s to import, and labelled detections (the
-        # simulated rig's default) never need it — every fresh worker process would pay it
-        from scipy.optimize import linear_sum_assignment
-
-        cost = np.where(sub_ok, d2[rows][:, cols] / s[rows, None] + np.log(s[rows, None]), _BIG)
-        r, c = linear_sum_assignment(cost)
-        good = sub_ok[r, c]
-        return rows[r[good]], cols[c[good]]
+        return gated_assignment(pos, var, rad, z, zr, self._r2, cfg.gate_sigmas, cfg.gate_min_um, cfg.radius_gate_um,
+                                rows_allowed, cols_allowed)
 
     def _associate_ids(self, ids: np.ndarray, z: np.ndarray, zr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Association by detection id.
+        """Association by detection id (:func:`.association.by_id`).
 
         A track learns its detection id when it is first associated; tracks without one yet (the
         gripper at the first labelled frame, or a bead missed then) are associated geometrically
         with the detections no track claims by id.
         """
         track_ext = np.concatenate([[self._cell_ext], self._bank.ext])
-        order = np.argsort(ids, kind="stable")
-        sorted_ids = ids[order]
-        pos = np.minimum(np.searchsorted(sorted_ids, track_ext), max(len(ids) - 1, 0))
-        hit = (track_ext >= 0) & (sorted_ids[pos] == track_ext) if len(ids) else np.zeros(len(track_ext), bool)
-        tracks = np.flatnonzero(hit)
-        dets = order[pos[hit]]
-        unlabelled = track_ext < 0
-        if unlabelled.any() and len(z) > len(dets):
-            free = np.ones(len(z), bool)
-            free[dets] = False
-            t_geo, d_geo = self._associate(z, zr, rows_allowed=unlabelled, cols_allowed=free)
-            tracks = np.concatenate([tracks, t_geo])
-            dets = np.concatenate([dets, d_geo])
-        return tracks, dets
+        return by_id(track_ext, ids, len(z), lambda rows, cols: self._associate(z, zr, rows_allowed=rows, cols_allowed=cols))
 
     def _estimate(self, measurement: Measurement, births: int, deaths: int) -> Estimate:
         """The :class:`Estimate` of the tracks now (copies: the bank changes in place)."""
@@ -864,27 +456,4 @@ class KalmanEstimator:
         )
 
 
-REGISTRY = Registry("estimator", "cellgrip.estimators")
-REGISTRY.register("kalman", KalmanEstimator)
-
-
-def available() -> list[str]:
-    """Names of the registered estimators."""
-    return REGISTRY.names()
-
-
-def make_estimator(name: str, context: EstimatorContext, **options: Any) -> Estimator:
-    """The estimator registered as ``name`` for ``context``, with its own ``options``.
-
-    Raises
-    ------
-    OptionError
-        For an unknown name or an unknown or invalid option.
-    """
-    if not isinstance(context, EstimatorContext):
-        raise OptionError(f"estimator {name!r} needs an EstimatorContext; got {type(context).__name__}")
-    return REGISTRY.create(name, context, **options)
-
-
-__all__ = ["Estimate", "Estimator", "EstimatorConfig", "EstimatorContext", "KalmanEstimator", "REGISTRY",
-           "available", "make_estimator"]
+__all__ = ["EstimatorConfig", "KalmanEstimator"]
