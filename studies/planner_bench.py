@@ -27,7 +27,6 @@ import dataclasses
 import math
 import platform
 import socket
-import time
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -36,11 +35,11 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 import planners as planner_registry
-from cellgrip.errors import NoPathError, OptionError, PlanValidationError
+from cellgrip.errors import NoPathError, OptionError
 from cellgrip.files import save_figure, write_text
 from cellgrip.formations import KINDS
 from cellgrip.options import is_integer, is_number
-from cellgrip.planning import PlanningProblem, path_gap_for, validate_plan
+from studies.harness.plan_run import RunRecord
 
 RANDOMISED_OPTIONS = ("seed", "time_limit_s")
 """Options the bench sets on a randomised planner, one whose settings declare ``seed``
@@ -141,81 +140,10 @@ class BenchConfig:
         return opts
 
 
-@dataclass(frozen=True)
-class RunRecord:
-    """One planner run: plain numbers (NaN where no plan came back).
-
-    ``iterations``, ``samples`` and ``expansions`` are the planner's work counters
-    (:class:`cellgrip.planning.PlanStats`: OMPL/IPOPT iterations, samples or knots, A* node
-    expansions); ``plan_status`` is the planner's own status of the plan (``exact``,
-    ``warm_start``, ...), ``status`` the benchmark's (solved, invalid, a failure reason).
-    """
-
-    scenario: str
-    formation: str
-    planner: str
-    run: int
-    seed: int
-    solved: bool
-    status: str
-    time_s: float
-    cpu_s: float
-    cost_s: float
-    length_um: float
-    rotation_rad: float
-    waypoints: int
-    min_gap_um: float
-    iterations: int
-    samples: int
-    detail: str = ""
-    expansions: int = 0
-    plan_status: str = ""
-
-    @property
-    def problem(self) -> str:
-        return f"{self.scenario}/{self.formation}"
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-
-def _run_one(problem: PlanningProblem, scenario_name: str, planner: str, run: int, seed: int) -> RunRecord:
-    nan = float("nan")
-    base = dict(scenario=scenario_name, formation=problem.formation.kind, planner=planner, run=run, seed=seed)
-    t0 = time.perf_counter()
-    c0 = time.process_time()
-    try:
-        plan = planner_registry.solve(problem, planner)
-    except NoPathError as exc:
-        return RunRecord(**base, solved=False, status=exc.reason, time_s=time.perf_counter() - t0,
-                         cpu_s=time.process_time() - c0, cost_s=nan,
-                         length_um=nan, rotation_rad=nan, waypoints=0, min_gap_um=nan, iterations=0, samples=0,
-                         detail=str(exc))
-    except OptionError:
-        raise
-    except Exception as exc:  # a planner bug must not stop a long benchmark; it is recorded
-        return RunRecord(**base, solved=False, status="error", time_s=time.perf_counter() - t0,
-                         cpu_s=time.process_time() - c0, cost_s=nan,
-                         length_um=nan, rotation_rad=nan, waypoints=0, min_gap_um=nan, iterations=0, samples=0,
-                         detail=f"{type(exc).__name__}: {exc}")
-    elapsed = time.perf_counter() - t0
-    cpu = time.process_time() - c0
-    gap = path_gap_for(problem, plan.waypoints)
-    status, detail = "solved", ""
-    try:
-        validate_plan(problem, plan)
-    except PlanValidationError as exc:
-        status, detail = "invalid", str(exc)
-    return RunRecord(**base, solved=status == "solved", status=status, time_s=elapsed, cpu_s=cpu, cost_s=plan.cost_s,
-                     length_um=plan.length_um, rotation_rad=plan.rotation_rad, waypoints=len(plan.waypoints),
-                     min_gap_um=gap, iterations=int(plan.stats.iterations), samples=int(plan.stats.samples),
-                     detail=detail, expansions=int(plan.stats.expansions), plan_status=str(plan.stats.status))
-
-
 def run_benchmark(config: BenchConfig, progress: bool = True, store=None) -> "BenchResult":
     """Run the benchmark of ``config`` as a study of the harness (:mod:`studies.harness.presets`).
 
-    Every run is one ``plan`` trial (:func:`_run_one`); each planner's first call in the process is
+    Every run is one ``plan`` trial (:func:`studies.harness.plan_run.run_plan_once`); each planner's first call in the process is
     an unrecorded warm-up (``config.warmup`` > 0; the harness warms once). ``store``: keep the
     trials in this study store (a rerun resumes), else a temporary one. A progress bar when
     ``progress`` and stderr is a terminal.

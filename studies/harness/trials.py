@@ -93,16 +93,15 @@ _WARMED: set[str] = set()
 def run_plan(params: Mapping[str, Any], base_dir: str = "") -> dict:
     """One planner call; the planner's first call in a process is repeated unrecorded first
     (imports, numba and CasADi loading stay out of the timings, as in the planner bench)."""
-    from studies.planner_bench import _run_one
-
     from .params import plan_problem
+    from .plan_run import run_plan_once
 
     problem = plan_problem(params, base_dir)
     name = params["planner"]
     if name not in _WARMED:
         _WARMED.add(name)
-        _run_one(problem, params["scenario"], name, -1, 0)
-    rec = _run_one(problem, params["scenario"], name, 0, int(params.get("seed", 0))).to_dict()
+        run_plan_once(problem, params["scenario"], name, -1, 0)
+    rec = run_plan_once(problem, params["scenario"], name, 0, int(params.get("seed", 0))).to_dict()
     return {k: v for k, v in rec.items() if k not in (*_PARAM_FIELDS, "run")}
 
 
