@@ -28,7 +28,7 @@ def run_episode(
     scenario: Scenario | str,
     formation: Formation | str = "G3",
     planner: str = "astar",
-    controller: str = "rules",
+    controller: str | None = None,
     seed: int = 0,
     *,
     config: EpisodeConfig | None = None,
@@ -46,8 +46,11 @@ def run_episode(
     ----------
     scenario, formation
         Scenario (object, file or shipped name) and formation (object or kind).
-    planner, controller
-        Registry names.
+    planner
+        Planner registry name.
+    controller
+        Controller registry name; ``None``: the config's (``config.controller``, by default
+        ``"rules"``).
     seed
         Seed of the simulator and camera.
     config
@@ -65,7 +68,7 @@ def run_episode(
     sc, f = resolve(scenario, formation)
     cfg = config or EpisodeConfig()
     changes: dict[str, Any] = {}
-    if controller != cfg.controller:
+    if controller is not None and controller != cfg.controller:
         changes["controller"] = controller
     if planner_options:
         changes["planner_options"] = {**cfg.planner_options, **planner_options}

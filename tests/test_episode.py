@@ -368,3 +368,19 @@ def test_a_custom_maneuver_label_flows_through_records_and_plots(tmp_path):
     plt.close(fig)
     out = episode_plots.plot_episode(res, sc, Formation("G4"), tmp_path / "ep.png")
     assert out.stat().st_size > 10_000
+
+
+def test_the_controller_of_the_config_is_the_one_that_runs():
+    from cellgrip.control import REGISTRY
+
+    REGISTRY.register("tracker", _Tracker)
+    try:
+        sc = Scenario(workspace=(0.0, 0.0, 50.0, 40.0), obstacles=[], start=(15.0, 20.0, 0.0), goal=(17.0, 20.0, 0.0),
+                      name="short")
+        by_config = run_episode(sc, "G4", seed=4, config=EpisodeConfig(controller="tracker")).record
+        by_name = run_episode(sc, "G4", "astar", "tracker", seed=4, config=EpisodeConfig(controller="rules")).record
+    finally:
+        REGISTRY.unregister("tracker")
+    assert by_config.controller == "tracker" and by_config.maneuvers["track"] == 1
+    assert by_name.controller == "tracker"  # a name given overrides the config
+    assert run_episode(sc, "G4", seed=4, config=EpisodeConfig(timeout_s=1.0)).record.controller == "rules"
