@@ -1,6 +1,7 @@
 """The ``mpc`` controller: constraints on every solved tick, fallback on solver failure, closed-loop
 delivery, determinism, options."""
 
+import dataclasses
 from types import SimpleNamespace
 
 import numpy as np
@@ -73,12 +74,26 @@ def test_prediction_is_exposed():
     assert pred["cell_um"][-1, 0] > pred["cell_um"][0, 0]  # heads along the path
 
 
+class _FailingSolver:
+    """A QP solver whose first ``failures`` solves fail (then the real solver's answers)."""
+
+    def __init__(self, solver, failures: int):
+        self.solver, self.failures = solver, failures
+
+    def solve(self, data):
+        sol = self.solver.solve(data)
+        if self.failures > 0:
+            self.failures -= 1
+            return dataclasses.replace(sol, ok=False, status="injected")
+        return sol
+
+
 def test_solver_failure_falls_back_to_the_rules_step():
     ctrl = MPCController(_context("G4"))
     ctrl.reset(np.array([[10.0, 30.0, 0.0], [40.0, 30.0, 0.0]]), np.array([10.0, 30.0, 0.0]))
-    ctrl.fail_next = 5
+    ctrl._qp = _FailingSolver(ctrl._qp, 5)
     cmds = _drive(ctrl, 10)
-    assert ctrl.fallbacks == 5
+    assert ctrl.fallbacks == 5 and ctrl.fallback_status == {"injected": 5}
     assert [c.maneuver for c in cmds[:5]] == ["translate"] * 5  # the rules' translation
     assert all(c.maneuver == "track" for c in cmds[5:])
 

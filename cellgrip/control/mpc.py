@@ -115,7 +115,6 @@ class MPCController(RulesController):
         self.solve_ms: list[float] = []
         self.solve_cpu_ms: list[float] = []
         self.prediction: dict | None = None
-        self.fail_next = 0  # tests: make this many solves fail
         self._u_prev = np.zeros(2)
         self._drift = np.zeros(2)
         self._expect: np.ndarray | None = None  # the model's one-tick cell prediction
@@ -172,18 +171,13 @@ class MPCController(RulesController):
     # -- translation by the QP ------------------------------------------------------------------------
     def _translate_towards(self, cell: np.ndarray, wp: np.ndarray) -> str:
         data, psi = self._qp_data(cell)
-        if self.fail_next > 0:
-            self.fail_next -= 1
-            sol = None
-        else:
-            sol = self._qp.solve(data)
-            self.solves += 1
-            self.solve_ms.append(sol.solve_ms)
-            self.solve_cpu_ms.append(sol.solve_cpu_ms)
-        if sol is None or not sol.ok or sol.solve_cpu_ms > self.settings.solve_budget_ms:
+        sol = self._qp.solve(data)
+        self.solves += 1
+        self.solve_ms.append(sol.solve_ms)
+        self.solve_cpu_ms.append(sol.solve_cpu_ms)
+        if not sol.ok or sol.solve_cpu_ms > self.settings.solve_budget_ms:
             self.fallbacks += 1
-            self.fallback_status[sol.status if sol is not None else "injected"] = \
-                self.fallback_status.get(sol.status if sol is not None else "injected", 0) + 1
+            self.fallback_status[sol.status] = self.fallback_status.get(sol.status, 0) + 1
             self.prediction = None
             return super()._translate_towards(cell, wp)
         u0 = sol.u[0]
