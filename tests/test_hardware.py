@@ -311,3 +311,21 @@ def test_compiled_dose_intensity_equals_mean_intensity_per_w():
     got = _mean_intensity(pos, traps, offsets, values, group_of)
     np.testing.assert_array_equal(got, expected)
     assert (got == 0.0).any() and np.isnan(got[5]).all()
+
+
+def test_a_rig_reports_what_it_knows_and_none_by_default():
+    from cellgrip.hardware import SampleTruth
+
+    bare = TemplateRig()
+    assert (bare.physics(), bare.flow_um_s(), bare.measurement_noise_um(), bare.ground_truth(),
+            bare.cell_dose_j_um2) == (None, None, None, None, None)
+    assert all(getattr(TweezersRig, m) is getattr(TemplateRig, m) for m in ("physics", "flow_um_s", "ground_truth"))
+    sim = Simulator(seed=1, flow_um_s=(0.5, 0.0))
+    cell = sim.add_particle(10.0, 10.0, radius=2.5, kind="cell")
+    rig = SimulatedRig(sim, camera=Camera(noise_um=0.04), particle_index={"cell": cell})
+    assert rig.physics() is sim.params and rig.flow_um_s() == (0.5, 0.0) and rig.measurement_noise_um() == 0.04
+    truth = rig.ground_truth()
+    assert isinstance(truth, SampleTruth) and truth.particles is sim and truth.index == {"cell": 0}
+    assert SimulatedRig(sim).ground_truth() is None  # no index: which particle is the cell is not known
+    with pytest.raises(ValueError, match="particle_index"):
+        SimulatedRig(sim, particle_index={"cell": 3})

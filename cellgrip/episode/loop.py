@@ -79,10 +79,8 @@ def controller_context(rig: TweezersRig, scenario: Scenario, formation: Formatio
     """The :class:`~cellgrip.control.ControllerContext` of an episode: the rig's limits, the
     scenario's Eq. 6 speeds and workspace, the episode's power (default Table II's 7 µm/s row)."""
     power = cfg.laser_power_w if cfg.laser_power_w is not None else TABLE2_POWER_7UM_S_W[formation.kind]
-    sim = getattr(rig, "simulator", None)
     return ControllerContext(formation, rig.limits, speed_um_s=scenario.speed_um_s, omega_rad_s=scenario.omega_rad_s,
-                             power_w=power, workspace=tuple(scenario.workspace),
-                             params=getattr(sim, "params", None))
+                             power_w=power, workspace=tuple(scenario.workspace), params=rig.physics())
 
 
 def _settings_of(component) -> dict | None:
@@ -392,7 +390,7 @@ class EpisodeRunner:
         """The plain-number record of the episode so far."""
         st, books, rig, plan = self.state, self.books, self.rig, self.state.first_plan
         states = np.asarray(self.log.state) if len(self.log.state) else np.zeros((0, 3))
-        dose = getattr(rig, "cell_dose_j_um2", None)
+        dose = rig.cell_dose_j_um2
         true_err = float(np.hypot(*(self.truth.cell() - self.goal))) if self.truth is not None else None
         planned = float(plan.cost_s) if plan is not None else 0.0
         true_gap = books.true_min_gap_um

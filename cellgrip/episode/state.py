@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Mapping
 
 import numpy as np
 
 from ..control import MANEUVERS
 from ..estimation import Estimate
+from ..hardware.base import TweezersRig
 from ..measurement import Measurement
 from ..planning import Plan
 from ..motion import DiscsGap
@@ -73,12 +75,13 @@ class EpisodeBooks:
 
 
 class GroundTruth:
-    """The simulator behind a rig laid out by :func:`~cellgrip.episode.simulated_rig`.
+    """The true state a rig reports (:meth:`~cellgrip.hardware.TweezersRig.ground_truth`), as the
+    episode reads it: the true cell and the true gap of the grip to the obstacles.
 
-    :meth:`of` returns ``None`` for a rig without a simulator (a real rig).
+    :meth:`of` returns ``None`` for a rig that reports none (a real rig).
     """
 
-    def __init__(self, simulator, layout: dict, n_beads: int):
+    def __init__(self, simulator, layout: Mapping[str, int], n_beads: int):
         self.simulator = simulator
         self.cell_index = layout["cell"]
         self.grip_index = np.array([self.cell_index] + [layout[f"bead:{i}"] for i in range(n_beads)])
@@ -86,10 +89,9 @@ class GroundTruth:
         self._gap = None  # (particles, DiscsGap of the grip, obstacle discs buffer [x, y, radius])
 
     @classmethod
-    def of(cls, rig, n_beads: int) -> "GroundTruth | None":
-        layout = getattr(rig, "particle_index", None)
-        sim = getattr(rig, "simulator", None) if layout is not None else None
-        return None if sim is None else cls(sim, layout, n_beads)
+    def of(cls, rig: TweezersRig, n_beads: int) -> "GroundTruth | None":
+        truth = rig.ground_truth()
+        return None if truth is None else cls(truth.particles, truth.index, n_beads)
 
     def cell(self) -> np.ndarray:
         """The true cell centre ``(2,)``, µm (a copy)."""

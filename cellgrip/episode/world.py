@@ -112,16 +112,16 @@ class WorldConfig:
 
 
 class _EventHook:
-    """Applies scripted events to the rig's simulator as frames pass."""
+    """Applies scripted events to the simulator of a simulated rig as frames pass."""
 
-    def __init__(self, rig, index: dict[str, int], events: Sequence[ScriptedEvent]):
-        self.rig = rig
+    def __init__(self, simulator, index: dict[str, int], events: Sequence[ScriptedEvent]):
+        self.simulator = simulator
         self.index = index
         self.pending = list(events)
         self.applied: list[dict] = []
 
     def __call__(self, t_s: float) -> None:
-        sim = self.rig.simulator
+        sim = self.simulator
         while self.pending and self.pending[0].t_s <= t_s:
             e = self.pending.pop(0)
             i = self.index[e.target]
@@ -154,12 +154,11 @@ def simulated_rig(scenario: Scenario, formation: Formation, seed: int = 0, world
     for j, (ox, oy, r) in enumerate(scenario.obstacles):
         index[f"obstacle:{j}"] = sim.add_particle(float(ox), float(oy), radius=float(r), kind=world.obstacle_kind)
     rig = SimulatedRig(sim, limits=world.limits, camera=world.camera if world.camera is not None else Camera(), seed=seed,
-                       dose_interval_s=world.dose_interval_s)
-    rig.particle_index = dict(index)  # lets the episode read ground truth from the simulator
+                       dose_interval_s=world.dose_interval_s, particle_index=index)
     for e in world.events:
         if e.target not in index:
             raise OptionError(f"ScriptedEvent target {e.target!r} does not exist (have {', '.join(index)})")
-    return rig, _EventHook(rig, index, world.events)
+    return rig, _EventHook(sim, index, world.events)
 
 
 def estimator_context(rig: TweezersRig, formation: Formation, power_per_trap_w: float | None = None,
@@ -170,8 +169,10 @@ def estimator_context(rig: TweezersRig, formation: Formation, power_per_trap_w: 
     Parameters
     ----------
     rig
-        The rig (a :class:`~cellgrip.hardware.SimulatedRig` exposes its ``camera`` and
-        ``simulator``; a real rig only its limits).
+        The rig: its limits, and what it reports (:meth:`~cellgrip.hardware.TweezersRig.physics`,
+        :meth:`~cellgrip.hardware.TweezersRig.flow_um_s`,
+        :meth:`~cellgrip.hardware.TweezersRig.measurement_noise_um`; a simulated rig reports all
+        three, a real rig perhaps none).
     formation
         The gripper formation (number of beads, radii).
     power_per_trap_w
@@ -179,14 +180,12 @@ def estimator_context(rig: TweezersRig, formation: Formation, power_per_trap_w: 
     trap_model
         Let the estimator model the gripper beads as held by their traps when the physics is known.
     """
-    sim = getattr(rig, "simulator", None)
-    cam = getattr(rig, "camera", None)
-    flow = sim.flow_um_s if sim is not None else None
+    noise, flow = rig.measurement_noise_um(), rig.flow_um_s()
     return EstimatorContext.for_formation(
         formation,
         field_of_view_um=rig.limits.field_of_view_um,
-        measurement_noise_um=float(cam.noise_um) if cam is not None else None,
-        physics=sim.params if sim is not None else None,
+        measurement_noise_um=float(noise) if noise is not None else None,
+        physics=rig.physics(),
         flow_um_s=tuple(float(v) for v in flow) if flow is not None else None,
         power_per_trap_w=power_per_trap_w,
         trap_model=trap_model,

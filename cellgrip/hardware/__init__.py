@@ -4,6 +4,9 @@
   ``read() -> Measurement``, ``limits``, and the class attribute ``serial_only`` (True for real
   hardware: a study runs its trials on it one at a time); public methods validate, backends fill
   ``_*_hw`` hooks;
+* the rig's reports, ``None`` where a rig cannot tell: ``physics()``, ``flow_um_s()``,
+  ``measurement_noise_um()``, ``ground_truth()`` (a :class:`SampleTruth`: the true particles by
+  name) and ``cell_dose_j_um2``;
 * :class:`RigLimits` — SLM rate, minimum and maximum step, field of view, power cap (BioRyx 200);
 * :class:`SimulatedRig` — the rig in front of a :class:`cellgrip.sim.Simulator`, with laser
   energy and exposure-dose books (``serial_only = False``);
@@ -17,7 +20,7 @@ from __future__ import annotations
 from typing import Any
 
 from ..registry import Registry
-from .base import RigLimits, TweezersRig
+from .base import RigLimits, SampleTruth, TweezersRig
 from .simulated import SimulatedRig
 
 REGISTRY = Registry("rig", "cellgrip.rigs")
@@ -51,4 +54,4 @@ def make_rig(name: str, *args: Any, **kwargs: Any) -> TweezersRig:
     return rig
 
 
-__all__ = ["REGISTRY", "RigLimits", "SimulatedRig", "TweezersRig", "available", "make_rig", "rig_class"]
+__all__ = ["REGISTRY", "RigLimits", "SampleTruth", "SimulatedRig", "TweezersRig", "available", "make_rig", "rig_class"]

@@ -10,6 +10,14 @@ validate every command against the rig's limits, quantise it and keep the books;
 * ``_read_hw() -> Measurement`` — block until the next camera frame is delivered;
 * ``_close_hw()`` — release the hardware (optional).
 
+and declares what else it can report by overriding the report methods, each ``None`` by
+default ("this rig cannot tell"): :meth:`TweezersRig.physics` (the sample's physics),
+:meth:`TweezersRig.flow_um_s` (a known uniform flow), :meth:`TweezersRig.measurement_noise_um`
+(the camera's noise), :meth:`TweezersRig.ground_truth` (the true positions of the particles, a
+:class:`SampleTruth`) and :attr:`TweezersRig.cell_dose_j_um2` (the exposure dose of the cell).
+The episode asks these, and uses what a rig reports (the estimator's models, the true error and
+gap, the dose in the record).
+
 Powers given to :meth:`TweezersRig.set_traps` are *laser* powers assigned to each trap, W; their
 sum is the total laser power drawn (what Table II reports), capped by
 ``RigLimits.max_total_power_w``. What reaches the sample is smaller by the hologram and sample
@@ -21,12 +29,13 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
 from ..errors import RigLimitError
 from ..measurement import Measurement
+from ..physics import PhysicalParams
 from ..slm import SLM_RATE_HZ, SLM_STEP_UM
 from ..validation import trap_arrays
 
@@ -105,11 +114,32 @@ class RigLimits:
         return k / self.update_rate_hz
 
 
+@dataclass(frozen=True, eq=False)
+class SampleTruth:
+    """The true state of a rig's sample, from a rig that knows it (a simulator).
+
+    Attributes
+    ----------
+    particles
+        The particles now: an object with ``positions`` ``(N, 2)`` µm, ``radii`` ``(N,)`` µm and
+        ``n_particles`` (a :class:`~cellgrip.sim.Simulator`), read as the episode runs.
+    index
+        Particle name → row of ``particles``: ``"cell"`` (the gripped cell), ``"bead:<i>"``
+        (gripper bead ``i``, formation order), ``"obstacle:<j>"`` (scenario obstacle ``j``).
+    """
+
+    particles: Any
+    index: Mapping[str, int]
+
+
 class TweezersRig(ABC):
     """Abstract holographic tweezers: validated commands in, timestamped detections out.
 
     Subclasses fill in ``_now_hw``, ``_set_traps_hw`` and ``_read_hw`` (and optionally
-    ``_close_hw``); they never re-check limits. See :mod:`cellgrip.hardware.template`.
+    ``_close_hw``); they never re-check limits. A subclass that knows more of its sample says so
+    by overriding the report methods (:meth:`physics`, :meth:`flow_um_s`,
+    :meth:`measurement_noise_um`, :meth:`ground_truth`, :attr:`cell_dose_j_um2`; ``None`` by
+    default). See :mod:`cellgrip.hardware.template`.
 
     Parameters
     ----------
@@ -232,6 +262,33 @@ class TweezersRig(ABC):
         now = self.time_s
         self._settle(now)
         return self._energy_j + float(self._applied[1].sum()) * (now - self._applied_since_s)
+
+    # -- what the rig can report (None: it cannot) -----------------------------------------------
+    def physics(self) -> PhysicalParams | None:
+        """The physics of the sample (temperature, viscosity, trap model), when known; ``None``.
+
+        With it the controller context and the estimator model the traps (stiffness, relaxation).
+        """
+        return None
+
+    def flow_um_s(self) -> tuple[float, float] | None:
+        """A known uniform flow ``(vx, vy)`` advecting the sample, µm/s; ``None``: none known."""
+        return None
+
+    def measurement_noise_um(self) -> float | None:
+        """Standard deviation of a detected centre per axis, µm (the camera's noise); ``None``: unknown."""
+        return None
+
+    def ground_truth(self) -> SampleTruth | None:
+        """The true positions of the sample's particles (:class:`SampleTruth`); ``None``: unknown
+        (a real rig sees only its camera). With it, an episode records its true final error and
+        its true smallest gap to the obstacles."""
+        return None
+
+    @property
+    def cell_dose_j_um2(self) -> float | None:
+        """Largest exposure dose of a cell in the sample, J/µm²; ``None``: not measured."""
+        return None
 
     def close(self) -> None:
         """Release the rig (turns no trap off by itself; a backend may)."""

@@ -13,6 +13,7 @@ times after the tick.
 from __future__ import annotations
 
 import math
+from typing import Mapping
 
 import numpy as np
 from numba import njit
@@ -20,7 +21,8 @@ from numba import njit
 from ..measurement import Measurement
 from ..sim import Camera, Simulator
 from ..sim.slm import SlmSwitching
-from .base import RigLimits, TweezersRig
+from ..physics import PhysicalParams
+from .base import RigLimits, SampleTruth, TweezersRig
 
 
 def _dose_tables(params, radii: np.ndarray) -> tuple[list[np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
@@ -99,6 +101,10 @@ class SimulatedRig(TweezersRig):
     slm_switching
         The LC switch of each hologram change (default ``None``: holograms change at once).
         Its duration must end within one SLM tick.
+    particle_index
+        Particle name → simulator particle index (``"cell"``, ``"bead:<i>"``, ``"obstacle:<j>"``,
+        see :class:`~cellgrip.hardware.base.SampleTruth`); with it the rig reports its
+        :meth:`ground_truth`. ``None``: which particle is what is not known (no ground truth).
 
     Notes
     -----
@@ -117,7 +123,7 @@ class SimulatedRig(TweezersRig):
 
     def __init__(self, simulator: Simulator, limits: RigLimits | None = None, camera: Camera | None = None,
                  seed: int | None = None, dose_interval_s: float = 0.005,
-                 slm_switching: SlmSwitching | None = None):
+                 slm_switching: SlmSwitching | None = None, particle_index: Mapping[str, int] | None = None):
         super().__init__(limits)
         if slm_switching is not None:
             if not isinstance(slm_switching, SlmSwitching):
@@ -138,6 +144,7 @@ class SimulatedRig(TweezersRig):
         if not (math.isfinite(dose_interval_s) and dose_interval_s > 0):
             raise ValueError(f"dose_interval_s must be > 0 s; got {dose_interval_s!r}")
         self.dose_interval_s = float(dose_interval_s)
+        self._particle_index = None if particle_index is None else self._checked_index(particle_index, simulator)
         self._rng = np.random.default_rng(np.random.SeedSequence([simulator.seed if seed is None else int(seed), 0xCA3]))
         self._clock = simulator.t
         # (t_s, positions, laser powers, intensity factor or None for a commanded hologram)
@@ -150,6 +157,34 @@ class SimulatedRig(TweezersRig):
         self._laser_powers = np.zeros(0)
         self.trap_log: list[tuple[float, np.ndarray, np.ndarray]] = []
         """Every hologram shown: ``(t_s it took effect in the simulator, positions, laser powers)``."""
+
+    @staticmethod
+    def _checked_index(index: Mapping[str, int], simulator: Simulator) -> dict[str, int]:
+        out = {}
+        for name, i in dict(index).items():
+            if not isinstance(name, str) or isinstance(i, bool) or not isinstance(i, (int, np.integer)) \
+                    or not 0 <= i < simulator.n_particles:
+                raise ValueError(f"particle_index must map names to particle indices 0..{simulator.n_particles - 1}; "
+                                 f"got {name!r}: {i!r}")
+            out[name] = int(i)
+        return out
+
+    # -- what the rig reports ------------------------------------------------------------------
+    def physics(self) -> PhysicalParams:
+        """The simulator's physics."""
+        return self.simulator.params
+
+    def flow_um_s(self) -> tuple[float, float]:
+        """The simulator's uniform flow ``(vx, vy)``, µm/s."""
+        return tuple(float(v) for v in self.simulator.flow_um_s)
+
+    def measurement_noise_um(self) -> float:
+        """The camera's noise per axis, µm."""
+        return float(self.camera.noise_um)
+
+    def ground_truth(self) -> SampleTruth | None:
+        """The simulator's particles by name, when the rig was given its ``particle_index``."""
+        return None if self._particle_index is None else SampleTruth(self.simulator, dict(self._particle_index))
 
     # -- hooks ---------------------------------------------------------------------------------
     def _now_hw(self) -> float:

@@ -1,9 +1,16 @@
-"""Template of a real rig backend: copy this file and fill in the four hooks.
+"""Template of a real rig backend: copy this file, fill in the four hooks and the reports it can give.
 
 :class:`~cellgrip.hardware.TweezersRig` already validates and quantises every command
 (field of view, power cap, safe step, number of traps), schedules it on the SLM tick and keeps
 the laser-energy books. A backend only talks to the hardware. Nothing here is imported by
 cellgrip; the class below raises until it is filled in.
+
+Beyond the hooks, a backend tells what else it knows of its sample by overriding the report
+methods of :class:`~cellgrip.hardware.TweezersRig` (each returns ``None`` unless overridden):
+``physics()`` (a :class:`~cellgrip.physics.PhysicalParams`: the estimator then models the beads
+as held by their traps), ``flow_um_s()`` (a known uniform flow), ``measurement_noise_um()`` (the
+tracker's noise per axis), ``ground_truth()`` (true positions, only a simulator has them) and
+``cell_dose_j_um2`` (an exposure-dose measurement). The episode asks them and uses what it gets.
 
 A backend can live in a package of its own: register it under the entry-point group
 ``cellgrip.rigs`` (in that package's ``pyproject.toml``)::
@@ -68,3 +75,9 @@ class TemplateRig(TweezersRig):
     def _close_hw(self) -> None:
         # turn the traps off and release the SLM and camera
         pass
+
+    # -- reports: override those the rig can give (the base class returns None) ----------------
+    def measurement_noise_um(self) -> float | None:
+        # the tracker's standard deviation of a detected centre per axis, µm, measured on beads
+        # stuck to the coverslip; None lets the estimator use its own default
+        return None
