@@ -76,4 +76,6 @@ def test_settings_of_the_episode_and_the_world_declare_every_option():
     with pytest.raises(OptionError, match="controller rules: unknown option 'nope'"):
         EpisodeConfig(controller_options={"nope": 1})
     cfg = EpisodeConfig(controller="mpc", controller_options={"horizon": 8})
-    assert cfg.controller_settings.horizon == 8 and cfg.estimator_settings.gate_sigmas > 0
+    assert cfg.controller_settings.horizon == 8
+    with pytest.raises(OptionError, match="unknown estimator option 'nope' of kalman"):
+        EpisodeConfig(estimator_options={"nope": 1})

@@ -1,32 +1,125 @@
-"""Setting up the rig for an episode: :func:`simulated_rig` (the scenario as a simulated world),
-the scripted-event hook ``_EventHook`` and :func:`estimator_context` (what the estimator is told
+"""The world of an episode: :class:`WorldConfig` and :class:`ScriptedEvent` (the simulated world
+around a scenario), :func:`simulated_rig` (the scenario as a simulated world), the
+scripted-event hook ``_EventHook`` and :func:`estimator_context` (what the estimator is told
 about the rig).
 """
 
 from __future__ import annotations
 
-from typing import Sequence
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Sequence
 
 import numpy as np
 
 from ..errors import OptionError
 from ..estimation import EstimatorContext
 from ..formations import Formation
-from ..hardware.base import TweezersRig
+from ..hardware.base import RigLimits, TweezersRig
+from ..options import Settings, option
+from ..physics import PhysicalParams
 from ..scenario import Scenario
-from .config import ScriptedEvent, WorldConfig
+from ..slm import SLM_RATE_HZ
+
+
+@dataclass(frozen=True)
+class ScriptedEvent(Settings):
+    """A scripted change of the simulated world at a set time (for tests and figures).
+
+    Parameters
+    ----------
+    t_s
+        Simulated time at which it happens, s.
+    target
+        ``"cell"``, ``"bead:<i>"`` (gripper bead i, formation order) or ``"obstacle:<j>"``
+        (scenario obstacle j).
+    displacement_um
+        ``(dx, dy)`` added to the particle's position, µm (a push); or
+    position_um
+        ``(x, y)`` the particle is moved to, µm (a placement).
+    """
+
+    component: ClassVar[str] = "scripted event"
+
+    t_s: float = option(dataclasses.MISSING, "simulated time at which it happens, s", kind=float, ge=0)
+    target: str = option(dataclasses.MISSING, "cell, bead:<i> or obstacle:<j>", kind=str)
+    displacement_um: tuple[float, float] | None = option(None, "(dx, dy) added to the position, µm", kind=tuple,
+                                                         length=2, none_ok=True)
+    position_um: tuple[float, float] | None = option(None, "(x, y) the particle is moved to, µm", kind=tuple,
+                                                     length=2, none_ok=True)
+
+    def check(self) -> None:
+        if (self.displacement_um is None) == (self.position_um is None):
+            raise OptionError("ScriptedEvent needs exactly one of displacement_um or position_um")
+        kind, _, idx = self.target.partition(":")
+        if kind not in ("cell", "bead", "obstacle") or (kind != "cell" and not idx.isdigit()):
+            raise OptionError(f"ScriptedEvent.target must be 'cell', 'bead:<i>' or 'obstacle:<j>'; got {self.target!r}")
+
+
+@dataclass(frozen=True)
+class WorldConfig(Settings):
+    """The simulated world around a scenario.
+
+    Parameters
+    ----------
+    physics
+        :class:`~cellgrip.physics.PhysicalParams` (default physics: Brownian motion at 20 °C).
+    limits
+        Rig limits (BioRyx 200 defaults).
+    camera
+        The camera (:class:`cellgrip.sim.Camera`); ``None``: its defaults.
+    flow_um_s
+        Uniform flow ``(vx, vy)`` advecting every particle, µm/s.
+    obstacle_kind
+        Particle kind of the scenario's obstacles in the simulator (``"bead"`` or ``"cell"``);
+        every obstacle diffuses freely.
+    events
+        :class:`ScriptedEvent` s.
+    dose_interval_s
+        Sampling interval of the rig's exposure-dose integral, s (one SLM tick by default: the
+        traps move only at ticks, and at µm/s the beads move little within one).
+    """
+
+    component: ClassVar[str] = "world"
+
+    physics: PhysicalParams = field(default_factory=PhysicalParams)
+    limits: RigLimits = field(default_factory=RigLimits)
+    camera: Any = None
+    flow_um_s: tuple[float, float] = option((0.0, 0.0), "uniform flow (vx, vy) advecting every particle, µm/s",
+                                            length=2)
+    obstacle_kind: str = option("bead", "particle kind of the scenario's obstacles", choices=("bead", "cell"))
+    events: Sequence[ScriptedEvent] = ()
+    dose_interval_s: float = option(1.0 / SLM_RATE_HZ, "sampling interval of the exposure-dose integral, s", gt=0)
+
+    def check(self) -> None:
+        object.__setattr__(self, "events", tuple(sorted(self.events, key=lambda e: e.t_s)))
+
+    def to_dict(self) -> dict[str, Any]:
+        from ..sim import Camera
+
+        cam = self.camera if self.camera is not None else Camera()
+        return {
+            "physics": dataclasses.asdict(self.physics),
+            "limits": dataclasses.asdict(self.limits),
+            "camera": dataclasses.asdict(cam),
+            "flow_um_s": list(self.flow_um_s),
+            "obstacle_kind": self.obstacle_kind,
+            "events": [dataclasses.asdict(e) for e in self.events],
+            "dose_interval_s": self.dose_interval_s,
+        }
+
 
 class _EventHook:
-    """Applies scripted events to the rig's simulator as frames pass."""
+    """Applies scripted events to the simulator of a simulated rig as frames pass."""
 
-    def __init__(self, rig, index: dict[str, int], events: Sequence[ScriptedEvent]):
-        self.rig = rig
+    def __init__(self, simulator, index: dict[str, int], events: Sequence[ScriptedEvent]):
+        self.simulator = simulator
         self.index = index
         self.pending = list(events)
         self.applied: list[dict] = []
 
     def __call__(self, t_s: float) -> None:
-        sim = self.rig.simulator
+        sim = self.simulator
         while self.pending and self.pending[0].t_s <= t_s:
             e = self.pending.pop(0)
             i = self.index[e.target]
@@ -59,12 +152,11 @@ def simulated_rig(scenario: Scenario, formation: Formation, seed: int = 0, world
     for j, (ox, oy, r) in enumerate(scenario.obstacles):
         index[f"obstacle:{j}"] = sim.add_particle(float(ox), float(oy), radius=float(r), kind=world.obstacle_kind)
     rig = SimulatedRig(sim, limits=world.limits, camera=world.camera if world.camera is not None else Camera(), seed=seed,
-                       dose_interval_s=world.dose_interval_s)
-    rig.particle_index = dict(index)  # lets the episode read ground truth from the simulator
+                       dose_interval_s=world.dose_interval_s, particle_index=index)
     for e in world.events:
         if e.target not in index:
             raise OptionError(f"ScriptedEvent target {e.target!r} does not exist (have {', '.join(index)})")
-    return rig, _EventHook(rig, index, world.events)
+    return rig, _EventHook(sim, index, world.events)
 
 
 def estimator_context(rig: TweezersRig, formation: Formation, power_per_trap_w: float | None = None,
@@ -75,8 +167,10 @@ def estimator_context(rig: TweezersRig, formation: Formation, power_per_trap_w: 
     Parameters
     ----------
     rig
-        The rig (a :class:`~cellgrip.hardware.SimulatedRig` exposes its ``camera`` and
-        ``simulator``; a real rig only its limits).
+        The rig: its limits, and what it reports (:meth:`~cellgrip.hardware.TweezersRig.physics`,
+        :meth:`~cellgrip.hardware.TweezersRig.flow_um_s`,
+        :meth:`~cellgrip.hardware.TweezersRig.measurement_noise_um`; a simulated rig reports all
+        three, a real rig perhaps none).
     formation
         The gripper formation (number of beads, radii).
     power_per_trap_w
@@ -84,14 +178,12 @@ def estimator_context(rig: TweezersRig, formation: Formation, power_per_trap_w: 
     trap_model
         Let the estimator model the gripper beads as held by their traps when the physics is known.
     """
-    sim = getattr(rig, "simulator", None)
-    cam = getattr(rig, "camera", None)
-    flow = sim.flow_um_s if sim is not None else None
+    noise, flow = rig.measurement_noise_um(), rig.flow_um_s()
     return EstimatorContext.for_formation(
         formation,
         field_of_view_um=rig.limits.field_of_view_um,
-        measurement_noise_um=float(cam.noise_um) if cam is not None else None,
-        physics=sim.params if sim is not None else None,
+        measurement_noise_um=float(noise) if noise is not None else None,
+        physics=rig.physics(),
         flow_um_s=tuple(float(v) for v in flow) if flow is not None else None,
         power_per_trap_w=power_per_trap_w,
         trap_model=trap_model,
