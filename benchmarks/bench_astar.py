@@ -38,7 +38,7 @@ from reference_astar import reference_astar  # noqa: E402
 
 from cellgrip import Formation, PlanningProblem, load_scenario  # noqa: E402
 from cellgrip.motion import state_gap  # noqa: E402
-from planners.astar import AStarOptions, AStarPlanner, Lattice  # noqa: E402
+from planners.astar import AStarPlanner, AStarSettings, Lattice  # noqa: E402
 
 
 def _median_time(fn, repeats: int) -> tuple[float, object]:
@@ -53,7 +53,7 @@ def _median_time(fn, repeats: int) -> tuple[float, object]:
 
 def snap_goal(problem: PlanningProblem, resolution_um: float = 1.0) -> PlanningProblem:
     """The problem with its goal moved to the nearest node of the lattice anchored at the start."""
-    lat = Lattice.build(problem, AStarOptions(resolution_um=resolution_um))
+    lat = Lattice.build(problem, AStarSettings(resolution_um=resolution_um))
     sc = problem.scenario
     gx = lat.x0 + round((sc.goal[0] - lat.x0) / lat.res) * lat.res
     gy = lat.y0 + round((sc.goal[1] - lat.y0) / lat.res) * lat.res
@@ -62,7 +62,7 @@ def snap_goal(problem: PlanningProblem, resolution_um: float = 1.0) -> PlanningP
 
 def mcp_problem(problem: PlanningProblem, resolution_um: float = 1.0):
     """Cost grid (1 free, inf blocked), start and goal indices for ``MCP_Geometric``."""
-    lat = Lattice.build(problem, AStarOptions(resolution_um=resolution_um))
+    lat = Lattice.build(problem, AStarSettings(resolution_um=resolution_um))
     sc = problem.scenario
     xs = lat.x0 + np.arange(lat.nx) * lat.res
     ys = lat.y0 + np.arange(lat.ny) * lat.res

@@ -22,7 +22,7 @@ everything around the physics costs. Both are measured in the same run: with ``-
 shortest of its N (the same code's wall varies by ±30 % from run to run on this 2-core virtual
 machine; ``*_walls_s`` list them all).
 
-Targets: wall ≤ 5 s, both medians ≤ 1 ms (issue 4); overhead ratio ≤ 2.5 (issue 10).
+Targets: wall ≤ 5 s, both medians ≤ 1 ms; overhead ratio ≤ 2.5.
 Run: ``python benchmarks/bench_episode.py``.
 """
 

@@ -11,7 +11,7 @@ footprint along every motion, Eq. 6 recomputed, G2/G3 motions pure rotations or 
 along the heading). OMPL planners get ``time_limit_s = 1`` and seeds 0, 1, …; one unrecorded
 warm-up run per planner keeps imports and JIT compilation out of the timings.
 
-Targets (issue 5, on G3): ``trajopt`` median ≤ 0.1 s with a cost no higher than ``astar``'s;
+Targets (on G3): ``trajopt`` median ≤ 0.1 s with a cost no higher than ``astar``'s;
 ``rrtstar`` within 5 % of the ``trajopt`` cost. They are checked and reported on stderr.
 
 Run: ``python benchmarks/bench_planners.py [--runs 20] [--formations G3] [--scenario fig5]``.

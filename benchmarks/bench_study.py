@@ -14,7 +14,7 @@ kernels, physics tables). ``overhead_ms_per_trial`` is the harness's own time pe
 With ``--repeat N`` (default 2) the engines run in turn N times, each time into a fresh store, and
 each wall is the shortest of its N (as ``timeit`` reports the best of its repeats): the same
 engine's wall varies by up to ±30 % from run to run on this 2-core virtual machine, more than the
-differences between engines. Targets (issue 10): overhead ≤ 20 ms, process ≥ 1.7×, dask ≥ 1.6×
+differences between engines. Targets: overhead ≤ 20 ms, process ≥ 1.7×, dask ≥ 1.6×
 serial with 2 workers. Run: ``python benchmarks/bench_study.py``.
 """
 

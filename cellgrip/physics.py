@@ -246,14 +246,14 @@ class PhysicalParams(Settings):
     hologram
         How ``η_hologram`` is found: ``"computed"`` (default: the weakest-spot efficiency of
         the pattern's WGS spot hologram on a 512² SLM, :data:`cellgrip.hologram.TABLE`) or
-        ``"per_spot_loss"`` (the former fitted law ``hologram_efficiency_1 / (1 + β·(n − 1))``).
+        ``"per_spot_loss"`` (the fitted law ``hologram_efficiency_1 / (1 + β·(n − 1))``).
     hologram_efficiency_1
         Diffraction efficiency of a one-spot hologram into its spot for ``"per_spot_loss"``.
         1.0 (losses of the first order are lumped into ``sample_efficiency``).
     hologram_loss_per_spot
-        β of the ``"per_spot_loss"`` law, the former second calibrated constant (0.345 was the
-        fit of the cell-transport Table II; docs/physics.md finds no physical cause for a loss that
-        steep). Unused with ``hologram="computed"``.
+        β of the ``"per_spot_loss"`` law, a second calibrated constant: 0.345, the fit of the
+        cell-transport Table II (docs/physics.md finds no physical cause for a loss that steep).
+        Unused with ``hologram="computed"``.
     contact_stiffness_pn_um
         Harmonic overlap stiffness of the soft contact between discs and with walls, pN/µm.
         100 (the low end of 100–500, docs/physics.md): overlap 0.02 µm at a 2 pN push.

@@ -101,10 +101,6 @@ class AStarSettings(Settings):
         kind=int, ge=1, none_ok=True)
 
 
-AStarOptions = AStarSettings
-"""Former name of :class:`AStarSettings` (kept for scripts that build a :class:`Lattice`)."""
-
-
 @dataclass(frozen=True, eq=False)
 class Lattice:
     """The search lattice of one problem (built per call; see the module docstring).

@@ -1,4 +1,4 @@
-"""Table II under each physical mechanism alone and in combination (the ablation of issue 12).
+"""Table II under each physical mechanism alone and in combination (the ablation).
 
 The bisections are a harness study (``studies/specs/table2-ablation.toml``): its grid carries the
 mechanisms that change the simulated transports, as :class:`~cellgrip.sim.transport.TransportSpec`
@@ -11,7 +11,7 @@ fields, for every formation and speed:
   (in-plane contact), with its wall drag, instead of 1 µm above the glass.
 
 This module is the analysis over the store. Each of :data:`MECHANISM_SETS` takes the searches of
-its simulated mechanisms and a hologram model — ``"per_spot_loss"`` (the former law
+its simulated mechanisms and a hologram model — ``"per_spot_loss"`` (the law
 ``1/(1 + β(n−1))``, β fitted) or ``"computed"`` (each formation's WGS spot-hologram efficiency,
 :mod:`cellgrip.hologram`), which only changes the power split, so sets differing in it alone share
 their transports. Every set is fitted with at most two global constants (η_sample; β only with

@@ -5,12 +5,8 @@ import pytest
 import planners
 from cellgrip.errors import OptionError
 from cellgrip.options import options_table
-from cellgrip.control.rules import RulesController
+from cellgrip.estimation import REGISTRY as ESTIMATORS
 
-try:
-    from cellgrip.estimation import REGISTRY as ESTIMATORS
-except ImportError:  # before the estimator registry lands
-    ESTIMATORS = None
 
 
 @pytest.mark.parametrize("name", ["astar", "rrtstar", "prmstar", "prm", "trajopt"])
@@ -61,7 +57,6 @@ def test_plan_and_run_help_point_to_options(run_cli):
         assert r.returncode == 0 and "cellgrip options planner" in r.stdout
 
 
-@pytest.mark.skipif(not hasattr(RulesController, "Settings"), reason="controllers declare Settings after the protocol merge")
 def test_cli_prints_the_controller_table(run_cli):
     from cellgrip.control import REGISTRY
 
@@ -70,7 +65,6 @@ def test_cli_prints_the_controller_table(run_cli):
     assert options_table(REGISTRY.settings("rules")) in r.stdout
 
 
-@pytest.mark.skipif(ESTIMATORS is None, reason="the estimator registry lands with the protocol merge")
 def test_cli_prints_the_estimator_table(run_cli):
     r = run_cli("options", "estimator", "kalman")
     assert r.returncode == 0, r.stderr

@@ -60,7 +60,6 @@ def test_process_engine_matches_serial(serial_table, tmp_path):
 
 
 def test_dask_local_cluster_of_two_workers(serial_table, tmp_path):
-    pytest.importorskip("distributed")
     out = run_study(parse_spec(SPEC), tmp_path / "d.db", engine="dask", workers=2)
     assert (out.done, out.failed, out.engine) == (6, 0, "dask")
     got = _table(tmp_path / "d.db")
@@ -87,7 +86,6 @@ _RUN_COLUMNS = ("wall_s", "worker", "host", "pid", "started", "finished", "lease
 def test_episodes_in_dask_workers_equal_serial_ones(tmp_path):
     """Every result column of closed-loop episodes run on a LocalCluster of 2 workers equals the
     serial run's, bit for bit (timings aside)."""
-    pytest.importorskip("distributed")
     tables = {}
     for engine in ("serial", "dask"):
         assert run_study(parse_spec(EPISODES), tmp_path / f"{engine}.db", engine=engine, workers=2).done == 4
@@ -199,7 +197,6 @@ def test_planner_bench_is_a_study_that_resumes(tmp_path):
 def _cluster_apart(tmp_path, env, *worker_args):
     """The address of a ``dask scheduler`` and one ``dask worker`` started as separate processes
     (as Dask's own deployment tools would start them), stopped afterwards."""
-    pytest.importorskip("distributed")
     dask_cli = Path(sys.executable).with_name("dask")
     if not dask_cli.exists():
         pytest.skip("the dask command-line tool is not installed beside this python")

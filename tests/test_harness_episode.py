@@ -39,11 +39,7 @@ def test_episode_trials_store_flat_records_and_logs(tmp_path):
 
 
 def test_a_rig_that_runs_one_trial_at_a_time_runs_serially(tmp_path, monkeypatch):
-    import pytest
-
-    hardware = pytest.importorskip("cellgrip.hardware")
-    if not hasattr(hardware, "REGISTRY"):
-        pytest.skip("no rig registry")
+    from cellgrip import hardware
 
     class BenchRig(hardware.SimulatedRig):
         serial_only = True

@@ -182,7 +182,7 @@ def test_two_concurrent_runners_share_the_work(tmp_path):
 
 
 def test_kill_9_of_a_pool_worker_requeues_its_trial(tmp_path):
-    psutil = pytest.importorskip("psutil")
+    import psutil
     (tmp_path / "many.toml").write_text(MANY)
     db = tmp_path / "s.db"
     cmd = [*_cellgrip(), "study", "run", "many.toml", "--store", str(db), "--quiet", "--engine", "process", "--workers", "2"]

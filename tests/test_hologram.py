@@ -7,7 +7,7 @@ from cellgrip.formations import Formation
 from cellgrip.hologram import HologramSettings, far_field, spot_pixels, spot_stats, switch_profile
 from cellgrip.hologram import TABLE
 
-slmsuite = pytest.importorskip("slmsuite", reason="the hologram computation needs cellgrip[holo]")
+import slmsuite  # noqa: E402,F401  (the test extra installs it: a missing slmsuite fails, it does not skip)
 
 SMALL = HologramSettings(slm_pixels=128, iterations=10)
 """A 128² SLM (24 µm field) keeps the default suite fast; the slow test recomputes at 512²."""

@@ -175,7 +175,7 @@ def test_min_power_law_for_planners(p):
 
 
 def test_min_power_law_is_casadi_friendly(p):
-    ca = pytest.importorskip("casadi")
+    import casadi as ca
     v = ca.SX.sym("v")
     expr = min_power_w(v, 3, p)
     f = ca.Function("P", [v], [expr])

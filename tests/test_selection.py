@@ -1,4 +1,4 @@
-"""Formation selection (issue 11): the walk, the evidence, the rule, the store source and the CLI.
+"""Formation selection: the walk, the evidence, the rule, the store source and the CLI.
 
 Most tests answer requests from a *model* of the trials (deterministic outcomes computed from the
 trial's parameters) fed through a harness engine into a real store, so they exercise the same

@@ -8,7 +8,7 @@ every bead trapped and the object gripped in at least 9 of 10 seeds. The total l
 power split ``P = n · p_trap / (η_sample · η_hologram(n))``. With ``hologram="computed"`` (the
 default of :class:`~cellgrip.physics.PhysicalParams`) ``η_hologram`` is the computed spot-hologram
 efficiency of each formation and ``η_sample`` is the one global constant, fitted to the paper's 12
-entries by least squares in log power; with ``"per_spot_loss"`` the former law
+entries by least squares in log power; with ``"per_spot_loss"`` the law
 ``η_hologram(n) = 1 / (1 + β·(n − 1))`` adds β as a second fitted constant. No per-formation or
 per-speed factor. See ``docs/table2.md``.
 
