@@ -27,6 +27,7 @@ import dataclasses
 import math
 import platform
 import socket
+from collections import defaultdict
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -35,11 +36,14 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 import planners as planner_registry
-from cellgrip.errors import NoPathError, OptionError
+from cellgrip.errors import NoPathError, OptionError, SpecError
 from cellgrip.files import save_figure, write_text
 from cellgrip.formations import KINDS
 from cellgrip.options import is_integer, is_number
+from studies.harness.export import flat_params
 from studies.harness.plan_run import RunRecord
+from studies.harness.spec import spec_text
+from studies.harness.store import Store
 
 RANDOMISED_OPTIONS = ("seed", "time_limit_s")
 """Options the bench sets on a randomised planner, one whose settings declare ``seed``
@@ -141,16 +145,14 @@ class BenchConfig:
 
 
 def run_benchmark(config: BenchConfig, progress: bool = True, store=None) -> "BenchResult":
-    """Run the benchmark of ``config`` as a study of the harness (:mod:`studies.harness.presets`).
+    """Run the benchmark of ``config`` as a study of the harness (:func:`run_as_study`).
 
     Every run is one ``plan`` trial (:func:`studies.harness.plan_run.run_plan_once`); each planner's first call in the process is
     an unrecorded warm-up (``config.warmup`` > 0; the harness warms once). ``store``: keep the
     trials in this study store (a rerun resumes), else a temporary one. A progress bar when
     ``progress`` and stderr is a terminal.
     """
-    from studies.harness.presets import bench_result
-
-    return bench_result(config, progress=progress, store=store)
+    return run_as_study(config, progress=progress, store=store)
 
 
 @dataclass
@@ -356,4 +358,98 @@ def _num(v: float) -> str:
     return "nan" if not math.isfinite(v) else repr(float(v))
 
 
-__all__ = ["BenchConfig", "BenchResult", "RUN_PROPERTIES", "RunRecord", "STATUSES", "run_benchmark"]
+# -- the bench as a study of the harness --------------------------------------------------------
+def bench_spec_text(config) -> str:
+    """The plan study of a :class:`BenchConfig` (grid in the bench's loop order)."""
+    options = {name: dict(opts) for name, opts in config.planner_options.items() if opts}
+    data: dict[str, Any] = {
+        "study": {"name": "bench-planners", "kind": "plan",
+                  "description": "cellgrip bench planners: every planner on scenario x formation problems"},
+        "grid": {"scenario": list(config.scenarios), "formation": list(config.formations),
+                 "planner": list(config.planners), "seed": {"start": int(config.seed), "count": int(config.runs)}},
+        "fixed": {"time_limit_s": float(config.time_limit_s), "clearance_um": float(config.clearance_um)},
+    }
+    if options:
+        data["options"] = {"planner": options}
+    return spec_text(data)
+
+
+def run_as_study(config: BenchConfig, progress: bool = True, store: str | Path | None = None, engine: str = "serial",
+                 workers: int | None = None):
+    """Run a planner bench as a study of the harness; its :class:`BenchResult`."""
+    from cellgrip.scenario import load_scenario
+
+    from studies.harness.presets import _store_path
+    from studies.harness.runner import run_study
+    from studies.harness.spec import parse_spec
+
+    spec = parse_spec(bench_spec_text(config), source="bench planners")
+    with _store_path(store) as path:
+        run_study(spec, path, engine=engine, workers=workers, progress=progress)
+        with Store(path) as st:
+            result = result_from_store(st)
+    labels = {name: load_scenario(name).name or name for name in config.scenarios}
+    result.records = [dataclasses.replace(r, scenario=labels.get(r.scenario, r.scenario)) for r in result.records]
+    result.config = config
+    return result
+
+
+def result_from_store(store, study: int | None = None) -> "BenchResult":
+    """The plan trials of a study in a :class:`~studies.harness.store.Store` as a :class:`BenchResult`.
+
+    A grid parameter besides planner, formation, scenario and seed (an option sweep, a
+    clearance) is written into the planner's name: ``astar[headings=16]``.
+    """
+    row = store.study(study)
+    rows = [r for r in store.rows(row["id"]) if r["kind"] == "plan" and r["status"] == "done"]
+    if not rows:
+        raise SpecError(f"{store.path}: no finished plan trials to export")
+    core = {"planner", "formation", "scenario", "seed", "time_limit_s", "clearance_um"}
+    flat = [flat_params(r["params"]) for r in rows]
+    by_planner = defaultdict(list)
+    for f in flat:
+        by_planner[f["planner"]].append(f)
+    varying = {pl: sorted(k for k in set().union(*fs) - core if len({repr(f.get(k)) for f in fs}) > 1)
+               for pl, fs in by_planner.items()}
+    seeds_of: dict[tuple, list[int]] = defaultdict(list)
+    recs = []
+    fields = set(RunRecord.__dataclass_fields__)
+    for r, f in zip(rows, flat):
+        extra = varying[f["planner"]]
+        label = f["planner"] + (f"[{','.join(f'{k.split(chr(46))[-1]}={f.get(k)}' for k in extra)}]" if extra else "")
+        seeds_of[(f["scenario"], f["formation"], label)].append(int(f.get("seed", 0)))
+        res = {k: v for k, v in r["result"].items() if k in fields}
+        for k in ("cost_s", "length_um", "rotation_rad", "min_gap_um"):
+            res[k] = float("nan") if res.get(k) is None else res[k]
+        recs.append((f, label, res))
+    records_out = []
+    for f, label, res in recs:
+        seeds = sorted(seeds_of[(f["scenario"], f["formation"], label)])
+        seed = int(f.get("seed", 0))
+        records_out.append(RunRecord(scenario=f["scenario"], formation=f["formation"], planner=label,
+                                     run=seeds.index(seed), seed=seed, **res))
+    opts = defaultdict(dict)
+    for f in flat:
+        for k, v in f.items():
+            if k.startswith("planner_options.") and k not in varying[f["planner"]]:
+                opts[f["planner"]][k.split(".", 1)[1]] = v
+    first = flat[0]
+    config = BenchConfig(
+        scenarios=tuple(dict.fromkeys(f["scenario"] for f in flat)),
+        formations=tuple(dict.fromkeys(f["formation"] for f in flat)),
+        planners=tuple(dict.fromkeys(f["planner"] for f in flat)),
+        runs=max(len(v) for v in seeds_of.values()), time_limit_s=float(first.get("time_limit_s", 1.0)),
+        seed=min(int(f.get("seed", 0)) for f in flat), clearance_um=float(first.get("clearance_um", 0.5)),
+        planner_options=dict(opts), warmup=1)
+    started = datetime.fromisoformat(row["created"]).astimezone().replace(tzinfo=None)
+    return BenchResult(config, records_out, started, sum(r["wall_s"] or 0.0 for r in rows))
+
+
+def write_ompl_log(store_path: str | Path, out: str | Path, study: int | None = None) -> Path:
+    """Write the OMPL benchmark log of a store's plan trials (one experiment)."""
+    with Store(store_path) as store:
+        return result_from_store(store, study).write_ompl_log(out)
+
+
+__all__ = ["BenchConfig", "BenchResult", "RUN_PROPERTIES", "RunRecord", "STATUSES", "bench_spec_text", "result_from_store",
+           "run_as_study", "run_benchmark", "write_ompl_log"]

@@ -96,7 +96,7 @@ def test_report_files_and_tables(store, tmp_path):
 
 
 def test_ompl_export_converts_with_the_shipped_script(store, tmp_path):
-    from studies.harness.export import write_ompl_log
+    from studies.planner_bench import write_ompl_log
 
     log = write_ompl_log(store, tmp_path / "out.log")
     script = Path(sys.executable).parent / "ompl_benchmark_statistics"

@@ -98,7 +98,7 @@ def test_the_graph_sees_imports_inside_functions(graph):
     assert "planners" in graph["studies.harness.trials"]  # a function-level import
 
 
-@pytest.mark.parametrize("within", ["cellgrip", "studies.harness"])
+@pytest.mark.parametrize("within", ["cellgrip", "planners", "studies", "studies.harness"])
 def test_no_import_cycle(graph, within):
     cycle = find_cycle(graph, within)
     assert cycle is None, f"import cycle in {within}: {' -> '.join(cycle)}"
@@ -109,3 +109,14 @@ def test_the_dependency_rule(graph, low, high):
     bad = sorted(f"{m} imports {t}" for m, ts in graph.items() if m == low or m.startswith(low + ".")
                  for t in ts if any(t == h or t.startswith(h + ".") for h in high))
     assert not bad, f"{low} must not import {', '.join(high)}: " + "; ".join(bad)
+
+
+STUDIES = ("studies.planner_bench", "studies.figures", "studies.selection", "studies.table2_ablation",
+           "studies.identify_mpc", "studies.holograms")
+"""Modules that are one study each (or a family of them): the harness runs studies, it depends on none."""
+
+
+def test_the_harness_is_independent_of_any_one_study(graph):
+    bad = sorted(f"{m} imports {t}" for m, ts in graph.items() if m.startswith("studies.harness")
+                 for t in ts if any(t == s or t.startswith(s + ".") for s in STUDIES))
+    assert not bad, "; ".join(bad)

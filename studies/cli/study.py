@@ -88,7 +88,9 @@ def run(args) -> int:
             export.write_csv(_store_path(args.store), args.csv)
             print(f"wrote {args.csv}", file=sys.stderr)
         else:
-            export.write_ompl_log(_store_path(args.store), args.ompl_log)
+            from studies.planner_bench import write_ompl_log
+
+            write_ompl_log(_store_path(args.store), args.ompl_log)
             print(f"OMPL benchmark log: {args.ompl_log}  (ompl_benchmark_statistics -d out.db {args.ompl_log})",
                   file=sys.stderr)
         return 0

@@ -115,42 +115,5 @@ def table2_points(kinds, speeds, seeds: int, required: int, distance_um: float, 
     return {(p.point["formation"], p.point["speed_um_s"]): p for p in found}
 
 
-# -- planner bench ------------------------------------------------------------------------------
-def bench_spec_text(config) -> str:
-    """The plan study of a :class:`studies.planner_bench.BenchConfig` (grid in the bench's loop order)."""
-    options = {name: dict(opts) for name, opts in config.planner_options.items() if opts}
-    data: dict[str, Any] = {
-        "study": {"name": "bench-planners", "kind": "plan",
-                  "description": "cellgrip bench planners: every planner on scenario x formation problems"},
-        "grid": {"scenario": list(config.scenarios), "formation": list(config.formations),
-                 "planner": list(config.planners), "seed": {"start": int(config.seed), "count": int(config.runs)}},
-        "fixed": {"time_limit_s": float(config.time_limit_s), "clearance_um": float(config.clearance_um)},
-    }
-    if options:
-        data["options"] = {"planner": options}
-    return spec_text(data)
-
-
-def bench_result(config, progress: bool = True, store: str | Path | None = None, engine: str = "serial",
-                 workers: int | None = None):
-    """Run a planner bench as a study; the :class:`studies.planner_bench.BenchResult`."""
-    from cellgrip.scenario import load_scenario
-
-    from .export import bench_result as from_store
-    from .runner import run_study
-    from .spec import parse_spec
-    from .store import Store
-
-    spec = parse_spec(bench_spec_text(config), source="bench planners")
-    with _store_path(store) as path:
-        run_study(spec, path, engine=engine, workers=workers, progress=progress)
-        with Store(path) as st:
-            result = from_store(st)
-    labels = {name: load_scenario(name).name or name for name in config.scenarios}
-    result.records = [dataclasses.replace(r, scenario=labels.get(r.scenario, r.scenario)) for r in result.records]
-    result.config = config
-    return result
-
-
-__all__ = ["SWEEP_SPEC", "TABLE2_SLICE", "bench_result", "bench_spec_text", "sweep_spec_data", "table2_points",
+__all__ = ["SWEEP_SPEC", "TABLE2_SLICE", "sweep_spec_data", "table2_points",
            "table2_spec_text"]
