@@ -4,9 +4,9 @@ This module holds :class:`PhysicalParams` — every physical value the simulator
 documented default with its source — and the models built on them:
 
 * drag with the wall correction (Faxén far from the wall, Goldman–Cox–Brenner near contact);
-* the lateral trap force profile of one focused beam on a sphere, from ray optics (Ashkin 1992)
-  or a Gaussian-derivative approximation; it is linear near the focus, peaks near ``x ≈ a`` and
-  falls off, and it acts on every dielectric sphere under the beam (weaker on a cell, whose index
+* the lateral trap force profile of one focused beam on a sphere, from ray optics (Ashkin 1992):
+  it is linear near the focus, peaks near ``x ≈ a`` and falls off to about 1 % of its peak at
+  two radii, and it acts on every dielectric sphere under the beam (weaker on a cell, whose index
   contrast is smaller);
 * the power split of a holographic tweezers: per-trap power at the sample
   ``η_sample · η_hologram(n) · P / n``, with ``η_hologram`` computed from the trap pattern's
@@ -173,17 +173,9 @@ def _compute_ray_optics_table(relative_index: float, sin_alpha_max: float, n_alp
     return u, q
 
 
-def _gaussian_table(peak_q: float, sigma_over_radius: float):
-    u = np.linspace(0.0, RAY_TABLE_MAX_U, RAY_TABLE_POINTS)
-    s = sigma_over_radius
-    return u, peak_q * (u / s) * np.exp(0.5 - u * u / (2.0 * s * s))
-
-
 # -------------------------------------------------------------------------------------------
 # parameters
 # -------------------------------------------------------------------------------------------
-
-TRAP_PROFILES = ("ray_optics", "gaussian")
 
 HOLOGRAM_MODELS = ("computed", "per_spot_loss")
 
@@ -223,15 +215,6 @@ class PhysicalParams(Settings):
     wavelength_um
         Trapping laser vacuum wavelength, µm. 0.532 (Nd:YAG, the paper). Used by the beam model
         of the exposure dose.
-    trap_profile
-        ``"ray_optics"`` (default: tabulated Ashkin ray-optics lateral force, scaled by power)
-        or ``"gaussian"`` (``F = −A·x·exp(−x²/2σ²)``, a rough fit).
-    gaussian_sigma_over_radius
-        σ/a of the Gaussian-derivative profile. 0.8 (docs/physics.md).
-    gaussian_peak_q
-        Peak lateral efficiency Q of the Gaussian-derivative profile on a bead. 0.22 (ray-optics
-        range 0.21–0.27, docs/physics.md). On a cell it is scaled by the ray-optics ratio of the two
-        index contrasts.
     resting_bead_gap_um
         Surface gap of a free (untrapped) silica bead resting on the coverslip, µm. 0.0063: its
         gravitational height kT/(Δρ·V·g) (:meth:`gravitational_height_um`; the rule
@@ -284,9 +267,6 @@ class PhysicalParams(Settings):
     resting_bead_gap_um: float = option(0.0063, "surface gap of a free bead resting on the coverslip, µm", gt=0)
     numerical_aperture: float = option(1.25, "effective NA of the trapping beam in water (< medium_index)", gt=0)
     wavelength_um: float = option(0.532, "trapping laser vacuum wavelength, µm", gt=0)
-    trap_profile: str = option("ray_optics", "lateral trap-force profile", choices=TRAP_PROFILES)
-    gaussian_sigma_over_radius: float = option(0.8, "σ/a of the Gaussian-derivative trap profile", gt=0)
-    gaussian_peak_q: float = option(0.22, "peak lateral efficiency Q of the Gaussian profile", gt=0)
     sample_efficiency: float = option(0.0527, "fraction of the laser power reaching the sample", gt=0, le=1)
     hologram: str = option("computed", "how the hologram efficiency is found", choices=HOLOGRAM_MODELS)
     hologram_efficiency_1: float = option(1.0, "one-spot hologram efficiency (per_spot_loss)", gt=0, le=1)
@@ -378,14 +358,7 @@ class PhysicalParams(Settings):
         if kind not in ("bead", "cell"):
             raise ValueError(f"kind must be 'bead' or 'cell'; got {kind!r}")
         sin_max = self.numerical_aperture / self.medium_index
-        if self.trap_profile == "ray_optics":
-            return _ray_optics_table(round(self.relative_index(kind), 12), round(sin_max, 12))
-        scale = 1.0
-        if kind == "cell":
-            ub, qb = _ray_optics_table(round(self.relative_index("bead"), 12), round(sin_max, 12))
-            uc, qc = _ray_optics_table(round(self.relative_index("cell"), 12), round(sin_max, 12))
-            scale = qc.max() / qb.max()
-        return _gaussian_table(self.gaussian_peak_q * scale, self.gaussian_sigma_over_radius)
+        return _ray_optics_table(round(self.relative_index(kind), 12), round(sin_max, 12))
 
     def trap_force_pn(self, offset_um, power_w: float, kind: str = "bead", radius_um: float | None = None):
         """Magnitude of the restoring lateral force of one trap, pN (towards the focus).

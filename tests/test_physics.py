@@ -92,14 +92,6 @@ def test_escape_speed_is_peak_force_over_drag(p):
     assert 50 < v < 300  # a lone bead in a 10 mW trap follows well above 10 µm/s
 
 
-def test_gaussian_profile_option():
-    g = PhysicalParams(trap_profile="gaussian")
-    u, q = g.trap_profile_table("bead")
-    assert q.max() == pytest.approx(0.22, rel=1e-3)
-    assert u[np.argmax(q)] == pytest.approx(0.8, abs=0.01)
-    assert g.peak_q("cell") < g.peak_q("bead")
-
-
 def test_power_split(p):
     pp = dataclasses.replace(p, sample_efficiency=0.05, hologram="per_spot_loss", hologram_loss_per_spot=0.25)
     assert pp.hologram_efficiency(1) == 1.0
@@ -154,7 +146,7 @@ def test_beam_model_direct_versus_indirect(p):
 @pytest.mark.parametrize(
     "field, value",
     [("viscosity_pa_s", -1.0), ("sample_efficiency", 1.5), ("numerical_aperture", 1.4),
-     ("cell_index", 1.30), ("trap_profile", "laser"), ("dt_s", 1.0), ("bead_gap_um", 0.0)],
+     ("cell_index", 1.30), ("wavelength_um", 0.0), ("dt_s", 1.0), ("bead_gap_um", 0.0)],
 )
 def test_validation_names_the_field(field, value):
     with pytest.raises(ValueError, match=field):
