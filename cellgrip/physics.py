@@ -252,29 +252,51 @@ class PhysicalParams(Settings):
 
     component: ClassVar[str] = "physics"
 
-    temperature_k: float = option(293.15, "temperature, K", gt=0)
-    viscosity_pa_s: float = option(1.002e-3, "viscosity of the medium, Pa·s", gt=0)
-    bead_radius_um: float = option(2.5, "silica bead radius, µm", gt=0)
-    cell_radius_um: float = option(2.5, "cell radius, µm", gt=0)
-    bead_index: float = option(1.46, "refractive index of the beads (> medium_index)", gt=0)
-    cell_index: float = option(1.38, "refractive index of the cell (> medium_index)", gt=0)
-    medium_index: float = option(1.33, "refractive index of the medium", gt=0)
-    bead_density_kg_m3: float = option(2000.0, "bead density, kg/m³", gt=0)
-    cell_density_kg_m3: float = option(1100.0, "cell density, kg/m³", gt=0)
-    medium_density_kg_m3: float = option(998.0, "medium density, kg/m³", gt=0)
-    bead_gap_um: float = option(1.0, "surface gap of a trapped bead above the coverslip, µm", gt=0)
-    cell_gap_um: float = option(0.06, "surface gap of the cell above the coverslip, µm", gt=0)
-    resting_bead_gap_um: float = option(0.0063, "surface gap of a free bead resting on the coverslip, µm", gt=0)
-    numerical_aperture: float = option(1.25, "effective NA of the trapping beam in water (< medium_index)", gt=0)
-    wavelength_um: float = option(0.532, "trapping laser vacuum wavelength, µm", gt=0)
-    sample_efficiency: float = option(0.0527, "fraction of the laser power reaching the sample", gt=0, le=1)
-    hologram: str = option("computed", "how the hologram efficiency is found", choices=HOLOGRAM_MODELS)
-    hologram_efficiency_1: float = option(1.0, "one-spot hologram efficiency (per_spot_loss)", gt=0, le=1)
-    hologram_loss_per_spot: float = option(0.345, "β of the per_spot_loss law", ge=0)
-    contact_stiffness_pn_um: float = option(100.0, "soft-contact stiffness, pN/µm", gt=0)
-    max_trap_power_w: float = option(0.05, "largest per-trap sample power the time step resolves, W", gt=0)
-    dt_s: float | None = option(None, "time step, s (none: derived)", kind=float, gt=0, le=1e-2, none_ok=True)
-    camera_noise_um: float = option(0.02, "default rms detection noise, µm", ge=0)
+    temperature_k: float = option(293.15, "temperature, K: 20 °C, the temperature of the viscosity below", gt=0)
+    viscosity_pa_s: float = option(1.002e-3,
+        "viscosity of the medium, Pa·s: water at 20 °C, standard tables (0.8949e-3 at 25 °C)", gt=0)
+    bead_radius_um: float = option(2.5, "silica bead radius, µm: beads of 5.0 µm diameter (the paper)", gt=0)
+    cell_radius_um: float = option(2.5,
+        "cell radius, µm: the paper treats the cell as a 5 µm sphere (yeast: 4–6 µm across)", gt=0)
+    bead_index: float = option(1.46,
+        "refractive index of the beads: silica (the paper); must exceed medium_index", gt=0)
+    cell_index: float = option(1.38,
+        "refractive index of the cell: yeast (BioNumbers); must exceed medium_index", gt=0)
+    medium_index: float = option(1.33, "refractive index of the medium: water", gt=0)
+    bead_density_kg_m3: float = option(2000.0,
+        "bead density, kg/m³: silica (the paper); buoyant weight and gravitational height only", gt=0)
+    cell_density_kg_m3: float = option(1100.0,
+        "cell density, kg/m³: yeast (BioNumbers); buoyant weight and gravitational height only", gt=0)
+    medium_density_kg_m3: float = option(998.0, "medium density, kg/m³: water", gt=0)
+    bead_gap_um: float = option(1.0,
+        "surface gap of a trapped bead above the coverslip, µm: the traps hold beads just clear of the glass", gt=0)
+    cell_gap_um: float = option(0.06,
+        "surface gap of the cell above the coverslip, µm: a yeast cell rests on the glass at its gravitational "
+        "height (≈ 60 nm)", gt=0)
+    resting_bead_gap_um: float = option(0.0063,
+        "surface gap of a free bead resting on the coverslip, µm: its gravitational height kT/(Δρ·V·g)", gt=0)
+    numerical_aperture: float = option(1.25,
+        "effective NA of the trapping beam in water: a 1.4 NA oil objective focusing into water; below "
+        "medium_index", gt=0)
+    wavelength_um: float = option(0.532, "trapping laser vacuum wavelength, µm: the paper's Nd:YAG laser", gt=0)
+    sample_efficiency: float = option(0.0527,
+        "fraction of the laser power reaching the sample: calibrated, the one constant of the least-squares fit "
+        "(log power) of the simulated Table II to the paper's 12 entries", gt=0, le=1)
+    hologram: str = option("computed",
+        "how the hologram efficiency is found: computed WGS spot holograms of each pattern, or the per_spot_loss "
+        "law", choices=HOLOGRAM_MODELS)
+    hologram_efficiency_1: float = option(1.0,
+        "one-spot hologram efficiency of the per_spot_loss law (first-order losses are in sample_efficiency)", gt=0, le=1)
+    hologram_loss_per_spot: float = option(0.345,
+        "β of the per_spot_loss law η₁/(1 + β(n − 1)): calibrated on the cell-transport Table II", ge=0)
+    contact_stiffness_pn_um: float = option(100.0,
+        "soft-contact stiffness, pN/µm: the low end of the usual 100–500 (0.02 µm overlap at 2 pN)", gt=0)
+    max_trap_power_w: float = option(0.05,
+        "largest per-trap sample power the default time step resolves, W (≈ 10 pN/µm on a bead)", gt=0)
+    dt_s: float | None = option(None,
+        "time step, s (none: derived by the time-step rules)", kind=float, gt=0, le=1e-2, none_ok=True)
+    camera_noise_um: float = option(0.02,
+        "default rms detection noise, µm: sub-pixel tracking, 10–50 nm at ≈ 107 nm/px", ge=0)
 
     def check(self) -> None:
         if not self.numerical_aperture < self.medium_index:

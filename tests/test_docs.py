@@ -42,3 +42,12 @@ def test_readme_links_exist():
     assert local, "the README links no page of the docs"
     missing = [t for t in local if not (ROOT / t).exists()]
     assert not missing, missing
+
+
+def test_physics_page_holds_the_parameter_table_of_the_code():
+    from studies.physics_table import block, page_block
+
+    text = (ROOT / "docs" / "physics.md").read_text(encoding="utf-8")
+    assert page_block(text) == block(), "docs/physics.md is stale: run python -m studies.physics_table --write docs/physics.md"
+    for name in ("temperature_k", "sample_efficiency", "camera_noise_um"):
+        assert f"`{name}`" in block()
