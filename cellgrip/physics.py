@@ -11,7 +11,8 @@ documented default with its source — and the models built on them:
 * the power split of a holographic tweezers: per-trap power at the sample
   ``η_sample · η_hologram(n) · P / n``, with ``η_hologram`` computed from the trap pattern's
   spot hologram (:mod:`cellgrip.hologram`, values in :mod:`cellgrip.hologram_table`);
-* the Gaussian-beam intensity model behind the exposure dose at a cell;
+* the light of a trap inside a cell (mean and peak intensity, :mod:`cellgrip.dose`) behind the
+  exposure books;
 * :func:`min_power_w`, a smooth quasi-static laser-power law ``P(v, n)`` for planners.
 
 It holds no dynamics (that is :mod:`cellgrip.sim`) and no rig limits (:mod:`cellgrip.hardware`).
@@ -27,6 +28,7 @@ import numpy as np
 
 from .errors import OptionError
 from .options import is_number
+from . import dose as _dose
 from .table_cache import cached_arrays
 from .units import kt_pn_um
 
@@ -218,10 +220,10 @@ class PhysicalParams:
         (Goldman–Cox–Brenner).
     numerical_aperture
         Effective NA of the trapping beam in water. 1.25 (docs/physics.md; a 1.4 NA oil objective
-        focusing into water).
+        focusing into water). Sets the ray cone of the trap forces and of the exposure books.
     wavelength_um
-        Trapping laser vacuum wavelength, µm. 0.532 (Nd:YAG, the paper). Used by the beam model
-        of the exposure dose.
+        Trapping laser vacuum wavelength, µm. 0.532 (Nd:YAG, the paper). Sets the
+        diffraction-limited focal peak of the peak-intensity book (:meth:`focal_peak_intensity_per_w`).
     trap_profile
         ``"ray_optics"`` (default: tabulated Ashkin ray-optics lateral force, scaled by power)
         or ``"gaussian"`` (``F = −A·x·exp(−x²/2σ²)``, a rough fit).
@@ -506,7 +508,7 @@ class PhysicalParams:
     @cached_property
     def _memo(self) -> dict:
         """Values derived from the (frozen) fields, computed once per instance: the hologram
-        efficiency per ``(n_traps, kind)`` and the intensity table per radius. Not a field: it
+        efficiency per ``(n_traps, kind)`` and the dose table per radius. Not a field: it
         takes no part in ``==``, ``hash``, ``repr`` or :func:`dataclasses.replace`."""
         return {}
 
@@ -542,79 +544,66 @@ class PhysicalParams:
         e = math.floor(math.log10(dt)) - 1
         return round(math.floor(dt / 10.0**e) * 10.0**e, 15)
 
-    # -- beam model for the exposure dose -----------------------------------------------------
+    # -- light in the cell: the exposure dose ------------------------------------------------
     @property
     def beam_waist_um(self) -> float:
-        """1/e² radius of the Gaussian beam model at focus, µm: w0 = λ/(π·NA) (0.135 µm)."""
+        """Focal spot radius scale, µm: w0 = λ/(π·NA) (0.135 µm). The diffraction-limited focal
+        peak intensity per watt is ``1/(π·w0²) = π·NA²/λ²`` (:meth:`focal_peak_intensity_per_w`)."""
         return self.wavelength_um / (math.pi * self.numerical_aperture)
 
-    @property
-    def rayleigh_range_um(self) -> float:
-        """Rayleigh range of the beam model in the medium, µm: z_R = π·w0²·n/λ."""
-        return math.pi * self.beam_waist_um**2 * self.medium_index / self.wavelength_um
+    def focal_peak_intensity_per_w(self) -> float:
+        """Diffraction-limited peak intensity at a trap's focus per watt at the sample, 1/µm²: the
+        Airy peak ``π·NA²/λ²`` of the uniformly filled pupil (17.3 per W;
+        :func:`cellgrip.dose.focal_peak_per_w`)."""
+        return _dose.focal_peak_per_w(self.numerical_aperture, self.wavelength_um)
 
     def mean_intensity_per_w(self, offset_um, kind: str = "cell", radius_um: float | None = None):
-        """Mean beam intensity inside a sphere per watt at the sample, 1/µm² (i.e. W/µm² per W).
+        """Volume-mean intensity of one trap's light inside a sphere per watt at the sample, 1/µm².
 
-        Beam model: a Gaussian beam (waist :attr:`beam_waist_um`, Rayleigh range
-        :attr:`rayleigh_range_um`) focused in the sphere's equatorial plane at lateral distance
-        ``offset_um`` from its centre; intensity ``I = 2P/(πw²)·exp(−2ρ²/w²)``,
-        ``w(z) = w0·√(1 + (z/z_R)²)``. The sphere's volume-averaged intensity is the dose rate
-        the cell receives; a directly trapped cell (offset 0) gets ≈ 1.5/(πa²) per W, a cell
-        gripped by beads 5 µm away far less.
+        The ray cone of the objective's aperture (the trap-force model's NA, sampling and pupil
+        filling; :mod:`cellgrip.dose`) focused in the sphere's equatorial plane at lateral
+        distance ``offset_um`` (µm) from its centre: ``Σ_rays P_ray·L_ray / V`` per W, ``L`` the
+        ray's chord through the sphere. Times the trap's power and integrated over time it is the
+        exposure dose (the light energy that crossed the cell per unit area, J/µm²). A trap at
+        the centre gives exactly ``1.5/(πa²)``; a gripper bead's trap touching a cell of the
+        bead's size (offset 5 µm at NA 1.25) about 1.1 % of that; 0 past
+        ``a / cos α_max``. Interpolated linearly in the offset (:meth:`mean_intensity_table`).
         """
         offsets, values = self.mean_intensity_table(kind, radius_um)
+        return np.interp(np.abs(np.asarray(offset_um, float)), offsets, values, right=0.0)
+
+    def peak_intensity_per_w(self, offset_um, kind: str = "cell", radius_um: float | None = None):
+        """Largest intensity of one trap's light at any point of a sphere per watt at the sample, 1/µm².
+
+        The ray cone's ``cos α / (π sin²α_max r²)`` at the sphere's point nearest the focus along
+        the brightest ray, capped by :meth:`focal_peak_intensity_per_w` (the value whenever the
+        focus is inside the sphere); :func:`cellgrip.dose.peak_intensity_per_w`. Interpolated
+        linearly in the offset (:meth:`peak_intensity_table`).
+        """
+        offsets, values = self.peak_intensity_table(kind, radius_um)
         return np.interp(np.abs(np.asarray(offset_um, float)), offsets, values, right=0.0)
 
     def mean_intensity_table(self, kind: str = "cell", radius_um: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The table :meth:`mean_intensity_per_w` interpolates linearly (0 past its end): lateral
         offsets ``(M,)`` µm (increasing from 0) and the mean intensity per watt at each ``(M,)``,
         1/µm². Computed once per radius; do not modify."""
+        offsets, mean, _ = self._dose_table(kind, radius_um)
+        return offsets, mean
+
+    def peak_intensity_table(self, kind: str = "cell", radius_um: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The table :meth:`peak_intensity_per_w` interpolates linearly (0 past its end): the
+        offsets of :meth:`mean_intensity_table` and the peak intensity per watt at each, 1/µm²."""
+        offsets, _, peak = self._dose_table(kind, radius_um)
+        return offsets, peak
+
+    def _dose_table(self, kind: str, radius_um: float | None):
         a = self._radius(kind, radius_um)
-        key = ("mean_intensity_per_w", a)
+        key = ("dose_table", a)
         table = self._memo.get(key)
         if table is None:
-            table = self._memo[key] = _intensity_table(round(a, 9), round(self.beam_waist_um, 12),
-                                                       round(self.rayleigh_range_um, 12))
+            table = self._memo[key] = _dose.dose_table(round(a, 9), round(self.numerical_aperture / self.medium_index, 12),
+                                                       round(self.focal_peak_intensity_per_w(), 12))
         return table
-
-
-@lru_cache(maxsize=8)
-def _intensity_table(radius_um: float, w0_um: float, zr_um: float):
-    """:func:`_compute_intensity_table`, kept in memory and on disk (:mod:`cellgrip.table_cache`;
-    0.2–0.4 s per process otherwise, the first dose sample of every study worker). Its
-    values come from ``scipy.special.chndtr``: scipy's version is part of the key."""
-    from importlib.metadata import version
-
-    n_z, n_r = INTENSITY_TABLE_POINTS
-    params = (radius_um, w0_um, zr_um, n_z, n_r, version("scipy"))
-    return cached_arrays("mean-intensity", params, lambda: _compute_intensity_table(radius_um, w0_um, zr_um, n_z, n_r),
-                         code=(_compute_intensity_table,))
-
-
-INTENSITY_TABLE_POINTS = (800, 301)
-"""Slices along the beam and lateral offsets of the mean-intensity table (the disk cache's key holds them)."""
-
-
-def _compute_intensity_table(radius_um: float, w0_um: float, zr_um: float, n_z: int = INTENSITY_TABLE_POINTS[0],
-                             n_r: int = INTENSITY_TABLE_POINTS[1]):
-    """Volume-averaged Gaussian-beam intensity in a sphere vs the lateral offset of the focus.
-
-    The power of a Gaussian spot of 1/e² radius w (σ = w/2 per axis) falling on a disc of radius
-    R whose centre is s from the spot is the non-central χ² (2 degrees of freedom) probability
-    ``P(χ² ≤ R²/σ²; λ = s²/σ²)``; integrating it over the slices z of the sphere and dividing by
-    the sphere's volume gives the mean intensity per watt.
-    """
-    from scipy.special import chndtr
-
-    a = radius_um
-    offsets = np.linspace(0.0, 6.0 * a, n_r)
-    z = (np.arange(n_z) + 0.5) / n_z * 2.0 * a - a
-    dz = 2.0 * a / n_z
-    rho2 = np.maximum(a * a - z * z, 0.0)
-    sigma2 = (w0_um * np.sqrt(1.0 + (z / zr_um) ** 2) / 2.0) ** 2
-    frac = chndtr(rho2[None, :] / sigma2[None, :], 2.0, offsets[:, None] ** 2 / sigma2[None, :])
-    return offsets, frac.sum(axis=1) * dz / (4.0 / 3.0 * math.pi * a**3)
 
 
 # -------------------------------------------------------------------------------------------

@@ -307,7 +307,10 @@ def test_compiled_dose_intensity_equals_mean_intensity_per_w():
     expected = np.zeros_like(d)
     for r in np.unique(radii):
         expected[radii == r] = p.mean_intensity_per_w(d[radii == r], kind="cell", radius_um=float(r))
-    _, offsets, values, group_of = _dose_tables(p, radii)
+    _, offsets, values, peak, group_of = _dose_tables(p, radii)
     got = _mean_intensity(pos, traps, offsets, values, group_of)
     np.testing.assert_array_equal(got, expected)
     assert (got == 0.0).any() and np.isnan(got[5]).all()
+    for r in np.unique(radii):
+        expected[radii == r] = p.peak_intensity_per_w(d[radii == r], kind="cell", radius_um=float(r))
+    np.testing.assert_array_equal(_mean_intensity(pos, traps, offsets, peak, group_of), expected)

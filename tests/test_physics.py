@@ -142,15 +142,6 @@ def test_default_time_step_follows_the_rules(p):
     assert PhysicalParams(dt_s=2e-5).default_dt_s() == 2e-5
 
 
-def test_beam_model_direct_versus_indirect(p):
-    direct = p.mean_intensity_per_w(0.0)
-    # all the beam crosses a sphere centred on the focus: mean intensity ≈ 1.5/(π a²) per W
-    assert 0.7 < direct / (1.5 / (math.pi * 2.5**2)) <= 1.0
-    # a cell touching a gripper bead is 5 µm from that bead's focus
-    assert p.mean_intensity_per_w(5.0) < 1e-3 * direct
-    assert np.all(np.diff(p.mean_intensity_per_w(np.linspace(0, 10, 50))) <= 1e-15)
-
-
 @pytest.mark.parametrize(
     "field, value",
     [("viscosity_pa_s", -1.0), ("sample_efficiency", 1.5), ("numerical_aperture", 1.4),
@@ -206,21 +197,3 @@ def test_ray_optics_table_from_the_disk_cache_is_bit_identical(tmp_path, monkeyp
     monkeypatch.setenv("CELLGRIP_CACHE_DIR", "off")
     cached_arrays("ray-optics-test", (1.1, 0.9, 12, 8), compute, code)
     assert len(calls) == 2
-
-
-def test_dose_intensity_table_from_the_disk_cache_is_bit_identical(tmp_path, monkeypatch):
-    """The mean-intensity table the simulated rig books the dose with is written to the disk
-    cache once and read back exactly as computed."""
-    from cellgrip import physics
-
-    monkeypatch.setenv("CELLGRIP_CACHE_DIR", str(tmp_path))
-    args = (2.5, 0.4, 0.6)
-    computed = physics._compute_intensity_table(*args)
-    physics._intensity_table.cache_clear()
-    first = physics._intensity_table(*args)
-    physics._intensity_table.cache_clear()
-    again = physics._intensity_table(*args)
-    physics._intensity_table.cache_clear()
-    assert len(list(tmp_path.glob("mean-intensity-*.npz"))) == 1
-    for a, b, c in zip(computed, first, again):
-        assert a.dtype == c.dtype and np.array_equal(a, b) and np.array_equal(a, c)

@@ -393,6 +393,7 @@ class EpisodeRunner:
         st, books, rig, plan = self.state, self.books, self.rig, self.state.first_plan
         states = np.asarray(self.log.state) if len(self.log.state) else np.zeros((0, 3))
         dose = getattr(rig, "cell_dose_j_um2", None)
+        peak = getattr(rig, "cell_peak_intensity_w_um2", None)
         true_err = float(np.hypot(*(self.truth.cell() - self.goal))) if self.truth is not None else None
         planned = float(plan.cost_s) if plan is not None else 0.0
         true_gap = books.true_min_gap_um
@@ -420,6 +421,7 @@ class EpisodeRunner:
             scenario=self.scenario.name, seed=self.seed, config_hash=self.config_hash, detail=st.detail,
             controller_p99_ms=float(np.percentile(books.controller_ms, 99)) if books.controller_ms else 0.0,
             controller_fallbacks=int(getattr(self.controller, "fallbacks", 0)),
+            peak_intensity_w_um2=None if peak is None else float(peak),
         )
 
 

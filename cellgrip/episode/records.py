@@ -123,7 +123,12 @@ class EpisodeRecord:
     laser_energy_j
         Laser energy drawn, J (∫ total laser power dt).
     exposure_dose_j_um2
-        Exposure dose at the cell from the rig's beam model, J/µm²; ``None`` if the rig has none.
+        Exposure dose at the cell, J/µm²: the light energy of the traps that crossed the cell per
+        unit area (∫ volume-mean intensity dt; linear absorption), from the rig's books
+        (:mod:`cellgrip.dose` on the simulated rig); ``None`` if the rig keeps none.
+    peak_intensity_w_um2
+        Largest intensity of the traps' light at any point of the cell over the episode, W/µm²
+        (non-linear damage), from the rig's books; ``None`` if the rig keeps none.
     planning_cpu_s, control_cpu_s, estimator_cpu_s
         CPU time of planning (all plans), of the controller with the path checks, and of the
         estimator, s.
@@ -187,6 +192,7 @@ class EpisodeRecord:
     detail: str = ""
     controller_p99_ms: float = 0.0
     controller_fallbacks: int = 0
+    peak_intensity_w_um2: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (plain numbers, strings, lists)."""

@@ -3,8 +3,8 @@
 :class:`SimulatedRig` is a :class:`~cellgrip.hardware.TweezersRig` backend. Trap commands take
 effect at SLM ticks; :meth:`read` advances the simulator to the next camera frame's delivery and
 returns its detections. It keeps the laser books: laser power per trap → power at the sample
-(``η_sample · η_hologram(n) · P_i``), laser energy, and the exposure dose of every particle from the
-Gaussian-beam model of :meth:`cellgrip.physics.PhysicalParams.mean_intensity_per_w`. With
+(``η_sample · η_hologram(n) · P_i``), laser energy, and of every particle the exposure dose and the peak intensity of the traps' ray cones
+inside it (:mod:`cellgrip.dose`). With
 ``slm_switching`` (:class:`~cellgrip.sim.slm.SlmSwitching`) each new hologram is shown through the
 liquid crystal's switch: the traps dim and pass through intermediate positions for ~1.4 response
 times after the tick.
@@ -23,15 +23,18 @@ from ..sim.slm import SlmSwitching
 from .base import RigLimits, TweezersRig
 
 
-def _dose_tables(params, radii: np.ndarray) -> tuple[list[np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
+def _dose_tables(params, radii: np.ndarray) -> tuple[list[np.ndarray], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per distinct radius: the mask of its particles, and the stacked tables of
-    :meth:`~cellgrip.physics.PhysicalParams.mean_intensity_table` (offsets ``(G, M)`` µm, values
-    ``(G, M)`` 1/µm² of a cell of that radius) with the table row of each particle ``(N,)``."""
+    :meth:`~cellgrip.physics.PhysicalParams.mean_intensity_table` and
+    :meth:`~cellgrip.physics.PhysicalParams.peak_intensity_table` (offsets ``(G, M)`` µm, mean and
+    peak intensity per watt ``(G, M)`` 1/µm² of a cell of that radius) with the table row of each
+    particle ``(N,)``."""
     distinct = np.unique(radii)
-    tables = [params.mean_intensity_table("cell", float(r)) for r in distinct]
+    mean = [params.mean_intensity_table("cell", float(r)) for r in distinct]
+    peak = [params.peak_intensity_table("cell", float(r))[1] for r in distinct]
     group_of = np.searchsorted(distinct, radii).astype(np.int64)
-    return ([radii == r for r in distinct], np.array([t[0] for t in tables]), np.array([t[1] for t in tables]),
-            group_of)
+    return ([radii == r for r in distinct], np.array([t[0] for t in mean]), np.array([t[1] for t in mean]),
+            np.array(peak), group_of)
 
 
 @njit(cache=True)
@@ -67,9 +70,9 @@ def _interp_right0(x, xp, fp):
 
 @njit(cache=True)
 def _mean_intensity(pos, traps, offsets, values, group_of):
-    """``(N, K)`` mean intensity per watt of trap j's beam in particle i, 1/µm²: the table of the
-    particle's radius (row ``group_of[i]`` of ``offsets``, ``values``) at the distance
-    ``hypot(pos[i] − traps[j])`` (as :meth:`~cellgrip.physics.PhysicalParams.mean_intensity_per_w`)."""
+    """``(N, K)`` intensity per watt of trap j's light in particle i, 1/µm²: the table of the
+    particle's radius (row ``group_of[i]`` of ``offsets``, ``values``: mean or peak) at the
+    distance ``hypot(pos[i] − traps[j])`` (as :meth:`~cellgrip.physics.PhysicalParams.mean_intensity_per_w`)."""
     n, k = pos.shape[0], traps.shape[0]
     out = np.empty((n, k))
     for i in range(n):
@@ -107,10 +110,18 @@ class SimulatedRig(TweezersRig):
     latency is the camera's. Trap updates land on the first simulator step at or after the tick
     (within one ``dt``).
 
-    Exposure dose: the dose rate of a particle is ``Σ_j P_sample,j · Ī(|x − T_j|)``, the
-    volume-averaged intensity of every trap's Gaussian beam inside the particle (W/µm²),
-    integrated over time (left Riemann sum every ``dose_interval_s``), J/µm². A directly trapped
-    cell sits in the focus; a gripped one only sees the flanks of the bead traps' beams.
+    Exposure books (:mod:`cellgrip.dose`), sampled every ``dose_interval_s``:
+
+    * the exposure dose (:meth:`exposure_dose_j_um2`): the dose rate of a particle is
+      ``Σ_j P_sample,j · Ī(|x − T_j|)``, the volume-mean intensity of every trap's ray cone inside
+      the particle (W/µm²), integrated over time (left Riemann sum), J/µm² — the light energy that
+      crossed it per unit area (linear absorption). A directly trapped cell sits in the focus; a
+      gripped one is crossed by the part of each bead trap's cone that passes beside the bead
+      (≈ 1.1 % of the direct value per touching trap of equal power at NA 1.25);
+    * the peak intensity (:meth:`peak_intensity_w_um2`): the largest over the samples of
+      ``max_j P_sample,j · I_peak(|x − T_j|)``, the brightest point of the particle in the
+      brightest trap's light, W/µm² (non-linear damage; the traps' cones peak at different points
+      of a gripped cell, their overlap is neglected).
     """
 
     serial_only = False  # every instance is its own simulated world: trials may run in parallel
@@ -145,6 +156,7 @@ class SimulatedRig(TweezersRig):
         self._next_frame = int(math.floor(self._clock * self.camera.frame_rate_hz + 1e-9)) + 1
         self._snapshots: dict[int, np.ndarray] = {}
         self._dose = np.zeros(simulator.n_particles)
+        self._peak = np.zeros(simulator.n_particles)
         self._dose_groups = None  # (particles, masks, tables, row of each particle): radii are fixed once added
         self._next_dose_t = self._clock
         self._laser_powers = np.zeros(0)
@@ -179,6 +191,7 @@ class SimulatedRig(TweezersRig):
         sim = self.simulator
         if len(self._dose) < sim.n_particles:
             self._dose = np.append(self._dose, np.zeros(sim.n_particles - len(self._dose)))
+            self._peak = np.append(self._peak, np.zeros(sim.n_particles - len(self._peak)))
         period = 1.0 / self.camera.frame_rate_hz
         while True:
             k = self._next_unsnapped_frame()  # (showing traps and the dose leave the snapshots alone)
@@ -237,8 +250,8 @@ class SimulatedRig(TweezersRig):
             return
         if self._dose_groups is None or self._dose_groups[0] != sim.n_particles:
             self._dose_groups = (sim.n_particles, *_dose_tables(sim.params, sim.radii))
-        _, groups, offsets, values, group_of = self._dose_groups
-        intensity = _mean_intensity(sim.positions, traps, offsets, values, group_of)
+        _, groups, offsets, mean, peak, group_of = self._dose_groups
+        intensity = _mean_intensity(sim.positions, traps, offsets, mean, group_of)
         if len(groups) == 1:  # one radius: no gather and scatter
             rate = intensity @ sample_w
         else:
@@ -246,6 +259,8 @@ class SimulatedRig(TweezersRig):
             for sel in groups:
                 rate[sel] = intensity[sel] @ sample_w
         self._dose[: len(rate)] += rate * self.dose_interval_s
+        brightest = (_mean_intensity(sim.positions, traps, offsets, peak, group_of) * sample_w).max(axis=1)
+        np.maximum(self._peak[: len(brightest)], brightest, out=self._peak[: len(brightest)])
 
     # -- laser books ---------------------------------------------------------------------------
     @property
@@ -256,15 +271,28 @@ class SimulatedRig(TweezersRig):
     def exposure_dose_j_um2(self, index: int | None = None):
         """Exposure dose of particle ``index`` (or of all, ``(N,)``), J/µm².
 
-        The time integral of the volume-averaged beam intensity inside the particle (see the
-        class notes).
+        The time integral of the volume-mean intensity of the traps' light inside the particle
+        (the light energy that crossed it per unit area; see the class notes).
         """
         if index is None:
             return self._dose.copy()
         return float(self._dose[index])
+
+    def peak_intensity_w_um2(self, index: int | None = None):
+        """Peak intensity of the traps' light at any point of particle ``index`` (or of all,
+        ``(N,)``), the largest over the dose samples so far, W/µm² (see the class notes)."""
+        if index is None:
+            return self._peak.copy()
+        return float(self._peak[index])
 
     @property
     def cell_dose_j_um2(self) -> float:
         """Largest exposure dose of any particle of kind ``"cell"``, J/µm² (0 if none)."""
         cells = [i for i, k in enumerate(self.simulator.kinds) if k == "cell"]
         return float(self._dose[cells].max()) if cells else 0.0
+
+    @property
+    def cell_peak_intensity_w_um2(self) -> float:
+        """Largest peak intensity of any particle of kind ``"cell"`` so far, W/µm² (0 if none)."""
+        cells = [i for i, k in enumerate(self.simulator.kinds) if k == "cell"]
+        return float(self._peak[cells].max()) if cells else 0.0
