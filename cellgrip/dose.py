@@ -25,6 +25,13 @@ Two quantities, per watt of the trap at the sample:
   a Gaussian beam of waist ``w0 = λ/(π·NA)``), which is the value whenever the focus lies in
   the cell.
 
+Who uses which: the episode record's ``exposure_dose_j_um2`` (:class:`~cellgrip.hardware.SimulatedRig`'s
+books), ``cellgrip select``'s lowest-dose rule and ``--max-dose`` budget and the direct-trapping
+comparison of ``studies/selection/direct.py`` are the mean-intensity dose; the record's
+``peak_intensity_w_um2`` is the peak, which no tool optimises. The MPC's ``mode="min_dose"``
+minimises the laser energy ``Σ P·Δt`` (:mod:`cellgrip.control.mpc`), proportional to the dose
+while the cell keeps its place in the formation (every bead trap at the same distance).
+
 :func:`dose_table` tabulates both against ``s`` for one (radius, aperture, focal peak), in
 memory and on disk (:mod:`cellgrip.table_cache`); :class:`cellgrip.physics.PhysicalParams`
 interpolates it (:meth:`~cellgrip.physics.PhysicalParams.mean_intensity_per_w`,

@@ -1,10 +1,15 @@
 """The dose of trapping the cell directly (Fig. 1's comparison), from the simulated rig's books.
 
 The alternative to a bead gripper is to hold the cell itself in one trap and move the trap. Its
-exposure dose for the same transport is measured here the way :class:`~cellgrip.hardware.
-SimulatedRig` books every dose: a cell alone in the simulator, one trap on it stepping along +x
-at the SLM rate at the request's speed, the rig integrating the Gaussian-beam intensity inside
-the cell (:meth:`cellgrip.physics.PhysicalParams.mean_intensity_per_w`). The trap's power is the
+exposure for the same transport is measured here the way :class:`~cellgrip.hardware.
+SimulatedRig` books every exposure: a cell alone in the simulator, one trap on it stepping along
++x at the SLM rate at the request's speed, the rig integrating the volume-mean intensity of the
+trap's ray cone inside the cell (the exposure dose, the quantity ``cellgrip select``'s
+lowest-dose rule compares; :meth:`cellgrip.physics.PhysicalParams.mean_intensity_per_w`) and
+keeping its peak intensity (:meth:`~cellgrip.physics.PhysicalParams.peak_intensity_per_w`).
+A gripper's touching bead trap gives the cell about 1.1 % of the dose rate of a direct trap of
+the same power at the sample (NA 1.25), so the comparison turns on the powers and the number of
+traps. The trap's power is the
 first of :data:`DIRECT_MARGINS` times the least power whose escape speed on a cell equals the
 transport speed (a trap at that noise-free bound loses the cell to Brownian kicks and the lag)
 with which the cell stays within one radius of the trap over the window. The dose rate is measured over
@@ -46,6 +51,9 @@ class DirectTrapping:
         Exposure dose rate at the cell booked by the simulated rig, J/(µm²·s).
     held
         Whether the cell stayed within one radius of the trap over the window.
+    peak_intensity_w_um2
+        Largest intensity of the trap's light in the cell over the run, W/µm² (the focal peak
+        at the trap's power: the focus stays in the cell).
     """
 
     margin: float
@@ -53,6 +61,7 @@ class DirectTrapping:
     sample_power_w: float
     dose_rate_j_um2_s: float
     held: bool
+    peak_intensity_w_um2: float = 0.0
 
     def dose_j_um2(self, time_s: float) -> float:
         """Dose over a transport of ``time_s`` seconds, J/µm²."""
@@ -97,5 +106,6 @@ def _carry(speed_um_s: float, cell_radius_um: float, margin: float, seed: int) -
         rig.advance_to(t0 + k * tick)
         held &= bool(np.hypot(*(sim.positions[cell] - (x, y0))) < cell_radius_um)
     rate = (rig.exposure_dose_j_um2(cell) - dose0) / (rig.time_s - t0)
+    peak = rig.peak_intensity_w_um2(cell)
     rig.close()
-    return DirectTrapping(float(margin), float(laser_w), float(sample_w), float(rate), held)
+    return DirectTrapping(float(margin), float(laser_w), float(sample_w), float(rate), held, float(peak))
