@@ -106,7 +106,7 @@ def test_record_is_json_with_every_result_field():
     assert rec.outcome in OUTCOMES and rec.success and rec.outcome == "goal_reached"
     assert rec.true_final_cell_error_um < 1.5
     assert set(rec.maneuvers) == {"retain", "rotate", "translate", "hold"} and rec.maneuvers["rotate"] == 0
-    assert rec.laser_energy_j > 0 and rec.exposure_dose_j_um2 > 0
+    assert rec.laser_energy_j > 0 and rec.exposure_dose_j_um2 > 0 and rec.peak_intensity_w_um2 > 0
     assert rec.transport_time_s <= 1.5 * rec.planned_time_s
     n = len(res.log)
     assert n == rec.cycles and np.asarray(res.log.beads).shape == (n, 4, 2)
