@@ -289,10 +289,11 @@ def test_slm_switching_must_end_within_a_tick():
         SimulatedRig(sim, slm_switching=0.01)
 
 
-def test_compiled_dose_intensity_equals_mean_intensity_per_w():
-    """The rig's compiled dose look-up is ``mean_intensity_per_w`` of the trap distances, exactly:
-    several radii, offsets on the table's grid points and past its end, a NaN position."""
-    from cellgrip.hardware.simulated import _dose_tables, _mean_intensity
+def test_compiled_dose_intensities_equal_mean_and_peak_intensity_per_w():
+    """The rig's compiled dose look-up is ``mean_intensity_per_w`` and ``peak_intensity_per_w`` of
+    the trap distances, exactly: several radii, offsets on the table's grid points and past its
+    end, a NaN position."""
+    from cellgrip.hardware.simulated import _dose_tables, _trap_intensities
 
     p = PhysicalParams()
     rng = np.random.default_rng(3)
@@ -308,9 +309,9 @@ def test_compiled_dose_intensity_equals_mean_intensity_per_w():
     for r in np.unique(radii):
         expected[radii == r] = p.mean_intensity_per_w(d[radii == r], kind="cell", radius_um=float(r))
     _, offsets, values, peak, group_of = _dose_tables(p, radii)
-    got = _mean_intensity(pos, traps, offsets, values, group_of)
+    got, got_peak = _trap_intensities(pos, traps, offsets, values, peak, group_of)
     np.testing.assert_array_equal(got, expected)
     assert (got == 0.0).any() and np.isnan(got[5]).all()
     for r in np.unique(radii):
         expected[radii == r] = p.peak_intensity_per_w(d[radii == r], kind="cell", radius_um=float(r))
-    np.testing.assert_array_equal(_mean_intensity(pos, traps, offsets, peak, group_of), expected)
+    np.testing.assert_array_equal(got_peak, expected)

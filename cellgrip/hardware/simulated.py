@@ -69,18 +69,22 @@ def _interp_right0(x, xp, fp):
 
 
 @njit(cache=True)
-def _mean_intensity(pos, traps, offsets, values, group_of):
-    """``(N, K)`` intensity per watt of trap j's light in particle i, 1/µm²: the table of the
-    particle's radius (row ``group_of[i]`` of ``offsets``, ``values``: mean or peak) at the
-    distance ``hypot(pos[i] − traps[j])`` (as :meth:`~cellgrip.physics.PhysicalParams.mean_intensity_per_w`)."""
+def _trap_intensities(pos, traps, offsets, mean, peak, group_of):
+    """``(N, K)`` mean and ``(N, K)`` peak intensity per watt of trap j's light in particle i,
+    1/µm²: the tables of the particle's radius (row ``group_of[i]`` of ``offsets``, ``mean``,
+    ``peak``) at the distance ``hypot(pos[i] − traps[j])`` (as
+    :meth:`~cellgrip.physics.PhysicalParams.mean_intensity_per_w` and
+    :meth:`~cellgrip.physics.PhysicalParams.peak_intensity_per_w`)."""
     n, k = pos.shape[0], traps.shape[0]
-    out = np.empty((n, k))
+    out_mean = np.empty((n, k))
+    out_peak = np.empty((n, k))
     for i in range(n):
         g = group_of[i]
         for j in range(k):
             d = math.hypot(pos[i, 0] - traps[j, 0], pos[i, 1] - traps[j, 1])
-            out[i, j] = _interp_right0(d, offsets[g], values[g])
-    return out
+            out_mean[i, j] = _interp_right0(d, offsets[g], mean[g])
+            out_peak[i, j] = _interp_right0(d, offsets[g], peak[g])
+    return out_mean, out_peak
 
 
 class SimulatedRig(TweezersRig):
@@ -251,7 +255,7 @@ class SimulatedRig(TweezersRig):
         if self._dose_groups is None or self._dose_groups[0] != sim.n_particles:
             self._dose_groups = (sim.n_particles, *_dose_tables(sim.params, sim.radii))
         _, groups, offsets, mean, peak, group_of = self._dose_groups
-        intensity = _mean_intensity(sim.positions, traps, offsets, mean, group_of)
+        intensity, peak_per_w = _trap_intensities(sim.positions, traps, offsets, mean, peak, group_of)
         if len(groups) == 1:  # one radius: no gather and scatter
             rate = intensity @ sample_w
         else:
@@ -259,7 +263,7 @@ class SimulatedRig(TweezersRig):
             for sel in groups:
                 rate[sel] = intensity[sel] @ sample_w
         self._dose[: len(rate)] += rate * self.dose_interval_s
-        brightest = (_mean_intensity(sim.positions, traps, offsets, peak, group_of) * sample_w).max(axis=1)
+        brightest = (peak_per_w * sample_w).max(axis=1)
         np.maximum(self._peak[: len(brightest)], brightest, out=self._peak[: len(brightest)])
 
     # -- laser books ---------------------------------------------------------------------------
