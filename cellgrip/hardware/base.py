@@ -135,8 +135,8 @@ class TweezersRig(ABC):
     Subclasses fill in ``_now_hw``, ``_set_traps_hw`` and ``_read_hw`` (and optionally
     ``_close_hw``); they never re-check limits. A subclass that knows more of its sample says so
     by overriding the report methods (:meth:`physics`, :meth:`flow_um_s`,
-    :meth:`measurement_noise_um`, :meth:`ground_truth`, :attr:`cell_dose_j_um2`; ``None`` by
-    default). See :mod:`cellgrip.hardware.template`.
+    :meth:`measurement_noise_um`, :meth:`ground_truth`, :attr:`cell_dose_j_um2`,
+    :attr:`cell_peak_intensity_w_um2`; ``None`` by default). See :mod:`cellgrip.hardware.template`.
 
     Parameters
     ----------
@@ -285,6 +285,12 @@ class TweezersRig(ABC):
     @property
     def cell_dose_j_um2(self) -> float | None:
         """Largest exposure dose of a cell in the sample, J/µm²; ``None``: not measured."""
+        return None
+
+    @property
+    def cell_peak_intensity_w_um2(self) -> float | None:
+        """Largest light intensity reached inside a cell of the sample so far, W/µm²; ``None``:
+        not measured."""
         return None
 
     def close(self) -> None:
