@@ -49,6 +49,7 @@ def derived_rows(params: PhysicalParams | None = None) -> list[tuple[str, str]]:
     """``(quantity, value)`` of the numbers the defaults imply."""
     p = params or PhysicalParams()
     a = p.bead_radius_um
+    touch = a + p.cell_radius_um  # a gripper bead's trap from the centre of the cell it touches, µm
     mw = 1e-3
     return [
         ("kT", f"{p.kt_pn_um:.3g} pN·µm"),
@@ -67,6 +68,13 @@ def derived_rows(params: PhysicalParams | None = None) -> list[tuple[str, str]]:
         ("trap stiffness on a bead", f"{p.trap_stiffness_pn_um(mw):.3g} pN/µm per mW at the sample"),
         ("escape speed of a lone trapped bead at 10 mW", f"{p.escape_speed_um_s(10 * mw):.3g} µm/s"),
         ("default time step", f"{p.default_dt_s() * 1e6:.3g} µs"),
+        ("mean intensity in the cell per W of a trap on its centre, 1.5/(πa²)",
+         f"{float(p.mean_intensity_per_w(0.0)):.3g} per µm²"),
+        ("... of a trap holding a bead that touches the cell (the exposure of gripping)",
+         f"{float(p.mean_intensity_per_w(touch)):.3g} per µm² "
+         f"({float(p.mean_intensity_per_w(touch) / p.mean_intensity_per_w(0.0)) * 100:.3g} % of a trap on the cell)"),
+        ("peak intensity in the cell per W: a trap inside it (the focal peak) / a touching bead's trap",
+         f"{p.focal_peak_intensity_per_w():.3g} / {float(p.peak_intensity_per_w(touch)):.3g} per µm²"),
     ]
 
 
