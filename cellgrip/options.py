@@ -243,7 +243,10 @@ class NoOptions(Settings):
 
 
 def options_table(settings_cls: type[Settings]) -> str:
-    """The declared options of ``settings_cls`` as an aligned plain-text table."""
+    """The declared options of ``settings_cls`` as an aligned plain-text table (``(no options)``
+    for a component that declares none)."""
+    if not settings_cls.declared():
+        return "(no options)"
     rows = [("option", "type", "default", "valid", "description")]
     for name, default, decl in settings_cls.declared():
         rows.append((name, decl.kind.__name__, "none" if default is None else default if isinstance(default, str) else repr(default),

@@ -43,6 +43,9 @@ def test_custom_test_and_its_words():
 
 
 def test_table_lists_every_option():
+    from cellgrip.options import NoOptions
+
+    assert options_table(NoOptions) == "(no options)"
     table = options_table(Demo)
     for word in ("time_limit_s", "a number in (0, 3600]", "an integer >= 1 or none", "none", '"auto"'):
         assert word in table
