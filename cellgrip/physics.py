@@ -132,14 +132,8 @@ def _compute_ray_optics_table(relative_index: float, sin_alpha_max: float, n_alp
     pulls the sphere back to the focus); P is the whole beam, including rays that miss.
     """
     m = relative_index
-    alpha_max = math.asin(sin_alpha_max)
-    # midpoint rule in alpha and phi
-    alpha = (np.arange(n_alpha) + 0.5) * alpha_max / n_alpha
-    phi = (np.arange(n_phi) + 0.5) * 2.0 * math.pi / n_phi
-    al, ph = np.meshgrid(alpha, phi, indexing="ij")
-    w = np.sin(al) * np.cos(al)
-    w = w / w.sum()
-    dx, dy, dz = np.sin(al) * np.cos(ph), np.sin(al) * np.sin(ph), np.cos(al)
+    d, w = _dose.aperture_rays(sin_alpha_max, n_alpha, n_phi)  # midpoint rule in alpha and phi
+    dx, dy, dz = d[:, 0], d[:, 1], d[:, 2]
     u = np.linspace(0.0, RAY_TABLE_MAX_U, RAY_TABLE_POINTS)
     q = np.zeros_like(u)
     for k, uk in enumerate(u):
