@@ -118,7 +118,7 @@ def _ray_optics_table(relative_index: float, sin_alpha_max: float, n_alpha: int 
     params = (relative_index, sin_alpha_max, n_alpha, n_phi, RAY_TABLE_MAX_U, RAY_TABLE_POINTS)
     return cached_arrays("ray-optics", params,
                          lambda: _compute_ray_optics_table(relative_index, sin_alpha_max, n_alpha, n_phi),
-                         code=(_compute_ray_optics_table, _fresnel))
+                         code=(_compute_ray_optics_table, _fresnel, _dose.aperture_rays))
 
 
 def _compute_ray_optics_table(relative_index: float, sin_alpha_max: float, n_alpha: int = 120, n_phi: int = 96):
