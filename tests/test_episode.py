@@ -361,12 +361,16 @@ def test_a_custom_maneuver_label_flows_through_records_and_plots(tmp_path):
     assert rec.maneuver_sequence[0][0] == "track" and set(res.log.maneuver) == {"track", "settle"}
     assert isinstance(EpisodeRecord(**json.loads(json.dumps(rec.to_dict()))), EpisodeRecord)
     colours = {episode_plots.maneuver_color(m) for m in ("retain", "rotate", "translate", "hold", "track")}
-    assert len(colours) == 5 and episode_plots.maneuver_color("track") == episode_plots.maneuver_color("track")
+    # a label outside the rules' four gets a pick of EXTRA_COLORS that is the same in every process
+    assert len(colours) == 5 and episode_plots.maneuver_color("track") == "#3d405b"
+    assert episode_plots.maneuver_color("settle") == "#8ac926"
     import matplotlib.pyplot as plt
+    from matplotlib.colors import to_hex
 
     fig, ax = plt.subplots()
     episode_plots.draw_maneuver_timeline(ax, rec.maneuver_sequence, t_end=rec.transport_time_s)
     assert [t.get_text() for t in ax.get_legend().get_texts()] == ["retain", "rotate", "translate", "hold", "track", "settle"]
+    assert {to_hex(b.get_facecolor()) for b in ax.patches} == {"#3d405b", "#8ac926"}  # the track and settle bars
     plt.close(fig)
     out = episode_plots.plot_episode(res, sc, Formation("G4"), tmp_path / "ep.png")
     assert out.stat().st_size > 10_000

@@ -43,7 +43,20 @@ def serial_table(tmp_path_factory):
     return _table(db)
 
 
-def test_process_engine_matches_serial(serial_table, tmp_path):
+def test_process_engine_matches_serial(serial_table, tmp_path, monkeypatch):
+    """The pool's processes run the trials (the outcome's ``pid``); the coordinator claims them
+    (the ``worker`` column, ``host:pid:token``, is the coordinator's)."""
+    from studies.harness.engines import ProcessEngine
+
+    ran = []  # (pid that executed the trial, pids of the pool's processes then)
+    outcome = ProcessEngine.outcome
+
+    def recording(self, handle):
+        got = outcome(self, handle)
+        ran.append((got["pid"], set(self._pool._processes)))
+        return got
+
+    monkeypatch.setattr(ProcessEngine, "outcome", recording)
     out = run_study(parse_spec(SPEC), tmp_path / "p.db", engine="process", workers=2)
     assert (out.done, out.failed, out.engine) == (6, 0, "process")
     got = _table(tmp_path / "p.db")
@@ -56,7 +69,8 @@ def test_process_engine_matches_serial(serial_table, tmp_path):
     assert (df[df["planner"] == "astar"]["expansions"] > 0).all()
     assert (df[df["planner"] == "rrtstar"]["iterations"] > 0).all()
     assert set(df["plan_status"]) == {"exact"}
-    assert set(load(tmp_path / "p.db")["worker"].str.split(":").str[1]) != set()
+    assert set(load(tmp_path / "p.db")["worker"].str.split(":").str[1]) == {str(os.getpid())}
+    assert len(ran) == 6 and all(pid in pool and pid != os.getpid() for pid, pool in ran)
 
 
 def test_dask_local_cluster_of_two_workers(serial_table, tmp_path):
