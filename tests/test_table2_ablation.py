@@ -57,6 +57,18 @@ def test_tiny_ablation_shares_searches_between_hologram_models(tmp_path):
     assert 0 <= s["ordering_speeds"] <= 2 and 0 <= s["within_2x"] <= s["entries"] == 8
     assert s["geometric_mean_factor"] >= 1.0
     assert set(s["p10_over_p7"]) == {"G2", "G3", "G4", "G6"} and all(r > 0 for r in s["p10_over_p7"].values())
+    # the summary counts this set's own Table II: recounted from its minimum powers and ratios
+    r = computed["result"]
+    mp, ratios = r["min_power_w"], [x for k in ("G2", "G3", "G4", "G6") for x in r["ratio_to_paper"][k]]
+    assert s["entries"] == len(ratios) and s["within_2x"] == sum(0.5 <= x <= 2.0 for x in ratios) == 5
+    assert s["ordering_speeds"] == sum(mp["G2"][i] < mp["G3"][i] < mp["G4"][i] < mp["G6"][i] for i in (0, 1)) == 0
+    assert s["geometric_mean_factor"] == pytest.approx(math.exp(sum(abs(math.log(x)) for x in ratios) / 8), rel=1e-12)
+    assert s["geometric_mean_factor"] > 1.5 > fitted["summary"]["geometric_mean_factor"] > 1.0  # β fits better
+    assert s["p10_over_p7"] == pytest.approx({k: mp[k][1] / mp[k][0] for k in mp}, rel=1e-12)
+    # a hologram model scales each formation's power by a constant: the speed law is the same
+    assert s["p10_over_p7"] == pytest.approx(fitted["summary"]["p10_over_p7"], rel=1e-9)
+    assert (s["sample_efficiency"], s["rms_log_error"]) == (r["calibration"]["sample_efficiency"],
+                                                            r["calibration"]["rms_log_error"])
     cal = fitted["result"]["calibration"]  # β fitted: never worse than β = 0
     assert cal["hologram"] == "per_spot_loss" and cal["rms_log_error"] <= cal["one_constant"]["rms_log_error"] + 1e-12
     text = abl.save(tmp_path / "out", res, missing)
