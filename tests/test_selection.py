@@ -337,10 +337,19 @@ def test_cli_end_to_end_on_a_tiny_grid(run_cli, tmp_path):
             "--workers", "1", "--json"]
     r = run_cli(*args, timeout=900)
     assert r.returncode in (0, 1), r.stderr
+    assert r.returncode == 0, r.stdout  # G2 carries a bead pair 15 µm at 10 µm/s well within 2 W
     first = json.loads(r.stdout)
     ev = first["evidence"]["G2"]
     assert first["trials_run"] >= ev["transport_trials"] + ev["episode_trials"] > 0
     assert ev["min_power_w"] is None or ev["min_power_w"] > 0
+    assert first["recommendation"] == first["winner"] == "G2" and first["ruled_out"] == {"G2": []}
+    # the minimum power is a level of the walk's grid, bracketed by a failing level below it
+    # (measured 0.115 W at the lower 0.111 W): a trap force or drag off by 2× moves it out of the band
+    assert ev["min_power_w"] == pytest.approx(level_power_w(level_at_least(ev["min_power_w"])), rel=1e-9)
+    assert ev["min_power_above_w"] < ev["min_power_w"] and 0.08 < ev["min_power_w"] < 0.16
+    assert ev["power_w"] >= ev["min_power_w"] and ev["stop"] == "decided" and ev["errors"] == 0
+    assert ev["success_rate"] == ev["successes"] / ev["runs"] >= 0.5 and ev["transport_successes"] >= 1
+    assert 1.5 < ev["time_s"] < 10.0 and ev["dose_j_um2"] > 0  # 15 µm at 10 µm/s, plus the maneuvers
     r = run_cli(*args)
     again = json.loads(r.stdout)
     assert again["trials_run"] == 0 and again["evidence"] == first["evidence"]
