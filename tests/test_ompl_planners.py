@@ -209,3 +209,30 @@ def test_goal_heading_irrelevant_for_g6_but_kept_for_g3():
             assert np.all(plan.waypoints[:, 2] == 0.3)
         else:
             assert plan.waypoints[-1, 2] == pytest.approx(2.0)
+
+
+def test_eq6_objective_plans_cheaper_than_path_length_and_near_astar(monkeypatch):
+    """On fig5 G3 at the same seed and iteration budget, RRT* with the Eq. 6 objective finds a
+    tree path of lower Eq. 6 cost than RRT* with OMPL's ``PathLengthOptimizationObjective``
+    (built here through the same OMPL API in place of the Eq. 6 class), and RRT*'s cost is
+    within a stated factor of the lattice A*'s (132.1 s).
+
+    Measured over seeds 0–9 (1500 iterations, no simplification): Eq. 6 tree / path-length tree
+    0.67–0.82 (seeds 0–4), Eq. 6 tree / A* 0.96–1.08, path-length tree / A* 1.22–1.51; with
+    simplification (which recovers most of a path-length tree's loss, so it is compared without)
+    RRT* / A* 0.86–0.93. Bounds: tree < 0.9 × path-length tree, tree < 1.15 × A*,
+    0.8 × A* < simplified < A*.
+    """
+    from planners import ompl_planners
+
+    opts = {**BUDGET, "simplify": False}
+    astar = planners.solve(problem("fig5", "G3"), "astar").cost_s
+    eq6 = planners.solve(problem("fig5", "G3", **opts), "rrtstar")
+    simplified = planners.solve(problem("fig5", "G3", **BUDGET), "rrtstar")
+    with monkeypatch.context() as m:
+        m.setattr(ompl_planners, "_objective_class", lambda ob, cost, se2, theta0: ob.PathLengthOptimizationObjective)
+        length = planners.solve(problem("fig5", "G3", **opts), "rrtstar")
+    validate_plan(problem("fig5", "G3"), length)  # a valid plan, only optimised for another cost
+    assert eq6.cost_s < 0.9 * length.cost_s
+    assert eq6.cost_s < 1.15 * astar
+    assert 0.8 * astar < simplified.cost_s < astar
