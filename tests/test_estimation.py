@@ -114,8 +114,35 @@ def test_filter_error_below_measurement_error_free_diffusion():
     assert len(e.obstacles) == len(obs)  # no spurious or lost tracks
 
 
+def _ou_error_ratio(a: float, var_true_um2: float, var_model_um2: float, r_um2: float) -> float:
+    """Steady-state rms filter error over rms measurement error of one OU-tracked coordinate.
+
+    The filter predicts ``x⁻ = a·x̂ + (1 − a)·T`` with ``P⁻ = a²P + V_m(1 − a²)`` and corrects
+    with ``K = P⁻/(P⁻ + R)``; ``K`` is the fixed point of that Riccati recursion (model variance
+    ``V_m``). The truth is drawn independently each frame, ``x − T ~ N(0, V)`` (Δt ≫ τ), and
+    ``z = x + ν``, ``ν ~ N(0, R)``. The error ``e = (1 − K)(a·e' + a·d' − d) + K·ν`` (``d = x − T``,
+    primes: the frame before, ``cov(e', d') = −(1 − K)V``) has the stationary variance
+    ``[(1 − K)²V(1 + a² − 2a²(1 − K)) + K²R] / [1 − (1 − K)²a²]``; the ratio is its root over √R.
+    """
+    p = var_model_um2
+    for _ in range(200):
+        prior = a * a * p + var_model_um2 * (1.0 - a * a)
+        k = prior / (prior + r_um2)
+        p = (1.0 - k) * prior
+    ee = ((1 - k) ** 2 * var_true_um2 * (1 + a * a - 2 * a * a * (1 - k)) + k * k * r_um2) / (1 - (1 - k) ** 2 * a * a)
+    return math.sqrt(ee / r_um2)
+
+
 def test_trapped_beads_ou_model_beats_measurements():
-    """Beads in known traps (OU model): the filter error is well below the camera noise."""
+    """Beads in known traps (OU model): the filter error is the steady Kalman filter's.
+
+    Theory (:func:`_ou_error_ratio`, a = exp(−Δt/τ) = 0.036, K = 0.470): rms filter error / rms
+    measurement error = 0.686. Its statistical error with N = 779 frames × 2 beads × 2 axes
+    scalar samples: each mean of squares has a relative standard deviation √(2/N), the ratio of
+    their roots (taken as independent, a bound: they share ν) 1/√N = 1.8 %, 0.012; measured over
+    seeds 0–19: mean 0.684, standard deviation 0.0095. Asserted within 3 of those bounds
+    (± 0.037); a trap variance mis-tuned 4× either way gives 0.807 (4×) or 0.783 (¼).
+    """
     rng = np.random.default_rng(1)
     tau, var_trap, sig = 0.02, 0.0008, 0.03
     cfg = EstimatorConfig(measurement_noise_um=sig, trap_relaxation_s=tau, trap_variance_um2=var_trap)
@@ -135,6 +162,11 @@ def test_trapped_beads_ou_model_beats_measurements():
             err_f.append(np.sum((e.beads - beads) ** 2, axis=1))
             err_z.append(np.sum((z[1:] - beads) ** 2, axis=1))
     assert math.sqrt(np.mean(err_f)) < 0.85 * math.sqrt(np.mean(err_z))
+    ratio = math.sqrt(np.mean(err_f)) / math.sqrt(np.mean(err_z))
+    theory = _ou_error_ratio(math.exp(-DT / tau), var_trap, var_trap, sig**2)
+    assert theory == pytest.approx(0.686, abs=1e-3)
+    n = np.size(err_f) * 2  # scalar samples: frames × beads × axes
+    assert abs(ratio - theory) < 3.0 * theory / math.sqrt(n), (ratio, theory)
 
 
 def test_birth_and_death_at_the_field_of_view():
