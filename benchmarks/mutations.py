@@ -89,7 +89,8 @@ MUTATIONS = (
              "    return EXTRA_COLORS[hash(str(label)) % len(EXTRA_COLORS)]\n",
              "tests/test_episode.py::test_a_custom_maneuver_label_flows_through_records_and_plots"),
     Mutation("study engine: process pool trials run in the coordinator's threads", "studies/harness/engines.py",
-             '        return cf.ProcessPoolExecutor(self.slots, mp_context=mp.get_context("spawn"), initializer=_init_worker)\n',
+             '        return cf.ProcessPoolExecutor(self.slots, mp_context=mp.get_context("spawn"), '
+             'initializer=_init_worker)\n',
              "        return cf.ThreadPoolExecutor(self.slots, initializer=_init_worker)\n",
              "tests/test_harness_engines.py::test_process_engine_matches_serial"),
     Mutation("ablation summary: within 2x counted as within 4x", "studies/table2_ablation.py",

@@ -200,7 +200,8 @@ def test_filter_error_below_raw_measurement_error_in_simulation(with_ids):
         err_f.extend(np.sum((zf - grip) ** 2, axis=1)[seen])
         err_z.extend(np.sum((m.positions[j] - grip) ** 2, axis=1)[seen])
         obs_true = truth[1 + f.n:]
-        closest = min(closest, np.hypot(obs_true[:, None, 0] - grip[None, :, 0], obs_true[:, None, 1] - grip[None, :, 1]).min())
+        gaps = np.hypot(obs_true[:, None, 0] - grip[None, :, 0], obs_true[:, None, 1] - grip[None, :, 1])
+        closest = min(closest, gaps.min())
         do = np.hypot(e.obstacles[:, None, 0] - obs_true[None, :, 0], e.obstacles[:, None, 1] - obs_true[None, :, 1])
         obs_f.extend(do.min(axis=0) ** 2)
         dz = np.hypot(m.positions[:, None, 0] - obs_true[None, :, 0], m.positions[:, None, 1] - obs_true[None, :, 1])
