@@ -88,3 +88,18 @@ def test_problem_size_is_fixed():
     assert a["inequalities"] == 10 * (8 + 4 + 8 + 6)  # step, box, half-planes, shape per tick
     assert b["inequalities"] - a["inequalities"] == 100  # 8 escape rows and 2 power rows per tick
     assert b["inequalities"] - c["inequalities"] == 80
+
+
+def test_the_field_of_view_box_binds_when_the_reference_leaves_it():
+    """A reference 10 µm past the box's edge: both solvers stop the formation at the edge (x ≤ hi)
+    and go as far as it allows, so the box rows are what holds it (without them it follows the
+    reference past the edge)."""
+    spec = QPSpec(horizon=8)
+    ref = np.tile([10.0, 0.0], (8, 1))
+    data = QPData(x0=np.zeros(2), e0=np.zeros(2), d0=np.zeros(2), u_prev=np.zeros(2), ref=ref,
+                  lo=np.array([-5.0, -5.0]), hi=np.array([0.5, 5.0]))
+    for solver in (ClarabelMPC(spec), CvxpyMPC(spec)):
+        sol = solver.solve(data)
+        assert sol.ok, sol.status
+        assert np.all(sol.x[1:, 0] <= 0.5 + 1e-6)
+        assert sol.x[-1, 0] >= 0.5 - 1e-3  # at the edge by the end of the horizon
