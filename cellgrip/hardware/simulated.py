@@ -3,8 +3,8 @@
 :class:`SimulatedRig` is a :class:`~cellgrip.hardware.TweezersRig` backend. Trap commands take
 effect at SLM ticks; :meth:`read` advances the simulator to the next camera frame's delivery and
 returns its detections. It keeps the laser books: laser power per trap → power at the sample
-(``η_sample · η_hologram(n) · P_i``), laser energy, and of every particle the exposure dose and the peak intensity of the traps' ray cones
-inside it (:mod:`cellgrip.dose`). With
+(``η_sample · η_hologram(n) · P_i``), laser energy, and of every particle the exposure dose and
+the peak intensity of the traps' ray cones inside it (:mod:`cellgrip.dose`). With
 ``slm_switching`` (:class:`~cellgrip.sim.slm.SlmSwitching`) each new hologram is shown through the
 liquid crystal's switch: the traps dim and pass through intermediate positions for ~1.4 response
 times after the tick.
@@ -330,11 +330,13 @@ class SimulatedRig(TweezersRig):
     @property
     def cell_dose_j_um2(self) -> float:
         """Largest exposure dose of any particle of kind ``"cell"``, J/µm² (0 if none)."""
-        cells = [i for i, k in enumerate(self.simulator.kinds) if k == "cell"]
-        return float(self._dose[cells].max()) if cells else 0.0
+        return self._largest_of_cells(self._dose)
 
     @property
     def cell_peak_intensity_w_um2(self) -> float:
         """Largest peak intensity of any particle of kind ``"cell"`` so far, W/µm² (0 if none)."""
+        return self._largest_of_cells(self._peak)
+
+    def _largest_of_cells(self, book: np.ndarray) -> float:
         cells = [i for i, k in enumerate(self.simulator.kinds) if k == "cell"]
-        return float(self._peak[cells].max()) if cells else 0.0
+        return float(book[cells].max()) if cells else 0.0
