@@ -7,7 +7,10 @@ flux), detects them with each detector and prints one JSON line per detector::
     python benchmarks/bench_vision.py [--frames 60] [--detectors opencv,trackpy] [--seed 0]
 
 A detection matches the nearest true particle of its kind within 1 µm; a true particle whose
-centre lies on the frame and has no match is a miss, an unmatched detection a false positive.
+centre lies on the frame and has no match is a miss, a detection matching no true particle (on
+the frame or just off it) a false positive. ``reference_ms`` is the time of a baseline detector
+(threshold, connected components, weighted centroids on 640 × 480 px) in the same run, and
+``detect_over_reference`` the detector's median over it: the figure to compare across machines.
 """
 
 from __future__ import annotations
@@ -16,10 +19,30 @@ import argparse
 import json
 import time
 
+import cv2
 import numpy as np
 
 from cellgrip.sim.frames import FrameCamera
 from cellgrip.vision import make_detector
+
+def reference_ms(frame: np.ndarray, repeats: int = 30) -> float:
+    """Median time, ms, of the common baseline detector on a 640 × 480 crop of ``frame``: Gaussian
+    smoothing, a threshold, OpenCV connected components and each component's intensity-weighted
+    centroid (``scipy.ndimage.center_of_mass``); measured in the same run, so a detector's time
+    can be read as a ratio to it."""
+    from scipy import ndimage
+
+    crop = np.ascontiguousarray(frame[:480, :640]).astype(np.float32)
+    ms = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        sm = cv2.GaussianBlur(crop, (0, 0), 1.0)
+        level = float(sm.mean())
+        n, labels = cv2.connectedComponents((sm > 1.2 * level).astype(np.uint8), connectivity=8)
+        ndimage.center_of_mass(sm - level, labels, range(1, n))
+        ms.append(1e3 * (time.perf_counter() - t0))
+    return float(np.median(ms))
+
 
 FLUX_E_PER_S = (2.0e6, 1.0e6, 0.5e6)  # 4000, 2000, 1000 e- at 2 ms: shot noise 1.6 %, 2.2 %, 3.2 %
 FREE_BEADS = (0, 8, 24)
@@ -57,6 +80,7 @@ def main(argv=None) -> int:
         img = cam.render(pos, np.full(len(pos), 2.5), kinds, rng)
         render_ms.append(1e3 * (time.perf_counter() - t0))
         frames.append((img, pos, np.array(kinds), touching, cam.grid.contains(pos)))
+    ref_ms = reference_ms(frames[0][0])
     for name in args.detectors.split(","):
         try:
             det = make_detector(name, cams[FLUX_E_PER_S[0]].grid)
@@ -82,7 +106,9 @@ def main(argv=None) -> int:
                     continue
                 used[j] = True
                 (cell_sq if kinds[i] == "cell" else touch_sq if touching[i] else free_sq).append(d[j] ** 2)
-            fps += int((~used).sum())
+            for j in np.flatnonzero(~used):  # a detection of a particle whose centre is just off the frame is no error
+                d = np.hypot(*(pos[~seen] - m.positions[j]).T)
+                fps += int(not ((d <= 1.0) & (kinds[~seen] == m.kinds[j])).any())
         beads = free_sq + touch_sq
         print(json.dumps({
             "detector": name, "frames": len(frames),
@@ -92,6 +118,7 @@ def main(argv=None) -> int:
             "miss_rate": round(misses / max(truth, 1), 4), "false_positive_rate": round(fps / max(dets, 1), 4),
             "detect_median_ms": round(float(np.median(ms)), 2), "detect_p99_ms": round(float(np.percentile(ms, 99)), 2),
             "render_median_ms": round(float(np.median(render_ms)), 2),
+            "reference_ms": round(ref_ms, 2), "detect_over_reference": round(float(np.median(ms)) / ref_ms, 2),
         }))
     return 0
 

@@ -68,6 +68,44 @@ def test_hard_cases(case):
         assert err[kinds == "cell"].max() <= (0.15 if case == "cell partly outside" else 0.1)
 
 
+@pytest.mark.parametrize("n_beads", [3, 6])
+def test_a_gripped_cell_is_found_through_its_beads(n_beads):
+    """Three or six beads around the cell hide most of its outline; dividing the beads' fitted
+    profile out recovers it, masking them does not."""
+    pos, kinds = _formation(n_beads)
+    pos[0] += [0.3, -0.2]  # the cell pushed off the formation's centre, as in transport
+    divided, _ = _run((pos, kinds), frames=4)
+    masked, _ = _run((pos, kinds), frames=4, divide_beads=False)
+    assert divided[0] <= 0.1 and divided[1:].max() <= 0.04
+    assert masked[0] > 2 * divided[0]
+
+
+def test_the_fitted_bead_profile_is_the_renderers():
+    from cellgrip.vision.background import contrast, shrink
+    from cellgrip.vision.beadprofile import bead_profile
+
+    cam = FrameCamera(shot_noise="none", read_noise_e=0.0, vignetting=0.0, gradient=0.0, ripple=0.0)
+    pos = np.array([[40.0, 40.0], [45.05, 40.0], [42.5, 44.4], [100.0, 80.0]])  # three touching, one alone
+    frame = cam.render(pos, np.full(4, 2.5), ["bead"] * 4, np.random.default_rng(0))
+    con = contrast(shrink(frame, 2), 8)
+    a_px = 2.5 / (2 * cam.pixel_um)
+    centres = cam.grid.to_px(pos) / 2 - 0.25  # full-frame px -> pixels of the frame shrunk by 2
+    prof = bead_profile(con, centres, a_px)
+    rho = np.arange(len(prof)) * 0.5 / a_px  # bead radii
+    want = np.log(np.interp(rho, np.linspace(0, 1.5, len(cam.luts["bead"])), cam.luts["bead"]))
+    inner = rho <= 1.2  # the 2 × 2 binning blurs the rim a little; compare away from it too
+    assert np.abs(prof - want)[inner].max() < 0.06 and np.abs(prof - want)[rho <= 0.6].max() < 0.01
+    alone = bead_profile(con, centres[3:], a_px)
+    # the joint fit is not biased by the overlaps (fitting each touching bead alone is, by 0.2)
+    assert np.abs(prof - alone).max() < 0.02
+
+
+def test_a_bead_cut_by_the_frame_is_not_a_cell():
+    scene = ([[-0.9, 60.0], [150.9, 30.0], [80.0, 120.3], [40.0, 40.0]], ["bead"] * 4)
+    _, counts = _run(scene, frames=6)
+    assert all(n_cells == 0 for _, n_cells in counts)
+
+
 def test_radial_symmetry_beats_the_centroid_on_a_bead_cut_by_the_edge():
     scene = ([[0.5, 60.0], [40.0, 40.0]], ["bead", "bead"])
     radial, _ = _run(scene, frames=4)

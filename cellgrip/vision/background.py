@@ -4,13 +4,43 @@
 core, negative on its dark rim and on a cell. The background is a median of the frame shrunk by
 ``factor`` (robust to isolated particles), refined once by a normalised Gaussian smoothing that
 leaves out the pixels differing from the first estimate by more than ``mask_contrast``
-(robust to clusters of particles larger than the median window).
+(robust to clusters of particles larger than the median window). The refinement looks at the
+frame shrunk by ``factor / 2`` (pixels twice finer than the median's, still smaller than a
+particle), so its cost does not grow with the frame's resolution.
 """
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _shrink2(frame):
+    h, w = frame.shape[0] // 2, frame.shape[1] // 2
+    out = np.empty((h, w), np.float32)
+    for i in range(h):
+        r0 = frame[2 * i]
+        r1 = frame[2 * i + 1]
+        for j in range(w):
+            out[i, j] = 0.25 * (np.float32(r0[2 * j]) + np.float32(r0[2 * j + 1]) + np.float32(r1[2 * j])
+                                + np.float32(r1[2 * j + 1]))
+    return out
+
+
+def shrink(frame: np.ndarray, k: int) -> np.ndarray:
+    """``frame`` ``(h, w)`` (any numeric dtype) shrunk by the integer ``k``: the float32 mean of
+    each ``k × k`` block, ``(h // k, w // k)`` (pixel ``(c, r)`` is at ``(k·c + (k − 1)/2, ...)``
+    of the frame)."""
+    k = int(k)
+    if k == 2:
+        return _shrink2(np.ascontiguousarray(frame))
+    f = np.asarray(frame, dtype=np.float32)
+    if k == 1:
+        return f.copy() if f is frame else f
+    h, w = f.shape
+    return cv2.resize(f[:h - h % k, :w - w % k], (w // k, h // k), interpolation=cv2.INTER_AREA)
 
 
 def background(frame: np.ndarray, factor: int = 16, mask_contrast: float = 0.03) -> np.ndarray:
@@ -18,11 +48,14 @@ def background(frame: np.ndarray, factor: int = 16, mask_contrast: float = 0.03)
     f = np.asarray(frame, dtype=np.float32)
     h, w = f.shape
     sw, sh = max(3, w // factor), max(3, h // factor)
-    small = cv2.resize(f, (sw, sh), interpolation=cv2.INTER_AREA)
+    m = max(1, factor // 2)
+    work = f if m == 1 else cv2.resize(f, (max(sw, w // m), max(sh, h // m)), interpolation=cv2.INTER_AREA)
+    ww, wh = work.shape[1], work.shape[0]
+    small = cv2.resize(work, (sw, sh), interpolation=cv2.INTER_AREA)
     small = cv2.medianBlur(cv2.medianBlur(small, 5), 5)
-    bg0 = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
-    keep = (np.abs(f - bg0) <= mask_contrast * bg0).astype(np.float32)
-    num = cv2.resize(f * keep, (sw, sh), interpolation=cv2.INTER_AREA)
+    bg0 = cv2.resize(small, (ww, wh), interpolation=cv2.INTER_LINEAR)
+    keep = (np.abs(work - bg0) <= mask_contrast * bg0).astype(np.float32)
+    num = cv2.resize(work * keep, (sw, sh), interpolation=cv2.INTER_AREA)
     den = cv2.resize(keep, (sw, sh), interpolation=cv2.INTER_AREA)
     sigma = 1.5
     num = cv2.GaussianBlur(num, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
@@ -35,4 +68,6 @@ def contrast(frame: np.ndarray, factor: int = 16, mask_contrast: float = 0.03) -
     """``frame / background(frame) − 1``, float32 ``(h, w)``."""
     f = np.asarray(frame, dtype=np.float32)
     bg = background(f, factor, mask_contrast)
-    return f / np.maximum(bg, 1e-3) - 1.0
+    out = cv2.divide(f, np.maximum(bg, 1e-3))
+    out -= 1.0
+    return out

@@ -20,9 +20,16 @@ import numpy as np
 from ..errors import OptionError
 from ..measurement import Measurement
 from ..options import Settings, option
-from .background import contrast
-from .cells import CellFit, find_cells
+from .background import contrast, shrink
+from .beadprofile import bead_profile, divide_beads
+from .cells import CellFit, dark_regions, find_cells
 from .grid import PixelGrid
+
+
+CELL_KEEP_OUT_UM = 2.0
+"""Margin beyond the nominal cell radius, µm, around a dark region's centroid whose pixels stay out
+of the fit of the beads' profile (the centroid of a partly hidden cell lies within ≈ 1 µm of its
+centre)."""
 
 
 @runtime_checkable
@@ -60,7 +67,15 @@ class DetectorSettings(Settings):
         Smallest cell region, in units of ``π cell_radius²`` (a cell mostly outside the frame is
         dropped below it). 0.25.
     bead_mask
-        Radius of the disc left out around each bead when segmenting cells, bead radii. 1.3.
+        Radius of the disc left out around each bead when looking for cells, bead radii. 1.3.
+    cell_darkest
+        A dark region whose smoothed contrast (beads divided out) falls below ``−cell_darkest``
+        somewhere is not a cell but the rim of a bead that was not found (one cut by the frame).
+        0.2 (the simulated cell's darkest smoothed contrast is ≈ −0.11; raise it for dark cells).
+    divide_beads
+        Fit the beads' common radial profile and divide it out of the frame before fitting the
+        cells (:mod:`.beadprofile`), so the beads gripping a cell do not hide its outline. True;
+        False fits the cells on the frame with the bead discs left out.
     work_scale
         Segmentation (bead cores, cells) runs on the frame shrunk by this factor; the bead
         centres are refined on the full frame. 2 (a cell is still 13 px across).
@@ -75,7 +90,10 @@ class DetectorSettings(Settings):
     cell_threshold: float = option(0.025, "smoothed contrast below -cell_threshold is dark (a cell)", gt=0, lt=1)
     cell_smooth_px: float = option(2.0, "sigma of the smoothing for cell segmentation, px", ge=0, le=20)
     cell_min_area: float = option(0.25, "smallest cell region, units of pi cell_radius^2", gt=0, le=1)
-    bead_mask: float = option(1.3, "disc left out around each bead for cell segmentation, bead radii", ge=1, le=3)
+    bead_mask: float = option(1.3, "disc left out around each bead when looking for cells, bead radii", ge=1, le=3)
+    cell_darkest: float = option(0.2, "a region darker than -cell_darkest somewhere is a bead's rim, not a cell",
+                                 gt=0, le=1)
+    divide_beads: bool = option(True, "divide the beads' fitted radial profile out before fitting cells")
     work_scale: int = option(2, "segmentation runs on the frame shrunk by this factor (refinement at full size)",
                              choices=(1, 2, 4))
 
@@ -98,7 +116,7 @@ class FrameDetector:
         self.settings = settings if settings is not None else self.Settings.from_mapping(options)
 
     def find_beads(self, frame: np.ndarray, con: np.ndarray, scale: int) -> np.ndarray:
-        """``(k, 2)`` ``(col, row)`` centres of the beads of ``frame`` (float32, full size), px.
+        """``(k, 2)`` ``(col, row)`` centres of the beads of ``frame`` (as taken, full size), px.
 
         ``con`` is the contrast of the frame shrunk by ``scale`` (pixel ``(c, r)`` of it is at
         ``(scale·c + (scale − 1)/2, ...)`` of the frame).
@@ -113,18 +131,54 @@ class FrameDetector:
         s = self.settings
         k = s.work_scale
         p = self.grid.pixel_um * k
-        f = frame.astype(np.float32)
-        h, w = f.shape
-        small = f if k == 1 else cv2.resize(f, (w // k, h // k), interpolation=cv2.INTER_AREA)
-        con = contrast(small, max(2, s.background_factor // k))
-        beads = self.find_beads(f, con, k)
+        con = contrast(shrink(frame, k), max(2, s.background_factor // k))
+        beads = self.find_beads(frame, con, k)
         off = (k - 1) / 2
-        a_cell = s.cell_radius_um / p
-        cells = find_cells(con, (beads - off) / k, s.bead_mask * s.bead_radius_um / p, s.cell_threshold,
-                           s.cell_smooth_px / k, s.cell_min_area * math.pi * a_cell ** 2, 4.0 * math.pi * a_cell ** 2)
+        cells = self.find_cells(con, (beads - off) / k, p)
         cells = [CellFit((c.centre_px[0] * k + off, c.centre_px[1] * k + off), c.radius_px * k, c.orientation_rad,
                          c.outline_px * k + off) for c in cells]
         return self.measurement_of(beads, cells, t_s, received_s)
+
+    def find_cells(self, con: np.ndarray, beads_px: np.ndarray, pixel_um: float) -> list[CellFit]:
+        """The cells of the contrast image ``con`` (pixels of ``pixel_um`` µm) with the beads at
+        ``beads_px`` ``(k, 2)`` ``(col, row)``.
+
+        With ``divide_beads``: the dark regions outside the bead discs say where cells may be;
+        the beads' profile is fitted away from them, and each cell is fitted in a window around
+        its region with the beads divided out. Otherwise the cells are fitted on ``con`` with the
+        bead discs left out.
+        """
+        s = self.settings
+        a_cell, a_bead = s.cell_radius_um / pixel_um, s.bead_radius_um / pixel_um
+        smooth = s.cell_smooth_px * self.grid.pixel_um / pixel_um
+        look = (s.cell_threshold, smooth, s.cell_min_area * math.pi * a_cell ** 2, 4.0 * math.pi * a_cell ** 2)
+        # a bead and a cell cannot overlap by half their contact distance
+        checks = dict(darkest=s.cell_darkest, min_bead_distance_px=0.5 * (a_bead + a_cell))
+        mask = s.bead_mask * a_bead
+        if not (s.divide_beads and len(beads_px)):
+            return find_cells(con, beads_px, mask, *look, **checks)
+        # where cells may be: on the contrast shrunk twice more (pixel (c, r) there is at
+        # (2c + 0.5, 2r + 0.5) here), with half the smallest area (the fit decides)
+        h, w = con.shape
+        coarse = cv2.resize(con, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+        near = dark_regions(coarse, (beads_px - 0.5) / 2, mask / 2, look[0], smooth / 2, look[2] / 8,
+                            look[3] / 4) * 2 + 0.5
+        if not len(near):
+            return []
+        # the centre of a cell lies within a cell radius plus CELL_KEEP_OUT_UM of its visible part's centroid
+        profile = bead_profile(con, beads_px, a_bead, near, a_cell + CELL_KEEP_OUT_UM / pixel_um)
+        half = int(math.ceil(2 * a_cell + CELL_KEEP_OUT_UM / pixel_um + 3 * smooth)) + 2
+        out: list[CellFit] = []
+        for cx, cy in near:
+            c0, r0 = max(0, int(cx) - half), max(0, int(cy) - half)
+            c1, r1 = min(w, int(cx) + half + 1), min(h, int(cy) + half + 1)
+            shift = np.array([c0, r0], float)
+            window = divide_beads(con[r0:r1, c0:c1], beads_px - shift, profile)
+            for fit in find_cells(window, beads_px - shift, 0.0, *look, **checks, frame_px=(-c0, -r0, w - c0, h - r0)):
+                x, y = fit.centre_px[0] + c0, fit.centre_px[1] + r0
+                if all(math.hypot(x - o.centre_px[0], y - o.centre_px[1]) > a_cell for o in out):
+                    out.append(CellFit((x, y), fit.radius_px, fit.orientation_rad, fit.outline_px + shift))
+        return out
 
     def measurement_of(self, beads_px, cells, t_s, received_s) -> Measurement:
         """The measurement of bead centres ``(k, 2)`` px and :class:`~.cells.CellFit` s, dropping

@@ -1,13 +1,17 @@
-"""The ``opencv`` detector: bead cores by threshold and connected components, sub-pixel centres
-by radial symmetry (or a weighted centroid), cells by :mod:`.cells`."""
+"""The ``opencv`` detector: bead cores as the local maxima of the smoothed contrast above a
+threshold (grey-scale dilation, as trackpy finds features), sub-pixel centres by radial symmetry
+(or a weighted centroid), cells by :mod:`.cells`."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import ClassVar
 
+import math
+
 import cv2
 import numpy as np
+from numba import njit
 
 from ..options import option
 from .background import contrast
@@ -25,8 +29,8 @@ class OpenCvSettings(DetectorSettings):
         A bead's core is where the smoothed contrast exceeds it. 0.2 (the simulated core peaks
         at +0.6; a cell never brightens).
     min_core_area_px
-        Smallest core region, full-frame px² (smaller regions are noise or a bead mostly off the
-        frame). 12.
+        Smallest core: pixels above the threshold within half a bead radius of the maximum,
+        full-frame px² (smaller cores are noise or a bead mostly off the frame). 12.
     refine
         Sub-pixel refinement: ``"radial"`` (radial symmetry on the full frame, the default: the
         more accurate, docs/vision.md), ``"centroid"`` (weighted centroid of the core's
@@ -40,7 +44,7 @@ class OpenCvSettings(DetectorSettings):
     component: ClassVar[str] = "detector opencv"
 
     core_threshold: float = option(0.2, "smoothed contrast above which a pixel is a bead's core", gt=0, lt=10)
-    min_core_area_px: int = option(12, "smallest bead-core region, full-frame px^2", ge=1)
+    min_core_area_px: int = option(12, "smallest bead core (pixels above the threshold), full-frame px^2", ge=1)
     refine: str = option("radial", "sub-pixel refinement", choices=("radial", "centroid", "none"))
     refine_radius: float = option(0.85, "radius of the refinement disc, bead radii", gt=0, le=2)
 
@@ -55,14 +59,54 @@ class OpenCvDetector(FrameDetector):
         s = self.settings
         a_px = s.bead_radius_um / self.grid.pixel_um
         sm = cv2.GaussianBlur(con, (0, 0), s.smooth_px / scale) if s.smooth_px > 0 else con
-        mask = (sm > s.core_threshold).astype(np.uint8)
-        _, _, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        keep = stats[1:, cv2.CC_STAT_AREA] * scale ** 2 >= s.min_core_area_px
-        start = cents[1:][keep] * scale + (scale - 1) / 2
+        peaks = core_peaks(np.ascontiguousarray(sm, dtype=np.float32), float(s.core_threshold), 0.5 * a_px / scale,
+                           s.min_core_area_px / scale ** 2)
+        start = peaks * scale + (scale - 1) / 2
         if not len(start) or s.refine == "none":
             return start
         if s.refine == "radial":
-            out, _ = radial_symmetry(frame, start, s.refine_radius * a_px, iterations=3, max_shift_px=0.5 * a_px)
+            out, _ = radial_symmetry(frame, start, s.refine_radius * a_px, iterations=2, max_shift_px=0.5 * a_px)
             return out
         full = contrast(frame, s.background_factor)
         return weighted_centroid(full, start, 0.5 * s.refine_radius * a_px, floor=0.5 * s.core_threshold)
+
+
+@njit(cache=True)
+def core_peaks(sm, threshold, radius, min_area):
+    """``(k, 2)`` ``(col, row)`` of the pixels of ``sm`` above ``threshold`` that are the largest
+    within ``radius`` px (the first in raster order among equals) and have at least ``min_area``
+    pixels above ``threshold`` within ``radius``."""
+    h, w = sm.shape
+    r = int(math.ceil(radius))
+    r2 = radius * radius
+    out = []
+    for i in range(h):
+        for j in range(w):
+            v = sm[i, j]
+            if v <= threshold:
+                continue
+            peak = True
+            area = 0
+            for di in range(-r, r + 1):
+                ii = i + di
+                if ii < 0 or ii >= h:
+                    continue
+                for dj in range(-r, r + 1):
+                    jj = j + dj
+                    if jj < 0 or jj >= w or di * di + dj * dj > r2:
+                        continue
+                    u = sm[ii, jj]
+                    if u > v or (u == v and (di < 0 or (di == 0 and dj < 0))):
+                        peak = False
+                        break
+                    if u > threshold:
+                        area += 1
+                if not peak:
+                    break
+            if peak and area >= min_area:
+                out.append((float(j), float(i)))
+    res = np.empty((len(out), 2))
+    for k in range(len(out)):
+        res[k, 0] = out[k][0]
+        res[k, 1] = out[k][1]
+    return res

@@ -37,8 +37,10 @@ def _radial_once(img, valid, use_valid, cx, cy, radius_px):
                 continue
             if use_valid and not (valid[i, j] and valid[i, j + 1] and valid[i + 1, j] and valid[i + 1, j + 1]):
                 continue
-            gx = 0.5 * ((img[i, j + 1] - img[i, j]) + (img[i + 1, j + 1] - img[i + 1, j]))
-            gy = 0.5 * ((img[i + 1, j] - img[i, j]) + (img[i + 1, j + 1] - img[i, j + 1]))
+            p00, p01 = float(img[i, j]), float(img[i, j + 1])
+            p10, p11 = float(img[i + 1, j]), float(img[i + 1, j + 1])
+            gx = 0.5 * ((p01 - p00) + (p11 - p10))
+            gy = 0.5 * ((p10 - p00) + (p11 - p01))
             g2 = gx * gx + gy * gy
             if g2 <= 0.0:
                 continue
@@ -85,7 +87,7 @@ def radial_symmetry(img: np.ndarray, centres_px: np.ndarray, radius_px: float, i
     Parameters
     ----------
     img
-        Float32 contrast image ``(h, w)``.
+        Image ``(h, w)``: a frame (``uint8``/``uint16``) or a float contrast image.
     centres_px
         ``(k, 2)`` initial centres, px.
     radius_px
@@ -102,7 +104,10 @@ def radial_symmetry(img: np.ndarray, centres_px: np.ndarray, radius_px: float, i
     c = np.ascontiguousarray(centres_px, dtype=np.float64).reshape(-1, 2)
     lim = float(radius_px if max_shift_px is None else max_shift_px)
     mask = np.ones((1, 1), np.bool_) if valid is None else np.ascontiguousarray(valid, dtype=np.bool_)
-    return _radial_all(np.ascontiguousarray(img, dtype=np.float32), mask, valid is not None, c, float(radius_px),
+    img = np.ascontiguousarray(img)
+    if img.dtype not in (np.uint8, np.uint16, np.float32):
+        img = img.astype(np.float32)
+    return _radial_all(img, mask, valid is not None, c, float(radius_px),
                        int(iterations), lim)
 
 
