@@ -55,8 +55,9 @@ class DetectorSettings(Settings):
     cell_radius_um
         Nominal radius of a cell, µm (sets the areas a cell region may have). 2.5.
     background_factor
-        Shrink factor of the frame for the flat-field median, px. 16 (3 µm at 0.1875 µm/px; the
-        5 × 5 median then spans 15 µm).
+        Shrink factor of the frame for the flat-field median, px. 24 (4.5 µm at 0.1875 µm/px; the
+        5 × 5 median then spans 22.5 µm, more than a G6 formation holding its cell, 15 µm, whose
+        dark rims bias a smaller median).
     smooth_px
         σ of the Gaussian smoothing of the contrast before bead detection, px. 1.0.
     cell_threshold
@@ -85,7 +86,7 @@ class DetectorSettings(Settings):
 
     bead_radius_um: float = option(2.5, "radius of a bead, µm (beads are reported at it)", gt=0, le=50)
     cell_radius_um: float = option(2.5, "nominal radius of a cell, µm", gt=0, le=100)
-    background_factor: int = option(16, "shrink factor of the frame for the flat-field median, px", ge=2, le=128)
+    background_factor: int = option(24, "shrink factor of the frame for the flat-field median, px", ge=2, le=128)
     smooth_px: float = option(1.0, "sigma of the contrast smoothing before bead detection, px", ge=0, le=10)
     cell_threshold: float = option(0.025, "smoothed contrast below -cell_threshold is dark (a cell)", gt=0, lt=1)
     cell_smooth_px: float = option(2.0, "sigma of the smoothing for cell segmentation, px", ge=0, le=20)
