@@ -10,7 +10,7 @@ documented default with its source — and the models built on them:
   contrast is smaller);
 * the power split of a holographic tweezers: per-trap power at the sample
   ``η_sample · η_hologram(n) · P / n``, with ``η_hologram`` computed from the trap pattern's
-  spot hologram (:mod:`cellgrip.hologram`, values in :data:`cellgrip.hologram.TABLE`);
+  spot hologram (:mod:`cellgrip.holography`, values in :data:`cellgrip.holography.TABLE`);
 * the light of a trap inside a cell (mean and peak intensity, :mod:`cellgrip.dose`) behind the
   exposure books;
 * :func:`min_power_w`, a smooth quasi-static laser-power law ``P(v, n)`` for planners.
@@ -270,7 +270,7 @@ class PhysicalParams(Settings):
         the paper's 12 entries (``studies/figures/table2.py``, ``docs/table2.md``).
     hologram
         How ``η_hologram`` is found: ``"computed"`` (default: the weakest-spot efficiency of
-        the pattern's WGS spot hologram on a 512² SLM, :data:`cellgrip.hologram.TABLE`) or
+        the pattern's WGS spot hologram on a 512² SLM, :data:`cellgrip.holography.TABLE`) or
         ``"per_spot_loss"`` (the fitted law ``hologram_efficiency_1 / (1 + β·(n − 1))``).
     hologram_efficiency_1
         Diffraction efficiency of a one-spot hologram into its spot for ``"per_spot_loss"``.
@@ -550,7 +550,7 @@ class PhysicalParams(Settings):
     def hologram_efficiency(self, n_traps: int, kind: str | None = None) -> float:
         """η_hologram: the share of the light an equal split of ``n_traps`` gives its weakest trap, × n.
 
-        ``hologram="computed"``: the computed WGS value (:data:`cellgrip.hologram.TABLE`) of the
+        ``hologram="computed"``: the computed WGS value (:data:`cellgrip.holography.TABLE`) of the
         formation ``kind`` when given and of ``n_traps`` spots, else of ``n_traps`` spots on a
         ring (the largest ring computed for more spots: the efficiency barely depends on n).
         ``"per_spot_loss"``: ``hologram_efficiency_1 / (1 + hologram_loss_per_spot · (n − 1))``.
@@ -567,7 +567,7 @@ class PhysicalParams(Settings):
         """:meth:`hologram_efficiency` without the check and the cache."""
         if self.hologram == "per_spot_loss":
             return self.hologram_efficiency_1 / (1.0 + self.hologram_loss_per_spot * (n_traps - 1))
-        from .hologram import TABLE
+        from .holography import TABLE
 
         form = TABLE["formations"].get(kind) if kind is not None else None
         if form is not None and form["n"] == n_traps:

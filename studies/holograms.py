@@ -1,10 +1,10 @@
 """Compute the spot-hologram table the physics model uses (needs ``pip install 'cellgrip[holo]'``).
 
 For each formation's trap pattern (default spacing) and for rings of 1–12 spots, the WGS spot
-hologram of :func:`cellgrip.hologram.spot_stats`; for each formation and each Table II speed, the
-switch profile of one SLM tick's translation (:func:`cellgrip.hologram.switch_profile`). Writes
+hologram of :func:`cellgrip.holography.spot_stats`; for each formation and each Table II speed, the
+switch profile of one SLM tick's translation (:func:`cellgrip.holography.switch_profile`). Writes
 the package data file ``cellgrip/data/hologram_table.json`` (the values and the settings that
-produced them, read at import into :data:`cellgrip.hologram.TABLE`) and prints it as a table::
+produced them, read at import into :data:`cellgrip.holography.TABLE`) and prints it as a table::
 
     python studies/holograms.py                 # 512² SLM, ~2–5 min on 2 busy cores
     python studies/holograms.py --slm-pixels 128 --out /tmp/table.json   # a quick check
@@ -21,7 +21,7 @@ import numpy as np
 
 from cellgrip.files import write_text
 from cellgrip.formations import KINDS, Formation
-from cellgrip.hologram import HologramSettings, optimise_phase, spot_stats, switch_profile, table_to_json
+from cellgrip.holography import HologramSettings, optimise_phase, spot_stats, switch_profile, table_to_json
 from cellgrip.physics import PAPER_TABLE2_SPEEDS_UM_S
 
 RING_RADIUS_UM = 5.0

@@ -13,7 +13,7 @@ fields, for every formation and speed:
 This module is the analysis over the store. Each of :data:`MECHANISM_SETS` takes the searches of
 its simulated mechanisms and a hologram model — ``"per_spot_loss"`` (the law
 ``1/(1 + β(n−1))``, β fitted) or ``"computed"`` (each formation's WGS spot-hologram efficiency,
-:mod:`cellgrip.hologram`), which only changes the power split, so sets differing in it alone share
+:mod:`cellgrip.holography`), which only changes the power split, so sets differing in it alone share
 their transports. Every set is fitted with at most two global constants (η_sample; β only with
 ``per_spot_loss``) by least squares on log power (:func:`studies.figures.table2.tabulate`); no
 per-formation or per-speed factor. The summary per set: at how many speeds the bead-count ordering

@@ -9,7 +9,7 @@ from importlib import resources
 import pytest
 
 from cellgrip.control import mpc_model
-from cellgrip.hologram import TABLE, table_from_json, table_to_json
+from cellgrip.holography import TABLE, table_from_json, table_to_json
 
 DATA = resources.files("cellgrip") / "data"
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from cellgrip.formations import Formation
-from cellgrip.hologram import HologramSettings, far_field, spot_pixels, spot_stats, switch_profile
-from cellgrip.hologram import TABLE
+from cellgrip.holography import HologramSettings, far_field, spot_pixels, spot_stats, switch_profile
+from cellgrip.holography import TABLE
 
 import slmsuite  # noqa: E402,F401  (the test extra installs it: a missing slmsuite fails, it does not skip)
 
@@ -60,7 +60,7 @@ def test_stored_table_is_what_slmsuite_computes():
 
 
 def test_generator_writes_a_table_that_loads(tmp_path):
-    from cellgrip.hologram import table_from_json, table_to_json
+    from cellgrip.holography import table_from_json, table_to_json
     from studies import holograms
 
     out = tmp_path / "hologram_table.json"

@@ -46,7 +46,7 @@ import json
 from importlib import resources
 import cellgrip, studies
 from cellgrip.control.mpc_model import FITTED_GAINS
-from cellgrip.hologram import TABLE
+from cellgrip.holography import TABLE
 from cellgrip.scenario import list_shipped, load_scenario
 print(json.dumps({
     "cellgrip": cellgrip.__file__, "studies": studies.__file__,

@@ -103,7 +103,7 @@ def test_power_split(p):
 
 
 def test_computed_hologram_efficiency(p):
-    from cellgrip.hologram import TABLE
+    from cellgrip.holography import TABLE
 
     assert p.hologram == "computed"
     for kind, n in (("G2", 2), ("G3", 3), ("G4", 4), ("G6", 6)):

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from cellgrip.hologram import TABLE
+from cellgrip.holography import TABLE
 from cellgrip.sim.slm import SlmSwitching, mean_switch_profile
 
 

@@ -6,7 +6,7 @@ Express 21, 1779 (2013); ≈ 1 ms with overdrive), 8–31 ms for small to full 2
 al., Appl. Opt. 2009). While it does, the traps dim and intermediate patterns appear (Persson et
 al., Opt. Express 18, 11250 (2010)). :class:`SlmSwitching` turns one hologram change into a few
 stages ``(start offset, positions, intensity factor)`` from the switch profile computed by
-:func:`cellgrip.hologram.switch_profile` (stored in :data:`cellgrip.hologram.TABLE`: the mean over
+:func:`cellgrip.holography.switch_profile` (stored in :data:`cellgrip.holography.TABLE`: the mean over
 the formations' one-tick translations at the Table II speeds). The simulated rig
 (:class:`cellgrip.hardware.SimulatedRig`) and the open-loop transport
 (:mod:`cellgrip.sim.transport`) both use it.
@@ -27,7 +27,7 @@ SETTLED_FRACTION = 0.95
 @lru_cache(maxsize=1)
 def mean_switch_profile() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(s, intensity, progress)``: the computed switch profile, mean over formations and speeds."""
-    from ..hologram import TABLE
+    from ..holography import TABLE
 
     profiles = [p for by_speed in TABLE["switch"].values() for p in by_speed.values()]
     s = np.asarray(profiles[0]["s"], float)

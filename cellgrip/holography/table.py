@@ -151,6 +151,15 @@ def optimise_phase(positions_um, settings: HologramSettings | None = None) -> np
         How to compute (default :class:`HologramSettings`).
     """
     s = settings or HologramSettings()
+    return wgs_kim_phase((s.slm_pixels, s.slm_pixels), spot_pixels(positions_um, s), s.method, s.iterations,
+                         s.feedback_exponent, s.seed)
+
+
+def wgs_kim_phase(shape: tuple[int, int], pixels, method: str = "WGS-Kim", iterations: int = 30,
+                  feedback_exponent: float = 0.2, seed: int = 0) -> np.ndarray:
+    """SLM phase ``shape`` rad of slmsuite's :class:`~slmsuite.holography.algorithms.SpotHologram`
+    with spots at the far-field pixels ``pixels`` ``(n, 2)`` ``(column, row)`` (the zero order at
+    ``shape // 2``), optimised by ``method`` for ``iterations``."""
     import warnings
 
     try:
@@ -158,16 +167,15 @@ def optimise_phase(positions_um, settings: HologramSettings | None = None) -> np
             warnings.filterwarnings("ignore", message="cupy is not installed")
             from slmsuite.holography.algorithms import SpotHologram
     except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError("computing holograms needs slmsuite: pip install 'cellgrip[holo]'") from exc
+        raise ImportError("computing holograms with slmsuite needs slmsuite: pip install 'cellgrip[holo]'") from exc
     import logging
 
     logging.getLogger("slmsuite").setLevel(logging.WARNING)
-    pix = spot_pixels(positions_um, s)
-    np.random.seed(s.seed)  # slmsuite draws its initial phase from the global numpy stream
-    holo = SpotHologram((s.slm_pixels, s.slm_pixels), pix.T.astype(float), basis="knm")
+    pix = np.asarray(pixels).reshape(-1, 2)
+    np.random.seed(seed)  # slmsuite draws its initial phase from the global numpy stream
+    holo = SpotHologram(tuple(shape), pix.T.astype(float), basis="knm")
     with np.errstate(divide="ignore", invalid="ignore"):
-        holo.optimize(method=s.method, maxiter=s.iterations, verbose=False,
-                      feedback_exponent=s.feedback_exponent)
+        holo.optimize(method=method, maxiter=iterations, verbose=False, feedback_exponent=feedback_exponent)
     return np.asarray(holo.get_phase(), float)
 
 
