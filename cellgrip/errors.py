@@ -87,5 +87,10 @@ class RigLimitError(CellgripError, ValueError):
     """A trap command refused by the rig because it breaks one of its limits."""
 
 
+class RigFault(CellgripError):
+    """The rig's hardware failed (a driver raised, a device stopped answering); the episode ends
+    with the outcome ``rig_fault`` after the rig's :meth:`~cellgrip.hardware.TweezersRig.emergency_stop`."""
+
+
 class SpecError(CellgripError, ValueError):
     """A study spec (or study store) with a missing, unknown or invalid key; the message names it."""

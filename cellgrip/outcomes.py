@@ -22,10 +22,14 @@ TIMEOUT = "timeout"
 NO_PATH = "no_path"
 """The planner found no path (at the start or on a replan)."""
 
-OUTCOMES = (GOAL_REACHED, CELL_LEFT_GRIPPER, BEAD_LOST, TIMEOUT, NO_PATH)
+RIG_FAULT = "rig_fault"
+"""The rig's hardware failed (a driver error); the laser was commanded to zero."""
+
+OUTCOMES = (GOAL_REACHED, CELL_LEFT_GRIPPER, BEAD_LOST, TIMEOUT, NO_PATH, RIG_FAULT)
 """Ways an episode ends (re-exported as :data:`cellgrip.episode.OUTCOMES`)."""
 
 TRANSPORT_OUTCOMES = (GOAL_REACHED, BEAD_LOST, CELL_LEFT_GRIPPER)
 """Ways an open-loop straight-line transport ends."""
 
-__all__ = ["BEAD_LOST", "CELL_LEFT_GRIPPER", "GOAL_REACHED", "NO_PATH", "OUTCOMES", "TIMEOUT", "TRANSPORT_OUTCOMES"]
+__all__ = ["BEAD_LOST", "CELL_LEFT_GRIPPER", "GOAL_REACHED", "NO_PATH", "OUTCOMES", "RIG_FAULT", "TIMEOUT",
+           "TRANSPORT_OUTCOMES"]

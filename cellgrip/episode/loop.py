@@ -19,7 +19,7 @@ from typing import Callable
 import numpy as np
 
 from ..control import Controller, ControllerContext, TrapCommand, make_controller
-from ..errors import NoPathError
+from ..errors import NoPathError, RigFault
 from ..estimation import Estimator, make_estimator
 from ..formations import Formation
 from ..hardware.base import TweezersRig
@@ -140,21 +140,29 @@ class EpisodeRunner:
     # -- the episode --------------------------------------------------------------------------
     def run(self) -> EpisodeResult:
         """Start, loop until an outcome, and make the record."""
-        self.start()
+        try:
+            self.start()
+        except RigFault:
+            self.rig.emergency_stop()
+            raise  # no frame yet: nothing to record
         st = self.state
         try:
             self.first_plan()
         except NoPathError as exc:
             st.end("no_path", str(exc))
             return EpisodeResult(self.record(0.0), self.log, None, None)
-        while st.outcome is None:
-            if self.control_due():
-                self.control_cycle()
-                if st.outcome is not None:
-                    break
-            self.measure()
-            self.estimate()
-            self.decide_outcome()
+        try:
+            while st.outcome is None:
+                if self.control_due():
+                    self.control_cycle()
+                    if st.outcome is not None:
+                        break
+                self.measure()
+                self.estimate()
+                self.decide_outcome()
+        except RigFault as exc:
+            self.rig.emergency_stop()
+            st.end("rig_fault", str(exc))
         return EpisodeResult(self.record(st.elapsed_s), self.log, st.first_plan, st.last_plan)
 
     def start(self) -> None:

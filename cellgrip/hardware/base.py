@@ -293,6 +293,26 @@ class TweezersRig(ABC):
         not measured."""
         return None
 
+    def emergency_stop(self) -> None:
+        """Laser power to zero and every trap off, now (not at the next tick); never raises.
+
+        For a fault the loop cannot recover from. A backend implements :meth:`_emergency_stop_hw`
+        (the default turns the traps off through :meth:`_set_traps_hw` at once).
+        """
+        try:
+            self._emergency_stop_hw()
+        except Exception:  # a stop that fails must not hide the fault that caused it
+            pass
+        now = self.time_s if not self._closed else self._applied_since_s
+        self._energy_j += float(self._applied[1].sum()) * max(0.0, now - self._applied_since_s)
+        self._applied = (np.zeros((0, 2)), np.zeros(0))
+        self._applied_since_s = now
+        self._pending = None
+        self.stopped = True
+
+    stopped: bool = False
+    """True after :meth:`emergency_stop`."""
+
     def close(self) -> None:
         """Release the rig (turns no trap off by itself; a backend may)."""
         if not self._closed:
@@ -364,3 +384,7 @@ class TweezersRig(ABC):
 
     def _close_hw(self) -> None:
         """Release the hardware (default: nothing to do)."""
+
+    def _emergency_stop_hw(self) -> None:
+        """Laser to zero and traps off at once (default: an empty hologram shown now)."""
+        self._set_traps_hw(np.zeros((0, 2)), np.zeros(0), self.time_s)
