@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import planners
+from cellgrip.errors import OptionError
 from cellgrip.episode import EpisodeConfig, EpisodeResult, ScriptedEvent, WorldConfig, run_episode as _run_episode
 from cellgrip.episode import simulated_rig
 from cellgrip.formations import Formation
@@ -42,6 +43,8 @@ def run_episode(
     progress: Callable[[float, float], None] | None = None,
     on_vision_frame: Callable[[float, Any, Any], None] | None = None,
     record: str | Path | None = None,
+    rig: str = "simulated",
+    realtime: bool = False,
 ) -> EpisodeResult:
     """One seeded closed-loop episode on the simulated rig.
 
@@ -71,6 +74,14 @@ def run_episode(
     record
         Write the episode's recording to this HDF5 file (:mod:`cellgrip.recording`); a failed
         episode writes none.
+    rig
+        ``"simulated"`` (:class:`~cellgrip.hardware.SimulatedRig`) or ``"slmsuite-sim"``: the slmsuite
+        rig on simulated devices (:func:`cellgrip.hardware.slmsuite_sim.simulated_slmsuite_rig`:
+        holograms on slmsuite's ``SimulatedSLM``, frames detected by ``world.detector``, ``opencv``
+        when it is ``positions``); the scenario must lie where its SLM reaches.
+    realtime
+        With ``rig="slmsuite-sim"``: tie its world to the wall clock (a worker thread writes each
+        hologram at its tick; missed ticks are real).
     """
     import dataclasses
 
@@ -80,8 +91,17 @@ def run_episode(
     world = world or WorldConfig(flow_um_s=sc.flow_um_s, obstacle_kind=sc.obstacle_kind)
     if events:
         world = dataclasses.replace(world, events=tuple(world.events) + tuple(events))
-    rig, hook = simulated_rig(sc, f, seed=seed, world=world)
-    if on_vision_frame is not None and rig.vision is not None:
+    if rig == "slmsuite-sim":
+        from cellgrip.hardware.slmsuite_sim import simulated_slmsuite_rig
+
+        detector = world.detector if world.detector != "positions" else "opencv"
+        rig, hook = simulated_slmsuite_rig(sc, f, seed=seed, world=world, realtime=realtime, detector=detector,
+                                           detector_options=world.detector_options)
+    elif rig == "simulated":
+        rig, hook = simulated_rig(sc, f, seed=seed, world=world)
+    else:
+        raise OptionError(f"rig must be 'simulated' or 'slmsuite-sim'; got {rig!r}")
+    if on_vision_frame is not None and getattr(rig, "vision", None) is not None:
         rig.vision.sink = on_vision_frame
     recorder = None
     try:

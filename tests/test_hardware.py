@@ -246,7 +246,7 @@ def test_rig_backends_by_name_and_serial_only():
         assert fake.read().t_s == pytest.approx(1 / 30)
     finally:
         REGISTRY.unregister("fake")
-    with pytest.raises(OptionError, match="unknown rig 'fake'; available: simulated"):
+    with pytest.raises(OptionError, match="unknown rig 'fake'; available: simulated, slmsuite, slmsuite-sim"):
         make_named_rig("fake")
 
 

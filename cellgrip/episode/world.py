@@ -16,9 +16,9 @@ from ..errors import OptionError
 from ..estimation import EstimatorContext
 from ..formations import Formation
 from ..hardware.base import RigLimits, TweezersRig
+from ..scenario import Scenario
 from ..options import Settings, option
 from ..physics import PhysicalParams
-from ..scenario import Scenario
 from ..slm import SLM_RATE_HZ
 
 
@@ -184,19 +184,27 @@ def simulated_rig(scenario: Scenario, formation: Formation, seed: int = 0, world
 
     world = world or WorldConfig()
     sim = Simulator(world.physics, seed=seed, workspace_um=scenario.workspace, flow_um_s=world.flow_um_s)
+    index = populate(sim, scenario, formation, world)
+    rig = SimulatedRig(sim, limits=world.limits, camera=world.camera if world.camera is not None else Camera(), seed=seed,
+                       dose_interval_s=world.dose_interval_s, particle_index=index,
+                       vision=_vision(world, {"bead": formation.bead_radius, "cell": formation.cell_radius}))
+    return rig, _EventHook(sim, index, world.events)
+
+
+def populate(sim, scenario: Scenario, formation: Formation, world: WorldConfig) -> dict[str, int]:
+    """Put the scenario's cell, the formation's beads at the start and the obstacles into ``sim``;
+    the index of each (``"cell"``, ``"bead:i"``, ``"obstacle:j"``). Checks the world's events'
+    targets."""
     x, y, th = scenario.start
     index = {"cell": sim.add_particle(x, y, radius=formation.cell_radius, kind="cell")}
     for i, (bx, by) in enumerate(formation.beads(x, y, th)):
         index[f"bead:{i}"] = sim.add_particle(float(bx), float(by), radius=formation.bead_radius, kind="bead")
     for j, (ox, oy, r) in enumerate(scenario.obstacles):
         index[f"obstacle:{j}"] = sim.add_particle(float(ox), float(oy), radius=float(r), kind=world.obstacle_kind)
-    rig = SimulatedRig(sim, limits=world.limits, camera=world.camera if world.camera is not None else Camera(), seed=seed,
-                       dose_interval_s=world.dose_interval_s, particle_index=index,
-                       vision=_vision(world, {"bead": formation.bead_radius, "cell": formation.cell_radius}))
     for e in world.events:
         if e.target not in index:
             raise OptionError(f"ScriptedEvent target {e.target!r} does not exist (have {', '.join(index)})")
-    return rig, _EventHook(sim, index, world.events)
+    return index
 
 
 def _vision(world: WorldConfig, radii_um: dict[str, float]):

@@ -10,8 +10,11 @@
 * :class:`RigLimits` — SLM rate, minimum and maximum step, field of view, power cap (BioRyx 200);
 * :class:`SimulatedRig` — the rig in front of a :class:`cellgrip.sim.Simulator`, with laser
   energy and exposure-dose books (``serial_only = False``);
+* :class:`SlmsuiteRig` — a holographic tweezers on slmsuite's SLM and camera drivers
+  (:mod:`cellgrip.hardware.slmsuite_rig`; on simulated devices, :mod:`cellgrip.hardware.slmsuite_sim`);
 * :class:`ReplayRig` — an episode recording (:mod:`cellgrip.recording`) served again, open loop;
-* :data:`REGISTRY` — rig backends by name (``"simulated"``; plug-ins through the entry-point
+* :data:`REGISTRY` — rig backends by name (``"simulated"``, ``"slmsuite"``, ``"slmsuite-sim"``: the
+  slmsuite rig on simulated devices; plug-ins through the entry-point
   group ``cellgrip.rigs``), built with :func:`make_rig`;
 * :mod:`cellgrip.hardware.template` — how a real backend plugs in.
 """
@@ -24,9 +27,12 @@ from ..registry import Registry
 from .base import RigLimits, SampleTruth, TweezersRig
 from .replay import ReplayRig
 from .simulated import SimulatedRig
+from .slmsuite_rig import SlmsuiteRig
 
 REGISTRY = Registry("rig", "cellgrip.rigs")
 REGISTRY.register("simulated", SimulatedRig)
+REGISTRY.register("slmsuite", SlmsuiteRig)
+REGISTRY.register("slmsuite-sim", "cellgrip.hardware.slmsuite_sim:SimulatedSlmsuiteRig")
 
 
 def available() -> list[str]:
@@ -56,4 +62,5 @@ def make_rig(name: str, *args: Any, **kwargs: Any) -> TweezersRig:
     return rig
 
 
-__all__ = ["REGISTRY", "ReplayRig", "RigLimits", "SampleTruth", "SimulatedRig", "TweezersRig", "available", "make_rig", "rig_class"]
+__all__ = ["REGISTRY", "ReplayRig", "RigLimits", "SampleTruth", "SimulatedRig", "SlmsuiteRig", "TweezersRig", "available",
+           "make_rig", "rig_class"]

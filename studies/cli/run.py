@@ -48,6 +48,12 @@ def add_parser(sub):
     p.add_argument("--overlay", metavar="OUT.mp4",
                    help="with --vision DETECTOR: write a movie of the camera frames with detections, estimates, "
                         "traps and plan (.mp4 or .gif)")
+    p.add_argument("--rig", choices=("simulated", "slmsuite-sim"), default="simulated",
+                   help="simulated (default) or slmsuite-sim, the slmsuite rig on simulated devices: holograms computed for slmsuite's SimulatedSLM and frames "
+                        "of a sample camera detected by --vision (opencv by default); the scenario must lie where the "
+                        "512 x 512 SLM reaches (e.g. slm-strip)")
+    p.add_argument("--realtime", action="store_true",
+                   help="with --rig slmsuite-sim: run in real time, holograms written by a worker thread at each tick")
     p.add_argument("--record", metavar="EP.h5",
                    help="write the episode's recording (frames, detections, estimates, plans, traps, ground truth) "
                         "as HDF5, for `cellgrip replay`")
@@ -96,6 +102,10 @@ def run(args) -> int:
     flow = scenario.flow_um_s if args.flow is None else tuple(args.flow)
     world = WorldConfig(flow_um_s=flow, obstacle_kind=scenario.obstacle_kind, detector=args.vision,
                         detector_options=parse_options(args.detector_option, flag="--detector-option"))
+    if args.realtime and args.rig != "slmsuite-sim":
+        raise OptionError("--realtime needs --rig slmsuite-sim")
+    if args.overlay and args.rig != "simulated":
+        raise OptionError("--overlay needs --rig simulated")
     if args.overlay and world.detector == "positions":
         raise OptionError("--overlay needs camera frames: give an image detector with --vision (e.g. --vision opencv)")
     if args.overlay and not args.overlay.lower().endswith((".mp4", ".gif")):
@@ -116,7 +126,7 @@ def run(args) -> int:
     try:
         result = episodes.run_episode(scenario, formation, planner=args.planner, controller=args.controller, seed=args.seed,
                                       config=cfg, world=world, progress=progress, on_vision_frame=collector,
-                                      record=args.record)
+                                      record=args.record, rig=args.rig, realtime=args.realtime)
     finally:
         progress.close()
     rec = result.record

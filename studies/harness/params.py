@@ -87,7 +87,7 @@ def declared(kind: str) -> dict[str, Declaration]:
         return {
             **_COMMON,
             **_planned,
-            "rig": Declaration(str, "rig registry name (default simulated)"),
+            "rig": Declaration(str, "rig registry name (default simulated; slmsuite-sim: the slmsuite rig on simulated devices)"),
             "rig_options": Declaration(dict, "keyword arguments building a rig other than the simulated one"),
             "speed_um_s": Declaration(float, "transport speed v of Eq. 6, µm/s (default: the scenario's)", gt=0),
             "omega_rad_s": Declaration(float, "angular speed ω of Eq. 6, rad/s (default: the scenario's)", gt=0),

@@ -112,10 +112,11 @@ def run_episode(params: Mapping[str, Any], base_dir: str = "", save_log: bool = 
     from .params import episode_inputs
 
     inputs = episode_inputs(params, base_dir)
-    if params.get("rig", "simulated") != "simulated":
-        result = _run_on_rig(params, inputs)
+    rig = params.get("rig", "simulated")
+    if rig in ("simulated", "slmsuite-sim"):  # the simulated worlds the harness builds itself
+        result = episodes.run_episode(**inputs, rig=rig)
     else:
-        result = episodes.run_episode(**inputs)
+        result = _run_on_rig(params, inputs)
     rec = {k: v for k, v in result.record.to_dict().items() if k not in _PARAM_FIELDS}
     return flatten(rec), (result.log.to_dict() if save_log else None)
 
