@@ -67,6 +67,30 @@ def test_the_sample_feels_the_hologram_through_the_true_map():
     rig.close()
 
 
+def test_the_lc_switch_takes_the_traps_through_its_stages():
+    from cellgrip.sim.slm import SlmSwitching
+
+    f = Formation("G2")
+    sw = SlmSwitching(0.010)
+    rig, _ = simulated_slmsuite_rig(SHORT, f, seed=0, slm_switching=sw)
+    traps = f.beads(*SHORT.start)
+    rig.set_traps(traps, np.full(2, 0.1))
+    for _ in range(4):  # past the first hologram's switch
+        rig.read()
+    n0 = len(rig.world.shown)
+    rig.set_traps(traps + [0.6, 0.0], np.full(2, 0.1))
+    for _ in range(3):  # the next tick, and a frame after the switch
+        rig.read()
+    stages = rig.world.shown[n0:]
+    # the switch's stages, then the new pattern (the laser's setting repeats the first)
+    assert len({round(float(p[:, 0].mean()), 6) for _, p, _ in stages}) == sw.stages + 1
+    x = [p[:, 0].mean() for _, p, _ in stages]
+    # (the commanded traps are on the SLM's 0.15 µm grid)
+    assert np.all(np.diff(x) >= -1e-9) and x[-1] == pytest.approx(rig.commanded_traps[0][:, 0].mean(), abs=0.03)
+    assert stages[0][2].sum() < stages[-1][2].sum()  # dimmed mid-switch
+    rig.close()
+
+
 def test_an_episode_on_the_slmsuite_rig_delivers():
     f = Formation("G4")
     rig, hook = simulated_slmsuite_rig(SHORT, f, seed=0)
@@ -85,14 +109,22 @@ def test_real_time_ticks_are_written_by_the_worker():
         rig.set_traps(traps + [0.15 * k, 0.0], np.full(2, 0.1))
         rig.read()
         rig.read()
-    for _ in range(15):  # half a second for the worker to write the last one
+    last = rig.commanded_traps[0]
+
+    def gap():
+        felt = rig.world.shown[-1][1] if rig.world.shown else np.zeros((0, 2))
+        if len(felt) != len(last):
+            return np.inf
+        return np.hypot(*(felt[:, None, :] - last[None, :, :]).transpose(2, 0, 1)).min(axis=1).max()
+
+    for _ in range(150):  # up to 5 s (a loaded machine) for the worker to write the last one
+        if gap() < 0.03:
+            break
         rig.read()
     rig.close()
     # every hologram computed was written (on time or late), the newest command last
     assert rig.ticks >= 1 and len(rig.stage_ms["hologram"]) == rig.ticks == len(rig.stage_ms["cycle"])
-    felt = rig.world.shown[-1][1]
-    last = rig.commanded_traps[0]
-    assert np.hypot(*(felt[:, None, :] - last[None, :, :]).transpose(2, 0, 1)).min(axis=1).max() < 0.03
+    assert gap() < 0.03
 
 
 def test_a_driver_error_ends_the_episode_with_rig_fault_and_the_laser_off():

@@ -110,8 +110,9 @@ class SlmsuiteRig(TweezersRig):
         The laser (default :class:`RecordedLaser`).
     threaded
         True (default): holograms are computed and written by a worker thread at their tick.
-        False: computed at once and written at the next :meth:`read` (a stepped simulation,
-        whose clock moves only when asked).
+        False: computed at once and written at its tick during the next :meth:`read` (a stepped
+        simulation, whose clock moves only when asked and whose ``clock.call_at(t_s, fn)`` runs
+        the write at the tick; a clock without it is waited on).
     noise_um
         The detector's rms error per axis reported to the estimator, µm (0.03).
     """
@@ -193,13 +194,24 @@ class SlmsuiteRig(TweezersRig):
         if self._ready is not None:
             apply_at, phase, total, before_s = self._ready
             self._ready = None
-            self.clock.sleep_until(apply_at)
-            self.stage_ms["cycle"].append(1e3 * before_s + self._write(phase, total))
+
+            def write(phase=phase, total=total, before_s=before_s):
+                try:
+                    self.stage_ms["cycle"].append(1e3 * before_s + self._write(phase, total))
+                except RigFault as exc:  # raised to the loop after the frame (not into the camera's retries)
+                    self._fault = exc
+
+            if hasattr(self.clock, "call_at"):  # a stepped world writes at the tick, between frames
+                self.clock.call_at(apply_at, write)
+            else:
+                self.clock.sleep_until(apply_at)
+                write()
         t0 = time.perf_counter()
         try:
             frame = self.camera.get_image()
         except Exception as exc:
             raise RigFault(f"camera: {type(exc).__name__}: {exc}") from exc
+        self._raise_fault()
         t = self.clock.now()
         t1 = time.perf_counter()
         self.stage_ms["frame"].append(1e3 * (t1 - t0))

@@ -112,18 +112,23 @@ class SampleWorld:
         Seed of the frames' noise.
     particle_index
         Particle name → simulator index (``"cell"``, ``"bead:i"``, ``"obstacle:j"``).
+    slm_switching
+        The LC switch of each new hologram (:class:`~cellgrip.sim.slm.SlmSwitching`): the traps
+        pass through its stages, dimmed, as on :class:`~cellgrip.hardware.SimulatedRig`; ``None``
+        (default): at once.
     """
 
     def __init__(self, simulator, frames, optics, fourier_true=None, frame_rate_hz: float = 30.0, realtime: bool = False,
-                 seed: int = 0, particle_index: Mapping[str, int] | None = None):
+                 seed: int = 0, particle_index: Mapping[str, int] | None = None, slm_switching=None):
         self.simulator, self.frames, self.optics = simulator, frames, optics
+        self.slm_switching = slm_switching
         self.fourier_true = fourier_true if fourier_true is not None else optics.fourier_map()
         self.frame_period_s = 1.0 / float(frame_rate_hz)
         self.realtime = bool(realtime)
         self.particle_index = dict(particle_index or {})
         self._rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x51D]))
         self._lock = threading.RLock()
-        self._events: list[tuple[float, str, Any]] = []  # (t_s, "phase" | "laser", value), time order
+        self._events: list[tuple[float, str, Any]] = []  # (t_s, "phase" | "stage" | "laser" | "call", value)
         self._spots = (np.zeros((0, 2)), np.zeros(0))  # sample positions, shares × envelope
         self._laser_w = 0.0
         self._t = float(simulator.t)
@@ -140,6 +145,11 @@ class SampleWorld:
         if self._wall0 is None:
             self._wall0 = time.monotonic() - self._t
         return time.monotonic() - self._wall0
+
+    def call_at(self, t_s: float, fn) -> None:
+        """Call ``fn()`` when the world reaches ``t_s`` (a stepped world: what a device does at a
+        moment between two frames)."""
+        self._schedule("call", fn, t_s)
 
     def sleep_until(self, t_s: float) -> None:
         """Wait (real time) or step the world (stepped) until ``t_s``."""
@@ -158,14 +168,38 @@ class SampleWorld:
                 t_e, what, value = self._events.pop(0)
                 if t_e > sim.t:
                     sim.advance_to(t_e)
+                self._t = max(self._t, t_e)
+                if what == "call":
+                    value()  # (what it does to the devices is scheduled at this moment)
+                    continue
                 if what == "phase":
-                    self._spots = self._spots_of(value)
+                    self._switch_to(t_e, self._spots_of(value))
+                elif what == "stage":
+                    self._spots = value
                 else:
                     self._laser_w = float(value)
                 self._apply()
             if t_s > sim.t:
                 sim.advance_to(t_s)
             self._t = max(self._t, t_s)
+
+    def _switch_to(self, t_s: float, spots: tuple[np.ndarray, np.ndarray]) -> None:
+        """Show ``spots`` from ``t_s``: at once, or through the LC switch's stages (the old and new
+        spots paired by least total displacement)."""
+        if self.slm_switching is None:
+            self._spots = spots
+            return
+        from scipy.optimize import linear_sum_assignment
+
+        old, (new, rel) = self._spots[0], spots
+        if len(old) == len(new) and len(new):
+            _, order = linear_sum_assignment(np.hypot(*(old[:, None, :] - new[None, :, :]).transpose(2, 0, 1)))
+            new, rel = new[order], rel[order]
+        stages = self.slm_switching.stages_between(old if len(old) == len(new) else None, new)
+        self._spots = (stages[0][1], rel * stages[0][2])
+        for dt, pos, factor in stages[1:]:
+            self._events.append((t_s + dt, "stage", (pos, rel * factor)))
+        self._events.sort(key=lambda e: e[0])
 
     def _apply(self) -> None:
         sim = self.simulator
@@ -190,9 +224,9 @@ class SampleWorld:
         """The laser now emits ``total_w`` W."""
         self._schedule("laser", float(total_w))
 
-    def _schedule(self, what: str, value) -> None:
+    def _schedule(self, what: str, value, t_s: float | None = None) -> None:
         with self._lock:
-            t = self.now()
+            t = self.now() if t_s is None else float(t_s)
             self._events.append((t, what, value))
             self._events.sort(key=lambda e: e[0])
 
@@ -305,7 +339,7 @@ class SimulatedSlmsuiteRig(SlmsuiteRig):
 
 def simulated_slmsuite_rig(scenario, formation, seed: int = 0, world=None, *, optics=None, fourier=None,
                            fourier_true=None, realtime: bool = False, detector: str = "opencv",
-                           detector_options: Mapping[str, Any] | None = None):
+                           detector_options: Mapping[str, Any] | None = None, slm_switching=None):
     """The slmsuite rig on simulated hardware around ``scenario`` with ``formation`` at its start.
 
     Parameters
@@ -322,6 +356,8 @@ def simulated_slmsuite_rig(scenario, formation, seed: int = 0, world=None, *, op
         Real-time world (missed ticks are real) or stepped.
     detector, detector_options
         The image detector of the sample camera.
+    slm_switching
+        The LC switch of each hologram (:class:`~cellgrip.sim.slm.SlmSwitching`; ``None``: at once).
 
     Returns
     -------
@@ -352,7 +388,7 @@ def simulated_slmsuite_rig(scenario, formation, seed: int = 0, world=None, *, op
     det_options.setdefault("cell_radius_um", float(formation.cell_radius))
     det = make_detector(detector, frames.grid, **det_options)
     world = SampleWorld(sim, frames, optics, fourier_true=fourier_true, realtime=realtime, seed=seed,
-                        particle_index=index)
+                        particle_index=index, slm_switching=slm_switching)
     rig = SimulatedSlmsuiteRig(world, det, optics=optics, fourier=fourier, limits=limits,
                                threaded=realtime, noise_um=world_cfg.vision_noise_um)
     return rig, _EventHook(sim, index, world_cfg.events)
