@@ -12,6 +12,8 @@ particle), so its cost does not grow with the frame's resolution.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import cv2
 import numpy as np
 from numba import njit
@@ -48,16 +50,21 @@ def background(frame: np.ndarray, factor: int = 16, mask_contrast: float = 0.03)
     """The illumination of ``frame`` ``(h, w)``, float32 of the same shape, DN."""
     f = np.asarray(frame, dtype=np.float32)
     h, w = f.shape
-    sw, sh = max(3, w // factor), max(3, h // factor)
-    m = max(1, factor // 2)
-    work = f if m == 1 else cv2.resize(f, (max(sw, w // m), max(sh, h // m)), interpolation=cv2.INTER_AREA)
-    ww, wh = work.shape[1], work.shape[0]
+    factor = max(1, int(min(factor, h // 3, w // 3)))
+    # whole blocks only (OpenCV's area resampling is fast for integer ratios); the last rows and
+    # columns of a frame not a multiple of ``factor`` take the background of their neighbours
+    hh, ww = (h // factor) * factor, (w // factor) * factor
+    m = factor // 2 if factor % 2 == 0 else factor
+    core = f[:hh, :ww]
+    work = core if m == 1 else cv2.resize(core, (ww // m, hh // m), interpolation=cv2.INTER_AREA)
+    sw, sh = ww // factor, hh // factor
     small = cv2.resize(work, (sw, sh), interpolation=cv2.INTER_AREA)
     # the medians run on the field divided by a quadratic fitted to it, so a field that falls
     # towards the corners (vignetting) is not flattened where the median window meets the edge
-    trend = _quadratic(small, cv2.medianBlur(cv2.medianBlur(small, 5), 5), mask_contrast)
+    coef = _quadratic(small, cv2.medianBlur(cv2.medianBlur(small, 5), 5), mask_contrast)
+    trend = _surface(coef, sh, sw, sh, sw)
     med = cv2.medianBlur(cv2.medianBlur(small / trend, 5), 5) * trend
-    bg0 = cv2.resize(med, (ww, wh), interpolation=cv2.INTER_LINEAR)
+    bg0 = cv2.resize(med, (work.shape[1], work.shape[0]), interpolation=cv2.INTER_LINEAR)
     keep = (np.abs(work - bg0) <= mask_contrast * bg0).astype(np.float32)
     num = cv2.resize((work - bg0) * keep, (sw, sh), interpolation=cv2.INTER_AREA)
     den = cv2.resize(keep, (sw, sh), interpolation=cv2.INTER_AREA)
@@ -65,21 +72,40 @@ def background(frame: np.ndarray, factor: int = 16, mask_contrast: float = 0.03)
     num = cv2.GaussianBlur(num, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
     den = cv2.GaussianBlur(den, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
     est = (med + np.where(den > 1e-3, num / np.maximum(den, 1e-3), 0.0)).astype(np.float32)
-    return cv2.resize(est, (w, h), interpolation=cv2.INTER_LINEAR)
+    if (hh, ww) == (h, w):
+        return cv2.resize(est, (w, h), interpolation=cv2.INTER_LINEAR)
+    # a frame not a multiple of ``factor``: one more row and column of blocks, the quadratic
+    # extrapolated and the rest of the estimate (its ratio to the quadratic) continued
+    ratio = cv2.copyMakeBorder(est / trend, 0, 1, 0, 1, cv2.BORDER_REPLICATE)
+    ext = ratio * _surface(coef, sh + 1, sw + 1, sh, sw)
+    return np.ascontiguousarray(cv2.resize(ext, ((sw + 1) * factor, (sh + 1) * factor),
+                                           interpolation=cv2.INTER_LINEAR)[:h, :w])
+
+
+@lru_cache(maxsize=16)
+def _design(h: int, w: int, h_fit: int, w_fit: int) -> np.ndarray:
+    """``(h·w, 6)`` monomials ``1, x, y, x², xy, y²`` of the pixels of an ``h × w`` grid, with x, y
+    scaled so that an ``h_fit × w_fit`` grid spans ``[−0.5, 0.5]``."""
+    y, x = np.mgrid[0:h, 0:w].astype(np.float64)
+    x, y = x / max(w_fit - 1, 1) - 0.5, y / max(h_fit - 1, 1) - 0.5
+    return np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=-1).reshape(-1, 6)
 
 
 def _quadratic(small: np.ndarray, rough: np.ndarray, mask_contrast: float) -> np.ndarray:
-    """The least-squares quadratic surface through the pixels of ``small`` within
-    ``mask_contrast`` of ``rough`` (all of them if too few are), float32 of its shape."""
+    """Coefficients ``(6,)`` of the least-squares quadratic surface through the pixels of
+    ``small`` within ``mask_contrast`` of ``rough`` (all of them if too few are)."""
     h, w = small.shape
-    y, x = np.mgrid[0:h, 0:w].astype(np.float64)
-    x, y = x / max(w - 1, 1) - 0.5, y / max(h - 1, 1) - 0.5
-    a = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=-1).reshape(-1, 6)
+    a = _design(h, w, h, w)
     ok = (np.abs(small - rough) <= mask_contrast * np.abs(rough)).reshape(-1)
     if ok.sum() < 12:
         ok[:] = True
-    coef, *_ = np.linalg.lstsq(a[ok], small.reshape(-1)[ok].astype(np.float64), rcond=None)
-    return np.maximum((a @ coef).reshape(h, w), 1e-3).astype(np.float32)
+    ak = a[ok]
+    return np.linalg.solve(ak.T @ ak + 1e-12 * np.eye(6), ak.T @ small.reshape(-1)[ok].astype(np.float64))
+
+
+def _surface(coef: np.ndarray, h: int, w: int, h_fit: int, w_fit: int) -> np.ndarray:
+    """The quadratic ``coef`` on an ``h × w`` grid of the fitted grid's pixels, float32 (≥ 1e-3)."""
+    return np.maximum((_design(h, w, h_fit, w_fit) @ coef).reshape(h, w), 1e-3).astype(np.float32)
 
 
 def contrast(frame: np.ndarray, factor: int = 16, mask_contrast: float = 0.03) -> np.ndarray:

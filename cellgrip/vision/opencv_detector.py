@@ -59,8 +59,7 @@ class OpenCvDetector(FrameDetector):
         s = self.settings
         a_px = s.bead_radius_um / self.grid.pixel_um
         sm = cv2.GaussianBlur(con, (0, 0), s.smooth_px / scale) if s.smooth_px > 0 else con
-        peaks = core_peaks(np.ascontiguousarray(sm, dtype=np.float32), float(s.core_threshold), 0.5 * a_px / scale,
-                           s.min_core_area_px / scale ** 2)
+        peaks = core_peaks(sm, s.core_threshold, 0.5 * a_px / scale, s.min_core_area_px / scale ** 2)
         start = peaks * scale + (scale - 1) / 2
         if not len(start) or s.refine == "none":
             return start
@@ -71,42 +70,44 @@ class OpenCvDetector(FrameDetector):
         return weighted_centroid(full, start, 0.5 * s.refine_radius * a_px, floor=0.5 * s.core_threshold)
 
 
-@njit(cache=True)
-def core_peaks(sm, threshold, radius, min_area):
+def core_peaks(sm: np.ndarray, threshold: float, radius: float, min_area: float) -> np.ndarray:
     """``(k, 2)`` ``(col, row)`` of the pixels of ``sm`` above ``threshold`` that are the largest
     within ``radius`` px (the first in raster order among equals) and have at least ``min_area``
     pixels above ``threshold`` within ``radius``."""
+    sm = np.ascontiguousarray(sm, dtype=np.float32)
+    return _peaks(sm, np.flatnonzero(sm.reshape(-1) > threshold), float(threshold), float(radius), float(min_area))
+
+
+@njit(cache=True)
+def _peaks(sm, candidates, threshold, radius, min_area):
     h, w = sm.shape
     r = int(math.ceil(radius))
     r2 = radius * radius
-    out = []
-    for i in range(h):
-        for j in range(w):
-            v = sm[i, j]
-            if v <= threshold:
+    out = np.empty((candidates.shape[0], 2))
+    k = 0
+    for c in candidates:
+        i, j = c // w, c % w
+        v = sm[i, j]
+        peak = True
+        area = 0
+        for di in range(-r, r + 1):
+            ii = i + di
+            if ii < 0 or ii >= h:
                 continue
-            peak = True
-            area = 0
-            for di in range(-r, r + 1):
-                ii = i + di
-                if ii < 0 or ii >= h:
+            for dj in range(-r, r + 1):
+                jj = j + dj
+                if jj < 0 or jj >= w or di * di + dj * dj > r2:
                     continue
-                for dj in range(-r, r + 1):
-                    jj = j + dj
-                    if jj < 0 or jj >= w or di * di + dj * dj > r2:
-                        continue
-                    u = sm[ii, jj]
-                    if u > v or (u == v and (di < 0 or (di == 0 and dj < 0))):
-                        peak = False
-                        break
-                    if u > threshold:
-                        area += 1
-                if not peak:
+                u = sm[ii, jj]
+                if u > v or (u == v and (di < 0 or (di == 0 and dj < 0))):
+                    peak = False
                     break
-            if peak and area >= min_area:
-                out.append((float(j), float(i)))
-    res = np.empty((len(out), 2))
-    for k in range(len(out)):
-        res[k, 0] = out[k][0]
-        res[k, 1] = out[k][1]
-    return res
+                if u > threshold:
+                    area += 1
+            if not peak:
+                break
+        if peak and area >= min_area:
+            out[k, 0] = j
+            out[k, 1] = i
+            k += 1
+    return out[:k]
