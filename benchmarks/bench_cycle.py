@@ -6,7 +6,7 @@ devices (:func:`cellgrip.hardware.slmsuite_sim.simulated_slmsuite_rig`, ``realti
 sample's clock is the wall clock, a worker thread writes each hologram to slmsuite's
 ``SimulatedSLM`` at its tick) once per controller, and prints one JSON line each::
 
-    python benchmarks/bench_cycle.py [--controllers rules,mpc] [--formation G6] [--seed 0]
+    python benchmarks/bench_cycle.py [--controllers rules,mpc] [--formation G6] [--seed 0] [--blas-threads 1]
 
 Keys: ``cycle_median_ms``/``cycle_p99_ms`` (from a frame's delivery to the hologram of the
 command computed from it written, the wait for the tick left out), ``missed_ticks`` (holograms
@@ -30,7 +30,17 @@ def main(argv=None) -> int:
     ap.add_argument("--controllers", default="rules,mpc")
     ap.add_argument("--formation", default="G6")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--blas-threads", type=int, default=1,
+                    help="BLAS threads (default 1: the hologram's worker thread and the loop share the cores)")
     args = ap.parse_args(argv)
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(args.blas_threads):
+        _run(args)
+    return 0
+
+
+def _run(args) -> None:
 
     import planners
     from cellgrip.episode import EpisodeConfig, run_episode
@@ -53,7 +63,7 @@ def main(argv=None) -> int:
         rec = res.record
         med = {k: round(float(np.median(v)), 2) if v else None for k, v in st.items()}
         p99 = float(np.percentile(st["cycle"], 99))
-        row = {"controller": controller, "formation": f.kind, "slm_pixels": int(rig.engine.optics.width_px),
+        row = {"controller": controller, "formation": f.kind, "blas_threads": args.blas_threads, "slm_pixels": int(rig.engine.optics.width_px),
                "traps": f.n, "ticks": rig.ticks, "missed_ticks": rig.missed_ticks,
                "cycle_median_ms": med["cycle"], "cycle_p99_ms": round(p99, 2),
                "frame_median_ms": med["frame"], "detect_median_ms": med["detect"],
@@ -64,7 +74,6 @@ def main(argv=None) -> int:
                "outcome": rec.outcome, "transport_time_s": round(float(rec.transport_time_s), 2),
                "wall_s": round(wall, 1)}
         print(json.dumps(row), flush=True)
-    return 0
 
 
 if __name__ == "__main__":

@@ -8,7 +8,9 @@ addressable field, through :class:`cellgrip.holography.HologramEngine`, one fram
     python benchmarks/bench_hologram.py [--sizes 512,1024] [--traps 6,12,24] [--frames 300]
                                         [--recording ep.h5] [--no-slmsuite]
 
-12 and 24 traps are two and four copies of the formation 12 µm apart. The SLM fills the
+12 and 24 traps are two and four copies of the formation 12 µm apart; where the sequence does not
+fit the SLM's field, its centre path is shrunk about its middle (``path_scale``; each pattern
+keeps its shape, the steps between frames shrink with it). The SLM fills the
 objective's pupil at every size (the telescope magnification is the pupil's diameter over the
 SLM's). ``slmsuite_efficiency`` is slmsuite's ``SpotHologram`` (WGS-Kim, 30 iterations) on the
 first frame's pattern, both phases judged by the same far field
@@ -48,15 +50,25 @@ def g6_sequence(path: str | None) -> list[np.ndarray]:
     return [p for _, _, p, _ in read_recording(path).command_list() if len(p)]
 
 
-def fitted(seq: list[np.ndarray], copies: int, optics: SlmOptics) -> list[np.ndarray]:
-    """The sequence with ``copies`` copies of each pattern 12 µm apart, moved so that its bounding
-    box is centred in the SLM's addressable field."""
+def fitted(seq: list[np.ndarray], copies: int, optics: SlmOptics) -> tuple[list[np.ndarray], float]:
+    """The sequence with ``copies`` copies of each pattern 12 µm apart, centred in the SLM's
+    addressable field, and the factor its centre path was shrunk by (about its middle, each
+    pattern keeping its shape) to fit there (1: it fits as recorded)."""
     offs = np.array([[12.0 * (k % 2), 12.0 * (k // 2)] for k in range(copies)])
     seq = [np.vstack([p + o for o in offs]) for p in seq]
-    allp = np.vstack(seq)
     x0, y0, x1, y1 = optics.addressable_um()
-    shift = np.array([(x0 + x1) / 2, (y0 + y1) / 2]) - (allp.min(axis=0) + allp.max(axis=0)) / 2
-    return [p + shift for p in seq]
+    margin = 0.5
+    centres = np.array([p.mean(axis=0) for p in seq])
+    spread = np.vstack([p - p.mean(axis=0) for p in seq])
+    half_pattern = np.abs(spread).max(axis=0)
+    mid = (centres.min(axis=0) + centres.max(axis=0)) / 2
+    half_path = np.maximum((centres.max(axis=0) - centres.min(axis=0)) / 2, 1e-9)
+    room = np.array([(x1 - x0) / 2, (y1 - y0) / 2]) - half_pattern - margin
+    scale = float(min(1.0, *(room / half_path)))
+    if scale <= 0:
+        raise SystemExit(f"{copies} copies of the pattern do not fit the SLM's field {optics.addressable_um()}")
+    target = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+    return [p - c + target + scale * (c - mid) for p, c in zip(seq, centres)], scale
 
 
 def main(argv=None) -> int:
@@ -77,7 +89,8 @@ def main(argv=None) -> int:
             np.fft.fft2(u)
             fft_ms.append(1e3 * (time.perf_counter() - t0))
         for traps in (int(v) for v in args.traps.split(",")):
-            seq = fitted(base, traps // 6, optics)[: args.frames]
+            seq, scale = fitted(base, traps // 6, optics)
+            seq = seq[: args.frames]
             eng = HologramEngine(optics, settings=EngineSettings())
             first = eng.compute(seq[0])
             ms, eff, uni, iters = [], [], [], []
@@ -92,7 +105,8 @@ def main(argv=None) -> int:
                    "first_frame_ms": round(1e3 * first.compute_s, 1),
                    "translations": int(sum(i == 0 for i in iters)),
                    "efficiency": round(float(np.mean(eff)), 4), "uniformity": round(float(np.mean(uni)), 4),
-                   "min_uniformity": round(float(np.min(uni)), 4), "fft_ms": round(float(np.median(fft_ms)), 2)}
+                   "min_uniformity": round(float(np.min(uni)), 4), "path_scale": round(scale, 3),
+                   "fft_ms": round(float(np.median(fft_ms)), 2)}
             if not args.no_slmsuite:
                 from cellgrip.holography.compare import compare_with_slmsuite
 

@@ -52,8 +52,9 @@ def test_the_sample_feels_the_hologram_through_the_true_map():
                       zero_order_um=(20.0, -6.0), shape=optics.shape)
     rig, _ = simulated_slmsuite_rig(SHORT, f, seed=0, optics=optics, fourier_true=true)
     traps = f.beads(*SHORT.start)
-    rig.set_traps(traps, np.full(4, 0.1))
-    rig.read()
+    applied = rig.set_traps(traps, np.full(4, 0.1))
+    while rig.time_s < applied + 0.05:  # the tick (at least the rig's command lead ahead), and a frame after
+        rig.read()
     t_s, felt, power = rig.world.shown[-1]
     want = true.positions(optics.fourier_map().frequencies(rig.commanded_traps[0]))
     d = np.hypot(*(felt[:, None, :] - want[None, :, :]).transpose(2, 0, 1)).min(axis=1)
@@ -74,12 +75,12 @@ def test_the_lc_switch_takes_the_traps_through_its_stages():
     sw = SlmSwitching(0.010)
     rig, _ = simulated_slmsuite_rig(SHORT, f, seed=0, slm_switching=sw)
     traps = f.beads(*SHORT.start)
-    rig.set_traps(traps, np.full(2, 0.1))
-    for _ in range(4):  # past the first hologram's switch
+    applied = rig.set_traps(traps, np.full(2, 0.1))
+    while rig.time_s < applied + 0.05:  # past the first hologram's switch
         rig.read()
     n0 = len(rig.world.shown)
-    rig.set_traps(traps + [0.6, 0.0], np.full(2, 0.1))
-    for _ in range(3):  # the next tick, and a frame after the switch
+    applied = rig.set_traps(traps + [0.6, 0.0], np.full(2, 0.1))
+    while rig.time_s < applied + 0.05:  # its tick, and a frame after the switch
         rig.read()
     stages = rig.world.shown[n0:]
     # the switch's stages, then the new pattern (the laser's setting repeats the first)

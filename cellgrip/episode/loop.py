@@ -202,13 +202,15 @@ class EpisodeRunner:
         self.log.plans.append((st.elapsed_s, choice.plan.waypoints.copy()))
 
     def control_due(self) -> bool:
-        """Control on the last frame before the next SLM tick that has no command yet."""
+        """Control on the last frame that still reaches the next SLM tick without a command yet
+        (a command must come :attr:`~cellgrip.hardware.TweezersRig.command_lead_s` before it)."""
         st = self.state
         now = self.rig.time_s
-        next_tick = self.rig.limits.next_tick_s(now)
+        lead = self.rig.command_lead_s
+        next_tick = self.rig.limits.next_tick_s(now + lead)
         period = st.frame_period_s
         frame_period = period if period is not None else 0.0
-        return next_tick > st.committed_tick_s + 1e-9 and (period is None or now + frame_period >= next_tick - 1e-9)
+        return next_tick > st.committed_tick_s + 1e-9 and (period is None or now + frame_period + lead >= next_tick - 1e-9)
 
     def control_cycle(self) -> None:
         """Check the path (and replan), then control, actuate and keep the books."""

@@ -153,6 +153,11 @@ class TweezersRig(ABC):
 
     serial_only: ClassVar[bool] = True
 
+    command_lead_s: float = 0.0
+    """How long before its SLM tick a command must arrive to be shown at it (the backend's
+    hologram computation), s: a command lands on the first tick at least this far ahead. 0 for a
+    backend that shows a command at the very next tick."""
+
     def __init__(self, limits: RigLimits | None = None):
         self._limits = limits if limits is not None else RigLimits()
         if not isinstance(self._limits, RigLimits):
@@ -192,7 +197,8 @@ class TweezersRig(ABC):
         Returns
         -------
         float
-            ``applied_at_s``, the SLM tick at which the traps move.
+            ``applied_at_s``, the SLM tick at which the traps move: the first at least
+            :attr:`command_lead_s` ahead.
 
         Raises
         ------
@@ -218,7 +224,7 @@ class TweezersRig(ABC):
         now = self.time_s
         self._settle(now)
         self._check_step(q)
-        apply_at = lim.next_tick_s(now)
+        apply_at = lim.next_tick_s(now + self.command_lead_s)
         self._set_traps_hw(q.copy(), pw.copy(), apply_at)
         self._pending = (apply_at, q, pw)
         return apply_at

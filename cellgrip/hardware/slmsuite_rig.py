@@ -115,6 +115,10 @@ class SlmsuiteRig(TweezersRig):
         the write at the tick; a clock without it is waited on).
     noise_um
         The detector's rms error per axis reported to the estimator, µm (0.03).
+    command_lead_s
+        How long before its tick a command must come for its hologram to be ready, s. 0.05 (the
+        hologram's 99th percentile on a 512 × 512 SLM beside the loop on 2 cores, docs/hardware.md):
+        the loop then commands on the first frame after a tick, for the next one.
     """
 
     Settings = NoOptions  # built from its devices
@@ -122,7 +126,7 @@ class SlmsuiteRig(TweezersRig):
 
     def __init__(self, slm, camera, detector, *, engine=None, optics=None, fourier=None,
                  limits: RigLimits | None = None, clock: Clock | None = None, laser: Laser | None = None,
-                 threaded: bool = True, noise_um: float = 0.03):
+                 threaded: bool = True, noise_um: float = 0.03, command_lead_s: float = 0.05):
         from ..holography import HologramEngine, SlmOptics
 
         if engine is None:
@@ -143,6 +147,10 @@ class SlmsuiteRig(TweezersRig):
         self._check_reach(limits, engine)
         super().__init__(limits)
         self.noise_um = float(noise_um)
+        if not (math.isfinite(command_lead_s) and 0 <= command_lead_s < limits.tick_period_s):
+            raise OptionError(f"command_lead_s must be in [0, {limits.tick_period_s:.4g}) s (one SLM tick); "
+                              f"got {command_lead_s!r}")
+        self.command_lead_s = float(command_lead_s)
         self.threaded = bool(threaded)
         self.missed_ticks = 0
         """Holograms not ready by their SLM tick (each was shown one or more ticks late)."""

@@ -44,8 +44,10 @@ def realised_spots(phase_rad: np.ndarray, threshold: float = 0.2, max_spots: int
     the direct sum at that frequency. The zero order is left out.
     """
     h, w = phase_rad.shape
+    from scipy import fft
+
     u = np.exp(1j * np.asarray(phase_rad, np.float32)).astype(np.complex64)
-    ff = np.abs(np.fft.fftshift(np.fft.fft2(u))) ** 2 / float(h * w) ** 2
+    ff = np.abs(np.fft.fftshift(fft.fft2(u))) ** 2 / float(h * w) ** 2  # (scipy: in single precision)
     cy, cx = h // 2, w // 2
     ff0 = ff.copy()
     ff0[cy - 1:cy + 2, cx - 1:cx + 2] = 0.0  # the zero order
@@ -162,26 +164,34 @@ class SampleWorld:
 
     def advance(self, t_s: float) -> None:
         """Run the simulator to ``t_s``, applying what the SLM and laser did on the way."""
-        with self._lock:
-            sim = self.simulator
-            while self._events and self._events[0][0] <= t_s:
-                t_e, what, value = self._events.pop(0)
-                if t_e > sim.t:
-                    sim.advance_to(t_e)
-                self._t = max(self._t, t_e)
-                if what == "call":
-                    value()  # (what it does to the devices is scheduled at this moment)
-                    continue
-                if what == "phase":
-                    self._switch_to(t_e, self._spots_of(value))
-                elif what == "stage":
-                    self._spots = value
-                else:
-                    self._laser_w = float(value)
+        sim = self.simulator
+        while (event := self._next_event(t_s)) is not None:
+            t_e, what, value = event
+            if t_e > sim.t:
+                sim.advance_to(t_e)
+            self._t = max(self._t, t_e)
+            if what == "call":
+                value()  # (what it does to the devices is scheduled at this moment)
+            elif what == "phase":
+                self._switch_to(t_e, self._spots_of(value))
                 self._apply()
-            if t_s > sim.t:
-                sim.advance_to(t_s)
-            self._t = max(self._t, t_s)
+            elif what == "stage":
+                self._spots = value
+                self._apply()
+            else:
+                self._laser_w = float(value)
+                self._apply()
+        if t_s > sim.t:
+            sim.advance_to(t_s)
+        self._t = max(self._t, t_s)
+
+    def _next_event(self, t_s: float):
+        """The first queued event at or before ``t_s`` (taken off the queue), or ``None``; the lock
+        is held only for this, so the devices' threads never wait for the simulator."""
+        with self._lock:
+            if self._events and self._events[0][0] <= t_s:
+                return self._events.pop(0)
+        return None
 
     def _switch_to(self, t_s: float, spots: tuple[np.ndarray, np.ndarray]) -> None:
         """Show ``spots`` from ``t_s``: at once, or through the LC switch's stages (the old and new
@@ -198,8 +208,7 @@ class SampleWorld:
         stages = self.slm_switching.stages_between(old if len(old) == len(new) else None, new)
         self._spots = (stages[0][1], rel * stages[0][2])
         for dt, pos, factor in stages[1:]:
-            self._events.append((t_s + dt, "stage", (pos, rel * factor)))
-        self._events.sort(key=lambda e: e[0])
+            self._schedule("stage", (pos, rel * factor), t_s + dt)
 
     def _apply(self) -> None:
         sim = self.simulator
