@@ -51,6 +51,7 @@ nav:
       - Table II physics: table2.md
   - Hardware and plug-ins:
       - Hardware: hardware.md
+      - Holography: holography.md
       - Plug-ins: plugins.md
   - Physics: physics.md
   - Vision: vision.md
