@@ -158,6 +158,12 @@ class TweezersRig(ABC):
     hologram computation), s: a command lands on the first tick at least this far ahead. 0 for a
     backend that shows a command at the very next tick."""
 
+    stopped: bool = False
+    """True after :meth:`emergency_stop`."""
+
+    stop_error: str | None = None
+    """What the backend raised during :meth:`emergency_stop`, if it did."""
+
     def __init__(self, limits: RigLimits | None = None):
         self._limits = limits if limits is not None else RigLimits()
         if not isinstance(self._limits, RigLimits):
@@ -307,17 +313,14 @@ class TweezersRig(ABC):
         """
         try:
             self._emergency_stop_hw()
-        except Exception:  # a stop that fails must not hide the fault that caused it
-            pass
+        except Exception as exc:  # a stop that fails must not hide the fault that caused it
+            self.stop_error = f"{type(exc).__name__}: {exc}"
         now = self.time_s if not self._closed else self._applied_since_s
         self._energy_j += float(self._applied[1].sum()) * max(0.0, now - self._applied_since_s)
         self._applied = (np.zeros((0, 2)), np.zeros(0))
         self._applied_since_s = now
         self._pending = None
         self.stopped = True
-
-    stopped: bool = False
-    """True after :meth:`emergency_stop`."""
 
     def close(self) -> None:
         """Release the rig (turns no trap off by itself; a backend may)."""
