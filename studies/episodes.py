@@ -91,16 +91,7 @@ def run_episode(
     world = world or WorldConfig(flow_um_s=sc.flow_um_s, obstacle_kind=sc.obstacle_kind)
     if events:
         world = dataclasses.replace(world, events=tuple(world.events) + tuple(events))
-    if rig == "slmsuite-sim":
-        from cellgrip.hardware.slmsuite_sim import simulated_slmsuite_rig
-
-        detector = world.detector if world.detector != "positions" else "opencv"
-        rig, hook = simulated_slmsuite_rig(sc, f, seed=seed, world=world, realtime=realtime, detector=detector,
-                                           detector_options=world.detector_options)
-    elif rig == "simulated":
-        rig, hook = simulated_rig(sc, f, seed=seed, world=world)
-    else:
-        raise OptionError(f"rig must be 'simulated' or 'slmsuite-sim'; got {rig!r}")
+    rig, hook = _simulated(rig, sc, f, seed, world, realtime)
     if on_vision_frame is not None and getattr(rig, "vision", None) is not None:
         rig.vision.sink = on_vision_frame
     recorder = None
@@ -121,6 +112,20 @@ def run_episode(
         if recorder is not None:
             recorder.abort()
         rig.close()
+
+
+def _simulated(rig: str, sc: Scenario, f: Formation, seed: int, world: WorldConfig, realtime: bool):
+    """The simulated rig ``rig`` (``"simulated"`` or ``"slmsuite-sim"``) around the scenario, and its
+    per-frame hook."""
+    if rig == "slmsuite-sim":
+        from cellgrip.hardware.slmsuite_sim import simulated_slmsuite_rig
+
+        detector = world.detector if world.detector != "positions" else "opencv"
+        return simulated_slmsuite_rig(sc, f, seed=seed, world=world, realtime=realtime, detector=detector,
+                                      detector_options=world.detector_options)
+    if rig == "simulated":
+        return simulated_rig(sc, f, seed=seed, world=world)
+    raise OptionError(f"rig must be 'simulated' or 'slmsuite-sim'; got {rig!r}")
 
 
 def _merged_config(cfg: EpisodeConfig, controller, planner_options, controller_options, estimator,

@@ -20,16 +20,21 @@ from numba import njit
 
 
 @njit(cache=True)
+def _patch(cx, cy, rho, h, w):
+    """Rows ``r0..r1`` and columns ``c0..c1`` (inclusive) of an ``h × w`` image within ``rho`` of
+    ``(cx, cy)`` along each axis."""
+    return (max(0, int(math.floor(cy - rho))), min(h - 1, int(math.ceil(cy + rho))),
+            max(0, int(math.floor(cx - rho))), min(w - 1, int(math.ceil(cx + rho))))
+
+
+@njit(cache=True)
 def _model(shape, centres, f, step, rho_max_px):
     h, w = shape
     out = np.zeros((h, w), np.float32)
     nb = f.shape[0]
     for k in range(centres.shape[0]):
         cx, cy = centres[k, 0], centres[k, 1]
-        r0 = max(0, int(math.floor(cy - rho_max_px)))
-        r1 = min(h - 1, int(math.ceil(cy + rho_max_px)))
-        c0 = max(0, int(math.floor(cx - rho_max_px)))
-        c1 = min(w - 1, int(math.ceil(cx + rho_max_px)))
+        r0, r1, c0, c1 = _patch(cx, cy, rho_max_px, h, w)
         for i in range(r0, r1 + 1):
             for j in range(c0, c1 + 1):
                 x = math.sqrt((j - cx) ** 2 + (i - cy) ** 2) / step
@@ -59,10 +64,7 @@ def _fit(con, centres, keep, keep_r, step, nbins, rho_max_px):
             if (centres[q, 0] - cx) ** 2 + (centres[q, 1] - cy) ** 2 <= reach2:
                 near[m] = q
                 m += 1
-        r0 = max(0, int(math.floor(cy - rho_max_px)))
-        r1 = min(h - 1, int(math.ceil(cy + rho_max_px)))
-        c0 = max(0, int(math.floor(cx - rho_max_px)))
-        c1 = min(w - 1, int(math.ceil(cx + rho_max_px)))
+        r0, r1, c0, c1 = _patch(cx, cy, rho_max_px, h, w)
         for i in range(r0, r1 + 1):
             for j in range(c0, c1 + 1):
                 if (j - cx) ** 2 + (i - cy) ** 2 >= ((nbins - 1) * step) ** 2:
