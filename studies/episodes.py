@@ -83,17 +83,11 @@ def run_episode(
         With ``rig="slmsuite-sim"``: tie its world to the wall clock (a worker thread writes each
         hologram at its tick; missed ticks are real).
     """
-    import dataclasses
-
     sc, f = resolve(scenario, formation)
     cfg = _merged_config(config or EpisodeConfig(), controller, planner_options, controller_options, estimator,
                          estimator_options)
-    world = world or WorldConfig(flow_um_s=sc.flow_um_s, obstacle_kind=sc.obstacle_kind)
-    if events:
-        world = dataclasses.replace(world, events=tuple(world.events) + tuple(events))
-    rig, hook = _simulated(rig, sc, f, seed, world, realtime)
-    if on_vision_frame is not None and getattr(rig, "vision", None) is not None:
-        rig.vision.sink = on_vision_frame
+    world = _world(sc, world, events)
+    rig, hook = _simulated(rig, sc, f, seed, world, realtime, on_vision_frame)
     recorder = None
     try:
         if record is not None:
@@ -114,18 +108,29 @@ def run_episode(
         rig.close()
 
 
-def _simulated(rig: str, sc: Scenario, f: Formation, seed: int, world: WorldConfig, realtime: bool):
+def _world(sc: Scenario, world: WorldConfig | None, events: Sequence[ScriptedEvent]) -> WorldConfig:
+    """``world`` (default: the scenario's ``[dynamics]``) with ``events`` added to its scripted events."""
+    import dataclasses
+
+    world = world or WorldConfig(flow_um_s=sc.flow_um_s, obstacle_kind=sc.obstacle_kind)
+    return dataclasses.replace(world, events=tuple(world.events) + tuple(events)) if events else world
+
+
+def _simulated(rig: str, sc: Scenario, f: Formation, seed: int, world: WorldConfig, realtime: bool, on_vision_frame):
     """The simulated rig ``rig`` (``"simulated"`` or ``"slmsuite-sim"``) around the scenario, and its
-    per-frame hook."""
+    per-frame hook; ``on_vision_frame`` gets the rendered frames of an image detector."""
     if rig == "slmsuite-sim":
         from cellgrip.hardware.slmsuite_sim import simulated_slmsuite_rig
 
         detector = world.detector if world.detector != "positions" else "opencv"
         return simulated_slmsuite_rig(sc, f, seed=seed, world=world, realtime=realtime, detector=detector,
                                       detector_options=world.detector_options)
-    if rig == "simulated":
-        return simulated_rig(sc, f, seed=seed, world=world)
-    raise OptionError(f"rig must be 'simulated' or 'slmsuite-sim'; got {rig!r}")
+    if rig != "simulated":
+        raise OptionError(f"rig must be 'simulated' or 'slmsuite-sim'; got {rig!r}")
+    made, hook = simulated_rig(sc, f, seed=seed, world=world)
+    if on_vision_frame is not None and made.vision is not None:
+        made.vision.sink = on_vision_frame
+    return made, hook
 
 
 def _merged_config(cfg: EpisodeConfig, controller, planner_options, controller_options, estimator,
