@@ -31,6 +31,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from ..holography.optics import pixel_envelope
 from .base import SampleTruth
 from .slmsuite_rig import SlmsuiteRig
 
@@ -226,8 +227,7 @@ class SampleWorld:
     def _spots_of(self, phase_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Sample positions (µm) of the spots of ``phase_rad`` and their shares times the pixel envelope."""
         f, share = realised_spots(phase_rad)
-        env = (np.sinc(f[:, 0]) * np.sinc(f[:, 1])) ** 2
-        return self.fourier_true.positions(f), share * env
+        return self.fourier_true.positions(f), share * pixel_envelope(f)
 
     def set_laser_w(self, total_w: float) -> None:
         """The laser now emits ``total_w`` W."""

@@ -38,7 +38,7 @@ import numpy as np
 
 from ..errors import OptionError, RigLimitError
 from ..options import Settings, option
-from .optics import FourierMap, SlmOptics
+from .optics import FourierMap, SlmOptics, pixel_envelope
 
 
 @dataclass(frozen=True)
@@ -185,7 +185,8 @@ class HologramEngine:
             if np.ptp(shift, axis=0).max() <= self.settings.translation_tolerance:
                 d = shift.mean(axis=0)
                 if np.abs(d).max() > 0:
-                    self._u = self._u * self._outer(xp.asarray([d[1]]), xp.asarray([d[0]]))[..., 0]
+                    ex, ey = self._ramps(d[None, :])
+                    self._u = self._u * (ey @ ex.T)  # one ramp: the outer product of its row and column
                 self._freq = freq
                 return self._frame(self._u, self._last.spot_powers.copy(), target, 0, t0)
         ex, ey = self._ramps(freq)
@@ -217,8 +218,7 @@ class HologramEngine:
     def envelope(self, positions_um) -> np.ndarray:
         """``(n,)`` relative power a trap at each position receives from the SLM's pixel aperture,
         ``sinc²(fx)·sinc²(fy)`` (1 at the zero order)."""
-        f = self.fourier.frequencies(positions_um)
-        return (np.sinc(f[:, 0]) * np.sinc(f[:, 1])) ** 2
+        return pixel_envelope(self.fourier.frequencies(positions_um))
 
     @property
     def last(self) -> HologramFrame | None:
@@ -237,13 +237,6 @@ class HologramEngine:
         ex = xp.exp(2j * math.pi * xp.outer(self._x, fx)).astype(xp.complex64)  # (w, n)
         ey = xp.exp(2j * math.pi * xp.outer(self._y, fy)).astype(xp.complex64)  # (h, n)
         return ex, ey
-
-    def _outer(self, fy, fx):
-        """``exp(2πi (fy·y + fx·x))`` ``(h, w, k)`` for ``k`` frequency pairs."""
-        xp = self.xp
-        ey = xp.exp(2j * math.pi * xp.outer(self._y, fy)).astype(xp.complex64)
-        ex = xp.exp(2j * math.pi * xp.outer(self._x, fx)).astype(xp.complex64)
-        return ey[:, None, :] * ex[None, :, :]
 
     def _fields(self, u, ex, ey) -> np.ndarray:
         """``(n,)`` complex field at each trap, normalised so ``|V|²`` is its share of the light."""

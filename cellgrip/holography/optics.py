@@ -101,6 +101,13 @@ class SlmOptics(Settings):
         return g.astype(np.uint8 if levels <= 256 else np.uint16)
 
 
+def pixel_envelope(frequencies) -> np.ndarray:
+    """``(k,)`` relative power the SLM's square pixel aperture gives a trap at each ``(k, 2)``
+    frequency (cycles/pixel): ``sinc²(fx)·sinc²(fy)``, 1 at the zero order."""
+    f = np.asarray(frequencies, float).reshape(-1, 2)
+    return (np.sinc(f[:, 0]) * np.sinc(f[:, 1])) ** 2
+
+
 @dataclass(frozen=True)
 class FourierMap:
     """Sample position → SLM spatial frequency: ``f = matrix · (x − zero_order_um)``, cycles/pixel.
