@@ -106,7 +106,7 @@ def test_real_time_ticks_are_written_by_the_worker():
     f = Formation("G2")
     rig, _ = simulated_slmsuite_rig(SHORT, f, seed=0, realtime=True)
     traps = f.beads(*SHORT.start)
-    for k in range(8):
+    for k in range(7):  # 0.9 µm in all: within one safe step of the start even if no command was shown yet
         rig.set_traps(traps + [0.15 * k, 0.0], np.full(2, 0.1))
         rig.read()
         rig.read()
