@@ -8,7 +8,12 @@ validate every command against the rig's limits, quantise it and keep the books;
 * ``_set_traps_hw(positions_um, powers_w, apply_at_s)`` — load a hologram to be shown at the
   SLM tick ``apply_at_s``;
 * ``_read_hw() -> Measurement`` — block until the next camera frame is delivered;
-* ``_close_hw()`` — release the hardware (optional).
+* ``_close_hw()`` — release the hardware (optional);
+* ``_emergency_stop_hw()`` — laser to zero and traps off at once (optional: the default shows an
+  empty hologram now; a backend with a laser driver sets its power to zero);
+* ``_read_within_hw(timeout_s) -> Measurement | None`` — the next frame, or ``None`` when none
+  comes within ``timeout_s`` (optional: the default blocks in ``_read_hw``, so a backend whose
+  camera can stall overrides it for the loop's watchdog to see the stall).
 
 and declares what else it can report by overriding the report methods, each ``None`` by
 default ("this rig cannot tell"): :meth:`TweezersRig.physics` (the sample's physics),
@@ -174,6 +179,11 @@ class TweezersRig(ABC):
         self._energy_j = 0.0
         self._last_read_t_s = -math.inf
         self._closed = False
+        self._sent: np.ndarray | None = None  # the last positions handed to the backend
+        self.backend_max_jump_um = 0.0
+        """Largest jump of one trap between two commands handed to the backend, µm."""
+        self.backend_max_power_w = 0.0
+        """Largest total laser power handed to the backend, W."""
 
     # -- public API ----------------------------------------------------------------------------
     @property
@@ -231,14 +241,31 @@ class TweezersRig(ABC):
         self._settle(now)
         self._check_step(q)
         apply_at = lim.next_tick_s(now + self.command_lead_s)
+        self._book_sent(q, pw)
         self._set_traps_hw(q.copy(), pw.copy(), apply_at)
         self._pending = (apply_at, q, pw)
         return apply_at
 
-    def read(self) -> Measurement:
-        """Block until the next camera frame is delivered; return its detections."""
+    def _book_sent(self, q: np.ndarray, pw: np.ndarray) -> None:
+        """Keep the largest jump and total power of the commands handed to the backend."""
+        prev = self._sent
+        if prev is not None and len(prev) == len(q) and len(q):
+            d = q - prev
+            self.backend_max_jump_um = max(self.backend_max_jump_um, float(np.hypot(d[:, 0], d[:, 1]).max()))
+        self.backend_max_power_w = max(self.backend_max_power_w, float(pw.sum()))
+        self._sent = q
+
+    def read(self, timeout_s: float | None = None) -> Measurement | None:
+        """Block until the next camera frame is delivered; return its detections.
+
+        With ``timeout_s`` (s of the rig clock), return ``None`` when no frame comes within it
+        (a backend that cannot time out blocks; see :meth:`_read_within_hw`).
+        """
         self._check_open()
-        m = self._read_hw()
+        m = self._read_hw() if timeout_s is None else self._read_within_hw(float(timeout_s))
+        if m is None and timeout_s is not None:
+            self._settle(self.time_s)
+            return None
         if not isinstance(m, Measurement):
             raise TypeError(f"{type(self).__name__}._read_hw must return a Measurement; got {type(m).__name__}")
         if m.t_s < self._last_read_t_s:
@@ -393,6 +420,11 @@ class TweezersRig(ABC):
 
     def _close_hw(self) -> None:
         """Release the hardware (default: nothing to do)."""
+
+    def _read_within_hw(self, timeout_s: float) -> Measurement | None:
+        """The next frame, or ``None`` when none comes within ``timeout_s`` s (default: blocks in
+        :meth:`_read_hw`: override it where the camera can stall)."""
+        return self._read_hw()
 
     def _emergency_stop_hw(self) -> None:
         """Laser to zero and traps off at once (default: an empty hologram shown now)."""

@@ -221,6 +221,11 @@ class SimulatedRig(TweezersRig):
         self._schedule = [s for s in self._schedule if s[0] < apply_at_s - 1e-12]
         self._schedule.append((apply_at_s, positions_um, powers_w, None))
 
+    def _emergency_stop_hw(self) -> None:
+        """Every trap off at the rig clock, applied to the simulator at once."""
+        self._set_traps_hw(np.zeros((0, 2)), np.zeros(0), self._clock)
+        self._advance(self._clock)
+
     def _read_hw(self) -> Measurement:
         idx = self._next_frame
         t_f = idx / self.camera.frame_rate_hz
