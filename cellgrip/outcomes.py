@@ -25,11 +25,19 @@ NO_PATH = "no_path"
 RIG_FAULT = "rig_fault"
 """The rig's hardware failed (a driver error); the laser was commanded to zero."""
 
-OUTCOMES = (GOAL_REACHED, CELL_LEFT_GRIPPER, BEAD_LOST, TIMEOUT, NO_PATH, RIG_FAULT)
+SAFETY_OUTCOMES = ("camera_stall", "cell_lost", "detector_error", "estimator_error", "planner_error",
+                   "planner_timeout", "controller_error", "bad_command", "dose_limit", "user_stop")
+"""Ends by a safety action of the loop's watchdog (:mod:`cellgrip.episode.safety`), each named
+for its cause: no frame (``camera_stall``), the cell unseen (``cell_lost``), a step that raised
+(``detector_error`` ... ``controller_error``), a replan past its deadline (``planner_timeout``),
+a non-finite or refused command (``bad_command``), the dose budget (``dose_limit``) or a stop
+request (``user_stop``); the laser was commanded to zero."""
+
+OUTCOMES = (GOAL_REACHED, CELL_LEFT_GRIPPER, BEAD_LOST, TIMEOUT, NO_PATH, RIG_FAULT) + SAFETY_OUTCOMES
 """Ways an episode ends (re-exported as :data:`cellgrip.episode.OUTCOMES`)."""
 
 TRANSPORT_OUTCOMES = (GOAL_REACHED, BEAD_LOST, CELL_LEFT_GRIPPER)
 """Ways an open-loop straight-line transport ends."""
 
-__all__ = ["BEAD_LOST", "CELL_LEFT_GRIPPER", "GOAL_REACHED", "NO_PATH", "OUTCOMES", "RIG_FAULT", "TIMEOUT",
+__all__ = ["BEAD_LOST", "CELL_LEFT_GRIPPER", "GOAL_REACHED", "NO_PATH", "OUTCOMES", "RIG_FAULT", "SAFETY_OUTCOMES", "TIMEOUT",
            "TRANSPORT_OUTCOMES"]

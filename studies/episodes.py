@@ -45,6 +45,8 @@ def run_episode(
     record: str | Path | None = None,
     rig: str = "simulated",
     realtime: bool = False,
+    faults: Sequence[Any] = (),
+    stop_event: Any = None,
 ) -> EpisodeResult:
     """One seeded closed-loop episode on the simulated rig.
 
@@ -82,6 +84,10 @@ def run_episode(
     realtime
         With ``rig="slmsuite-sim"``: tie its world to the wall clock (a worker thread writes each
         hologram at its tick; missed ticks are real).
+    faults
+        :class:`~cellgrip.hardware.faults.Fault` objects to inject (docs/safety.md).
+    stop_event
+        A ``threading.Event``; set it to stop the episode (traps parked, laser off, ``user_stop``).
     """
     sc, f = resolve(scenario, formation)
     cfg = _merged_config(config or EpisodeConfig(), controller, planner_options, controller_options, estimator,
@@ -96,7 +102,7 @@ def run_episode(
             recorder = EpisodeRecorder(record)
             recorder.attach(rig)
         result = _run_episode(rig, sc, f, planners.get_planner(planner), cfg, seed=seed, on_frame=hook,
-                              progress=progress, world=world)
+                              progress=progress, world=world, faults=faults, stop_event=stop_event)
         if recorder is not None:
             recorder.finish(result, scenario=sc, formation=f, planner=planner, seed=seed, config=cfg, world=world,
                             events_applied=hook.applied)

@@ -124,6 +124,10 @@ class Controller(Protocol):
         Swap in a replanned path from the current state.
     step(estimate, t_s)
         Called once per SLM tick; returns the next :class:`TrapCommand`.
+    hold_at(state)
+        Optional: take ``state`` as the commanded state, because the loop sent that instead of
+        the last command (the contact guard held the formation or stepped it aside). A
+        controller without it is never guarded.
     """
 
     name: str

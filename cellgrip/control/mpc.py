@@ -136,6 +136,11 @@ class MPCController(RulesController):
         self.prediction = None
         self._lead, self._last_track_cell = 0.0, None
 
+    def hold_at(self, state) -> None:
+        super().hold_at(state)
+        self._u_prev = np.zeros(2)  # the formation did not move this tick
+        self._expect = None
+
     def step(self, estimate, t_s: float):
         """One tick: the rules' maneuver logic with the QP's translation (see the module docstring)."""
         cell = np.asarray(estimate.cell, float)

@@ -205,6 +205,11 @@ class RulesController:
         self._prev_cell = None
         self.set_waypoints(waypoints)
 
+    def hold_at(self, state) -> None:
+        """Take ``state`` ``(x, y, θ)`` as the commanded state: the loop sent it instead of this
+        tick's command (the contact guard held or stepped aside)."""
+        self._x = np.asarray(state, float).reshape(3).copy()
+
     def set_waypoints(self, waypoints) -> None:
         """Replace the waypoint library (a replan from the current state); step (i) again."""
         w = compress_waypoints(waypoints, self._turns)

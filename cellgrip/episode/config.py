@@ -100,6 +100,25 @@ class EpisodeConfig(Settings):
         fields), on top of what it derives from the rig.
     log_every
         Record the time series every this many control cycles (≥ 1).
+    contact_guard
+        Check every command's footprint against the obstacle estimates grown by the diffusion
+        expected before it lands, and hold or step aside when it would close a gap
+        (:class:`~cellgrip.episode.contacts.ContactGuard`).
+    guard_margin_um, guard_k_sigma
+        The guard acts when a grown gap would fall below ``guard_margin_um`` and shrink; the
+        obstacles grow by ``guard_k_sigma`` rms diffusion lengths over the latency.
+    guard_replan_s
+        A formation the guard has held this long (and not replanned for as long) replans, s.
+    frame_timeout_periods, cell_lost_frames, laser_off_after_s, planner_timeout_s
+        The watchdog (:mod:`cellgrip.episode.safety`, docs/safety.md): no frame for
+        ``frame_timeout_periods`` frame periods, the cell unseen for ``cell_lost_frames``
+        frames, a step that raises, a non-finite or refused command, or a plan not returned
+        within ``planner_timeout_s`` s of wall time freezes the traps; a fault not cleared
+        ``laser_off_after_s`` s after the freeze switches the laser off and ends the episode.
+    max_dose_j_um2
+        Dose budget of the cell, J/µm²: the laser is switched off before the cell's booked
+        exposure dose would pass it (outcome ``dose_limit``); needs a rig that books the dose.
+        ``None``: no budget.
 
     Attributes
     ----------
@@ -144,6 +163,16 @@ class EpisodeConfig(Settings):
     estimator: str = option("kalman", "estimator registry name", test=_is_name, valid="a registry name")
     estimator_options: Mapping[str, Any] = option({}, "the estimator's own options")
     log_every: int = option(1, "record the time series every this many control cycles", ge=1)
+    contact_guard: bool = option(False, "hold or step aside when a command would close a gap to an obstacle")
+    guard_margin_um: float = option(0.05, "smallest gap a command may close to, grown obstacles, µm", ge=0)
+    guard_k_sigma: float = option(1.0, "obstacles grow by this many rms diffusion lengths over the latency", ge=0)
+    guard_replan_s: float = option(1.0, "a formation the guard has held this long replans, s", gt=0)
+    frame_timeout_periods: float = option(5.0, "no frame for this many frame periods freezes the traps", gt=0)
+    cell_lost_frames: int = option(15, "the cell unseen for this many frames freezes the traps", ge=1)
+    laser_off_after_s: float = option(1.0, "a freeze not cleared within this time switches the laser off, s", gt=0)
+    planner_timeout_s: float = option(60.0, "a plan not returned within this wall time freezes the traps, s", gt=0)
+    max_dose_j_um2: float | None = option(None, "stop before the cell's exposure dose would exceed this, J/µm² "
+                                                "(none: no budget)", kind=float, gt=0, none_ok=True)
 
     def check(self) -> None:
         if self.check_clearance_um > self.plan_clearance_um:

@@ -13,23 +13,27 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 import time
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
 from ..control import Controller, ControllerContext, TrapCommand, make_controller
-from ..errors import NoPathError, RigFault
+from ..errors import NoPathError, RigFault, RigLimitError
 from ..estimation import Estimator, make_estimator
 from ..formations import Formation
 from ..hardware.base import TweezersRig
+from ..hardware.faults import RIG_FAULTS, Fault, FaultyRig, first_time
 from ..planning import Planner, path_length_um, path_rotation_rad
 from ..scenario import Scenario
 from .config import TABLE2_POWER_7UM_S_W, EpisodeConfig
 from ..motion import DiscsGap, obstacle_gaps
+from .contacts import ContactBook, ContactGuard
 from .pathcheck import PathCheck, PathInvalidError
 from .records import EpisodeLog, EpisodeRecord, EpisodeResult, config_hash
 from .replan import PlanChoice, Replanner
+from .safety import CLEARABLE, FaultyController, HangingPlanner, PlannerTimeout, Watchdog, call_with_deadline
 from .state import EpisodeBooks, EpisodeState, GroundTruth
 from .world import WorldConfig, estimator_context
 
@@ -45,6 +49,8 @@ def run_episode(
     on_frame: Callable[[float], None] | None = None,
     progress: Callable[[float, float], None] | None = None,
     world: WorldConfig | None = None,
+    faults: Sequence[Fault] = (),
+    stop_event: threading.Event | None = None,
 ) -> EpisodeResult:
     """Carry the cell from ``scenario.start`` to ``scenario.goal`` in closed loop.
 
@@ -69,9 +75,14 @@ def run_episode(
         Called with ``(t_elapsed_s, t_budget_s)`` after every control cycle.
     world
         The simulated world's configuration, recorded in the config hash.
+    faults
+        :class:`~cellgrip.hardware.faults.Fault` objects to inject (docs/safety.md).
+    stop_event
+        Set it (from another thread) to stop the episode: traps parked, laser off, outcome
+        ``user_stop`` (:meth:`EpisodeRunner.stop` does the same).
     """
     runner = EpisodeRunner(rig, scenario, formation, planner, config or EpisodeConfig(), seed=seed,
-                           on_frame=on_frame, progress=progress, world=world)
+                           on_frame=on_frame, progress=progress, world=world, faults=faults, stop_event=stop_event)
     return runner.run()
 
 
@@ -92,11 +103,28 @@ class EpisodeRunner:
     """One episode: the parts it is made of, its state, and the steps of Fig. 4 as methods."""
 
     def __init__(self, rig: TweezersRig, scenario: Scenario, formation: Formation, planner: Planner,
-                 cfg: EpisodeConfig, *, seed=None, on_frame=None, progress=None, world: WorldConfig | None = None):
+                 cfg: EpisodeConfig, *, seed=None, on_frame=None, progress=None, world: WorldConfig | None = None,
+                 faults: Sequence[Fault] = (), stop_event: threading.Event | None = None):
+        self.faults = tuple(faults)
+        if any(f.kind in RIG_FAULTS for f in self.faults):
+            rig = FaultyRig(rig, self.faults)
+        if first_time(self.faults, "planner_hang") < math.inf:
+            planner = HangingPlanner(planner)
         self.rig, self.scenario, self.formation, self.cfg = rig, scenario, formation, cfg
         self.seed, self.on_frame, self.progress, self.world = seed, on_frame, progress, world
+        self.stop_event = stop_event if stop_event is not None else threading.Event()
+        self.watchdog = Watchdog(cfg.laser_off_after_s, self.faults)
+        self._hang_at_s = first_time(self.faults, "planner_hang")
+        self._dose_seen = (math.nan, 0.0)  # (rig time, booked dose) at the latest dose check
+        if cfg.max_dose_j_um2 is not None and rig.cell_dose_j_um2 is None:
+            from ..errors import OptionError
+
+            raise OptionError("max_dose_j_um2 needs a rig that books the cell's exposure dose; "
+                              f"{type(rig).__name__} reports none")
         self.context = controller_context(rig, scenario, formation, cfg)
         self.controller: Controller = make_controller(cfg.controller, self.context, settings=cfg.controller_settings)
+        if {"controller_error", "controller_nan"} & {f.kind for f in self.faults}:
+            self.controller = FaultyController(self.controller, self.faults, lambda: self.rig.time_s - self.state.t_start_s)
         est_ctx = estimator_context(rig, formation, self.context.power_per_trap_w, cfg.trap_model)
         self.estimator: Estimator = make_estimator(cfg.estimator, est_ctx, **cfg.estimator_options)
         self.planner_name = getattr(planner, "name", type(planner).__name__)
@@ -112,10 +140,14 @@ class EpisodeRunner:
         self.cell_escape_um = cfg.cell_escape_um if cfg.cell_escape_um is not None else formation.cell_radius
         self.truth = GroundTruth.of(rig, formation.n)
         self.checker = PathCheck(self.footprint, self.workspace, cfg.check_horizon_um)
+        self.contacts = ContactBook(self.truth) if self.truth is not None else None
+        self.guard = self._contact_guard()
         self.log = EpisodeLog(true_cell=[] if self.truth is not None else None)
         self.books = EpisodeBooks(true_min_gap_um=math.inf if self.truth is not None else None)
         self.config_hash = config_hash(self.payload())
         self.state: EpisodeState | None = None
+        self._why = ""  # the detail of the latest step that failed
+        self._t_laser_off_s: float | None = None
 
     def payload(self) -> dict:
         """Everything that configures the episode (hashed into the record's ``config_hash``).
@@ -137,6 +169,16 @@ class EpisodeRunner:
             "seed": self.seed,
         }
 
+    def _contact_guard(self) -> ContactGuard | None:
+        """The contact guard of the config (``None``: off, or a controller that cannot be held)."""
+        cfg, rig = self.cfg, self.rig
+        if not cfg.contact_guard or not hasattr(self.controller, "hold_at"):
+            return None
+        d = getattr(getattr(self.estimator, "settings", None), "obstacle_diffusion_um2_s", 0.08)
+        # the estimate is up to a frame old; the command lands a tick (and the backend's lead) later
+        latency = 2.0 * rig.limits.tick_period_s + rig.command_lead_s
+        return ContactGuard(self.formation, d, latency, cfg.guard_margin_um, cfg.guard_k_sigma)
+
     # -- the episode --------------------------------------------------------------------------
     def run(self) -> EpisodeResult:
         """Start, loop until an outcome, and make the record."""
@@ -147,23 +189,103 @@ class EpisodeRunner:
             raise  # no frame yet: nothing to record
         st = self.state
         try:
-            self.first_plan()
-        except NoPathError as exc:
-            st.end("no_path", str(exc))
-            return EpisodeResult(self.record(0.0), self.log, None, None)
-        try:
+            try:
+                self.first_plan()
+            except NoPathError as exc:
+                st.end("no_path", str(exc))
+                return EpisodeResult(self.record(0.0), self.log, None, None)
             while st.outcome is None:
-                if self.control_due():
-                    self.control_cycle()
-                    if st.outcome is not None:
-                        break
-                self.measure()
-                self.estimate()
-                self.decide_outcome()
+                self.cycle()
         except RigFault as exc:
+            self.laser_off("driver_error", str(exc))
+        except KeyboardInterrupt:
+            self.laser_off("user_stop", "interrupted (Ctrl-C)")
+        finally:
+            if isinstance(self.replanner.planner, HangingPlanner):
+                self.replanner.planner.release()
+        t_end = st.elapsed_s if self._t_laser_off_s is None else self._t_laser_off_s
+        return EpisodeResult(self.record(t_end), self.log, st.first_plan, st.last_plan)
+
+    def stop(self) -> None:
+        """Ask the episode to stop (from any thread): the traps are parked where they are, the
+        laser switched off, and the episode ends with ``user_stop`` at its next step."""
+        self.stop_event.set()
+
+    def cycle(self) -> None:
+        """One pass of the loop: control when due, then the next frame and its estimate; while
+        the watchdog holds the traps frozen, only frames (to see whether the fault clears)."""
+        st = self.state
+        if self.stop_event.is_set():
+            self.laser_off("user_stop", "stop requested")
+            return
+        if self.watchdog.frozen:
+            self.frozen_cycle()
+            return
+        if self.control_due():
+            self.control_cycle()
+            if st.outcome is not None or self.watchdog.frozen:
+                return
+        why = self.measure() or self.estimate()
+        if why is not None:
+            self.trip(why, self._why)
+            return
+        self.check_dose()
+        if st.outcome is None:
+            self.decide_outcome()
+
+    def frozen_cycle(self) -> None:
+        """Traps frozen: read frames and estimate; resume when the fault clears, switch the laser
+        off when it has not within ``laser_off_after_s``."""
+        w, st = self.watchdog, self.state
+        why = self.measure() or self.estimate()
+        now = self.now_s()
+        cause = w.open.cause
+        if cause in CLEARABLE and why is None and (cause != "cell_lost" or st.estimate.cell_missed == 0):
+            w.clear(now)
+            return
+        self.check_dose()
+        if st.outcome is None and w.laser_due(now):
+            self.laser_off(cause, w.open.detail)
+
+    # -- safety ------------------------------------------------------------------------------------
+    def now_s(self) -> float:
+        """Rig time now, s from the first frame."""
+        return self.rig.time_s - self.state.t_start_s
+
+    def trip(self, cause: str, detail: str, fault_s: float | None = None) -> None:
+        """Freeze the traps (no more commands: they stay where the last accepted one puts them)."""
+        st = self.state
+        now = self.now_s()
+        frozen = max(now, st.committed_tick_s - st.t_start_s)
+        self.watchdog.trip(cause, detail, now, frozen, fault_s)
+
+    def laser_off(self, cause: str, detail: str) -> None:
+        """Laser to zero and traps off now (:meth:`~cellgrip.hardware.TweezersRig.emergency_stop`);
+        the episode ends with ``cause`` as its outcome (``rig_fault`` for a driver error)."""
+        w = self.watchdog
+        if not self.rig.stopped:
             self.rig.emergency_stop()
-            st.end("rig_fault", str(exc))
-        return EpisodeResult(self.record(st.elapsed_s), self.log, st.first_plan, st.last_plan)
+        now = self.now_s()
+        ev = w.open if w.open is not None and w.open.cause == cause else w.trip(cause, detail, now, now)
+        ev.t_laser_off_s = self._t_laser_off_s = now
+        w.open = None
+        self.state.end("rig_fault" if cause == "driver_error" else cause, detail)
+
+    def check_dose(self) -> None:
+        """Switch the laser off before the cell's booked dose would pass ``max_dose_j_um2`` within
+        the next frame or tick (at the dose rate since the last check)."""
+        limit = self.cfg.max_dose_j_um2
+        if limit is None or self.state.outcome is not None:
+            return
+        t, dose = self.rig.time_s, float(self.rig.cell_dose_j_um2)
+        t0, d0 = self._dose_seen
+        self._dose_seen = (t, dose)
+        rate = (dose - d0) / (t - t0) if t > t0 else 0.0
+        period = self.state.frame_period_s or 0.0
+        ahead = max(period, self.rig.limits.tick_period_s)
+        if dose + rate * ahead > limit:
+            self.laser_off("dose_limit", f"the cell's dose {dose:.4g} J/µm² would pass the budget of {limit:.4g} J/µm² "
+                                         f"within {ahead:.3f} s")
 
     def start(self) -> None:
         """Traps at the start, the estimator told so, the first frame and its estimate."""
@@ -213,16 +335,39 @@ class EpisodeRunner:
         return next_tick > st.committed_tick_s + 1e-9 and (period is None or now + frame_period + lead >= next_tick - 1e-9)
 
     def control_cycle(self) -> None:
-        """Check the path (and replan), then control, actuate and keep the books."""
-        c0 = time.process_time()
-        why, goal_heading = self.check_path()
-        self.books.control_cpu_s += time.process_time() - c0
-        if why is not None:
-            self.replan(why, goal_heading)
-            if self.state.outcome is not None:
-                return
-        cmd = self.control()
-        self.actuate(cmd)
+        """Check the path (and replan), then control, actuate and keep the books; a step that
+        raises, a plan past its deadline or a command that is not finite or is refused trips
+        the watchdog instead."""
+        try:
+            c0 = time.process_time()
+            why, goal_heading = self.check_path()
+            self.books.control_cpu_s += time.process_time() - c0
+            if why is not None:
+                self.replan(why, goal_heading)
+                if self.state.outcome is not None:
+                    return
+        except PlannerTimeout as exc:
+            if self.stop_event.is_set():
+                return  # (the next step stops the episode)
+            return self.trip("planner_timeout", str(exc))
+        except (RigFault, KeyboardInterrupt):
+            raise
+        except Exception as exc:
+            return self.trip("planner_error", f"{type(exc).__name__}: {exc}")
+        try:
+            cmd = self.control()
+        except (RigFault, KeyboardInterrupt):
+            raise
+        except Exception as exc:
+            return self.trip("controller_error", f"{type(exc).__name__}: {exc}")
+        if not (np.isfinite(cmd.positions_um).all() and np.isfinite(cmd.powers_w).all()):
+            return self.trip("bad_command", "the controller returned non-finite trap positions or powers")
+        if self.guard is not None:
+            cmd = self.guarded(cmd)
+        try:
+            self.actuate(cmd)
+        except (RigLimitError, ValueError) as exc:
+            return self.trip("bad_command", f"the rig refused the command: {exc}")
         self.book_keep(cmd)
         if self.progress is not None:
             self.progress(self.state.elapsed_s, self.state.budget_s)
@@ -253,8 +398,14 @@ class EpisodeRunner:
         remaining = ctrl.waypoints[ctrl.waypoint_index:]
         obs = self._obstacles_to_check()
         cell = st.estimate.cell
+        if self.elapsed_hang_due():
+            self.replanner.planner.armed = True
+            return "a replan forced by an injected planner_hang", None
         if st.blocked_since_s is not None:
             return ("blocked" if st.t_s - st.last_try_s >= cfg.replan_retry_s else None), None
+        held = st.guard_hold_since_s
+        if held is not None and st.t_s - held >= cfg.guard_replan_s and st.t_s - st.last_replan_s >= cfg.guard_replan_s:
+            return f"the contact guard held the formation for {st.t_s - held:.1f} s", None
         if ctrl.finished and float(np.hypot(*(cell - self.goal))) > cfg.goal_tolerance_um:
             # the goal heading was reached once; the correction need not turn back to it: a G2/G3
             # arrives facing the way it pushes
@@ -271,6 +422,13 @@ class EpisodeRunner:
                     return str(exc), None
         return None, None
 
+    def elapsed_hang_due(self) -> bool:
+        """True once, when an injected ``planner_hang`` is due."""
+        if self.state.elapsed_s < self._hang_at_s:
+            return False
+        self._hang_at_s = math.inf
+        return True
+
     # -- replan -------------------------------------------------------------------------------------
     def replan(self, why: str, goal_heading: float | None) -> None:
         """A new plan from the current state; while none is found, hold and retry until patience ends."""
@@ -282,7 +440,8 @@ class EpisodeRunner:
         start_state[:2] = st.estimate.cell
         st.last_try_s = st.t_s
         try:
-            choice = self.replanner.plan(start_state, st.estimate, goal_heading=goal_heading)
+            choice = call_with_deadline(lambda: self.replanner.plan(start_state, st.estimate, goal_heading=goal_heading),
+                                        cfg.planner_timeout_s, self.stop_event)
         except NoPathError as exc:
             # hold where we are and try again: diffusing obstacles may open the way
             if st.blocked_since_s is None:
@@ -308,6 +467,21 @@ class EpisodeRunner:
         self.books.control_cpu_s += time.process_time() - c0
         return cmd
 
+    def guarded(self, cmd: TrapCommand) -> TrapCommand:
+        """``cmd``, or the hold or step aside of the contact guard when it would close a gap to
+        the obstacles the path is checked against (the controller is told)."""
+        _, traps_now, state_now = self.state.commands[-1]
+        st = self.state
+        est = st.estimate
+        out = self.guard.filter(cmd, state_now, traps_now, est.cell, est.beads, est.obstacles)
+        if out is not cmd:
+            self.controller.hold_at(out.state)
+            if out.maneuver == "guard_hold":
+                st.guard_hold_since_s = st.t_s if st.guard_hold_since_s is None else st.guard_hold_since_s
+                return out
+        st.guard_hold_since_s = None
+        return out
+
     def actuate(self, cmd: TrapCommand) -> None:
         """Send the command to the rig and tell the estimator when it lands."""
         applied = self.rig.set_traps(cmd.positions_um, cmd.powers_w)
@@ -329,6 +503,7 @@ class EpisodeRunner:
         books.min_gap_um = min(books.min_gap_um, self.grip_gap(centres, est.obstacles))
         if self.truth is not None:
             books.true_min_gap_um = min(books.true_min_gap_um, self.truth.min_gap_um(self.workspace))
+            self.contacts.update(st.elapsed_s, np.vstack([cmd.state[None, :2], cmd.positions_um]))
         books.cycles += 1
 
     def _log_row(self, cmd: TrapCommand) -> None:
@@ -348,24 +523,52 @@ class EpisodeRunner:
             log.true_cell.append(self.truth.cell())
 
     # -- measure, estimate --------------------------------------------------------------------------
-    def measure(self) -> None:
-        """The next camera frame (and the frame period)."""
+    def frame_timeout_s(self) -> float:
+        """How long the watchdog waits for a frame, s: ``frame_timeout_periods`` frame periods
+        (SLM ticks until the period is known)."""
+        period = self.state.frame_period_s or self.rig.limits.tick_period_s
+        return self.cfg.frame_timeout_periods * period
+
+    def measure(self) -> str | None:
+        """The next camera frame (and the frame period); ``None``, or why there is none
+        (``camera_stall``: none within :meth:`frame_timeout_s`; ``detector_error``: the
+        measurement raised), with the detail in ``self._why``."""
         st = self.state
-        m = self.rig.read()
+        timeout = self.frame_timeout_s()
+        try:
+            m = self.rig.read(timeout)
+        except (RigFault, KeyboardInterrupt):
+            raise
+        except Exception as exc:
+            self._why = f"{type(exc).__name__}: {exc}"
+            return "detector_error"
+        if m is None:
+            self._why = f"no camera frame for {timeout:.3f} s ({self.cfg.frame_timeout_periods:g} frame periods)"
+            return "camera_stall"
         if self.on_frame is not None:
             self.on_frame(m.t_s)
-        st.frame_period_s = m.t_s - st.prev_frame_s if m.t_s > st.prev_frame_s else st.frame_period_s
+        dt = m.t_s - st.prev_frame_s
+        if dt > 0 and (st.frame_period_s is None or dt < 1.5 * st.frame_period_s):  # (not the gap of a stall)
+            st.frame_period_s = dt
         st.prev_frame_s = m.t_s
         st.measurement = m
         self.books.frames += 1
+        return None
 
-    def estimate(self) -> None:
-        """The estimate of the latest frame."""
+    def estimate(self) -> str | None:
+        """The estimate of the latest frame; ``None``, or ``estimator_error`` when it raised."""
         c0 = time.process_time()
         w0 = time.perf_counter()
-        self.state.estimate = self.estimator.update(self.state.measurement)
+        try:
+            self.state.estimate = self.estimator.update(self.state.measurement)
+        except KeyboardInterrupt:
+            raise
+        except Exception as exc:
+            self._why = f"{type(exc).__name__}: {exc}"
+            return "estimator_error"
         self.books.estimator_ms.append((time.perf_counter() - w0) * 1e3)
         self.books.estimator_cpu_s += time.process_time() - c0
+        return None
 
     # -- decide the outcome -------------------------------------------------------------------------
     def decide_outcome(self) -> None:
@@ -384,8 +587,10 @@ class EpisodeRunner:
         elif worst > self.bead_lost_um or max(est.bead_missed.tolist()) >= cfg.bead_lost_frames:
             st.end("bead_lost", f"bead {i} {worst:.2f} µm from its trap (limit {self.bead_lost_um:g} µm)"
                    if worst > self.bead_lost_um else f"a bead unseen for {cfg.bead_lost_frames} frames")
+        elif est.cell_missed >= cfg.cell_lost_frames:
+            self.trip("cell_lost", f"the cell unseen for {est.cell_missed} frames")
         else:
-            if cell_off > self.cell_escape_um or est.cell_missed >= cfg.bead_lost_frames:
+            if cell_off > self.cell_escape_um:
                 st.escape_since_s = st.t_s if st.escape_since_s is None else st.escape_since_s
                 if st.t_s - st.escape_since_s >= cfg.cell_escape_s:
                     st.end("cell_left_gripper", f"cell {cell_off:.2f} µm from the formation centre for "
@@ -404,6 +609,7 @@ class EpisodeRunner:
         true_err = float(np.hypot(*(self.truth.cell() - self.goal))) if self.truth is not None else None
         planned = float(plan.cost_s) if plan is not None else 0.0
         true_gap = books.true_min_gap_um
+        contacts = self.contacts.contacts(t_elapsed) if self.contacts is not None else None
         return EpisodeRecord(
             success=st.outcome == "goal_reached", outcome=st.outcome, transport_time_s=float(t_elapsed),
             planned_time_s=planned, time_ratio=float(t_elapsed / planned) if planned > 0 else float("nan"),
@@ -429,6 +635,13 @@ class EpisodeRunner:
             controller_p99_ms=float(np.percentile(books.controller_ms, 99)) if books.controller_ms else 0.0,
             controller_fallbacks=int(getattr(self.controller, "fallbacks", 0)),
             peak_intensity_w_um2=None if peak is None else float(peak),
+            contacts=None if contacts is None else [c.to_dict() for c in contacts],
+            contacts_by_formation=None if contacts is None else sum(c.closed_by == "formation" for c in contacts),
+            contacts_by_obstacle=None if contacts is None else sum(c.closed_by == "obstacle" for c in contacts),
+            guard_holds=self.guard.holds if self.guard is not None else 0,
+            guard_steps_aside=self.guard.steps_aside if self.guard is not None else 0,
+            safety_events=[e.to_dict() for e in self.watchdog.events],
+            backend_max_jump_um=float(rig.backend_max_jump_um), backend_max_power_w=float(rig.backend_max_power_w),
         )
 
 

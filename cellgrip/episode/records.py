@@ -149,6 +149,22 @@ class EpisodeRecord:
     controller_fallbacks
         Ticks on which a controller with a fallback (``mpc``: the rules step after a failed or
         late solve) used it.
+    contacts
+        Every contact of the cell or a bead with a free obstacle (true gap below zero), from the
+        ground truth: ``start_s``, ``duration_s``, ``depth_um``, ``particle``, ``obstacle``,
+        ``closed_by`` (``"formation"`` or ``"obstacle"``) and the two approaches, µm
+        (:class:`~cellgrip.episode.contacts.Contact`); ``None`` on a real rig.
+    contacts_by_formation, contacts_by_obstacle
+        How many of them the formation's motion closed, and how many an obstacle's diffusion.
+    guard_holds, guard_steps_aside
+        Ticks on which the contact guard held the formation, or stepped it aside.
+    safety_events
+        Every safety action of the watchdog (:class:`~cellgrip.episode.safety.SafetyEvent`):
+        ``cause``, ``detail``, ``t_fault_s``, ``t_seen_s``, ``t_frozen_s``, ``t_laser_off_s``,
+        ``t_cleared_s`` (s from the first frame; ``None``: did not happen).
+    backend_max_jump_um, backend_max_power_w
+        Largest jump of one trap between two commands, µm, and largest total laser power, W,
+        that reached the rig's backend.
     config_hash
         SHA-256 of the full configuration (scenario, formation, planner and its options,
         controller and its options, episode config, rig limits and world), hex.
@@ -193,6 +209,14 @@ class EpisodeRecord:
     controller_p99_ms: float = 0.0
     controller_fallbacks: int = 0
     peak_intensity_w_um2: float | None = None
+    contacts: list | None = None
+    contacts_by_formation: int | None = None
+    contacts_by_obstacle: int | None = None
+    guard_holds: int = 0
+    guard_steps_aside: int = 0
+    safety_events: list = field(default_factory=list)
+    backend_max_jump_um: float = 0.0
+    backend_max_power_w: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (plain numbers, strings, lists)."""

@@ -136,6 +136,8 @@ class EpisodeState:
         Since when no path has been found (the formation holds), s; ``None``: not blocked.
     escape_since_s
         Since when the cell has been too far from the formation centre, s; ``None``: it is not.
+    guard_hold_since_s
+        Since when the contact guard has held the formation, s; ``None``: it does not.
     frame_period_s, prev_frame_s
         Measured period of the camera frames and time of the previous frame, s.
     committed_tick_s
@@ -161,6 +163,7 @@ class EpisodeState:
     last_try_s: float = 0.0
     blocked_since_s: float | None = None
     escape_since_s: float | None = None
+    guard_hold_since_s: float | None = None
     frame_period_s: float | None = None
     prev_frame_s: float = 0.0
     outcome: str | None = None

@@ -2,13 +2,16 @@
 
 Prints the episode's record (one summary line, or the JSON with ``--json -``), optionally writes
 it as JSON, an overview plot, a GIF animation and the episode's HDF5 recording (``--record``). Exit code 0 when the cell reached the goal,
-1 when the episode ended otherwise (the record says how), 2 on invalid input.
+1 when the episode ended otherwise (the record says how), 2 on invalid input, 130 after Ctrl-C
+(traps parked, laser off, the record still written).
 """
 
 from __future__ import annotations
 
 import json
+import signal
 import sys
+import threading
 
 import planners
 from cellgrip.control import available as controllers_available
@@ -37,6 +40,12 @@ def add_parser(sub):
     p.add_argument("--flow", type=float, nargs=2, default=None, metavar=("VX", "VY"),
                    help="uniform flow drifting every particle, µm/s (default: the scenario's [dynamics] flow_um_s, else 0 0)")
     p.add_argument("--timeout", type=float, default=None, metavar="S", help="simulated-time budget in s (default 3× plan + 30 s)")
+    p.add_argument("--max-dose", type=float, default=None, metavar="J_UM2",
+                   help="dose budget of the cell in J/µm²: the laser goes off before the cell's exposure dose would pass it "
+                        "(outcome dose_limit)")
+    p.add_argument("--inject", action="append", default=[], metavar="FAULT@T_S",
+                   help="inject a fault T_S s after the first frame, repeatable: camera_stall, detector_error, "
+                        "controller_error, controller_nan, planner_hang or driver_error (docs/safety.md)")
     p.add_argument("--option", "-O", action="append", metavar="KEY=VALUE", help="planner option, repeatable (e.g. -O headings=16)")
     p.add_argument("--controller-option", "-C", action="append", metavar="KEY=VALUE",
                    help="controller option, repeatable (e.g. -C l_th_um=1.0 -C w_th_um=0.5)")
@@ -92,13 +101,29 @@ class _Progress:
             self.bar.close()
 
 
+def _stop_handler(stop: threading.Event):
+    """Ctrl-C (or SIGTERM) asks the episode to stop at its next step (traps parked, laser off,
+    record written); a second one interrupts at once."""
+
+    def handler(signum, frame):
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+        print("\ncellgrip run: stopping (traps parked, laser off); Ctrl-C again to interrupt at once", file=sys.stderr)
+
+    return handler
+
+
 def run(args) -> int:
     from studies import episodes
 
+    from cellgrip.hardware.faults import parse_fault
+
     scenario, formation = episodes.resolve(args.scenario, args.formation)
+    faults = [parse_fault(text) for text in args.inject]
     cfg = EpisodeConfig(controller=args.controller, planner_options=parse_options(args.option),
                         controller_options=parse_options(args.controller_option, flag="--controller-option"), laser_power_w=args.power,
-                        timeout_s=args.timeout)
+                        timeout_s=args.timeout, max_dose_j_um2=args.max_dose)
     flow = scenario.flow_um_s if args.flow is None else tuple(args.flow)
     world = WorldConfig(flow_um_s=flow, obstacle_kind=scenario.obstacle_kind, detector=args.vision,
                         detector_options=parse_options(args.detector_option, flag="--detector-option"))
@@ -123,12 +148,19 @@ def run(args) -> int:
 
         collector = FrameCollector(every=3)
     progress = _Progress(f"{formation.kind} on {scenario.name}", args.quiet)
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, _stop_handler(stop)) for sig in (signal.SIGINT, signal.SIGTERM)}
+    print(f"cellgrip run: {formation.kind} on {scenario.name} (Ctrl-C stops it: traps parked, laser off)", file=sys.stderr,
+          flush=True)
     try:
         result = episodes.run_episode(scenario, formation, planner=args.planner, controller=args.controller, seed=args.seed,
                                       config=cfg, world=world, progress=progress, on_vision_frame=collector,
-                                      record=args.record, rig=args.rig, realtime=args.realtime)
+                                      record=args.record, rig=args.rig, realtime=args.realtime, faults=faults,
+                                      stop_event=stop)
     finally:
         progress.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     rec = result.record
     if args.json == "-":
         print(json.dumps(rec.to_dict(), indent=2))
@@ -155,4 +187,10 @@ def run(args) -> int:
                  args.record):
         if path:
             print(f"  wrote {path}", file=sys.stderr)
+    for ev in rec.safety_events:
+        off = "-" if ev["t_laser_off_s"] is None else f"{ev['t_laser_off_s']:.3f} s"
+        print(f"  safety: {ev['cause']} at {ev['t_fault_s']:.3f} s, seen {ev['t_seen_s']:.3f} s, frozen "
+              f"{ev['t_frozen_s']:.3f} s, laser off {off}")
+    if rec.outcome == "user_stop":
+        return 130  # (the shell's code for an interrupt)
     return 0 if rec.success else 1
