@@ -7,10 +7,12 @@ each::
     python benchmarks/bench_safety.py [--rig simulated|slmsuite-sim] [--realtime] [--formation G4]
 
 Keys: ``fault``, ``outcome``, ``seen_after_s`` / ``frozen_after_s`` / ``laser_off_after_s`` (from
-the fault, s of the rig clock), ``frozen_target_s`` (the moment the fault can be seen — the
-frame timeout for a stall, else the fault itself — plus one SLM tick), ``laser_off_target_s``
-(the freeze plus the set laser-off time, ± one tick), whether both were met, and the largest
-trap jump (µm) and total power (W) that reached the backend against the rig's limits.
+the fault, s of the rig clock; the traps are frozen from the tick the last accepted command
+lands on, which may come before the fault is seen), ``frozen_target_s`` (the moment the loop
+saw the fault — for a stall once the frame timeout has passed, for a hung planner at its
+deadline — plus one SLM tick), ``laser_off_target_s`` (the freeze plus the set laser-off time,
+± one tick), whether both were met, and the largest trap jump (µm) and total power (W) that
+reached the backend.
 """
 
 from __future__ import annotations
@@ -40,9 +42,6 @@ def main(argv=None) -> int:
         rec = res.record
         ev = rec.safety_events[0]
         tick = 1.0 / 15.0
-        visible = args.at
-        if kind in ("camera_stall", "planner_hang"):  # visible once the frame timeout or the planner deadline has passed
-            visible = ev["t_seen_s"]
         frozen = ev["t_frozen_s"] - args.at
         off = ev["t_laser_off_s"] - args.at
         off_set = 0.0 if kind == "driver_error" else cfg.laser_off_after_s
@@ -50,8 +49,8 @@ def main(argv=None) -> int:
             "fault": kind, "rig": args.rig, "realtime": args.realtime, "formation": args.formation,
             "outcome": rec.outcome, "seen_after_s": round(ev["t_seen_s"] - args.at, 4),
             "frozen_after_s": round(frozen, 4), "laser_off_after_s": round(off, 4),
-            "frozen_target_s": round(visible - args.at + tick, 4),
-            "frozen_ok": ev["t_frozen_s"] <= visible + tick + 1e-9,
+            "frozen_target_s": round(ev["t_seen_s"] - args.at + tick, 4),
+            "frozen_ok": ev["t_frozen_s"] <= ev["t_seen_s"] + tick + 1e-9,
             "laser_off_target_s": round(ev["t_frozen_s"] - args.at + off_set, 4),
             "laser_off_ok": abs(ev["t_laser_off_s"] - ev["t_frozen_s"] - off_set) <= tick + 1e-9,
             "backend_max_jump_um": round(rec.backend_max_jump_um, 4), "backend_max_power_w": round(rec.backend_max_power_w, 4),

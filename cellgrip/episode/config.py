@@ -164,7 +164,7 @@ class EpisodeConfig(Settings):
     estimator_options: Mapping[str, Any] = option({}, "the estimator's own options")
     log_every: int = option(1, "record the time series every this many control cycles", ge=1)
     contact_guard: bool = option(False, "hold or step aside when a command would close a gap to an obstacle")
-    guard_margin_um: float = option(0.05, "smallest gap a command may close to, grown obstacles, µm", ge=0)
+    guard_margin_um: float = option(0.3, "smallest gap a command may close to, grown obstacles, µm", ge=0)
     guard_k_sigma: float = option(1.0, "obstacles grow by this many rms diffusion lengths over the latency", ge=0)
     guard_replan_s: float = option(1.0, "a formation the guard has held this long replans, s", gt=0)
     frame_timeout_periods: float = option(5.0, "no frame for this many frame periods freezes the traps", gt=0)

@@ -253,11 +253,11 @@ class EpisodeRunner:
         return self.rig.time_s - self.state.t_start_s
 
     def trip(self, cause: str, detail: str, fault_s: float | None = None) -> None:
-        """Freeze the traps (no more commands: they stay where the last accepted one puts them)."""
+        """Freeze the traps: no more commands, so they stay where the last accepted one put them,
+        from the tick it lands on (the event's ``t_frozen_s``; earlier than now when the loop
+        sent nothing while it could not see the fault, e.g. waiting for a frame)."""
         st = self.state
-        now = self.now_s()
-        frozen = max(now, st.committed_tick_s - st.t_start_s)
-        self.watchdog.trip(cause, detail, now, frozen, fault_s)
+        self.watchdog.trip(cause, detail, self.now_s(), st.committed_tick_s - st.t_start_s, fault_s)
 
     def laser_off(self, cause: str, detail: str) -> None:
         """Laser to zero and traps off now (:meth:`~cellgrip.hardware.TweezersRig.emergency_stop`);
