@@ -586,6 +586,19 @@ class PhysicalParams(Settings):
         """Per-trap power at the sample for an equal split: η_sample · η_hologram(n) · P / n, W."""
         return self.sample_efficiency * self.hologram_efficiency(n_traps, kind) * total_laser_power_w / n_traps
 
+    def calibrated(self, document) -> "PhysicalParams":
+        """These parameters with a ``stiffness`` calibration (docs/calibration.md) applied: the
+        sample efficiency that makes :meth:`trap_stiffness_pn_um` at the centre of the field equal
+        the measured stiffness per laser watt of one of the calibration's ``traps`` traps."""
+        import dataclasses
+
+        fit = document["fit"]
+        if document["calibration"]["kind"] != "stiffness":
+            raise ValueError(f"PhysicalParams.calibrated needs a stiffness calibration; got {document['calibration']['kind']!r}")
+        per_w = float(fit["per_w_pn_um"])
+        model = self.trap_stiffness_pn_um(float(self.sample_power_w(np.ones(int(fit["traps"])))[0]))
+        return dataclasses.replace(self, sample_efficiency=self.sample_efficiency * per_w / model)
+
     def sample_power_w(self, laser_powers_w, kind: str | None = None) -> np.ndarray:
         """Power at the sample of each trap given the laser power assigned to each, W.
 

@@ -180,6 +180,16 @@ class TweezersRig(ABC):
         self._last_read_t_s = -math.inf
         self._closed = False
         self._sent: np.ndarray | None = None  # the last positions handed to the backend
+        self.trap_map = None
+        """The calibrated :class:`~cellgrip.calibration.TrapMap` (commanded → landed), or ``None``:
+        commands go to the backend pre-distorted by its inverse so that traps land where asked."""
+        self.camera_map = None
+        """The calibrated camera map ``(M (2, 2), b (2,))`` (detected = M · true + b), or ``None``:
+        every frame's detections are mapped back through its inverse."""
+        self.power_map = None
+        """The calibrated :class:`~cellgrip.calibration.PowerMap`, or ``None``: each trap's power
+        is divided by its relative power there (the total kept) so that traps of equal
+        command hold equally."""
         self.backend_max_jump_um = 0.0
         """Largest jump of one trap between two commands handed to the backend, µm."""
         self.backend_max_power_w = 0.0
@@ -242,9 +252,36 @@ class TweezersRig(ABC):
         self._check_step(q)
         apply_at = lim.next_tick_s(now + self.command_lead_s)
         self._book_sent(q, pw)
-        self._set_traps_hw(q.copy(), pw.copy(), apply_at)
+        self._set_traps_hw(*self._device_command(q, pw), apply_at)
         self._pending = (apply_at, q, pw)
         return apply_at
+
+    def use_calibration(self, document) -> None:
+        """Load a calibration document (:func:`cellgrip.calibration.load_calibration`): a
+        ``traps`` one sets :attr:`trap_map`, a ``pixels`` one :attr:`camera_map`, a
+        ``stiffness`` one :attr:`power_map`."""
+        from ..calibration import PowerMap, TrapMap
+
+        kind = document["calibration"]["kind"]
+        if kind == "traps":
+            self.trap_map = TrapMap.from_dict(document["fit"])
+        elif kind == "stiffness":
+            self.power_map = PowerMap.from_dict(document["fit"]["power_map"])
+        elif kind == "pixels":
+            fit = document["fit"]
+            self.camera_map = (np.asarray(fit["matrix"], float), np.asarray(fit["offset_um"], float))
+
+    def _device_command(self, q: np.ndarray, pw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """What the backend is handed for the validated traps ``q`` and powers ``pw``: with a
+        calibration, positions pre-distorted and powers evened out across the field."""
+        if not len(q):
+            return q.copy(), pw.copy()
+        if self.power_map is not None and pw.sum() > 0:
+            even = pw / self.power_map.factor(q)
+            pw = even * (pw.sum() / even.sum())  # (the total, checked against the cap, kept)
+        if self.trap_map is not None:
+            q = self.trap_map.inverse(q)
+        return q.copy(), pw.copy()
 
     def _book_sent(self, q: np.ndarray, pw: np.ndarray) -> None:
         """Keep the largest jump and total power of the commands handed to the backend."""
@@ -272,6 +309,11 @@ class TweezersRig(ABC):
             raise RuntimeError(f"rig frames went back in time: {m.t_s} s after {self._last_read_t_s} s")
         self._last_read_t_s = m.t_s
         self._settle(self.time_s)
+        if self.camera_map is not None and len(m.positions):
+            import dataclasses
+
+            mat, off = self.camera_map
+            m = dataclasses.replace(m, positions=np.linalg.solve(mat, (np.asarray(m.positions) - off).T).T)
         return m
 
     @property
@@ -331,6 +373,17 @@ class TweezersRig(ABC):
         """Largest light intensity reached inside a cell of the sample so far, W/µm²; ``None``:
         not measured."""
         return None
+
+    def fast_track(self, duration_s: float, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+        """Positions from a fast detector (a QPD, a camera region of interest) for the stiffness
+        calibration: ``(t_s (T,), positions_um (T, N, 2))`` over ``duration_s`` at ``rate_hz``.
+
+        Raises
+        ------
+        NotImplementedError
+            For a rig without one (the default).
+        """
+        raise NotImplementedError(f"{type(self).__name__} has no fast position detector")
 
     def emergency_stop(self) -> None:
         """Laser power to zero and every trap off, now (not at the next tick); never raises.

@@ -146,9 +146,13 @@ class SimulatedRig(TweezersRig):
     def __init__(self, simulator: Simulator, limits: RigLimits | None = None, camera: Camera | None = None,
                  seed: int | None = None, dose_interval_s: float = 0.005,
                  slm_switching: SlmSwitching | None = None, particle_index: Mapping[str, int] | None = None,
-                 vision=None):
+                 vision=None, trap_map=None, power_map=None):
         super().__init__(limits)
         self.vision = vision
+        self.true_trap_map = trap_map
+        """Where a command really lands (a :class:`~cellgrip.calibration.TrapMap`; ``None``: where commanded)."""
+        self.true_power_map = power_map
+        """How the trap power really varies across the field (a :class:`~cellgrip.calibration.PowerMap`; ``None``: flat)."""
         if slm_switching is not None:
             if not isinstance(slm_switching, SlmSwitching):
                 raise TypeError(f"slm_switching must be a SlmSwitching or None; got {type(slm_switching).__name__}")
@@ -218,8 +222,34 @@ class SimulatedRig(TweezersRig):
         return self._clock
 
     def _set_traps_hw(self, positions_um, powers_w, apply_at_s) -> None:
+        if self.true_trap_map is not None and len(positions_um):
+            positions_um = self.true_trap_map.apply(positions_um)
+        if self.true_power_map is not None and len(positions_um):
+            powers_w = powers_w * self.true_power_map.factor(positions_um)
         self._schedule = [s for s in self._schedule if s[0] < apply_at_s - 1e-12]
         self._schedule.append((apply_at_s, positions_um, powers_w, None))
+
+    def fast_track(self, duration_s: float, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+        """A fast position detector (a QPD, a camera region of interest): the true positions of
+        every particle sampled at ``rate_hz`` for ``duration_s``, without detection noise.
+
+        The rig clock moves on by ``duration_s``; the frames of that time are not delivered and
+        no exposure dose is booked meanwhile.
+
+        Returns
+        -------
+        t_s, positions_um
+            ``(T,)`` times, s, and ``(T, N, 2)`` positions, µm.
+        """
+        if not (rate_hz > 0 and duration_s * rate_hz >= 2):
+            raise ValueError(f"fast_track needs rate_hz > 0 and at least 2 samples; got {duration_s!r} s at {rate_hz!r} Hz")
+        self._advance(max([self._clock] + [s[0] for s in self._schedule]))  # every command shown
+        traj = self.simulator.run(duration_s, record_every_s=1.0 / rate_hz)
+        self._clock = self.simulator.t
+        self._snapshots.clear()
+        self._next_frame = int(math.floor(self._clock * self.camera.frame_rate_hz + 1e-9)) + 1
+        self._next_dose_t = max(self._next_dose_t, self._clock)
+        return traj.t, traj.positions
 
     def _emergency_stop_hw(self) -> None:
         """Every trap off at the rig clock, applied to the simulator at once."""

@@ -110,6 +110,10 @@ class FrameCamera(Settings):
         σ of the membrane ring, cell radii. 0.06.
     cell_aspect
         Long over short axis of a cell's outline (area kept). 1.0 (round).
+    rotation_deg
+        Rotation of the sensor's axes against the sample's, degrees (about the frame's centre):
+        the frame shows the sample turned by minus this. 0 (aligned); a detector that assumes
+        aligned axes then needs the camera calibration (docs/calibration.md).
     """
 
     component: ClassVar[str] = "frames"
@@ -138,11 +142,25 @@ class FrameCamera(Settings):
     cell_membrane: float = option(0.18, "depth of a cell's dark membrane ring, relative", ge=0, lt=1)
     cell_membrane_sigma: float = option(0.06, "sigma of a cell's membrane ring, cell radii", gt=0, le=0.3)
     cell_aspect: float = option(1.0, "long over short axis of a cell's outline", ge=1, le=3)
+    rotation_deg: float = option(0.0, "rotation of the sensor's axes against the sample's, degrees", ge=-180, le=180)
 
     def check(self) -> None:
         if self.bead_rim_rho + 3 * self.bead_rim_sigma > RHO_MAX:
             raise OptionError(f"frames: options bead_rim_rho + 3 bead_rim_sigma must be <= {RHO_MAX} bead radii; "
                               f"got {self.bead_rim_rho!r} + 3 x {self.bead_rim_sigma!r}")
+
+    def _sensor_frame(self, pos, velocities_um_s, orientations_rad):
+        """Positions (velocities, orientations) as the rotated sensor sees them."""
+        t = -np.radians(self.rotation_deg)
+        r = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+        x0, y0, x1, y1 = self.grid.field_of_view_um
+        c = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+        pos = c + (pos - c) @ r.T
+        if velocities_um_s is not None:
+            velocities_um_s = np.asarray(velocities_um_s, float).reshape(-1, 2) @ r.T
+        if orientations_rad is not None:
+            orientations_rad = np.asarray(orientations_rad, float) + t
+        return pos, velocities_um_s, orientations_rad
 
     @property
     def grid(self) -> PixelGrid:
@@ -189,6 +207,8 @@ class FrameCamera(Settings):
         Parameters are those of :meth:`render`.
         """
         pos = np.asarray(positions_um, float).reshape(-1, 2)
+        if self.rotation_deg:
+            pos, velocities_um_s, orientations_rad = self._sensor_frame(pos, velocities_um_s, orientations_rad)
         n = len(pos)
         rad = np.asarray(radii_um, float).reshape(-1)
         kinds = tuple(kinds)

@@ -18,6 +18,7 @@ from cellgrip.errors import CellgripError, NoPathError
 SUBCOMMANDS = {
     "plan": "plan a collision-free transport path",
     "run": "run one closed-loop transport episode",
+    "calibrate": "calibrate the rig (trap map, stiffness, power map) and show calibration files",
     "replay": "re-run detection, estimation and control on an episode recording and report what differs",
     "figures": "reproduce a figure or table of the paper",
     "demo": "the main job: Fig. 2, Fig. 5, closed-loop episodes, one on camera frames with its overlay movie",
