@@ -52,6 +52,8 @@ nav:
   - Hardware and plug-ins:
       - Hardware: hardware.md
       - Holography: holography.md
+      - Calibration: calibration.md
+      - Failing safe: safety.md
       - Plug-ins: plugins.md
   - Physics: physics.md
   - Vision: vision.md

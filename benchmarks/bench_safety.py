@@ -33,7 +33,17 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--at", type=float, default=5.0, help="fault time, s after the first frame (default 5)")
     ap.add_argument("--faults", default=",".join(FAULTS))
+    ap.add_argument("--blas-threads", type=int, default=1,
+                    help="BLAS threads (default 1: in real time the hologram's worker thread and the loop share the cores)")
     args = ap.parse_args(argv)
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(args.blas_threads):
+        _run(args)
+    return 0
+
+
+def _run(args) -> None:
     scenario = "fig5" if args.rig == "simulated" else "slm-strip"
     cfg = EpisodeConfig(planner_timeout_s=1.0)
     for kind in args.faults.split(","):
@@ -56,7 +66,6 @@ def main(argv=None) -> int:
             "backend_max_jump_um": round(rec.backend_max_jump_um, 4), "backend_max_power_w": round(rec.backend_max_power_w, 4),
         }
         print(json.dumps(line), flush=True)
-    return 0
 
 
 if __name__ == "__main__":

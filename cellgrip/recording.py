@@ -149,8 +149,10 @@ class EpisodeRecorder:
         self.clock_start_s = float(rig.time_s)
         read, set_traps = rig.read, rig.set_traps
 
-        def recorded_read() -> Measurement:
-            m = read()
+        def recorded_read(timeout_s: float | None = None) -> Measurement | None:
+            m = read(timeout_s)
+            if m is None:  # no frame within the watchdog's timeout: nothing to record
+                return None
             self.reads.append((m, float(rig.time_s)))
             truth = getattr(rig, "last_frame_positions_um", None)
             if truth is not None:

@@ -94,6 +94,17 @@ def run_episode(
                          estimator_options)
     world = _world(sc, world, events)
     rig, hook = _simulated(rig, sc, f, seed, world, realtime, on_vision_frame)
+    try:
+        return _recorded(record, rig, hook, sc, f, planner, cfg, seed, world,
+                         progress=progress, faults=faults, stop_event=stop_event)
+    finally:
+        rig.close()
+
+
+def _recorded(record, rig, hook, sc: Scenario, f: Formation, planner: str, cfg: EpisodeConfig, seed: int,
+              world: WorldConfig, **options) -> EpisodeResult:
+    """The episode on ``rig``, written to the recording ``record`` (a path, or ``None``: none;
+    an episode that fails writes none)."""
     recorder = None
     try:
         if record is not None:
@@ -101,8 +112,8 @@ def run_episode(
 
             recorder = EpisodeRecorder(record)
             recorder.attach(rig)
-        result = _run_episode(rig, sc, f, planners.get_planner(planner), cfg, seed=seed, on_frame=hook,
-                              progress=progress, world=world, faults=faults, stop_event=stop_event)
+        result = _run_episode(rig, sc, f, planners.get_planner(planner), cfg, seed=seed, on_frame=hook, world=world,
+                              **options)
         if recorder is not None:
             recorder.finish(result, scenario=sc, formation=f, planner=planner, seed=seed, config=cfg, world=world,
                             events_applied=hook.applied)
@@ -111,7 +122,6 @@ def run_episode(
     finally:
         if recorder is not None:
             recorder.abort()
-        rig.close()
 
 
 def _world(sc: Scenario, world: WorldConfig | None, events: Sequence[ScriptedEvent]) -> WorldConfig:

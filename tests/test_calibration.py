@@ -64,11 +64,25 @@ def test_traps_calibration_within_a_tenth_of_a_pixel_and_loading_it_puts_traps_w
     assert np.hypot(*(landed - asked).T).max() < 0.1 * PX
 
 
-def test_pixel_size_within_half_a_percent_and_orientation():
+def test_pixel_size_within_half_a_percent_and_orientation_and_loading_it():
     with camera_rig(seed=1) as rig:
         res = calibrate_pixels(rig, (75.0, 60.0), frames=20)
     assert NOMINAL_PIXEL_UM / res.scale == pytest.approx(TRUE_PIXEL_UM, rel=0.005)
     assert res.rotation_deg == pytest.approx(TRUE_CAMERA_ROTATION_DEG, abs=0.2)
+    # a rig that loads it reports detections in the sample's frame: a bead 40 µm off the centre,
+    # about 1.2 µm off to the uncalibrated camera, is found within 0.1 µm
+    doc = calibration_document("pixels", "simulated", {"matrix": res.matrix, "offset_um": res.offset_um}, {})
+    errors = {}
+    for loaded in (False, True):
+        with camera_rig(centre_um=(115.0, 60.0), seed=2) as rig:
+            if loaded:
+                rig.use_calibration(doc)
+            err = []
+            for _ in range(10):
+                m = rig.read()
+                err.append(m.positions[0] - rig.last_frame_positions_um[0])  # (the bead's true place at the frame)
+            errors[loaded] = float(np.hypot(*np.mean(err, axis=0)))
+    assert errors[True] < 0.1 and errors[False] > 0.5
 
 
 def test_psd_fit_with_aliasing_recovers_an_exact_ornstein_uhlenbeck_track():
@@ -200,3 +214,13 @@ def test_slmsuite_fourier_calibration_puts_the_engines_traps_where_asked(tmp_pat
             assert err.max() > 1.0
     with pytest.raises(CalibrationError, match="not \\(1024, 1024\\)"):
         fourier_map_of(doc, SlmOptics(width_px=1024, height_px=1024))
+
+
+def test_physics_loads_a_stiffness_calibration():
+    p = PhysicalParams()
+    doc = {"calibration": {"kind": "stiffness"}, "fit": {"per_w_pn_um": 5.0, "traps": 9}}
+    cal = p.calibrated(doc)
+    assert cal.trap_stiffness_pn_um(float(cal.sample_power_w(np.ones(9))[0])) == pytest.approx(5.0)
+    assert cal.temperature_k == p.temperature_k and cal.sample_efficiency != p.sample_efficiency
+    with pytest.raises(ValueError, match="stiffness calibration"):
+        p.calibrated({"calibration": {"kind": "traps"}, "fit": {}})

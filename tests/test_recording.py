@@ -175,12 +175,23 @@ def test_a_failed_episode_leaves_no_file(tmp_path, monkeypatch):
     assert os.listdir(tmp_path) == []
     monkeypatch.undo()
 
+
+
+def test_an_interrupted_episode_is_recorded_as_a_user_stop(tmp_path):
+    # Ctrl-C parks the traps and switches the laser off; the episode ends as user_stop and its
+    # recording is written like any other's
+    path = tmp_path / "ep.h5"
+
     def stop(t, budget):
         raise KeyboardInterrupt
 
-    with pytest.raises(KeyboardInterrupt):
-        run_episode(_short(), "G4", seed=1, record=path, progress=stop)
-    assert os.listdir(tmp_path) == []
+    res = run_episode(_short(), "G4", seed=1, record=path, progress=stop)
+    assert res.record.outcome == "user_stop" and res.record.safety_events[0]["cause"] == "user_stop"
+    assert os.listdir(tmp_path) == ["ep.h5"]
+    import h5py
+
+    with h5py.File(path) as f:
+        assert len(f.keys()) > 0
 
 
 def _cli(*args, cwd):

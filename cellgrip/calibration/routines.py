@@ -179,7 +179,7 @@ def move_traps(rig, target_um, powers_w) -> None:
             rig.read()
 
 
-def calibrate_pixels(rig, centre_um, step_um: float = 2.0, steps: int = 3, power_w: float = 0.2, frames: int = 30,
+def calibrate_pixels(rig, centre_um, step_um: float = 5.0, steps: int = 4, power_w: float = 0.2, frames: int = 30,
                      settle_frames: int = 10) -> PixelsResult:
     """The camera's scale and orientation from one trapped bead stepped by known distances.
 

@@ -20,7 +20,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..control import Controller, ControllerContext, TrapCommand, make_controller
-from ..errors import NoPathError, RigFault, RigLimitError
+from ..errors import NoPathError, OptionError, RigFault, RigLimitError
 from ..estimation import Estimator, make_estimator
 from ..formations import Formation
 from ..hardware.base import TweezersRig
@@ -117,8 +117,6 @@ class EpisodeRunner:
         self._hang_at_s = first_time(self.faults, "planner_hang")
         self._dose_seen = (math.nan, 0.0)  # (rig time, booked dose) at the latest dose check
         if cfg.max_dose_j_um2 is not None and rig.cell_dose_j_um2 is None:
-            from ..errors import OptionError
-
             raise OptionError("max_dose_j_um2 needs a rig that books the cell's exposure dose; "
                               f"{type(rig).__name__} reports none")
         self.context = controller_context(rig, scenario, formation, cfg)
@@ -147,6 +145,7 @@ class EpisodeRunner:
         self.config_hash = config_hash(self.payload())
         self.state: EpisodeState | None = None
         self._why = ""  # the detail of the latest step that failed
+        self._stalled = False  # the latest read found no frame in time
         self._t_laser_off_s: float | None = None
 
     def payload(self) -> dict:
@@ -237,6 +236,7 @@ class EpisodeRunner:
         """Traps frozen: read frames and estimate; resume when the fault clears, switch the laser
         off when it has not within ``laser_off_after_s``."""
         w, st = self.watchdog, self.state
+        before = self.now_s()
         why = self.measure() or self.estimate()
         now = self.now_s()
         cause = w.open.cause
@@ -244,7 +244,8 @@ class EpisodeRunner:
             w.clear(now)
             return
         self.check_dose()
-        if st.outcome is None and w.laser_due(now):
+        if st.outcome is None and (w.laser_due(now) or now <= before):
+            # (a rig whose clock stands still while its frames fail cannot wait for the fault to clear)
             self.laser_off(cause, w.open.detail)
 
     # -- safety ------------------------------------------------------------------------------------
@@ -469,9 +470,9 @@ class EpisodeRunner:
 
     def guarded(self, cmd: TrapCommand) -> TrapCommand:
         """``cmd``, or the hold or step aside of the contact guard when it would close a gap to
-        the obstacles the path is checked against (the controller is told)."""
-        _, traps_now, state_now = self.state.commands[-1]
+        an estimated obstacle (the controller is told)."""
         st = self.state
+        _, traps_now, state_now = st.commands[-1]
         est = st.estimate
         out = self.guard.filter(cmd, state_now, traps_now, est.cell, est.beads, est.obstacles)
         if out is not cmd:
@@ -544,12 +545,13 @@ class EpisodeRunner:
             return "detector_error"
         if m is None:
             self._why = f"no camera frame for {timeout:.3f} s ({self.cfg.frame_timeout_periods:g} frame periods)"
+            self._stalled = True
             return "camera_stall"
         if self.on_frame is not None:
             self.on_frame(m.t_s)
-        dt = m.t_s - st.prev_frame_s
-        if dt > 0 and (st.frame_period_s is None or dt < 1.5 * st.frame_period_s):  # (not the gap of a stall)
-            st.frame_period_s = dt
+        if m.t_s > st.prev_frame_s and not self._stalled:  # (the gap after a stall is no frame period)
+            st.frame_period_s = m.t_s - st.prev_frame_s
+        self._stalled = False
         st.prev_frame_s = m.t_s
         st.measurement = m
         self.books.frames += 1

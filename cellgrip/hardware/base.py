@@ -31,6 +31,7 @@ efficiencies (:meth:`cellgrip.physics.PhysicalParams.sample_power_w`).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -270,6 +271,8 @@ class TweezersRig(ABC):
         elif kind == "pixels":
             fit = document["fit"]
             self.camera_map = (np.asarray(fit["matrix"], float), np.asarray(fit["offset_um"], float))
+        else:
+            raise ValueError(f"unknown calibration kind {kind!r}; valid: traps, pixels, stiffness")
 
     def _device_command(self, q: np.ndarray, pw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """What the backend is handed for the validated traps ``q`` and powers ``pw``: with a
@@ -310,8 +313,6 @@ class TweezersRig(ABC):
         self._last_read_t_s = m.t_s
         self._settle(self.time_s)
         if self.camera_map is not None and len(m.positions):
-            import dataclasses
-
             mat, off = self.camera_map
             m = dataclasses.replace(m, positions=np.linalg.solve(mat, (np.asarray(m.positions) - off).T).T)
         return m

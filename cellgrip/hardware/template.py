@@ -5,6 +5,12 @@
 the laser-energy books. A backend only talks to the hardware. Nothing here is imported by
 cellgrip; the class below raises until it is filled in.
 
+Two more hooks matter for failing safe (docs/safety.md): ``_emergency_stop_hw()`` (laser to
+zero and traps off now; the default only shows an empty hologram) and
+``_read_within_hw(timeout_s)`` (a frame, or ``None`` when none comes in time; the default blocks,
+so the watchdog cannot see a stalled camera). A backend with a fast position detector (a QPD)
+overrides ``fast_track(duration_s, rate_hz)`` for the stiffness calibration (docs/calibration.md).
+
 Beyond the hooks, a backend tells what else it knows of its sample by overriding the report
 methods of :class:`~cellgrip.hardware.TweezersRig` (each returns ``None`` unless overridden):
 ``physics()`` (a :class:`~cellgrip.physics.PhysicalParams`: the estimator then models the beads
@@ -75,6 +81,17 @@ class TemplateRig(TweezersRig):
     def _close_hw(self) -> None:
         # turn the traps off and release the SLM and camera
         pass
+
+    def _emergency_stop_hw(self) -> None:
+        # the watchdog's last resort (TweezersRig.emergency_stop calls it, never raising past it):
+        # laser power to zero through the laser's own driver first, then a blank hologram; do not
+        # wait for an SLM tick. The default only shows an empty hologram through _set_traps_hw.
+        raise NotImplementedError("set the laser to 0 W now, then blank the SLM")
+
+    def _read_within_hw(self, timeout_s: float) -> Measurement | None:
+        # like _read_hw, but return None when no frame comes within timeout_s: the watchdog sees
+        # a stalled camera (the default blocks in _read_hw)
+        raise NotImplementedError("grab a frame with a timeout (e.g. the SDK's wait-for-frame timeout)")
 
     # -- reports: override those the rig can give (the base class returns None) ----------------
     def measurement_noise_um(self) -> float | None:
