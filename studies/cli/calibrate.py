@@ -15,8 +15,6 @@ import numpy as np
 
 from cellgrip.errors import OptionError
 
-PIXEL_UM = 0.1875  # the simulated camera's pixel (FrameCamera's default), for errors in pixels
-
 
 def add_parser(sub):
     p = sub.add_parser("calibrate", help="calibrate the rig: trap map, camera pixels, trap stiffness and power map",
@@ -111,7 +109,7 @@ def _traps(args):
     if args.rig == "slmsuite-sim":
         return _fourier(args)
     from cellgrip.calibration import calibrate_traps, calibration_document, grid_points
-    from cellgrip.calibration.simulated import FIELD_OF_VIEW_UM, TRUE_TRAP_MAP, calibration_rig
+    from cellgrip.calibration.simulated import FIELD_OF_VIEW_UM, TRUE_PIXEL_UM, TRUE_TRAP_MAP, calibration_rig
 
     nx, ny = args.grid or (6, 5)
     pts = grid_points(FIELD_OF_VIEW_UM, nx, ny, 15.0)
@@ -124,7 +122,7 @@ def _traps(args):
     dense = grid_points(FIELD_OF_VIEW_UM, 31, 25, 15.0)  # over the calibrated region
     err = np.hypot(*(m.apply(dense) - TRUE_TRAP_MAP.apply(dense)).T)
     truth = {"map_max_error_um": float(err.max()), "map_rms_error_um": float(np.sqrt(np.mean(err**2))),
-             "map_max_error_px": float(err.max() / PIXEL_UM), "pixel_um": PIXEL_UM,
+             "map_max_error_px": float(err.max() / TRUE_PIXEL_UM), "pixel_um": TRUE_PIXEL_UM,
              "rotation_error_deg": m.rotation_deg - TRUE_TRAP_MAP.rotation_deg,
              "scale_error": m.scale / TRUE_TRAP_MAP.scale - 1.0,
              "radial_error_per_um2": m.radial_per_um2 - TRUE_TRAP_MAP.radial_per_um2}
