@@ -101,8 +101,6 @@ def calibrate_fourier(cameraslm, optics: SlmOptics, camera_pixel_um: float, came
         cal = cameraslm.calibrations["fourier"]
         m, b = np.asarray(cal["M"], float), np.asarray(cal["b"], float).reshape(2)
         fmap = fourier_map_from_slmsuite(m, b, optics, camera_pixel_um, camera_origin_um)
-    except CalibrationError:
-        raise
     except Exception as exc:  # slmsuite raises what its fit meets
         raise CalibrationError(f"slmsuite's Fourier calibration failed: {type(exc).__name__}: {exc}") from None
     return fmap, {"M": m, "b": b, "wall_s": time.perf_counter() - t0}
@@ -111,8 +109,6 @@ def calibrate_fourier(cameraslm, optics: SlmOptics, camera_pixel_um: float, came
 def fourier_map_of(document, optics: SlmOptics) -> FourierMap:
     """The :class:`FourierMap` of a ``traps`` calibration made on an slmsuite backend, for an
     SLM of ``optics.shape`` (a file for another SLM shape is refused)."""
-    from .file import CalibrationError
-
     head, fit = document["calibration"], document["fit"]
     if head["kind"] != "traps" or "fourier_matrix" not in fit:
         raise CalibrationError("the hologram engine needs a traps calibration made on an slmsuite backend "

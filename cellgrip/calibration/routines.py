@@ -89,10 +89,11 @@ def calibrate_traps(rig, points_um, power_w: float | None = None, frames: int = 
         When fewer than the fit needs were detected in at least half the frames.
     """
     from scipy.optimize import linear_sum_assignment
+    from scipy.spatial.distance import cdist
 
     pts = np.asarray(points_um, float).reshape(-1, 2)
     if max_offset_um is None:
-        d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
+        d = cdist(pts, pts)
         max_offset_um = 0.4 * float(d[d > 0].min())
     if power_w is None:
         power_w = min(0.1, 0.9 * rig.limits.max_total_power_w / len(pts))
@@ -105,7 +106,7 @@ def calibrate_traps(rig, points_um, power_w: float | None = None, frames: int = 
         det = np.asarray(m.positions, float).reshape(-1, 2)
         if not len(det):
             continue
-        cost = np.hypot(*(pts[:, None, :] - det[None, :, :]).transpose(2, 0, 1))
+        cost = cdist(pts, det)
         rows, cols = linear_sum_assignment(cost)
         ok = cost[rows, cols] <= max_offset_um
         sums[rows[ok]] += det[cols[ok]]

@@ -24,6 +24,13 @@ from ..formations import Formation
 from .state import GroundTruth
 
 
+def pair_gaps(centres_um, radii_um, other_um, other_radii_um) -> np.ndarray:
+    """``(k, m)`` surface gaps between ``k`` discs (centres ``(k, 2)``, radii ``(k,)``) and ``m``
+    others (``(m, 2)``, ``(m,)``), µm (negative: overlapping)."""
+    d = np.asarray(centres_um, float)[:, None, :] - np.asarray(other_um, float)[None, :, :]
+    return np.hypot(d[..., 0], d[..., 1]) - np.asarray(radii_um, float)[:, None] - np.asarray(other_radii_um, float)[None, :]
+
+
 @dataclass
 class Contact:
     """One contact of a grip particle with an obstacle.
@@ -93,8 +100,7 @@ class ContactBook:
             self._history.popleft()
         if not len(obs):
             return
-        d = grip[:, None, :] - obs[None, :, :]
-        gaps = np.hypot(d[..., 0], d[..., 1]) - radii[tr.grip_index][:, None] - radii[tr.obstacle_index][None, :]
+        gaps = pair_gaps(grip, radii[tr.grip_index], obs, radii[tr.obstacle_index])
         touching = set(zip(*np.nonzero(gaps < 0.0)))
         for key in list(self._open):
             if key not in touching:
@@ -162,9 +168,7 @@ class ContactGuard:
 
     def _gaps(self, cell: np.ndarray, beads: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
         """``(k, m)`` gaps of the cell and beads to the grown obstacles, µm."""
-        c = np.vstack([cell[None, :], beads])
-        d = c[:, None, :] - obstacles[None, :, :2]
-        return np.hypot(d[..., 0], d[..., 1]) - self._radii[:, None] - (obstacles[None, :, 2] + self.grow_um)
+        return pair_gaps(np.vstack([cell[None, :], beads]), self._radii, obstacles[:, :2], obstacles[:, 2] + self.grow_um)
 
     def _closing(self, new: np.ndarray, now: np.ndarray) -> tuple[int, int] | None:
         """The (particle, obstacle) pair whose gap the command closes below the margin, if any."""
@@ -210,4 +214,4 @@ class ContactGuard:
                            cmd.waypoint_index, cmd.finished, cmd.bead_deviation_um, cmd.prediction_um)
 
 
-__all__ = ["Contact", "ContactBook", "ContactGuard"]
+__all__ = ["Contact", "ContactBook", "ContactGuard", "pair_gaps"]

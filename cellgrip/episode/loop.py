@@ -108,13 +108,13 @@ class EpisodeRunner:
         self.faults = tuple(faults)
         if any(f.kind in RIG_FAULTS for f in self.faults):
             rig = FaultyRig(rig, self.faults)
-        if first_time(self.faults, "planner_hang") < math.inf:
+        self._hang_at_s = first_time(self.faults, "planner_hang")
+        if self._hang_at_s < math.inf:
             planner = HangingPlanner(planner)
         self.rig, self.scenario, self.formation, self.cfg = rig, scenario, formation, cfg
         self.seed, self.on_frame, self.progress, self.world = seed, on_frame, progress, world
         self.stop_event = stop_event if stop_event is not None else threading.Event()
         self.watchdog = Watchdog(cfg.laser_off_after_s, self.faults)
-        self._hang_at_s = first_time(self.faults, "planner_hang")
         self._dose_seen = (math.nan, 0.0)  # (rig time, booked dose) at the latest dose check
         if cfg.max_dose_j_um2 is not None and rig.cell_dose_j_um2 is None:
             raise OptionError("max_dose_j_um2 needs a rig that books the cell's exposure dose; "
