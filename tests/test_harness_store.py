@@ -60,6 +60,16 @@ def test_resume_runs_only_what_is_not_done_and_growth_runs_only_new_trials(tmp_p
     assert all(a == 1 for _, _, a in trials)
 
 
+def test_a_finished_run_leaves_no_connection_open_so_its_folder_can_be_removed(tmp_path):
+    import threading
+
+    db = tmp_path / "s.db"
+    run_study(_spec(1), db)
+    run_study(_spec(1), db)  # nothing to run: returns at once, before a heartbeat could open the store
+    assert not [t for t in threading.enumerate() if t.name == "study-heartbeat"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.db"]  # WAL and shared memory gone with the last connection
+
+
 def test_changed_spec_is_refused_unless_forced(tmp_path):
     db = tmp_path / "s.db"
     run_study(_spec(2), db)

@@ -165,6 +165,7 @@ def run(store: Store, study_id: int, engine, *, context: Mapping[str, Any] | Non
         raise
     finally:
         beat.stop.set()
+        beat.join()  # its store closed before the caller may move or delete the file
         bar.close()
     summary.wall_s = time.perf_counter() - t0
     return summary
