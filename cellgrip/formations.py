@@ -23,6 +23,18 @@ from the cell centre, i.e. *inside* the cell. We use the reading that satisfies 
 For G2/G3, ``d`` is the distance between the rear beads; for G4/G6 it is the distance from
 the cell centre to each bead (touching at ``d = c``). The paper fixes θ = 0 for G4/G6; the
 generator accepts any θ.
+
+Beyond Table I
+--------------
+* ``heading_deg`` turns the bead pattern about the cell relative to the heading θ (the
+  direction of motion): G3 at 60° trails one bead on the axis with a pair ahead at ±60°, G4 at
+  45° has a bead leading and one trailing on the axis.
+* ``cell`` (a :class:`cellgrip.shapes.CellShape`) grips a non-round cell: each bead goes along
+  its Table I direction (plus the heading) to where it keeps the same margin from the cell's
+  outline as Table I's bead keeps from the round cell of the same area at this spacing
+  (:func:`cellgrip.caging.place_beads`; for a disc this *is* Table I). The state θ is then
+  also the cell's orientation: the cage carries the cell at a fixed angle, and G4/G6 turn it
+  by turning in place (:attr:`Formation.oriented`).
 """
 
 from __future__ import annotations
@@ -34,6 +46,7 @@ import numpy as np
 
 from .errors import FormationError
 from .geometry import Footprint
+from .shapes import CellShape
 
 KINDS = ("G2", "G3", "G4", "G6")
 """Valid formation kinds."""
@@ -89,7 +102,12 @@ class Formation:
         The paper's ``d`` in µm (see the module docstring); ``None`` gives
         :func:`default_spacing` (beads touching the cell). Must lie in :attr:`spacing_range`.
     bead_radius, cell_radius
-        Radii in µm (the paper uses 2.5 µm for both).
+        Radii in µm (the paper uses 2.5 µm for both). With a non-round ``cell`` the cell radius
+        is its equivalent radius (the disc of the same area; the spacing is that disc's).
+    cell
+        The gripped cell's outline; ``None`` (or a disc) is the round cell of ``cell_radius``.
+    heading_deg
+        Turn of the bead pattern about the cell relative to the heading θ, degrees.
 
     Raises
     ------
@@ -101,10 +119,24 @@ class Formation:
     spacing: float | None = None
     bead_radius: float = 2.5
     cell_radius: float = 2.5
+    cell: CellShape | None = None
+    heading_deg: float = 0.0
     _offsets: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         _check_kind(self.kind)
+        if self.cell is not None:
+            if not isinstance(self.cell, CellShape):
+                raise FormationError(f"cell must be a cellgrip.shapes.CellShape; got {self.cell!r}")
+            if self.cell.round:
+                object.__setattr__(self, "cell_radius", self.cell.r_um)
+                object.__setattr__(self, "cell", None)
+            else:
+                object.__setattr__(self, "cell_radius", self.cell.equivalent_radius_um)
+        h = self.heading_deg
+        if isinstance(h, bool) or not isinstance(h, (int, float)) or not math.isfinite(h):
+            raise FormationError(f"heading_deg must be a finite number of degrees; got {h!r}")
+        object.__setattr__(self, "heading_deg", float(h))
         for name in ("bead_radius", "cell_radius"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -124,6 +156,20 @@ class Formation:
         object.__setattr__(self, "spacing", float(d))
         object.__setattr__(self, "_offsets", self._body_offsets())
 
+    @classmethod
+    def for_scenario(cls, kind: str, scenario, **kw) -> "Formation":
+        """The formation ``kind`` gripping ``scenario``'s cell (its ``[cell]`` table, or the
+        round cell); keyword arguments as for the class (``spacing``, ``heading_deg``, ...)."""
+        if scenario.cell is not None:
+            kw["cell"] = scenario.cell
+        return cls(kind, **kw)
+
+    def grips(self, scenario) -> bool:
+        """True when this formation holds ``scenario``'s cell (the same outline)."""
+        if scenario.cell is None:
+            return self.cell is None
+        return self.cell is not None and self.cell.to_dict() == scenario.cell.to_dict()
+
     # -- derived geometry -------------------------------------------------------------------
     @property
     def n(self) -> int:
@@ -141,6 +187,25 @@ class Formation:
         return self.n < 4
 
     @property
+    def oriented(self) -> bool:
+        """True when the cell is not round: its orientation is the state's θ, and a G4/G6 turns
+        it by turning in place (it plans in (x, y, θ) like G2/G3)."""
+        return self.cell is not None
+
+    @property
+    def cell_discs(self) -> np.ndarray:
+        """The cell's discs ``(k, 3)`` ``[x, y, r]`` in the formation frame (θ = 0), µm: the
+        round cell, or the cover of a non-round one."""
+        if self.cell is None:
+            return np.array([[0.0, 0.0, self.cell_radius]])
+        return np.array(self.cell.cover(), dtype=float)
+
+    @property
+    def cell_reach_um(self) -> float:
+        """Largest distance of the cell's outline from its reference point, µm."""
+        return self.cell_radius if self.cell is None else self.cell.reach_um
+
+    @property
     def spacing_range(self) -> tuple[float, float]:
         """Valid spacing ``[lo, hi)`` in µm."""
         return spacing_range(self.kind, self.bead_radius, self.cell_radius)
@@ -149,13 +214,34 @@ class Formation:
     def footprint_radius(self) -> float:
         """Radius in µm of the smallest disc about the cell centre holding cell and beads."""
         reach = np.hypot(self._offsets[:, 0], self._offsets[:, 1]).max() + self.bead_radius
-        return float(max(reach, self.cell_radius))
+        return float(max(reach, self.cell_reach_um))
 
     def body_offsets(self) -> np.ndarray:
         """Bead centres relative to the cell in the formation frame (θ = 0), ``(n, 2)`` µm."""
         return self._offsets.copy()
 
     def _body_offsets(self) -> np.ndarray:
+        table = self._table_one()
+        if self.cell is not None:
+            from .caging import place_beads
+
+            angles = np.arctan2(table[:, 1], table[:, 0]) + math.radians(self.heading_deg)
+            margins = np.hypot(table[:, 0], table[:, 1]) - self.contact
+            beads = place_beads(self.cell.cover(), angles, margins, self.bead_radius)
+            apart = np.hypot(*(beads[:, None, :] - beads[None, :, :]).transpose(2, 0, 1))
+            np.fill_diagonal(apart, np.inf)
+            if apart.min() < 2.0 * self.bead_radius - 1e-9:
+                raise FormationError(
+                    f"{self.kind} turned {self.heading_deg:g}° around the {self.cell.describe()}: two beads overlap "
+                    f"({apart.min():.3f} µm apart, need {2 * self.bead_radius:g}); choose another heading or spacing")
+            return beads
+        if self.heading_deg:
+            t = math.radians(self.heading_deg)
+            rot = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
+            return table @ rot.T
+        return table
+
+    def _table_one(self) -> np.ndarray:
         d, c = self.spacing, self.contact
         if self.kind in ("G2", "G3"):
             # h = [1, 0], p = [0, -1] at θ = 0
@@ -186,16 +272,20 @@ class Formation:
         return np.stack([bx, by], axis=-1)
 
     def footprint(self) -> Footprint:
-        """The footprint (cell first, then every bead) as a :class:`cellgrip.geometry.Footprint`."""
-        discs = np.zeros((self.n + 1, 3))
-        discs[0, 2] = self.cell_radius
-        discs[1:, :2] = self._offsets
-        discs[1:, 2] = self.bead_radius
+        """The footprint (the cell's discs first, then every bead) as a
+        :class:`cellgrip.geometry.Footprint`."""
+        cell = self.cell_discs
+        discs = np.zeros((len(cell) + self.n, 3))
+        discs[: len(cell)] = cell
+        discs[len(cell):, :2] = self._offsets
+        discs[len(cell):, 2] = self.bead_radius
         return Footprint(discs)
 
     def describe(self) -> str:
         """One-line human description."""
+        cell = f", cell {self.cell.describe()}" if self.cell is not None else ""
+        turn = f", pattern turned {self.heading_deg:g}°" if self.heading_deg else ""
         return (
             f"{self.kind}: {self.n} beads of radius {self.bead_radius:g} µm, spacing {self.spacing:.3f} µm, "
-            f"footprint radius {self.footprint_radius:.2f} µm"
+            f"footprint radius {self.footprint_radius:.2f} µm{turn}{cell}"
         )

@@ -19,7 +19,7 @@ from typing import Any, ClassVar, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
-from .errors import NoPathError, PlanValidationError
+from .errors import FormationError, NoPathError, PlanValidationError
 from .formations import Formation
 from .geometry import Footprint, colliding_discs
 from .options import Settings, option
@@ -81,6 +81,13 @@ class PlanningProblem(Settings):
     clearance_um: float = option(0.5, "margin every footprint disc keeps from obstacles and walls, µm", ge=0)
     rotation_cost: bool = option(True, "Eq. 6 counts rotation for G2/G3")
     footprint_override: Footprint | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.footprint_override is None and not self.formation.grips(self.scenario):
+            want = self.scenario.cell.describe() if self.scenario.cell is not None else "the round cell"
+            raise FormationError(f"the formation grips {self.formation.cell.describe() if self.formation.cell else 'a round cell'} "
+                                 f"but scenario {self.scenario.name!r} has {want}; build it with Formation.for_scenario")
 
     @property
     def footprint(self) -> Footprint:

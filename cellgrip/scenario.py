@@ -15,6 +15,11 @@ A scenario file is flat TOML::
     obstacle_kind = "bead"             # "bead" or "cell" (index contrast, density); all diffuse
     flow_um_s = [0.0, 0.0]             # uniform drift of every particle, µm/s
 
+    [cell]                             # optional, the gripped cell (default: a disc of 2.5 µm)
+    shape = "ellipse"                  # "disc" | "ellipse" | "polygon" | "discs" (cellgrip.shapes)
+    a_um = 3.75
+    b_um = 2.5
+
     [random_obstacles]                 # optional, seeded generator; added to `obstacles`
     count = 40
     seed = 7
@@ -41,9 +46,10 @@ import tomli_w
 
 from .errors import ScenarioError
 from .options import is_integer, is_number
+from .shapes import DEFAULT_RADIUS_UM, CellShape
 
 _REQUIRED = ("workspace", "start", "goal")
-_OPTIONAL = ("name", "description", "obstacles", "speed_um_s", "omega_rad_s", "dynamics", "random_obstacles")
+_OPTIONAL = ("name", "description", "obstacles", "speed_um_s", "omega_rad_s", "dynamics", "cell", "random_obstacles")
 _DYNAMICS_KEYS = ("obstacle_kind", "flow_um_s")
 OBSTACLE_KINDS = ("bead", "cell")
 _RANDOM_KEYS = {"count": int, "seed": int, "radius": float, "keep_clear_um": float, "min_gap_um": float}
@@ -127,6 +133,9 @@ class Scenario:
         What the obstacles are in closed loop, ``"bead"`` or ``"cell"`` (they diffuse freely).
     flow_um_s
         Uniform flow ``(vx, vy)`` drifting every particle in closed loop, µm/s.
+    cell
+        The gripped cell's outline (:class:`cellgrip.shapes.CellShape`); ``None`` is Table I's
+        disc of 2.5 µm (a disc of 2.5 µm given here is stored as ``None``).
     name, description
         Free text.
 
@@ -144,6 +153,7 @@ class Scenario:
     omega_rad_s: float = 0.25
     obstacle_kind: str = "bead"
     flow_um_s: tuple[float, float] = (0.0, 0.0)
+    cell: CellShape | None = None
     name: str = ""
     description: str = ""
 
@@ -179,6 +189,14 @@ class Scenario:
         if self.obstacle_kind not in OBSTACLE_KINDS:
             raise ScenarioError(f"dynamics.obstacle_kind must be one of {', '.join(OBSTACLE_KINDS)}; got {self.obstacle_kind!r}")
         object.__setattr__(self, "flow_um_s", _as_vector("dynamics.flow_um_s", self.flow_um_s, 2))
+        cell = self.cell
+        if isinstance(cell, dict):
+            cell = CellShape.from_dict(cell)
+        if cell is not None and not isinstance(cell, CellShape):
+            raise ScenarioError(f"cell must be a table with key shape; got {cell!r}")
+        if cell is not None and cell.round and cell.r_um == DEFAULT_RADIUS_UM:
+            cell = None
+        object.__setattr__(self, "cell", cell)
         for key in ("name", "description"):
             if not isinstance(getattr(self, key), str):
                 raise ScenarioError(f"{key} must be a string; got {getattr(self, key)!r}")
@@ -206,6 +224,7 @@ class Scenario:
             "omega_rad_s": self.omega_rad_s,
             "obstacles": self.obstacles.tolist(),
             "dynamics": {"obstacle_kind": self.obstacle_kind, "flow_um_s": list(self.flow_um_s)},
+            **({"cell": self.cell.to_dict()} if self.cell is not None else {}),
         }
 
     def to_toml(self) -> str:
@@ -222,6 +241,8 @@ class Scenario:
         lines.append("obstacles = [" + ("\n" + "\n".join(rows) + "\n]" if rows else "]"))
         lines += ["", "[dynamics]", f"obstacle_kind = {d['dynamics']['obstacle_kind']!r}".replace("'", '"'),
                   f"flow_um_s = [{', '.join(repr(float(v)) for v in self.flow_um_s)}]"]
+        if self.cell is not None:
+            lines += ["", "[cell]"] + tomli_w.dumps(self.cell.to_dict()).strip().splitlines()
         return "\n".join(lines) + "\n"
 
     @classmethod
@@ -237,7 +258,9 @@ class Scenario:
         missing = [k for k in _REQUIRED if k not in data]
         if missing:
             raise ScenarioError(f"{source}: missing required key {missing[0]!r} (required: {', '.join(_REQUIRED)})")
-        kwargs = {k: data[k] for k in data if k not in ("random_obstacles", "dynamics")}
+        kwargs = {k: data[k] for k in data if k not in ("random_obstacles", "dynamics", "cell")}
+        if "cell" in data:
+            kwargs["cell"] = CellShape.from_dict(data["cell"])
         kwargs.setdefault("obstacles", [])
         kwargs.update(_dynamics_spec(data.get("dynamics", {})))
         scenario = cls(**kwargs)  # validates everything but the random table
@@ -321,10 +344,11 @@ def resolve_scenario_path(path: str | Path) -> Path | Traversable:
     p = Path(path)
     if p.is_file():
         return p
-    if p.parent == Path(".") and p.suffix in ("", ".toml"):
-        shipped = shipped_scenarios_dir() / (p.stem + ".toml")
-        if shipped.is_file():
-            return shipped
+    if p.parent == Path("."):  # a shipped name; its stem may hold a dot ("fig5-ellipse1.5")
+        for name in dict.fromkeys((p.name + ".toml", p.name) if p.suffix != ".toml" else (p.name,)):
+            shipped = shipped_scenarios_dir() / name
+            if shipped.is_file():
+                return shipped
     raise ScenarioError(f"scenario file {str(path)!r} not found (shipped: {', '.join(list_shipped())})")
 
 

@@ -63,7 +63,7 @@ def plan(scenario: Scenario, formation: Formation | str, planner: str = "astar",
         When no path exists or none was found, with the reason.
     """
     if isinstance(formation, str):
-        formation = Formation(formation)
+        formation = Formation.for_scenario(formation, scenario)
     problem_kw = {k: options.pop(k) for k in _PROBLEM_FIELDS if k in options}
     problem = PlanningProblem(scenario, formation, options=options, **problem_kw)
     return solve(problem, planner)

@@ -22,7 +22,7 @@ from cellgrip.scenario import Scenario, load_scenario
 def resolve(scenario: Scenario | str, formation: Formation | str) -> tuple[Scenario, Formation]:
     """A :class:`Scenario` (file or shipped name) and a :class:`Formation` (kind or object)."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    f = formation if isinstance(formation, Formation) else Formation(formation)
+    f = formation if isinstance(formation, Formation) else Formation.for_scenario(formation, sc)
     return sc, f
 
 

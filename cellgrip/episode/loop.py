@@ -157,7 +157,9 @@ class EpisodeRunner:
         f, ctx = self.formation, self.context
         return {
             "scenario": self.scenario.to_dict(),
-            "formation": {"kind": f.kind, "spacing": f.spacing, "bead_radius": f.bead_radius, "cell_radius": f.cell_radius},
+            "formation": {"kind": f.kind, "spacing": f.spacing, "bead_radius": f.bead_radius, "cell_radius": f.cell_radius,
+                          **({"heading_deg": f.heading_deg} if f.heading_deg else {}),
+                          **({"cell": f.cell.to_dict()} if f.cell is not None else {})},
             "planner": self.planner_name,
             "episode": self.cfg.to_dict(),
             "controller": {"speed_um_s": ctx.speed_um_s, "omega_rad_s": ctx.omega_rad_s, "power_w": ctx.power_w,

@@ -9,6 +9,7 @@ import planners
 from cellgrip.files import save_figure, write_json
 from cellgrip.formations import KINDS, Formation
 from cellgrip.scenario import load_scenario
+from cellgrip.shapes import CellShape
 from studies.cli.options import parse_options
 
 
@@ -20,6 +21,10 @@ def add_parser(sub):
     )
     p.add_argument("scenario", help="scenario TOML file, or the name of a shipped scenario (fig5, open, cluttered, narrow, blocked)")
     p.add_argument("--formation", "-f", default="G3", choices=KINDS, help="gripper formation (default G3)")
+    p.add_argument("--formation-heading", type=float, default=0.0, metavar="DEG",
+                   help="turn of the bead pattern about the cell from the direction of motion, degrees (default 0)")
+    p.add_argument("--cell", metavar="SHAPE", help="the cell's outline instead of the scenario's: disc:R, ellipse:AxB "
+                   "(semi-axes, µm), discs:x,y,r;x,y,r or polygon:FILE, optionally @DEG (orientation)")
     p.add_argument("--planner", "-p", default="astar", help=f"planner (default astar): {', '.join(planners.available())}")
     p.add_argument("--clearance", type=float, default=0.5, metavar="UM", help="clearance margin in µm (default 0.5)")
     p.add_argument("--no-rotation-cost", action="store_true", help="plan by length only (Eq. 6 without the Δθ/ω term)")
@@ -34,7 +39,9 @@ def add_parser(sub):
 
 def run(args) -> int:
     scenario = load_scenario(args.scenario)
-    formation = Formation(args.formation)
+    if args.cell:
+        scenario = scenario.replace(cell=CellShape.parse(args.cell))
+    formation = Formation.for_scenario(args.formation, scenario, heading_deg=args.formation_heading)
     options = parse_options(args.option)
     plan = planners.plan(scenario, formation, planner=args.planner, clearance_um=args.clearance,
                          rotation_cost=not args.no_rotation_cost, **options)
