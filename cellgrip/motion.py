@@ -14,7 +14,14 @@ The motion model (Section IV of the paper):
   ``φ``, and *rotate in place* from ``φ`` to ``θ1`` (:func:`executable_waypoints`). Its Eq. 6
   cost is ``L/v + (|wrap(φ − θ0)| + |wrap(θ1 − φ)|)/ω``, the rotation term only when it counts
   (:class:`CostModel`). The cost is not symmetric: the reverse move faces ``φ + π``.
-* G4/G6 translate in any direction at a fixed heading; the cost is ``L/v``.
+* G4/G6 gripping a round cell translate in any direction at a fixed heading; the cost is
+  ``L/v``.
+* G4/G6 gripping an oriented (non-round) cell (``free_rotation``) translate in any direction at
+  a fixed heading *or* rotate in place about the cell's reference point: a move from
+  ``(x0, y0, θ0)`` to ``(x1, y1, θ1)`` is executed as *translate* at ``θ0`` to ``(x1, y1)``,
+  then *rotate in place* to ``θ1`` (the shortest way). Its Eq. 6 cost is
+  ``L/v + |wrap(θ1 − θ0)|/ω`` (the rotation term when it counts). The state θ is then both the
+  formation heading and the cell's orientation.
 
 Gaps are the smallest surface-to-surface distance in µm between any footprint disc and any
 obstacle disc or workspace wall, at a state or along a motion; a configuration is valid when
@@ -175,19 +182,29 @@ class CostModel:
         G2/G3 motion model (rotate, then translate along the heading).
     rotation_counts
         Whether ``|Δθ|/ω`` enters the cost.
+    free_rotation
+        G4/G6 with an oriented cell: translate at the current heading, then rotate in place
+        (ignored when ``heading_motion``).
     """
 
     speed_um_s: float
     omega_rad_s: float
     heading_motion: bool
     rotation_counts: bool
+    free_rotation: bool = False
 
     @classmethod
     def of(cls, problem) -> "CostModel":
         """Eq. 6 of ``problem``, a :class:`cellgrip.planning.PlanningProblem` (its scenario's
         speeds, its motion model and whether rotation counts)."""
         sc = problem.scenario
-        return cls(sc.speed_um_s, sc.omega_rad_s, problem.heading_motion, problem.counts_rotation)
+        return cls(sc.speed_um_s, sc.omega_rad_s, problem.heading_motion, problem.counts_rotation,
+                   problem.free_rotation)
+
+    @property
+    def turns(self) -> bool:
+        """True when the heading is planned (G2/G3, or free rotation)."""
+        return self.heading_motion or self.free_rotation
 
     def turn_s(self, theta0: float, theta1: float) -> float:
         """Cost of an in-place rotation (shortest way), s."""
@@ -204,12 +221,15 @@ class CostModel:
             else:
                 phi = math.atan2(dy, dx)
                 cost += self.turn_s(s0[2], phi) + self.turn_s(phi, s1[2])
+        elif self.free_rotation and self.rotation_counts:
+            cost += self.turn_s(s0[2], s1[2])
         return cost
 
     def edge_lower_bound_s(self, s0, s1) -> float:
-        """A lower bound of :meth:`edge_s` (straight-line time plus the net heading change)."""
+        """A lower bound of :meth:`edge_s` (straight-line time plus the net heading change;
+        exact for free rotation)."""
         cost = math.hypot(s1[0] - s0[0], s1[1] - s0[1]) / self.speed_um_s
-        if self.heading_motion and self.rotation_counts:
+        if (self.heading_motion or self.free_rotation) and self.rotation_counts:
             cost += self.turn_s(s0[2], s1[2])
         return cost
 
@@ -220,13 +240,15 @@ class CostModel:
 
 
 # -- executable waypoints ----------------------------------------------------------------------------
-def executable_waypoints(states, heading_motion: bool, start, goal) -> np.ndarray:
+def executable_waypoints(states, heading_motion: bool, start, goal, free_rotation: bool = False) -> np.ndarray:
     """Turn a state sequence into waypoints a controller executes, ``(m, 3)``.
 
     For G2/G3 each move ``s_i → s_{i+1}`` becomes rotate-in-place to the travel direction,
-    translate along it, and rotate to ``θ_{i+1}``; consecutive duplicates are dropped and no
-    waypoint both rotates and translates. The first and last waypoints are the scenario's
-    start and goal (for G4/G6 at the start heading, which they keep throughout).
+    translate along it, and rotate to ``θ_{i+1}``; with ``free_rotation`` (G4/G6 gripping an
+    oriented cell) it becomes translate at ``θ_i``, then rotate in place to ``θ_{i+1}``.
+    Consecutive duplicates are dropped and no waypoint both rotates and translates. The first
+    and last waypoints are the scenario's start and goal, headings included (for G4/G6 with a
+    round cell at the start heading, which they keep throughout).
 
     Parameters
     ----------
@@ -237,10 +259,23 @@ def executable_waypoints(states, heading_motion: bool, start, goal) -> np.ndarra
         G2/G3 motion model.
     start, goal
         Scenario start and goal ``(x, y, θ)``.
+    free_rotation
+        G4/G6 with an oriented cell (ignored when ``heading_motion``).
     """
     s = np.array(states, float).reshape(-1, 3)
     s[0, :2] = start[:2]
     s[-1, :2] = goal[:2]
+    if free_rotation and not heading_motion:
+        s[0, 2] = start[2]
+        s[-1, 2] = goal[2]
+        path = [tuple(float(v) for v in s[0])]
+        for a, b in zip(s[:-1], s[1:]):
+            for w in ((float(b[0]), float(b[1]), path[-1][2]), (float(b[0]), float(b[1]), float(b[2]))):
+                if w != path[-1]:
+                    path.append(w)
+        if len(path) == 1:
+            path.append(path[0])
+        return np.array(path, float)
     if not heading_motion:
         out = s.copy()
         out[:, 2] = start[2]

@@ -8,6 +8,8 @@ Holds :class:`PlanningProblem` (what to solve), :class:`Plan` (what comes back),
 Eq. 6 of the paper: the cost of a motion is ``L/v + |Δθ|/ω`` for formations with fewer than
 four beads and ``L/v`` otherwise, where L is the distance the cell travels (µm) and Δθ the
 heading change (rad). A path's cost is the sum over its motions: its transport time in s.
+G4/G6 gripping an oriented (non-round) cell turn it by rotating in place
+(:attr:`PlanningProblem.free_rotation`), and those rotations count as for G2/G3.
 """
 
 from __future__ import annotations
@@ -58,16 +60,17 @@ class PlanningProblem(Settings):
         Workspace, obstacles, start, goal and the v, ω of Eq. 6.
     formation
         The gripper formation; its footprint is collision-checked and its bead count selects
-        the motion model (G2/G3 translate along their heading and rotate in place, G4/G6
-        translate in any direction and keep their heading) and the Eq. 6 branch.
+        the motion model (G2/G3 translate along their heading and rotate in place; G4/G6
+        translate in any direction and keep their heading, or, gripping an oriented cell, also
+        rotate in place: :attr:`free_rotation`) and the Eq. 6 branch.
     options
         Planner-specific options (resolution, time limit, seed, ...). Each planner validates
         them and rejects unknown keys.
     clearance_um
         Margin every footprint disc keeps from obstacles and walls, µm.
     rotation_cost
-        Whether the ``|Δθ|/ω`` term of Eq. 6 counts for G2/G3. ``False`` plans by length only
-        (path 1 of Fig. 5).
+        Whether the ``|Δθ|/ω`` term of Eq. 6 counts for G2/G3 (and for G4/G6 turning an
+        oriented cell). ``False`` plans by length only (path 1 of Fig. 5).
     footprint_override
         Override of the formation's footprint (for example one disc holding every formation,
         so that all formations follow the same path).
@@ -79,7 +82,7 @@ class PlanningProblem(Settings):
     formation: Formation
     options: Mapping[str, Any] = option({}, "planner-specific options")
     clearance_um: float = option(0.5, "margin every footprint disc keeps from obstacles and walls, µm", ge=0)
-    rotation_cost: bool = option(True, "Eq. 6 counts rotation for G2/G3")
+    rotation_cost: bool = option(True, "Eq. 6 counts rotation for G2/G3 (and G4/G6 turning an oriented cell)")
     footprint_override: Footprint | None = None
 
     def __post_init__(self) -> None:
@@ -100,9 +103,21 @@ class PlanningProblem(Settings):
         return self.formation.needs_rotation
 
     @property
+    def free_rotation(self) -> bool:
+        """True for G4/G6 gripping an oriented (non-round) cell: they translate in any direction
+        at a fixed heading or rotate in place about the cell's reference point, and must reach
+        the scenario's goal heading."""
+        return self.formation.oriented and not self.heading_motion
+
+    @property
+    def turns(self) -> bool:
+        """True when the heading is planned: G2/G3, or free rotation."""
+        return self.heading_motion or self.free_rotation
+
+    @property
     def counts_rotation(self) -> bool:
         """True when Eq. 6's rotation term applies."""
-        return self.formation.needs_rotation and self.rotation_cost
+        return (self.formation.needs_rotation or self.free_rotation) and self.rotation_cost
 
     def with_options(self, **options) -> "PlanningProblem":
         """A copy with more planner options."""
@@ -234,11 +249,12 @@ def path_gap_for(problem: PlanningProblem, waypoints, max_step_um: float = 0.05)
 def validate_plan(problem: PlanningProblem, plan: Plan, atol_um: float = 1e-6, tol_rad: float = 1e-6) -> None:
     """Raise :class:`cellgrip.errors.PlanValidationError` unless ``plan`` is a valid solution of ``problem``.
 
-    Checks: start and goal match (1e-6 µm), for G2/G3 the start and goal headings (``tol_rad``),
-    every motion keeps ``clearance_um`` (up to ``atol_um``), the reported cost equals Eq. 6
-    recomputed, and for G2/G3 that each motion is a pure rotation or a translation along the
-    current heading (G4/G6: that the heading never changes). The error's ``check`` names the
-    first check that failed.
+    Checks: start and goal match (1e-6 µm), for G2/G3 and free rotation the start and goal
+    headings (``tol_rad``), every motion keeps ``clearance_um`` (up to ``atol_um``), the
+    reported cost equals Eq. 6 recomputed, and for G2/G3 that each motion is a pure rotation or
+    a translation along the current heading (free rotation: a pure rotation or a pure
+    translation; G4/G6 with a round cell: that the heading never changes). The error's
+    ``check`` names the first check that failed.
     """
     w = np.asarray(plan.waypoints, float)
     sc = problem.scenario
@@ -246,7 +262,7 @@ def validate_plan(problem: PlanningProblem, plan: Plan, atol_um: float = 1e-6, t
         raise PlanValidationError("start", f"plan starts at {w[0]}, not at the scenario start {sc.start}")
     if not np.allclose(w[-1, :2], sc.goal[:2], atol=1e-6):
         raise PlanValidationError("goal", f"plan ends at {w[-1]}, not at the scenario goal {sc.goal}")
-    if problem.heading_motion:
+    if problem.heading_motion or problem.free_rotation:
         for which, a, b in (("start", w[0], sc.start), ("goal", w[-1], sc.goal)):
             if not abs(wrap_angle(a[2] - b[2])) < tol_rad:
                 raise PlanValidationError("heading", f"plan heading {a[2]:.6f} rad at the {which} differs from the "
@@ -266,6 +282,11 @@ def validate_plan(problem: PlanningProblem, plan: Plan, atol_um: float = 1e-6, t
                 raise PlanValidationError("motion_model", f"motion {a} -> {b} both rotates and translates")
             if moved and not abs(wrap_angle(np.arctan2(d[1], d[0]) - a[2])) < 1e-6:
                 raise PlanValidationError("motion_model", f"motion {a} -> {b} is not along the heading")
+    elif problem.free_rotation:
+        for a, b in zip(w[:-1], w[1:]):
+            if np.hypot(*(b[:2] - a[:2])) > 1e-9 and abs(wrap_angle(b[2] - a[2])) > tol_rad:
+                raise PlanValidationError("motion_model", f"motion {a} -> {b} both rotates and translates "
+                                                          "(free rotation: translate, or rotate in place)")
     elif not np.allclose(w[:, 2], w[0, 2]):
         raise PlanValidationError("motion_model", "G4/G6 plans must keep their heading")
 

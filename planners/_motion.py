@@ -8,8 +8,8 @@ the exact sweeps live in :mod:`cellgrip.motion`; this module re-exports the form
 :class:`MotionChecker` decides whether executable moves keep the clearance. A sound
 bounding-disc pre-test settles motions that are clearly free (the disc of radius
 ``footprint.radius`` about the cell stays clear along the whole segment) or clearly blocked
-(the cell disc itself collides, which is exact because the cell sits at the formation origin
-and does not move when the formation rotates); every other motion goes to the compiled exact
+(a disc centred on the formation origin collides, which is exact because it does not move when
+the formation rotates; a non-round cell's cover has none, so this test is then skipped); every other motion goes to the compiled exact
 sweeps of :mod:`cellgrip.motion_kernels`, the checker every plan is finally held to by
 :func:`cellgrip.planning.validate_plan`.
 
@@ -127,10 +127,17 @@ class MotionChecker:
         self.n_exact += 1
         return bool(self._turn_gap(x, y, theta0, wrap(theta1 - theta0)) >= self.clearance)
 
-    def edge_ok(self, s0, s1, heading_motion: bool) -> bool:
-        """Whether the executable move ``s0 → s1`` keeps the clearance (see :mod:`cellgrip.motion`)."""
+    def edge_ok(self, s0, s1, heading_motion: bool, free_rotation: bool = False) -> bool:
+        """Whether the executable move ``s0 → s1`` keeps the clearance (see :mod:`cellgrip.motion`).
+
+        ``free_rotation`` (G4/G6 with an oriented cell, ignored when ``heading_motion``): translate
+        at ``θ0``, then rotate in place to ``θ1``, in that order, as
+        :func:`cellgrip.motion.executable_waypoints` writes it.
+        """
         x0, y0, t0 = s0
         x1, y1, t1 = s1
+        if not heading_motion and free_rotation:
+            return self.translation_ok(x0, y0, x1, y1, t0) and self.rotation_ok(x1, y1, t0, t1)
         if not heading_motion:
             return self.translation_ok(x0, y0, x1, y1, t0)
         dx, dy = x1 - x0, y1 - y0
@@ -331,8 +338,58 @@ def _turn_graph(p: np.ndarray, edges: list[tuple[int, int]], ephi: np.ndarray, c
     return starts, start_ok, succ, ends, end_ok
 
 
+def shortcut_free_rotation(states, checker: MotionChecker, cost: CostModel, max_points: int = 36):
+    """Cheapest free-rotation path through a subsequence of points along ``states`` (Eq. 6), or ``None``.
+
+    ``states`` ``(m, 3)`` is a valid free-rotation path (each move: translate at its heading,
+    then rotate in place). Its positions are densified (:func:`densify`); a point carries the
+    heading of the state it is or follows, so the input path is one of the candidate chains.
+    A move from candidate ``i`` to ``j > i`` translates at ``θ_i`` and then rotates to ``θ_j``,
+    both checked exactly with :class:`MotionChecker`'s vectorised sweeps; dynamic programming
+    over the DAG of valid moves is exact for this candidate set.
+
+    Returns
+    -------
+    (states, cost_s) or None
+        The chosen candidates ``(k, 3)`` (first and last those of ``states``) and their Eq. 6
+        cost (s).
+    """
+    s = np.asarray(states, float)
+    p, owner = densify(s[:, :2], max_points)
+    th = s[owner, 2]
+    k = len(p)
+    ii, jj = np.triu_indices(k, 1)
+    d = p[jj] - p[ii]
+    length = np.hypot(d[:, 0], d[:, 1])
+    ok = checker.translations_ok(p[ii], p[jj], th[ii])
+    turn = np.abs((th[jj] - th[ii] + math.pi) % (2 * math.pi) - math.pi)
+    turning = turn > 0.0
+    if turning.any():
+        sel = np.flatnonzero(ok & turning)
+        ok[sel] = checker.rotations_ok(p[jj[sel]], th[ii[sel]], th[jj[sel]])
+    w = length / cost.speed_um_s + (turn / cost.omega_rad_s if cost.rotation_counts else 0.0)
+    best = np.full(k, np.inf)
+    prev = np.full(k, -1)
+    best[0] = 0.0
+    for e in np.flatnonzero(ok):  # triu order: all edges into j come after best[i < j] is final
+        a, b = ii[e], jj[e]
+        c = best[a] + w[e]
+        if c < best[b]:
+            best[b] = c
+            prev[b] = a
+    if not np.isfinite(best[-1]):
+        return None
+    chain = [k - 1]
+    while chain[-1] != 0:
+        chain.append(int(prev[chain[-1]]))
+    chain.reverse()
+    out = np.column_stack([p[chain], th[chain]])
+    return out, cost.path_s(out)
+
+
 def improve_path(states, checker: MotionChecker, cost: CostModel, start, goal, rounds: int = 3, max_points: int = 36):
-    """Shortcut a valid state path (see :func:`shortcut_positions`) while it gets cheaper.
+    """Shortcut a valid state path (see :func:`shortcut_positions`, and
+    :func:`shortcut_free_rotation` for free rotation) while it gets cheaper.
 
     Returns the better of the input and the shortcut path, with its Eq. 6 cost. The input's
     moves must be valid under the executable motion model.
@@ -345,8 +402,11 @@ def improve_path(states, checker: MotionChecker, cost: CostModel, start, goal, r
         # and for G2/G3 the cheapest single rotate-translate-rotate move
         return best, best_cost
     for _ in range(rounds):
-        pts, _ = densify(best[:, :2], max_points)
-        found = shortcut_positions(pts, checker, cost, float(start[2]), float(goal[2]))
+        if cost.free_rotation and not cost.heading_motion:
+            found = shortcut_free_rotation(best, checker, cost, max_points)
+        else:
+            pts, _ = densify(best[:, :2], max_points)
+            found = shortcut_positions(pts, checker, cost, float(start[2]), float(goal[2]))
         if found is None or found[1] >= best_cost - 1e-12:
             break
         best, best_cost = found
@@ -359,6 +419,7 @@ __all__ = [
     "densify",
     "executable_waypoints",
     "improve_path",
+    "shortcut_free_rotation",
     "shortcut_positions",
     "wrap",
 ]

@@ -6,7 +6,12 @@ steps). The motion model follows the formation:
 
 * **G2/G3** (``problem.heading_motion``) translate one lattice step along their heading, or
   rotate in place to the neighbouring heading. Cost ``L/v + |Δθ|/ω`` (Eq. 6).
-* **G4/G6** translate along every lattice direction and keep the start heading. Cost ``L/v``.
+* **G4/G6** with a round cell translate along every lattice direction and keep the start
+  heading. Cost ``L/v``.
+* **G4/G6 gripping an oriented cell** (``problem.free_rotation``) translate along every
+  lattice direction at their current lattice heading, or rotate in place to the neighbouring
+  heading (the rotations of G2/G3, with the same arc checks). Cost ``L/v + |Δθ|/ω``; the goal
+  heading is the scenario's.
 
 With ``rotation_cost=False`` rotations of G2/G3 cost nothing in Eq. 6 (path 1 of Fig. 5);
 the search then breaks ties between equally short paths by rotation with a weight of
@@ -16,13 +21,15 @@ not turn without need. The reported cost is Eq. 6 without that weight.
 Start and goal may be anywhere (off the lattice). The lattice is anchored at the start
 position; an off-lattice start heading is joined to the two lattice headings that bracket it
 by in-place rotations. The goal is joined from the (up to four) lattice positions around it:
-G2/G3 turn to face it, translate, then turn to the goal heading; G4/G6 translate straight.
+G2/G3 turn to face it, translate, then turn to the goal heading; G4/G6 translate straight
+(with free rotation at their lattice heading, then turn to the goal heading).
 Every motion, including these connections, is collision-checked along its whole sweep
 (capsule for a translation, arcs for a rotation) with ``problem.clearance_um``. The heuristic
 is Euclidean distance / v plus an admissible lower bound of the remaining rotation / ω (see
 :func:`planners.astar_kernels.heading_lower_bound`); because that bound is not consistent,
 nodes are re-opened when a cheaper way to them is found, which keeps the result optimal on
-the lattice.
+the lattice. With free rotation the rotation bound is the circular distance to the goal
+heading (consistent).
 
 Nothing is cached between calls: obstacles may move between replans. Within a call,
 collision checks are lazy (only for motions the search relaxes) and skipped when the point
@@ -121,7 +128,8 @@ class Lattice:
         Step lengths in lattice units and the counter-clockwise angle from each heading to the
         next (rad).
     hs
-        Heading states per position (the heading count for G2/G3, 1 for G4/G6).
+        Heading states per position (the heading count for G2/G3 and free rotation, 1 for
+        G4/G6 with a round cell).
     """
 
     nx: int
@@ -150,7 +158,7 @@ class Lattice:
         j_hi = math.floor((ymax - sy) / res + _POS_TOL)
         nx, ny = i_hi - i_lo + 1, j_hi - j_lo + 1
         ddx, ddy, theta, dlen, rot_ccw = (a.copy() for a in _lattice_directions(opts.headings))
-        hs = opts.headings if problem.heading_motion else 1
+        hs = opts.headings if problem.turns else 1
         if nx * ny * hs > MAX_STATES:
             raise OptionError(
                 f"resolution_um={res:g} gives {nx * ny * hs:,} lattice states (max {MAX_STATES:,}); "
@@ -236,10 +244,17 @@ SCRATCH_KEEP_STATES = 4_000_000
 _SCRATCH = _Scratch()
 
 
+def _mode(problem: PlanningProblem) -> int:
+    """The kernels' motion mode of ``problem``: ``K.HEADING``, ``K.FREE`` or ``K.FIXED``."""
+    if problem.heading_motion:
+        return K.HEADING
+    return K.FREE if problem.free_rotation else K.FIXED
+
+
 def _weights(problem: PlanningProblem, res: float) -> tuple[float, float]:
     """(s per µm, s per rad) used by the search."""
     inv_v = 1.0 / problem.scenario.speed_um_s
-    if not problem.heading_motion:
+    if not problem.turns:
         return inv_v, 0.0
     if problem.counts_rotation:
         return inv_v, 1.0 / problem.scenario.omega_rad_s
@@ -254,7 +269,8 @@ def heuristic_s(problem: PlanningProblem, states, resolution_um: float = 1.0) ->
     inv_v, rot_w = _weights(problem, resolution_um)
     gx, gy, gth = problem.scenario.goal
     s = np.atleast_2d(np.asarray(states, float))
-    return np.array([K.heuristic(x, y, th, gx, gy, gth, inv_v, rot_w) for x, y, th in s])
+    free = problem.free_rotation
+    return np.array([K.heuristic(x, y, th, gx, gy, gth, inv_v, rot_w, free) for x, y, th in s])
 
 
 def _check_endpoint(problem: PlanningProblem, geo: _Geometry, which: str, state) -> None:
@@ -304,19 +320,19 @@ class AStarPlanner:
         sc = problem.scenario
         geo = _Geometry(problem)
         start = tuple(float(v) for v in sc.start)
-        heading_motion = problem.heading_motion
-        # G4/G6 keep the start heading all the way, so the goal is reached at that heading
-        goal = tuple(float(v) for v in sc.goal) if heading_motion else (sc.goal[0], sc.goal[1], start[2])
+        mode = _mode(problem)
+        # G4/G6 with a round cell keep the start heading all the way, so the goal is reached at that heading
+        goal = tuple(float(v) for v in sc.goal) if problem.turns else (sc.goal[0], sc.goal[1], start[2])
         _check_endpoint(problem, geo, "start", start)
         _check_endpoint(problem, geo, "goal", goal)
 
         lat = Lattice.build(problem, opts)
         parent, goal_parent, goal_g, expansions = self._search(problem, lat, geo, opts, start, goal)
         states = K.trace(
-            parent, goal_parent, lat.hs, lat.nx, lat.x0, lat.y0, lat.res, lat.theta, heading_motion,
+            parent, goal_parent, lat.hs, lat.nx, lat.x0, lat.y0, lat.res, lat.theta, mode,
             np.array(start), np.array(goal), _POS_TOL * lat.res,
         )
-        plan = Plan.from_waypoints(problem, K.corners(states, heading_motion), self.name, PlanStats(0.0))
+        plan = Plan.from_waypoints(problem, K.corners(states, mode != K.FIXED), self.name, PlanStats(0.0))
         stats = PlanStats(
             wall_time_s=time.perf_counter() - t0,
             expansions=int(expansions),
@@ -342,17 +358,17 @@ class AStarPlanner:
             rotation from the start heading, the goal unreachable from its neighbours, or the
             whole reachable lattice searched).
         """
-        heading_motion = problem.heading_motion
+        mode = _mode(problem)
         inv_v, rot_w = _weights(problem, lat.res)
         hs = lat.hs
-        off = geo.offsets(lat.theta if heading_motion else start[2])
-        seeds = self._seeds(lat, geo, start, rot_w, heading_motion)
-        goal_pos, goal_cost = self._goal_edges(lat, geo, off, goal, inv_v, rot_w, heading_motion)
+        off = geo.offsets(start[2] if mode == K.FIXED else lat.theta)
+        seeds = self._seeds(lat, geo, start, rot_w, mode != K.FIXED)
+        goal_pos, goal_cost = self._goal_edges(lat, geo, off, goal, inv_v, rot_w, mode)
         max_exp = opts.max_iterations if opts.max_iterations is not None else np.iinfo(np.int64).max
         seed_nodes = np.array([s[0] for s in seeds], dtype=np.int64)
         seed_g = np.array([s[1] for s in seeds], dtype=np.float64)
         status, goal_parent, goal_g, parent, expansions = K.search(
-            lat.nx, lat.ny, hs, heading_motion, lat.ddx, lat.ddy, lat.dlen, lat.theta, lat.rot_ccw,
+            lat.nx, lat.ny, hs, mode, lat.ddx, lat.ddy, lat.dlen, lat.theta, lat.rot_ccw,
             lat.res, lat.x0, lat.y0, off, geo.rho, geo.radii, geo.reach, geo.obs, geo.ws,
             geo.clearance, inv_v, rot_w, goal[0], goal[1], goal[2],
             seed_nodes, seed_g, goal_pos, goal_cost, max_exp,
@@ -375,14 +391,15 @@ class AStarPlanner:
 
     # -- start and goal connections ------------------------------------------------------------
     @staticmethod
-    def _seeds(lat: Lattice, geo: _Geometry, start, rot_w: float, heading_motion: bool) -> list[tuple[int, float]]:
+    def _seeds(lat: Lattice, geo: _Geometry, start, rot_w: float, turns: bool) -> list[tuple[int, float]]:
         """Lattice nodes joined to the exact start and their cost-to-come: ``[(node, g_s)]``.
 
-        The start position is a lattice position. G2/G3 whose start heading is not a lattice
-        heading turn in place to either of the two lattice headings around it.
+        The start position is a lattice position. G2/G3 (and free rotation, ``turns``) whose
+        start heading is not a lattice heading turn in place to either of the two lattice
+        headings around it.
         """
         pos = lat.jstart * lat.nx + lat.istart
-        if not heading_motion:
+        if not turns:
             return [(pos, 0.0)]
         th = start[2]
         rel = np.mod(lat.theta - th, 2 * math.pi)  # counter-clockwise angle to each heading
@@ -401,12 +418,12 @@ class AStarPlanner:
         ]
 
     @staticmethod
-    def _goal_edges(lat: Lattice, geo: _Geometry, off, goal, inv_v: float, rot_w: float, heading_motion: bool):
+    def _goal_edges(lat: Lattice, geo: _Geometry, off, goal, inv_v: float, rot_w: float, mode: int):
         """Lattice positions next to the goal and the cost ``(npos, hs)`` of joining it (inf if blocked)."""
         cand = lat.near(goal[0], goal[1])
         xy = np.array([lat.xy(p) for p in cand], dtype=np.float64).reshape(-1, 2)
         cost = K.goal_costs(
-            np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1]), heading_motion, lat.theta, off, geo.local,
+            np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1]), mode, lat.theta, off, geo.local,
             geo.rho, geo.radii, geo.reach, geo.obs, geo.ws, geo.clearance, goal[0], goal[1], goal[2], inv_v, rot_w,
             _POS_TOL * lat.res,
         )

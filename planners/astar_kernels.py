@@ -14,6 +14,11 @@ Units: µm, rad, s. Footprint offsets ``off`` are ``(n, k, 2)`` arrays: the ``k`
 relative to the cell centre in the workspace frame, for ``n`` headings. Lattice nodes are
 numbered ``(iy * nx + ix) * hs + h`` with ``h`` the heading index (``hs = 1`` for formations
 that never rotate).
+
+The motion model is one of three modes (:data:`FIXED`, :data:`HEADING`, :data:`FREE`): G4/G6
+with a round cell translate at a fixed heading; G2/G3 translate along their heading or rotate
+in place; G4/G6 gripping an oriented cell (free rotation) translate along every lattice
+direction at their current heading or rotate in place.
 """
 
 from __future__ import annotations
@@ -39,6 +44,14 @@ TWO_PI = 2.0 * math.pi
 FOUND = 0
 EXHAUSTED = 1
 LIMIT = 2
+
+FIXED = 0
+"""Mode: translate along every lattice direction at the fixed start heading (G4/G6, round cell)."""
+HEADING = 1
+"""Mode: translate along the heading or rotate in place (G2/G3)."""
+FREE = 2
+"""Mode: translate along every lattice direction at the current heading, or rotate in place
+(G4/G6 gripping an oriented cell)."""
 
 AT_GOAL = 10.0
 """Sentinel goal direction of a position at the goal (no translation left)."""
@@ -123,16 +136,24 @@ def heading_lower_bound(px, py, th, gx, gy, gth):
 
 
 @njit(cache=True)
-def heuristic(px, py, th, gx, gy, gth, inv_v, rot_w):
-    """Eq. 6 heuristic (s): Euclidean distance · ``inv_v`` + rotation lower bound · ``rot_w``."""
+def heuristic(px, py, th, gx, gy, gth, inv_v, rot_w, free=False):
+    """Eq. 6 heuristic (s): Euclidean distance · ``inv_v`` + rotation lower bound · ``rot_w``.
+
+    The rotation bound is :func:`heading_lower_bound` (G2/G3), or with ``free`` (free rotation,
+    where translations do not turn) the circular distance to the goal heading: then the
+    heuristic is consistent.
+    """
     h = norm(gx - px, gy - py) * inv_v
     if rot_w > 0.0:
-        h += rot_w * _rotation_bound(th % TWO_PI, _goal_direction(px, py, gx, gy), gth % TWO_PI)
+        if free:
+            h += rot_w * _circ(th % TWO_PI, gth % TWO_PI)
+        else:
+            h += rot_w * _rotation_bound(th % TWO_PI, _goal_direction(px, py, gx, gy), gth % TWO_PI)
     return h
 
 
 @njit(cache=True, inline="always")
-def _h_cached(pos, th, hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w):
+def _h_cached(pos, th, hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w, free):
     """:func:`heuristic` with the per-position part computed once per search (gth in [0, 2π))."""
     hd = hdist[pos]
     if hd < 0.0:
@@ -143,6 +164,8 @@ def _h_cached(pos, th, hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w):
         hdist[pos] = hd
         hdir[pos] = _goal_direction(px, py, gx, gy)
     if rot_w > 0.0:
+        if free:
+            return hd + rot_w * _circ(th, gth)
         return hd + rot_w * _rotation_bound(th, hdir[pos], gth)
     return hd
 
@@ -169,17 +192,19 @@ def _grow(a):
 # -- connections to the exact goal --------------------------------------------------------------
 @njit(cache=True)
 def goal_costs(
-    cand_x, cand_y, heading_motion, head_th, off, local, rho, radii, reach, obs, ws, clearance,
+    cand_x, cand_y, mode, head_th, off, local, rho, radii, reach, obs, ws, clearance,
     gx, gy, gth, inv_v, rot_w, at_goal_tol,
 ):
     """Cost (s) of joining the exact goal from lattice positions, ``(len(cand_x), hs)``.
 
-    G2/G3 (``heading_motion``) at lattice heading ``h``: turn the shortest way to face the goal,
-    translate, turn the shortest way to ``gth`` (just the last turn when the position is the
-    goal, within ``at_goal_tol`` µm). G4/G6: translate straight at the fixed heading
-    (``off[0]``). Every motion is checked along its sweep; ``inf`` where one collides.
+    G2/G3 (``mode == HEADING``) at lattice heading ``h``: turn the shortest way to face the
+    goal, translate, turn the shortest way to ``gth`` (just the last turn when the position is
+    the goal, within ``at_goal_tol`` µm). Free rotation (``FREE``) at heading ``h``: translate
+    straight at ``h`` (``off[h]``), then turn the shortest way to ``gth``. G4/G6 with a round
+    cell (``FIXED``): translate straight at the fixed heading (``off[0]``). Every motion is
+    checked along its sweep; ``inf`` where one collides.
     """
-    hs = head_th.shape[0] if heading_motion else 1
+    hs = 1 if mode == FIXED else head_th.shape[0]
     out = np.full((cand_x.shape[0], hs), np.inf)
     for q in range(cand_x.shape[0]):
         x = cand_x[q]
@@ -188,7 +213,18 @@ def goal_costs(
         ey = gy - y
         dist = norm(ex, ey)
         at_goal = dist <= at_goal_tol
-        if not heading_motion:
+        if mode == FREE:
+            for h in range(hs):
+                if not at_goal and translation_gap(x, y, ex, ey, off, h, radii, reach, obs, ws, clearance) < clearance:
+                    continue
+                d = (gth - head_th[h] + math.pi) % TWO_PI - math.pi
+                if abs(d) < 1e-12:
+                    d = 0.0
+                if d != 0.0 and rotation_gap(gx, gy, head_th[h], d, local, rho, radii, reach, obs, ws, clearance) < clearance:
+                    continue
+                out[q, h] = dist * inv_v + abs(d) * rot_w
+            continue
+        if mode == FIXED:
             if at_goal or translation_gap(x, y, ex, ey, off, 0, radii, reach, obs, ws, clearance) >= clearance:
                 out[q, 0] = dist * inv_v
             continue
@@ -217,7 +253,7 @@ def goal_costs(
 # -- the search ---------------------------------------------------------------------------------
 @njit(cache=True)
 def search(
-    nx, ny, hs, heading_motion, ddx, ddy, dlen, head_th, rot_ccw,
+    nx, ny, hs, mode, ddx, ddy, dlen, head_th, rot_ccw,
     res, x0, y0, off, rho, radii, reach, obs, ws, clearance, inv_v, rot_w,
     gx, gy, gth, seed_nodes, seed_g, goal_pos, goal_cost, max_expansions,
     g, parent, arc, free_o, hdist, hdir,
@@ -229,9 +265,12 @@ def search(
     nx, ny, hs
         Lattice size: columns, rows and heading states (``hs = 1`` when the formation never
         rotates).
-    heading_motion
-        True for G2/G3 (translate one step along the heading, rotate to a neighbouring
-        heading); False for G4/G6 (translate along every lattice direction at a fixed heading).
+    mode
+        ``HEADING`` for G2/G3 (translate one step along the heading, rotate to a neighbouring
+        heading: 3 moves); ``FIXED`` for G4/G6 with a round cell (translate along every lattice
+        direction at a fixed heading: ``ndir`` moves); ``FREE`` for G4/G6 gripping an oriented
+        cell (translate along every lattice direction at the current heading, or rotate to a
+        neighbouring heading: ``ndir + 2`` moves).
     ddx, ddy, dlen, head_th, rot_ccw
         Per lattice direction: integer step, its length in lattice units, its angle in
         [0, 2π) and the counter-clockwise angle to the next direction (rad).
@@ -286,7 +325,14 @@ def search(
     nbx, nby, bstart, bidx = obstacle_bins(obs, ws, bin_size)
     gth = gth % TWO_PI
     ndir = ddx.shape[0]
-    nmoves = 3 if heading_motion else ndir
+    heading_motion = mode == HEADING
+    free_rot = mode == FREE
+    if heading_motion:
+        nmoves = 3
+    elif free_rot:
+        nmoves = ndir + 2
+    else:
+        nmoves = ndir
 
     # Open list: a bucket queue over f with buckets much narrower than one lattice step, each an
     # unsorted linked list; a pop scans the lowest non-empty bucket for the smallest (f, h), so the
@@ -295,7 +341,7 @@ def search(
     h0 = 0.0
     for s in range(seed_nodes.shape[0]):
         pos = seed_nodes[s] // hs
-        h0 = max(h0, seed_g[s] + _h_cached(pos, head_th[seed_nodes[s] - pos * hs], hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w))
+        h0 = max(h0, seed_g[s] + _h_cached(pos, head_th[seed_nodes[s] - pos * hs], hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w, free_rot))
     nbk = min(int(2.0 * h0 * inv_w) + 1024, 1 << 22)  # grows if f goes beyond
     bhead = np.full(nbk, -1, np.int32)
     cap = 4096
@@ -322,7 +368,7 @@ def search(
             g[node] = seed_g[s]
             parent[node] = -1
             pos = node // hs
-            h = _h_cached(pos, head_th[node - pos * hs], hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w)
+            h = _h_cached(pos, head_th[node - pos * hs], hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w, free_rot)
             pf[npend] = g[node] + h
             ph[npend] = h
             pg[npend] = g[node]
@@ -423,8 +469,11 @@ def search(
             fo -= reach
             free_o[pos] = fo
         fw = min(px - ws[0], ws[2] - px, py - ws[1], ws[3] - py) - reach
-        for mv in range(nmoves):
-            if heading_motion and mv > 0:  # in-place rotation to the next (1) or previous (2) heading
+        for mv0 in range(nmoves):
+            mv = mv0
+            if free_rot:  # translations 0..ndir-1 at heading k, then the rotations as 1 and 2
+                mv = 0 if mv0 < ndir else mv0 - ndir + 1
+            if (heading_motion or free_rot) and mv > 0:  # in-place rotation to the next (1) or previous (2) heading
                 kk = k + 1 if mv == 1 else k - 1
                 if kk == hs:
                     kk = 0
@@ -451,7 +500,7 @@ def search(
                     if state == 2:
                         continue
             else:  # translation one lattice step along direction d
-                d = k if heading_motion else mv
+                d = k if heading_motion else mv0
                 kk = k
                 jx = ix + ddx[d]
                 jy = iy + ddy[d]
@@ -474,7 +523,7 @@ def search(
                         continue
             g[nb] = ng
             parent[nb] = node
-            h = _h_cached(nb // hs, head_th[kk], hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w)
+            h = _h_cached(nb // hs, head_th[kk], hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w, free_rot)
             pf[npend] = ng + h
             ph[npend] = h
             pg[npend] = ng
@@ -491,13 +540,16 @@ def _wrap(a):
 
 
 @njit(cache=True)
-def trace(parent, goal_parent, hs, nx, x0, y0, res, head_th, heading_motion, start, goal, at_goal_tol):
+def trace(parent, goal_parent, hs, nx, x0, y0, res, head_th, mode, start, goal, at_goal_tol):
     """States ``(m, 3)`` from the exact start through the lattice path to the exact goal.
 
     Each consecutive pair is one pure translation or one pure in-place rotation; for G2/G3
-    the goal connection (turn to face the goal, translate, turn to the goal heading) is
-    spelled out. G4/G6 states all carry the start heading.
+    (``mode == HEADING``) the goal connection (turn to face the goal, translate, turn to the
+    goal heading) is spelled out, for free rotation (``FREE``) its translation at the last
+    lattice heading and the turn to the goal heading. G4/G6 states with a round cell
+    (``FIXED``) all carry the start heading.
     """
+    heading_motion = mode == HEADING
     count = 0
     node = goal_parent
     while node >= 0:
@@ -514,7 +566,7 @@ def trace(parent, goal_parent, hs, nx, x0, y0, res, head_th, heading_motion, sta
         iy = pos // nx
         out[i, 0] = x0 + (pos - iy * nx) * res
         out[i, 1] = y0 + iy * res
-        out[i, 2] = head_th[node - pos * hs] if heading_motion else start[2]
+        out[i, 2] = start[2] if mode == FIXED else head_th[node - pos * hs]
         i -= 1
         node = parent[node]
     m = count + 1
@@ -529,6 +581,11 @@ def trace(parent, goal_parent, hs, nx, x0, y0, res, head_th, heading_motion, sta
         out[m + 1, 1] = goal[1]
         out[m + 1, 2] = face
         m += 2
+    elif mode == FREE and norm(goal[0] - lx, goal[1] - ly) > at_goal_tol:
+        out[m, 0] = goal[0]
+        out[m, 1] = goal[1]
+        out[m, 2] = out[count, 2]
+        m += 1
     out[m, 0] = goal[0]
     out[m, 1] = goal[1]
     out[m, 2] = goal[2]
@@ -550,7 +607,8 @@ def corners(states, heading_motion):
         ``(m, 3)`` states ``(x, y, θ)``, each reached from the previous one by one pure
         translation or one pure rotation (µm, rad).
     heading_motion
-        False for G4/G6 (every waypoint keeps the first heading).
+        False for G4/G6 with a round cell (every waypoint keeps the first heading); True for
+        G2/G3 and free rotation.
 
     Returns
     -------

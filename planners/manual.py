@@ -53,8 +53,9 @@ class ManualSettings(Settings):
     positions_um: object = option(None, "waypoints W_1 … W_k [[x, y], ...], µm; none: the constructor's", kind=object,
                                   test=_is_positions, valid="a non-empty list of [x, y] pairs of finite µm",
                                   none_ok=True)
-    final_heading_rad: float | None = option(None, "G2/G3 heading at the last waypoint, rad; none: the constructor's "
-                                             "(or the heading of the last translation)", kind=float, none_ok=True)
+    final_heading_rad: float | None = option(None, "G2/G3 (or free-rotation G4/G6) heading at the last waypoint, rad; "
+                                             "none: the constructor's (or the heading of the last translation)",
+                                             kind=float, none_ok=True)
 
 
 class ManualWaypoints:
@@ -100,7 +101,7 @@ class ManualWaypoints:
                         w.append((x, y, th))
             x, y = float(px), float(py)
             w.append((x, y, th))
-        if problem.heading_motion and final is not None and abs(float(wrap_angle(final - th))) > 1e-12:
+        if problem.turns and final is not None and abs(float(wrap_angle(final - th))) > 1e-12:
             w.append((x, y, float(final)))
         return Plan.from_waypoints(problem, w, self.name, PlanStats(wall_time_s=time.perf_counter() - t0))
 

@@ -13,7 +13,10 @@ State spaces and cost
   move faces the other way), so the objective says so and RRT* accounts for it; PRM's roadmap
   is undirected, so its motion validator accepts an edge only if both directions are valid and
   the query is a directed shortest-path search with the directed costs.
-* G4/G6 plan in R² at the start heading; the objective is ``L/v``.
+* G4/G6 gripping an oriented (non-round) cell (``problem.free_rotation``) plan in SE(2) too:
+  an edge ``s0 → s1`` is *translate at θ0, then rotate in place to θ1*, with the symmetric
+  Eq. 6 cost ``L/v + |Δθ|/ω``; its validity is not symmetric (PRM checks both directions).
+* G4/G6 with a round cell plan in R² at the start heading; the objective is ``L/v``.
 
 Every state and motion is checked with :class:`planners._motion.MotionChecker`: exact footprint
 sweeps from :mod:`cellgrip.motion` (behind a sound bounding-disc pre-test), the same footprint
@@ -174,7 +177,7 @@ class _OMPLPlanner:
         states, states_cost = raw, cost.path_s(raw)
         if opts["simplify"] and len(raw) > 2:
             states, states_cost = improve_path(raw, checker, cost, sc.start, sc.goal)
-        waypoints = executable_waypoints(states, problem.heading_motion, sc.start, sc.goal)
+        waypoints = executable_waypoints(states, problem.heading_motion, sc.start, sc.goal, problem.free_rotation)
         gap = path_gap_for(problem, waypoints)
         if gap < problem.clearance_um - 1e-9:  # pragma: no cover - a bug, not a planning outcome
             raise RuntimeError(f"{self.name}: internal error, output path gap {gap:.6f} µm < clearance {problem.clearance_um} µm")
@@ -191,7 +194,7 @@ class _OMPLPlanner:
                 "ompl_simplified_cost_s": info.get("ompl_simplified_cost_s", raw_cost),
                 "shortcut_cost_s": states_cost,
                 "raw_states": len(raw),
-                "state_space": "SE2" if problem.heading_motion else "R2",
+                "state_space": "SE2" if problem.turns else "R2",
                 "exact_checks": checker.n_exact,
                 "pretest_checks": checker.n_quick,
                 "seed": opts["seed"],
@@ -214,7 +217,7 @@ class _OMPLPlanner:
             ``goal_in_collision`` when a G4/G6 formation collides at the goal with the start
             heading it keeps.
         """
-        se2 = problem.heading_motion
+        se2 = problem.turns
         sc = problem.scenario
         checker = MotionChecker(problem)
         cost = CostModel.of(problem)
@@ -226,7 +229,7 @@ class _OMPLPlanner:
             x, y, th = _state_tuple(s, se2, theta0)
             return checker.state_ok(x, y, th)
 
-        Validator = _validator_class(ob, checker, se2, theta0, symmetric_edges)
+        Validator = _validator_class(ob, checker, se2, problem.heading_motion, theta0, symmetric_edges)
         Eq6Objective = _objective_class(ob, cost, se2, theta0)
         si.setStateValidityChecker(state_valid)
         validator = Validator(si)
@@ -277,17 +280,19 @@ def _ompl_state(space, state, se2: bool):
     return s
 
 
-def _validator_class(ob, checker: MotionChecker, se2: bool, theta0: float, symmetric_edges: bool):
+def _validator_class(ob, checker: MotionChecker, se2: bool, heading_motion: bool, theta0: float, symmetric_edges: bool):
     """An ``ob.MotionValidator`` subclass accepting the executable moves :class:`MotionChecker`
-    passes (both directions when ``symmetric_edges`` in SE(2)); ``theta0`` (rad) is the R² heading."""
+    passes (both directions when ``symmetric_edges`` in SE(2)); ``theta0`` (rad) is the R² heading.
+    In SE(2) without ``heading_motion`` the moves are those of free rotation."""
+    free = se2 and not heading_motion
 
     class Validator(ob.MotionValidator):
         def checkMotion(self, a, b):  # noqa: N802 (OMPL's name)
             sa = _state_tuple(a, se2, theta0)
             sb = _state_tuple(b, se2, theta0)
-            ok = checker.edge_ok(sa, sb, se2)
+            ok = checker.edge_ok(sa, sb, heading_motion, free)
             if ok and symmetric_edges and se2:
-                ok = checker.edge_ok(sb, sa, se2)
+                ok = checker.edge_ok(sb, sa, heading_motion, free)
             return ok
 
     return Validator
@@ -299,7 +304,11 @@ def _motion_cost_function(ob, cost: CostModel, se2: bool):
     inv_v = 1.0 / cost.speed_um_s
     inv_w = 1.0 / cost.omega_rad_s
     two_pi, pi, atan2, hypot = 2.0 * math.pi, math.pi, math.atan2, math.hypot
-    if se2 and cost.rotation_counts:
+    if se2 and cost.rotation_counts and not cost.heading_motion:
+        def motion_cost(a, b):  # free rotation: translate, then rotate in place
+            dth = abs((b.getYaw() - a.getYaw() + pi) % two_pi - pi)
+            return Cost(hypot(b.getX() - a.getX(), b.getY() - a.getY()) * inv_v + dth * inv_w)
+    elif se2 and cost.rotation_counts:
         def motion_cost(a, b):  # CostModel.edge_s, flattened: RRT* calls it ~100 times per sample
             ax, ay, at = a.getX(), a.getY(), a.getYaw()
             bx, by, bt = b.getX(), b.getY(), b.getYaw()
@@ -331,7 +340,7 @@ def _objective_class(ob, cost: CostModel, se2: bool, theta0: float):
             return ob.Cost(0.0)
 
         def isSymmetric(self):  # noqa: N802
-            return not (se2 and cost.rotation_counts)
+            return not (se2 and cost.rotation_counts and cost.heading_motion)
 
         def motionCostHeuristic(self, a, b):  # noqa: N802
             return ob.Cost(cost.edge_lower_bound_s(_state_tuple(a, se2, theta0), _state_tuple(b, se2, theta0)))

@@ -96,7 +96,7 @@ from typing import Any
 
 import numpy as np
 
-from cellgrip.errors import NoPathError
+from cellgrip.errors import NoPathError, OptionError
 from cellgrip.options import Settings, option
 from cellgrip.planning import Plan, PlanningProblem, PlanStats, path_gap_for, plan_cost_s
 
@@ -266,12 +266,16 @@ class TrajOptPlanner:
         Raises
         ------
         OptionError
-            Unknown or out-of-range option.
+            Unknown or out-of-range option, or a problem with free rotation (G4/G6 gripping an
+            oriented cell), which the transcription does not model.
         NoPathError
             See the module docstring.
         """
         t0 = time.perf_counter()
         opts = self.Settings.from_mapping(problem.options).to_dict()
+        if problem.free_rotation:
+            raise OptionError(f"planner trajopt does not support free rotation ({problem.formation.kind} gripping the "
+                              f"{problem.formation.cell.describe()} turns it in place); use astar, rrtstar, prmstar or prm")
         problem.check_endpoints()
         sc = problem.scenario
         warm, warm_cost, shortcut_cost = _warm_start(problem, opts)
