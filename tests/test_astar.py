@@ -2,9 +2,11 @@
 
 The oracle is a networkx graph of the same lattice built here from its definition (positions
 ``start + res·(i, j)`` in the workspace, the lattice headings, G2/G3 stepping along their
-heading or turning to a neighbouring heading, G4/G6 stepping in every direction, the start and
-goal connections), with every motion checked by the vectorised numpy sweeps of
-the test oracle ``oracle_geometry``, and Dijkstra over it.
+heading or turning to a neighbouring heading, G4/G6 stepping in every direction, and with
+free rotation (G4/G6 gripping an oriented cell) stepping in every direction at their heading
+or turning to a neighbouring heading, the start and goal connections), with every motion
+checked by the vectorised numpy sweeps of the test oracle ``oracle_geometry``, and Dijkstra
+over it.
 """
 
 import math
@@ -17,6 +19,7 @@ import planners
 from cellgrip import Formation, NoPathError, OptionError, PlanningProblem, Scenario, validate_plan
 from cellgrip import motion_kernels as MK
 from cellgrip.geometry import Footprint
+from cellgrip.shapes import CellShape
 from oracle_geometry import rotation_gap, state_gap, translation_gap
 from planners import astar_kernels as K
 from planners.astar import AStarPlanner, heuristic_s, lattice_directions
@@ -28,6 +31,12 @@ WS = (0.0, 0.0, 72.0, 54.0)
 OBSTACLES = [[34.0, 26.0, 3.0], [16.0, 40.0, 2.0], [56.0, 14.0, 2.0], [50.0, 44.0, 1.5]]
 ON_LATTICE = Scenario(WS, OBSTACLES, (10.0, 10.0, 0.0), (62.0, 44.0, math.pi / 2))
 OFF_LATTICE = Scenario(WS, OBSTACLES, (10.3, 9.6, 0.35), (61.6, 44.45, 2.1))
+ELLIPSE = CellShape("ellipse", a_um=3.75, b_um=2.5)
+YEAST = CellShape("discs", discs=[[-1.2, 0.0, 2.4], [2.2, 0.0, 1.6]])
+
+
+def with_cell(scenario, cell):
+    return scenario.replace(cell=cell)
 
 
 def wrap(a):
@@ -55,7 +64,8 @@ def lattice_graph(problem, res=1.0, headings=8):
     v, w = sc.speed_um_s, sc.omega_rad_s
     rot_w = 1.0 / w if problem.counts_rotation else 0.0
     sx, sy, sth = sc.start
-    turns = problem.heading_motion
+    free = problem.free_rotation
+    turns = problem.heading_motion or free
     gx, gy, gth = sc.goal if turns else (sc.goal[0], sc.goal[1], sth)
     steps, theta = directions(headings)
     hs = headings if turns else 1
@@ -71,7 +81,7 @@ def lattice_graph(problem, res=1.0, headings=8):
         for h in range(hs):
             state[(i, j, h)] = (pts[n, 0], pts[n, 1], theta[h] if turns else sth)
     for h in range(hs):
-        dirs = [h] if turns else range(len(steps))
+        dirs = [h] if problem.heading_motion else range(len(steps))
         th = theta[h] if turns else sth
         for d in dirs:
             dx, dy = steps[d]
@@ -122,6 +132,13 @@ def lattice_graph(problem, res=1.0, headings=8):
                 if dist < 1e-9 or translation_gap(fp, sth, [[x, y]], [[gx, gy]], obs, ws)[0] >= clr:
                     G.add_edge((i, j, 0), "G", weight=dist / v)
                 continue
+            if free:  # translate at the lattice heading, then turn to the goal heading
+                for h in range(hs):
+                    if dist >= 1e-9 and translation_gap(fp, theta[h], [[x, y]], [[gx, gy]], obs, ws)[0] < clr:
+                        continue
+                    if free_rot(gx, gy, theta[h], gth):
+                        G.add_edge((i, j, h), "G", weight=dist / v + abs(wrap(gth - theta[h])) * rot_w)
+                continue
             face = gth if dist < 1e-9 else math.atan2(e[1], e[0])
             if dist >= 1e-9:
                 if translation_gap(fp, face, [[x, y]], [[gx, gy]], obs, ws)[0] < clr or not free_rot(gx, gy, face, gth):
@@ -142,26 +159,31 @@ def dijkstra_cost(problem, **kw):
 
 
 def plan(scenario, kind, rotation_cost=True, clearance_um=0.5, **options):
-    problem = PlanningProblem(scenario, Formation(kind), options=options, rotation_cost=rotation_cost, clearance_um=clearance_um)
+    problem = PlanningProblem(scenario, Formation.for_scenario(kind, scenario), options=options, rotation_cost=rotation_cost,
+                              clearance_um=clearance_um)
     return problem, AStarPlanner().plan(problem)
 
 
 def dense_gap(problem, waypoints, step_um=0.02):
-    """Smallest gap along the waypoints by dense sampling, discs from the formation generator."""
+    """Smallest gap along the waypoints by dense sampling, discs from the formation generator
+    (the beads) and the cell's cover (turned with the formation)."""
     f, sc = problem.formation, problem.scenario
     obs = np.asarray(sc.obstacles).reshape(-1, 3)
     x0, y0, x1, y1 = sc.workspace
-    reach = max(np.hypot(*f.body_offsets().T).max(), 1e-9)
+    cell = f.cell_discs
+    reach = max(np.hypot(*f.body_offsets().T).max(), np.hypot(cell[:, 0], cell[:, 1]).max(), 1e-9)
     samples = []
     for a, b in zip(waypoints[:-1], waypoints[1:]):
         dist = math.hypot(b[0] - a[0], b[1] - a[1])
-        dth = wrap(b[2] - a[2]) if problem.heading_motion else 0.0
+        dth = wrap(b[2] - a[2]) if problem.heading_motion or problem.free_rotation else 0.0
         n = int(math.ceil(max(dist, abs(dth) * reach) / step_um)) + 2
         t = np.linspace(0, 1, n)
         samples.append(np.column_stack([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), a[2] + t * dth]))
     best = math.inf
     for x, y, th in np.vstack(samples):
-        discs = [(x, y, f.cell_radius)] + [(bx, by, f.bead_radius) for bx, by in f.beads(x, y, th)]
+        c, s = math.cos(th), math.sin(th)
+        discs = [(x + c * cx - s * cy, y + s * cx + c * cy, r) for cx, cy, r in cell]
+        discs += [(bx, by, f.bead_radius) for bx, by in f.beads(x, y, th)]
         for cx, cy, r in discs:
             best = min(best, cx - r - x0, x1 - cx - r, cy - r - y0, y1 - cy - r)
             if len(obs):
@@ -178,6 +200,12 @@ CASES = [
     ("G4", True, OFF_LATTICE, {}),
     ("G3", True, ON_LATTICE, {"headings": 4, "resolution_um": 2.0}),
     ("G6", True, OFF_LATTICE, {"headings": 16, "resolution_um": 2.0}),
+    # free rotation: G4/G6 gripping an oriented cell
+    ("G4", True, with_cell(ON_LATTICE, ELLIPSE), {"resolution_um": 2.0}),
+    ("G6", True, with_cell(OFF_LATTICE, ELLIPSE), {"resolution_um": 2.0}),
+    ("G4", False, with_cell(OFF_LATTICE, ELLIPSE), {"resolution_um": 2.0}),
+    ("G4", True, with_cell(OFF_LATTICE, YEAST), {"resolution_um": 3.0, "headings": 16}),
+    ("G3", True, with_cell(OFF_LATTICE, ELLIPSE), {"resolution_um": 2.0}),
 ]
 
 
@@ -200,17 +228,31 @@ def test_rotation_cost_changes_the_answer_as_eq6_says():
     assert p_len.cost_s == pytest.approx(p_len.length_um / ON_LATTICE.speed_um_s)
 
 
-@pytest.mark.parametrize("kind, scenario", [("G3", ON_LATTICE), ("G3", OFF_LATTICE), ("G2", OFF_LATTICE), ("G6", OFF_LATTICE)])
-def test_heuristic_is_admissible_at_every_lattice_state(kind, scenario):
-    problem = PlanningProblem(scenario, Formation(kind))
-    G, state = lattice_graph(problem)
+@pytest.mark.parametrize("kind, scenario, res", [("G3", ON_LATTICE, 1.0), ("G3", OFF_LATTICE, 1.0), ("G2", OFF_LATTICE, 1.0),
+                                                 ("G6", OFF_LATTICE, 1.0), ("G4", with_cell(OFF_LATTICE, ELLIPSE), 2.0)])
+def test_heuristic_is_admissible_at_every_lattice_state(kind, scenario, res):
+    problem = PlanningProblem(scenario, Formation.for_scenario(kind, scenario))
+    G, state = lattice_graph(problem, res=res)
     to_go = nx.single_source_dijkstra_path_length(G.reverse(copy=False), "G")
     nodes = [n for n in to_go if n not in ("S", "G")]
     assert len(nodes) > 1000
-    h = heuristic_s(problem, np.array([state[n] for n in nodes]))
+    h = heuristic_s(problem, np.array([state[n] for n in nodes]), res)
     slack = np.array([to_go[n] for n in nodes]) - h
     assert slack.min() >= -1e-9
     assert np.mean(slack < 1e-9) > 0.0  # tight somewhere (near the goal)
+
+
+@pytest.mark.parametrize("scenario", [with_cell(ON_LATTICE, ELLIPSE), with_cell(OFF_LATTICE, YEAST)])
+def test_free_rotation_heuristic_is_consistent_on_every_edge(scenario):
+    """Free rotation: h(u) <= c(u, v) + h(v) on every lattice edge (so no node is re-opened)."""
+    problem = PlanningProblem(scenario, Formation.for_scenario("G4", scenario))
+    assert problem.free_rotation
+    G, state = lattice_graph(problem, res=2.0)
+    nodes = [n for n in G if n not in ("S", "G")]
+    h = dict(zip(nodes, heuristic_s(problem, np.array([state[n] for n in nodes]), 2.0)))
+    h["G"] = 0.0
+    worst = min(G[u][v]["weight"] + h[v] - h[u] for u, v in G.edges if u != "S")
+    assert worst >= -1e-9
 
 
 def test_heading_bound_never_exceeds_the_best_rotation_of_any_arc():
@@ -241,7 +283,7 @@ SCENARIOS = [
     Scenario.from_dict({"workspace": [0, 0, 80, 60], "start": [9.5, 10.2, 0.8], "goal": [70.2, 49.7, -1.3],
                         "random_obstacles": {"count": 7, "seed": seed, "keep_clear_um": 12.0, "min_gap_um": 17.0}})
     for seed in (2, 3)
-]
+] + [with_cell(OFF_LATTICE, ELLIPSE), with_cell(Scenario((0, 0, 70, 50), [], (10, 10, -2.0), (60, 40, 3.0)), YEAST)]
 
 
 @pytest.mark.parametrize("kind", ["G2", "G3", "G4", "G6"])
@@ -251,7 +293,7 @@ def test_paths_are_valid_and_collision_free_by_dense_sampling(kind, scenario):
     validate_plan(problem, p)
     w = p.waypoints
     assert np.allclose(w[0, :2], scenario.start[:2]) and np.allclose(w[-1, :2], scenario.goal[:2])
-    if problem.heading_motion:
+    if problem.heading_motion or problem.free_rotation:
         assert abs(wrap(w[-1, 2] - scenario.goal[2])) < 1e-9
     else:
         assert np.all(w[:, 2] == scenario.start[2])
