@@ -67,6 +67,11 @@ class TransportSpec(Settings):
         object (:func:`cellgrip.formations.default_spacing`). It must lie in the kind's valid
         range for the run's radii (:func:`cellgrip.formations.spacing_range`), which
         :meth:`formation` checks.
+    formation_heading_deg
+        Turn of the bead pattern about the object relative to the direction of motion, degrees
+        (:attr:`cellgrip.formations.Formation.heading_deg`): G3 at 60° trails one bead on the
+        axis with a pair ahead at ±60°, G4 at 45° has a bead leading and one trailing on the
+        axis. 0 (default): Table I's pattern.
     """
 
     component: ClassVar[str] = "transport"
@@ -83,9 +88,11 @@ class TransportSpec(Settings):
     slm_response_s: float = option(0.0, "10–90 % response time of the SLM's liquid crystal, s", ge=0)
     spacing_um: float | None = option(None, "Table I's spacing d, µm (none: beads touch the object)", kind=float,
                                       gt=0, none_ok=True)
+    formation_heading_deg: float = option(0.0, "turn of the bead pattern about the object relative to the "
+                                               "direction of motion, degrees")
 
     def check(self) -> None:
-        Formation(self.kind)
+        Formation(self.kind, heading_deg=self.formation_heading_deg)
         if self.slm_response_s > 0.7 / self.update_rate_hz:
             raise OptionError(f"transport: option slm_response_s must be in [0, {0.7 / self.update_rate_hz:.3g}] s "
                               f"(the switch must end within the SLM tick); got {self.slm_response_s!r}")
@@ -111,7 +118,8 @@ class TransportSpec(Settings):
         p = params or PhysicalParams()
         try:
             held = p.cell_radius_um if self.object_kind == "cell" else p.bead_radius_um
-            return Formation(self.kind, spacing=self.spacing_um, bead_radius=p.bead_radius_um, cell_radius=held)
+            return Formation(self.kind, spacing=self.spacing_um, bead_radius=p.bead_radius_um, cell_radius=held,
+                             heading_deg=self.formation_heading_deg)
         except FormationError as exc:
             raise FormationError(f"TransportSpec.spacing_um: {exc}") from None
 
