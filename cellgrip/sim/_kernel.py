@@ -8,7 +8,9 @@ Pure functions on arrays, compiled with numba (``cache=True``):
 * Verlet neighbour lists (particle pairs, trap–particle pairs, particles near a wall) rebuilt
   whenever a particle has moved more than half the skin since the last build — the forces are
   exactly those of the all-pairs sum, only the bookkeeping is cheaper;
-* :func:`advance`, the step loop.
+* :func:`advance`, the step loop; its force sum (:func:`_add_forces`: traps, soft contact,
+  walls) and disc step (:func:`_step_disc`) are inlined helpers that the rigid-body loop
+  :func:`cellgrip.sim._rigid.advance_rigid` shares.
 """
 
 from __future__ import annotations
@@ -195,6 +197,94 @@ def _flush_isolated(pos, lag, dt, noise_amp, drift, rng, ref, half_skin2, counts
     return moved
 
 
+@njit(cache=True, inline="always")
+def _add_forces(pos, fx, fy, radii, traps, tpairs, tconst, flat, m, pairs, near_wall, counts, contact_k, walls):
+    """Add to ``fx``, ``fy`` (N,) (pN) the forces at positions ``pos`` (N, 2) µm: every listed trap
+    pair (table ``flat``, row length ``m``), the harmonic soft contact ``contact_k`` (pN/µm) of every
+    listed disc pair and the walls ``walls`` (µm) on every listed particle near one.
+
+    Shared by :func:`advance` and :func:`cellgrip.sim._rigid.advance_rigid` (inlined in both).
+    """
+    # traps act on every particle under them
+    for p in range(counts[1]):
+        j = tpairs[p, 0]
+        i = tpairs[p, 1]
+        dx = pos[i, 0] - traps[j, 0]
+        dy = pos[i, 1] - traps[j, 1]
+        t = (dx * dx + dy * dy) * tconst[p, 0]
+        idx = int(t)
+        if idx >= m - 1:
+            continue
+        w = t - idx
+        k0 = tpairs[p, 2] + idx
+        g = flat[k0] + (flat[k0 + 1] - flat[k0]) * w
+        f = g * tconst[p, 1]
+        fx[i] -= f * dx
+        fy[i] -= f * dy
+    # soft contact between all discs
+    for p in range(counts[0]):
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        cut = radii[i] + radii[j]
+        dx = pos[i, 0] - pos[j, 0]
+        dy = pos[i, 1] - pos[j, 1]
+        r2 = dx * dx + dy * dy
+        if r2 >= cut * cut or r2 == 0.0:
+            continue
+        r = math.sqrt(r2)
+        f = contact_k * (cut - r) / r
+        fx[i] += f * dx
+        fy[i] += f * dy
+        fx[j] -= f * dx
+        fy[j] -= f * dy
+    for p in range(counts[2]):
+        i = near_wall[p]
+        ri = radii[i]
+        g = pos[i, 0] - ri - walls[0]
+        if g < 0.0:
+            fx[i] -= contact_k * g
+        g = walls[2] - pos[i, 0] - ri
+        if g < 0.0:
+            fx[i] += contact_k * g
+        g = pos[i, 1] - ri - walls[1]
+        if g < 0.0:
+            fy[i] -= contact_k * g
+        g = walls[3] - pos[i, 1] - ri
+        if g < 0.0:
+            fy[i] += contact_k * g
+
+
+@njit(cache=True, inline="always")
+def _put(pos, ref, i, x, y, half_skin2):
+    """Set ``pos[i]`` to ``(x, y)`` µm; True if that is more than half the skin (``half_skin2``,
+    µm²) from ``ref[i]``, its position at the last list build."""
+    pos[i, 0] = x
+    pos[i, 1] = y
+    ddx = x - ref[i, 0]
+    ddy = y - ref[i, 1]
+    return ddx * ddx + ddy * ddy > half_skin2
+
+
+@njit(cache=True, inline="always")
+def _step_disc(i, pos, ref, fx, fy, mobility, noise_amp, drift, dt, rng, noise_kind, zx, zr, sqrt3, half_skin2):
+    """One Euler–Maruyama step of disc ``i`` under the force ``(fx[i], fy[i])`` (pN), in place:
+    ``x ← x + (F/γ + u_flow)·dt + √(2kT·dt/γ)·ξ`` with two deviates of kind ``noise_kind``
+    (0 Gaussian, 1 uniform). True if it has moved more than half the skin since the last build.
+
+    Shared by :func:`advance` and :func:`cellgrip.sim._rigid.advance_rigid` (inlined in both).
+    """
+    if noise_kind == 0:
+        xi1 = _next_normal(rng, zx, zr)
+        xi2 = _next_normal(rng, zx, zr)
+    else:
+        xi1 = sqrt3 * (2.0 * _next_u01(rng) - 1.0)
+        xi2 = sqrt3 * (2.0 * _next_u01(rng) - 1.0)
+    mob = mobility[i]
+    x = pos[i, 0] + (fx[i] * mob + drift[0]) * dt + noise_amp[i] * xi1
+    y = pos[i, 1] + (fy[i] * mob + drift[1]) * dt + noise_amp[i] * xi2
+    return _put(pos, ref, i, x, y, half_skin2)
+
+
 @njit(cache=True, error_model="numpy", fastmath={"contract", "arcp", "nsz"})
 def advance(pos, n_steps, dt, mobility, noise_amp, radii, inv_radius, kind, traps, trap_force_scale,
             tables, ds, u_max, contact_k, walls, has_walls, drift, rng, noise_kind,
@@ -273,71 +363,12 @@ def advance(pos, n_steps, dt, mobility, noise_amp, radii, inv_radius, kind, trap
             i = active[p]
             fx[i] = 0.0
             fy[i] = 0.0
-        # traps act on every particle under them
-        for p in range(counts[1]):
-            j = tpairs[p, 0]
-            i = tpairs[p, 1]
-            dx = pos[i, 0] - traps[j, 0]
-            dy = pos[i, 1] - traps[j, 1]
-            t = (dx * dx + dy * dy) * tconst[p, 0]
-            idx = int(t)
-            if idx >= m - 1:
-                continue
-            w = t - idx
-            k0 = tpairs[p, 2] + idx
-            g = flat[k0] + (flat[k0 + 1] - flat[k0]) * w
-            f = g * tconst[p, 1]
-            fx[i] -= f * dx
-            fy[i] -= f * dy
-        # soft contact between all discs
-        for p in range(counts[0]):
-            i = pairs[p, 0]
-            j = pairs[p, 1]
-            cut = radii[i] + radii[j]
-            dx = pos[i, 0] - pos[j, 0]
-            dy = pos[i, 1] - pos[j, 1]
-            r2 = dx * dx + dy * dy
-            if r2 >= cut * cut or r2 == 0.0:
-                continue
-            r = math.sqrt(r2)
-            f = contact_k * (cut - r) / r
-            fx[i] += f * dx
-            fy[i] += f * dy
-            fx[j] -= f * dx
-            fy[j] -= f * dy
-        for p in range(counts[2]):
-            i = near_wall[p]
-            ri = radii[i]
-            g = pos[i, 0] - ri - walls[0]
-            if g < 0.0:
-                fx[i] -= contact_k * g
-            g = walls[2] - pos[i, 0] - ri
-            if g < 0.0:
-                fx[i] += contact_k * g
-            g = pos[i, 1] - ri - walls[1]
-            if g < 0.0:
-                fy[i] -= contact_k * g
-            g = walls[3] - pos[i, 1] - ri
-            if g < 0.0:
-                fy[i] += contact_k * g
+        _add_forces(pos, fx, fy, radii, traps, tpairs, tconst, flat, m, pairs, near_wall, counts, contact_k, walls)
         # Euler–Maruyama update of the active particles
         rebuild = False
         for p in range(na):
-            i = active[p]
-            if noise_kind == 0:
-                xi1 = _next_normal(rng, zx, zr)
-                xi2 = _next_normal(rng, zx, zr)
-            else:
-                xi1 = sqrt3 * (2.0 * _next_u01(rng) - 1.0)
-                xi2 = sqrt3 * (2.0 * _next_u01(rng) - 1.0)
-            mob = mobility[i]
-            x = pos[i, 0] + (fx[i] * mob + drift[0]) * dt + noise_amp[i] * xi1
-            y = pos[i, 1] + (fy[i] * mob + drift[1]) * dt + noise_amp[i] * xi2
-            pos[i, 0] = x
-            pos[i, 1] = y
-            ddx = x - ref[i, 0]
-            ddy = y - ref[i, 1]
-            if ddx * ddx + ddy * ddy > half_skin2:
+            if _step_disc(active[p], pos, ref, fx, fy, mobility, noise_amp, drift, dt, rng, noise_kind, zx, zr, sqrt3,
+                          half_skin2):
                 rebuild = True
         lag += 1
         recording = record_every > 0 and (step + 1) % record_every == 0 and n_rec < max_rec

@@ -5,6 +5,10 @@ the compiled Euler–Maruyama kernel of :mod:`cellgrip.sim._kernel`:
 ``x ← x + (F/γ + u_flow)·dt + √(2kT·dt/γ)·ξ`` with the wall-corrected drag γ of each particle,
 trap forces from every trap on every particle under it, harmonic soft contact between all discs
 and with the workspace walls. It knows nothing of rig limits, cameras or controllers.
+
+Non-round cells are rigid bodies of overlapping discs (:class:`~cellgrip.sim.bodies.RigidBody`,
+:meth:`Simulator.add_body`): their members are ordinary particles to traps, contacts and walls,
+and a scene with bodies is stepped by :func:`cellgrip.sim._rigid.advance_rigid`.
 """
 
 from __future__ import annotations
@@ -16,7 +20,8 @@ import numpy as np
 
 from ..physics import PhysicalParams
 from ..validation import trap_arrays
-from . import _kernel
+from . import _kernel, _rigid
+from .bodies import RigidBody
 
 PARTICLE_KINDS = ("bead", "cell")
 """Particle kinds; a trap pulls a cell more weakly (smaller index contrast). (Formation kinds
@@ -37,21 +42,32 @@ class Trajectory:
         ``(N,)`` radii, µm.
     kinds
         Kind of each particle (``"bead"`` or ``"cell"``).
+    orientations
+        ``(T, B)`` angle θ of each rigid body's frame, rad (not wrapped to (−π, π]; row order of
+        :meth:`Simulator.body_poses`), or ``None`` in a scene without bodies. A body's members
+        are among ``positions``.
     """
 
     t: np.ndarray
     positions: np.ndarray
     radii: np.ndarray
     kinds: tuple[str, ...]
+    orientations: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.t)
 
     def to_dict(self) -> dict:
         """Plain lists (JSON-ready)."""
-        return {"t": self.t.tolist(), "positions": self.positions.tolist(), "radii": self.radii.tolist(),
-                "kinds": list(self.kinds)}
+        d = {"t": self.t.tolist(), "positions": self.positions.tolist(), "radii": self.radii.tolist(),
+             "kinds": list(self.kinds)}
+        if self.orientations is not None:
+            d["orientations"] = self.orientations.tolist()
+        return d
 
+
+RIGID_FIT_TOL_UM = 1e-6
+"""How far from a rigid placement of a body :meth:`Simulator.set_positions` accepts its members, µm."""
 
 MAX_RECORD_FLOATS = 50_000_000
 """Largest trajectory :meth:`Simulator.run` records (400 MB of float64)."""
@@ -170,6 +186,16 @@ class Simulator:
         self._nl_valid = np.zeros(1, dtype=np.int64)
         self._nl_counts = np.zeros(6, dtype=np.int64)
         self.free_block_steps = 64
+        self._body_of = np.zeros(0, dtype=np.int64)  # body of each particle, −1 for a free disc
+        self._offsets = np.zeros((0, 2))  # body-frame offset of each member, µm
+        self._bodies: list[RigidBody] = []
+        self._body_start = np.zeros(0, dtype=np.int64)
+        self._body_len = np.zeros(0, dtype=np.int64)
+        self._body_pose = np.zeros((0, 3))  # [x µm, y µm, θ rad] of each body's reference point
+        self._body_mob = np.zeros((0, 3, 3))
+        self._body_chol = np.zeros((0, 3, 3))
+        self._body_drift = np.zeros((0, 2))
+        self._no_record_theta = np.zeros((1, 1))
         self._nl_alloc(0, 0)
         self._tables, self._ds, self._u_max = _force_tables(self.params)
         self._force_per_w_pn = self.params.force_per_w_pn()
@@ -228,10 +254,118 @@ class Simulator:
         self._kinds.append(kind)
         self._gaps = np.append(self._gaps, g)
         self._drag = np.append(self._drag, gamma)
+        self._body_of = np.append(self._body_of, -1).astype(np.int64)
+        self._offsets = np.vstack([self._offsets, np.zeros((1, 2))])
         self._nl_alloc(len(self._radii), len(self._traps))
         self._mobility = None
         self._kernel_args = None
         return len(self._radii) - 1
+
+    # -- rigid bodies --------------------------------------------------------------------------
+    def add_body(self, body: RigidBody, x: float, y: float, theta: float = 0.0) -> int:
+        """Add a rigid body with its reference point at ``(x, y)`` µm and its frame turned by
+        ``theta`` rad (counter-clockwise); returns its body index.
+
+        Its member discs become particles ``n_particles … n_particles + k − 1`` of the body's
+        kind (in :attr:`positions`, :attr:`radii`, :attr:`kinds`; traps, contacts with other
+        particles and walls act on them as on any disc; members of one body do not push each
+        other). From then on the scene is stepped by :func:`cellgrip.sim._rigid.advance_rigid`.
+
+        Parameters
+        ----------
+        body
+            The body (:class:`~cellgrip.sim.bodies.RigidBody`: member discs in µm, friction
+            matrix, kind, gap).
+        x, y
+            Position of its reference point (the body-frame origin), µm.
+        theta
+            Angle of its body frame from the x axis, rad.
+
+        Raises
+        ------
+        TypeError
+            If ``body`` is not a :class:`~cellgrip.sim.bodies.RigidBody`.
+        ValueError
+            For a non-finite pose, or a body whose friction is too small for the time step with
+            the contact stiffness (:meth:`RigidBody.max_dt_s`; lower ``dt_s``).
+        """
+        if not isinstance(body, RigidBody):
+            raise TypeError(f"body must be a RigidBody; got {type(body).__name__}")
+        x, y, theta = float(x), float(y), float(theta)
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)):
+            raise ValueError(f"body pose must be finite; got ({x!r}, {y!r}, {theta!r})")
+        p = self.params
+        body.check_time_step(self.dt_s, p.contact_stiffness_pn_um)
+        k = body.n_discs
+        start = self.n_particles
+        b = len(self._bodies)
+        d = body.discs
+        self._pos = np.vstack([self._pos, np.zeros((k, 2))])
+        self._radii = np.append(self._radii, d[:, 2])
+        self._kind_codes = np.append(self._kind_codes, np.full(k, PARTICLE_KINDS.index(body.kind))).astype(np.int64)
+        self._kinds.extend([body.kind] * k)
+        self._gaps = np.append(self._gaps, np.full(k, body.gap_um))
+        self._drag = np.append(self._drag, [p.drag_pn_s_um(r, body.gap_um) for r in d[:, 2]])
+        self._body_of = np.append(self._body_of, np.full(k, b)).astype(np.int64)
+        self._offsets = np.vstack([self._offsets, d[:, :2]])
+        self._bodies.append(body)
+        self._body_start = np.append(self._body_start, start).astype(np.int64)
+        self._body_len = np.append(self._body_len, k).astype(np.int64)
+        self._body_pose = np.vstack([self._body_pose, [[x, y, theta]]])
+        mob = body.mobility
+        self._body_mob = np.concatenate([self._body_mob, mob[None]])
+        self._body_chol = np.concatenate([self._body_chol, body.mobility_cholesky[None]])
+        # Itô drift kT·J·M_tθ of the reference point (zero at the centre of mobility)
+        spur = p.kt_pn_um * np.array([-mob[1, 2], mob[0, 2]])
+        self._body_drift = np.vstack([self._body_drift, spur[None]])
+        self._place_body(b)
+        self._nl_alloc(len(self._radii), len(self._traps))
+        self._mobility = None
+        self._kernel_args = None
+        return b
+
+    def _place_body(self, b: int) -> None:
+        """Put body ``b``'s members at its pose."""
+        x, y, th = self._body_pose[b]
+        c, s = math.cos(th), math.sin(th)
+        lo, k = int(self._body_start[b]), int(self._body_len[b])
+        o = self._offsets[lo:lo + k]
+        self._pos[lo:lo + k, 0] = x + c * o[:, 0] - s * o[:, 1]
+        self._pos[lo:lo + k, 1] = y + s * o[:, 0] + c * o[:, 1]
+
+    @property
+    def n_bodies(self) -> int:
+        """Number of rigid bodies."""
+        return len(self._bodies)
+
+    @property
+    def bodies(self) -> tuple[RigidBody, ...]:
+        """The rigid bodies, in body-index order."""
+        return tuple(self._bodies)
+
+    def body_members(self, i: int) -> np.ndarray:
+        """Particle indices of body ``i``'s member discs ``(k,)`` (contiguous, in the order of
+        the body's ``discs``)."""
+        if not 0 <= i < self.n_bodies:
+            raise IndexError(f"no body {i!r} (there are {self.n_bodies})")
+        return np.arange(self._body_start[i], self._body_start[i] + self._body_len[i])
+
+    def body_poses(self) -> np.ndarray:
+        """Poses ``(B, 3)`` ``[x, y, θ]`` of the bodies' reference points: µm, µm, rad (θ not
+        wrapped; a copy)."""
+        return self._body_pose.copy()
+
+    def set_body_pose(self, i: int, x: float, y: float, theta: float) -> None:
+        """Move body ``i``'s reference point to ``(x, y)`` µm with its frame at ``theta`` rad
+        (members follow), e.g. to place a scene."""
+        if not 0 <= i < self.n_bodies:
+            raise IndexError(f"no body {i!r} (there are {self.n_bodies})")
+        pose = (float(x), float(y), float(theta))
+        if not all(math.isfinite(v) for v in pose):
+            raise ValueError(f"body pose must be finite; got {pose!r}")
+        self._body_pose[i] = pose  # in place: the kernel's arguments hold this array
+        self._place_body(i)
+        self._nl_valid[0] = 0
 
     @property
     def positions(self) -> np.ndarray:
@@ -239,12 +373,39 @@ class Simulator:
         return self._pos.copy()
 
     def set_positions(self, positions_um) -> None:
-        """Overwrite every particle centre (``(N, 2)`` µm), e.g. to place a scene."""
+        """Overwrite every particle centre (``(N, 2)`` µm), e.g. to place a scene.
+
+        A rigid body's members must be given in a rigid placement of the body (within
+        :data:`RIGID_FIT_TOL_UM`): the body takes the pose that fits them best (its θ the
+        nearest to the current one), and its members are put exactly there.
+        """
         p = np.asarray(positions_um, float)
         if p.shape != self._pos.shape or not np.all(np.isfinite(p)):
             raise ValueError(f"positions_um must be finite with shape {self._pos.shape}; got {p.shape}")
+        poses = [self._fit_pose(b, p) for b in range(self.n_bodies)]
         self._pos = p.copy()
+        for b, pose in enumerate(poses):
+            self._body_pose[b] = pose
+            self._place_body(b)
         self._nl_valid[0] = 0
+
+    def _fit_pose(self, b: int, p: np.ndarray) -> np.ndarray:
+        """Least-squares rigid pose ``[x, y, θ]`` of body ``b`` from member positions in ``p``."""
+        idx = self.body_members(b)
+        o, q = self._offsets[idx], p[idx]
+        theta = self._body_pose[b, 2]
+        if len(idx) > 1:
+            oc, qc = o - o.mean(axis=0), q - q.mean(axis=0)
+            phi = math.atan2(float(np.sum(oc[:, 0] * qc[:, 1] - oc[:, 1] * qc[:, 0])), float(np.sum(oc * qc)))
+            theta = phi + 2.0 * math.pi * round((theta - phi) / (2.0 * math.pi))
+        c, s = math.cos(theta), math.sin(theta)
+        rotated = np.column_stack([c * o[:, 0] - s * o[:, 1], s * o[:, 0] + c * o[:, 1]])
+        xy = (q - rotated).mean(axis=0)
+        err = float(np.max(np.hypot(*(xy + rotated - q).T)))
+        if err > RIGID_FIT_TOL_UM:
+            raise ValueError(f"positions_um moves the members of body {b} apart: the best rigid placement misses one "
+                             f"by {err:.3g} µm (> {RIGID_FIT_TOL_UM:g} µm); place bodies with set_body_pose")
+        return np.array([xy[0], xy[1], theta])
 
     @property
     def radii(self) -> np.ndarray:
@@ -258,7 +419,8 @@ class Simulator:
 
     @property
     def drag_pn_s_um(self) -> np.ndarray:
-        """Wall-corrected drag of each particle ``(N,)``, pN·s/µm."""
+        """Wall-corrected drag of each particle ``(N,)``, pN·s/µm (for a body's member, that of
+        the member alone at the body's gap; the body moves with its friction matrix)."""
         return self._drag.copy()
 
     @property
@@ -330,7 +492,8 @@ class Simulator:
         return np.array(self._flow, dtype=float)
 
     # -- dynamics ------------------------------------------------------------------------------
-    def _advance(self, n_steps: int, record_every: int, out: np.ndarray | None, out_start: int = 0) -> int:
+    def _advance(self, n_steps: int, record_every: int, out: np.ndarray | None, out_start: int = 0,
+                 out_theta: np.ndarray | None = None) -> int:
         if n_steps <= 0:
             return 0
         if out is None:
@@ -339,9 +502,20 @@ class Simulator:
             out = self._no_record  # the kernel writes nothing with record_every = 0
             record_every = 0
         world, lists = self._kernel_args if self._kernel_args is not None else self._make_kernel_args()
-        n_rec = _kernel.advance(self._pos, int(n_steps), self.dt_s, *world, _kernel.NOISE_KINDS[self.noise],
-                                int(record_every), out, int(out_start), self.skin_um, *lists,
-                                int(self.free_block_steps), self._tconst)
+        if not self._bodies:
+            n_rec = _kernel.advance(self._pos, int(n_steps), self.dt_s, *world, _kernel.NOISE_KINDS[self.noise],
+                                    int(record_every), out, int(out_start), self.skin_um, *lists,
+                                    int(self.free_block_steps), self._tconst)
+        else:
+            if out_theta is None:
+                if self._no_record_theta.shape[1] != self.n_bodies:
+                    self._no_record_theta = np.zeros((1, self.n_bodies))
+                out_theta = self._no_record_theta
+            n_rec = _rigid.advance_rigid(
+                self._pos, int(n_steps), self.dt_s, *world, _kernel.NOISE_KINDS[self.noise], int(record_every), out,
+                int(out_start), self.skin_um, *lists, self._tconst, self._body_of, self._offsets, self._body_start,
+                self._body_len, self._body_pose, self._body_mob, self._body_chol,
+                math.sqrt(2.0 * self.params.kt_pn_um * self.dt_s), self._body_drift, out_theta)
         self._steps += int(n_steps)
         return n_rec
 
@@ -423,18 +597,26 @@ class Simulator:
             )
         out = np.zeros((n_rec + 1, self.n_particles, 2))
         out[0] = self._pos
+        theta = None
+        if self._bodies:
+            theta = np.zeros((n_rec + 1, self.n_bodies))
+            theta[0] = self._body_pose[:, 2]
         t0 = self._steps
-        self._advance(n, every, out, 1)
+        self._advance(n, every, out, 1, theta)
         t = (t0 + every * np.arange(n_rec + 1)) * self.dt_s
-        return Trajectory(t=t, positions=out, radii=self._radii.copy(), kinds=tuple(self._kinds))
+        return Trajectory(t=t, positions=out, radii=self._radii.copy(), kinds=tuple(self._kinds), orientations=theta)
 
     # -- diagnostics ---------------------------------------------------------------------------
     def max_overlap_um(self) -> float:
-        """Largest overlap between any two discs now, µm (0 if none)."""
+        """Largest overlap between any two discs now, µm (0 if none); members of one rigid body
+        (which overlap by design) are not compared with each other."""
         p, r = self._pos, self._radii
         if len(r) < 2:
             return 0.0
         d = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
         ov = r[:, None] + r[None, :] - d
         np.fill_diagonal(ov, -np.inf)
+        if self._bodies:
+            b = self._body_of
+            ov[(b[:, None] == b[None, :]) & (b[:, None] >= 0)] = -np.inf
         return float(max(ov.max(), 0.0))
