@@ -17,7 +17,17 @@
 
 Keys: ``g3_median_s, g3_reference_median_s, g3_speedup, g3_cost_s, g3_reference_cost_s,
 g4_median_s, g4_mcp_median_s, g4_ratio_to_mcp, g4_length_um, g4_mcp_length_um``.
-Details go to stderr. Usage: ``python benchmarks/bench_astar.py [--repeats N]``.
+
+* **``--shapes``** (instead of the above): the cell's shape. Median wall time of
+  ``AStarPlanner().plan`` on ``fig5`` (round cell) and on ``fig5-ellipse1.5`` and
+  ``fig5-ellipse2`` (the same layout with an elliptic cell), per formation kind (G2, G3, G4,
+  G6; with the elliptic cell G4/G6 plan with free rotation, in (x, y, θ)), after two warm-up
+  runs; the runs go round-robin over the cases so that a change of load hits all alike. Keys:
+  ``shapes_median_s`` (scenario → kind → s, ``null`` with no path), ``ratio_to_disc``
+  (ellipse scenario → kind → its time / fig5's), ``no_path`` (scenario/kind → reason),
+  ``expansions``, ``repeats`` and ``load_avg`` (1, 5, 15 min at the end).
+
+Details go to stderr. Usage: ``python benchmarks/bench_astar.py [--repeats N] [--shapes]``.
 """
 
 from __future__ import annotations
@@ -25,6 +35,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import statistics
 import sys
 import time
@@ -37,6 +48,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from reference_astar import reference_astar  # noqa: E402
 
 from cellgrip import Formation, PlanningProblem, load_scenario  # noqa: E402
+from cellgrip.errors import NoPathError  # noqa: E402
 from cellgrip.motion import state_gap  # noqa: E402
 from planners.astar import AStarPlanner, AStarSettings, Lattice  # noqa: E402
 
@@ -84,11 +96,51 @@ def run_mcp(costs, start, goal, res):
     return float(np.hypot(*np.diff(path, axis=0).T).sum()) * res
 
 
+SHAPE_SCENARIOS = ("fig5", "fig5-ellipse1.5", "fig5-ellipse2")
+SHAPE_KINDS = ("G2", "G3", "G4", "G6")
+
+
+def bench_shapes(repeats: int) -> dict:
+    """The ``--shapes`` benchmark (see the module docstring)."""
+    planner = AStarPlanner()
+    cases, no_path, expansions = {}, {}, {}
+    for name in SHAPE_SCENARIOS:
+        sc = load_scenario(name)
+        for kind in SHAPE_KINDS:
+            problem = PlanningProblem(sc, Formation.for_scenario(kind, sc), options={"headings": 8})
+            try:
+                for _ in range(2):
+                    p = planner.plan(problem)  # warm-up: numba compile / cache load
+                cases[(name, kind)] = problem
+                expansions[f"{name}/{kind}"] = p.stats.expansions
+            except NoPathError as exc:
+                no_path[f"{name}/{kind}"] = exc.reason
+    times = {key: [] for key in cases}
+    for _ in range(repeats):
+        for key, problem in cases.items():
+            t = time.perf_counter()
+            planner.plan(problem)
+            times[key].append(time.perf_counter() - t)
+    med = {name: {kind: (statistics.median(times[(name, kind)]) if (name, kind) in times else None)
+                  for kind in SHAPE_KINDS} for name in SHAPE_SCENARIOS}
+    disc = med[SHAPE_SCENARIOS[0]]
+    ratio = {name: {kind: (med[name][kind] / disc[kind] if med[name][kind] is not None and disc[kind] else None)
+                    for kind in SHAPE_KINDS} for name in SHAPE_SCENARIOS[1:]}
+    return {"shapes_median_s": med, "ratio_to_disc": ratio, "no_path": no_path, "expansions": expansions,
+            "repeats": repeats, "load_avg": [round(v, 2) for v in os.getloadavg()]}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=50, help="timed runs of the fast planners (default 50)")
     ap.add_argument("--reference-repeats", type=int, default=5, help="timed runs of the heapq reference (default 5)")
+    ap.add_argument("--shapes", action="store_true",
+                    help="time A* on fig5 with a round and an elliptic cell per formation kind instead (median of "
+                         "--repeats runs, at least 5)")
     args = ap.parse_args(argv)
+    if args.shapes:
+        print(json.dumps(bench_shapes(max(5, args.repeats))))
+        return 0
     sc = load_scenario("fig5")
     planner = AStarPlanner()
 

@@ -5,7 +5,10 @@ compiled planner: the C-space of every lattice motion is computed up front with 
 exact sweeps of :mod:`cellgrip.motion` (compiled; one call per motion type over all
 states), then a textbook A* with ``heapq``, the same Eq. 6 costs, the same heuristic (Euclidean
 distance / v + the admissible "face the goal" rotation bound / ω) and the same start and goal
-connections. It must find the same cost as ``planners.astar``; it does not build waypoints.
+connections, for the three motion models (G2/G3; G4/G6 with a round cell; free rotation, G4/G6
+gripping an oriented cell: every direction at the current heading plus the in-place turns, and
+the heuristic distance / v + the turn to the goal heading / ω). It must find the same cost as
+``planners.astar``; it does not build waypoints.
 
 Collision checking is part of its time, as it is of the planner's: obstacles change between
 replans, so neither may reuse a C-space across calls.
@@ -56,16 +59,18 @@ def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headin
     res = resolution_um
     sx, sy, sth = sc.start
     heading_motion = problem.heading_motion
-    gx, gy, gth = sc.goal if heading_motion else (sc.goal[0], sc.goal[1], sth)
+    free = problem.free_rotation
+    turns = heading_motion or free
+    gx, gy, gth = sc.goal if turns else (sc.goal[0], sc.goal[1], sth)
     inv_v = 1.0 / sc.speed_um_s
-    if not heading_motion:
+    if not turns:
         rot_w = 0.0
     elif problem.counts_rotation:
         rot_w = 1.0 / sc.omega_rad_s
     else:
         rot_w = 1e-9 * res * inv_v  # the planner's tie-break weight
     steps, theta = _directions(headings)
-    hs = headings if heading_motion else 1
+    hs = headings if turns else 1
 
     i_lo = math.ceil((ws[0] - sx) / res - 1e-9)
     i_hi = math.floor((ws[2] - sx) / res + 1e-9)
@@ -94,13 +99,13 @@ def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headin
         for h in range(hs):
             if heading_motion and h != d:
                 continue
-            th = theta[h] if heading_motion else sth
+            th = theta[h] if turns else sth
             ok = np.ones(npos, dtype=bool)
             if len(near):
                 gap = translation_gap(fp, th, pts[near], pts[near] + np.array([dx * res, dy * res]), obs, ws)
                 ok[near] = gap >= clr
             move_ok[(h, d)] = ok
-    if heading_motion:
+    if turns:
         near = np.flatnonzero(centre_clear - reach < clr)
         for h in range(hs):
             ok = np.ones(npos, dtype=bool)
@@ -114,7 +119,9 @@ def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headin
         ex, ey = gx - x, gy - y
         hval = math.hypot(ex, ey) * inv_v
         if rot_w > 0:
-            if ex * ex + ey * ey <= 1e-18:
+            if free:
+                lb = abs(_wrap(gth - th))
+            elif ex * ex + ey * ey <= 1e-18:
                 lb = abs(_wrap(gth - th))
             else:
                 fi = math.atan2(ey, ex)
@@ -140,9 +147,20 @@ def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headin
             ex, ey = gx - x, gy - y
             dist = math.hypot(ex, ey)
             at_goal = dist <= 1e-9 * res
-            if not heading_motion:
+            if not turns:
                 if at_goal or gap_ok(translation_gap(fp, sth, [[x, y]], [[gx, gy]], obs, ws)):
                     goal_edges[pos] = dist * inv_v
+                continue
+            if free:  # translate at the lattice heading, then turn to the goal heading
+                for h in range(hs):
+                    if not at_goal and not gap_ok(translation_gap(fp, theta[h], [[x, y]], [[gx, gy]], obs, ws)):
+                        continue
+                    d = _wrap(gth - theta[h])
+                    if abs(d) < 1e-12:
+                        d = 0.0
+                    if d != 0.0 and not gap_ok(rotation_gap(fp, [[gx, gy]], theta[h], theta[h] + d, obs, ws)):
+                        continue
+                    goal_edges[pos * hs + h] = dist * inv_v + abs(d) * rot_w
                 continue
             face = gth if at_goal else math.atan2(ey, ex)
             base = 0.0
@@ -164,7 +182,7 @@ def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headin
     # start seeds
     spos = (-j_lo) * nx + (-i_lo)
     seeds = []
-    if not heading_motion:
+    if not turns:
         seeds.append((spos, 0.0))
     else:
         rel = [(t - sth) % TWO_PI for t in theta]
@@ -186,7 +204,7 @@ def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headin
         if g0 < g.get(node, math.inf):
             g[node] = g0
             pos, h = divmod(node, hs)
-            heapq.heappush(heap, (g0 + heuristic(px[pos], py[pos], theta[h] if heading_motion else sth), g0, node))
+            heapq.heappush(heap, (g0 + heuristic(px[pos], py[pos], theta[h] if turns else sth), g0, node))
     goal_node = -1
     best_goal = math.inf
     expansions = 0
@@ -203,10 +221,11 @@ def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headin
             best_goal = gn + goal_edges[node]
             heapq.heappush(heap, (best_goal, best_goal, goal_node))
         succ = []
-        if heading_motion:
-            dx, dy = steps[h]
-            if 0 <= i + dx < nx and 0 <= j + dy < ny and move_ok[(h, h)][pos]:
-                succ.append((((j + dy) * nx + i + dx) * hs + h, math.hypot(dx, dy) * res * inv_v, h))
+        if turns:
+            for d in ([h] if heading_motion else range(len(steps))):
+                dx, dy = steps[d]
+                if 0 <= i + dx < nx and 0 <= j + dy < ny and move_ok[(h, d)][pos]:
+                    succ.append((((j + dy) * nx + i + dx) * hs + h, math.hypot(dx, dy) * res * inv_v, h))
             hn = (h + 1) % hs
             hp = (h - 1) % hs
             if rot_ok[h][pos]:
@@ -222,5 +241,5 @@ def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headin
             if ng < g.get(nb, math.inf):
                 g[nb] = ng
                 npos = nb // hs
-                heapq.heappush(heap, (ng + heuristic(px[npos], py[npos], theta[hb] if heading_motion else sth), ng, nb))
+                heapq.heappush(heap, (ng + heuristic(px[npos], py[npos], theta[hb] if turns else sth), ng, nb))
     return {"cost_s": best_goal, "expansions": expansions, "wall_time_s": time.perf_counter() - t0, "cspace_s": t_cspace}

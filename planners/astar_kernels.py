@@ -490,7 +490,9 @@ def search(
                     ai = pos * hs + ka
                     state = arc[ai]
                     if state == 0:
-                        gap = np.inf
+                        # only "gap >= clearance" matters: starting at the clearance lets the
+                        # sweeps skip every obstacle too far to bring a disc below it
+                        gap = clearance
                         if fw < clearance:
                             gap = arc_walls_gap(px, py, off, ka, kb, rho, radii, ws, gap, clearance)
                         if gap >= clearance and fo < clearance:
@@ -512,7 +514,7 @@ def search(
                 if ng >= g[nb]:
                     continue
                 if fo - step < clearance or fw - step < clearance:
-                    gap = np.inf
+                    gap = clearance  # as for the arcs: only "gap >= clearance" matters
                     if fw - step < clearance:
                         gap = translation_walls_gap(px, py, ddx[d] * res, ddy[d] * res, off, kk, radii, ws, gap, clearance)
                     if gap >= clearance and fo - step < clearance:

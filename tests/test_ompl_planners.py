@@ -236,3 +236,20 @@ def test_eq6_objective_plans_cheaper_than_path_length_and_near_astar(monkeypatch
     assert eq6.cost_s < 0.9 * length.cost_s
     assert eq6.cost_s < 1.15 * astar
     assert 0.8 * astar < simplified.cost_s < astar
+
+
+@pytest.mark.parametrize("planner", ["rrtstar", "prmstar"])
+def test_free_rotation_g4_on_the_ellipse_plans_in_se2(planner):
+    """G4 gripping fig5-ellipse1.5's cell turns it in place (free rotation): SE(2), Eq. 6 with the turns."""
+    sc = load_scenario("fig5-ellipse1.5")
+    pr = PlanningProblem(sc, Formation.for_scenario("G4", sc), options={"max_iterations": 3000, "time_limit_s": 30.0,
+                                                                          "seed": 3})
+    assert pr.free_rotation
+    plan = planners.solve(pr, planner)
+    validate_plan(pr, plan)
+    assert plan.stats.extra["state_space"] == "SE2"
+    assert plan.cost_s == pytest.approx(plan.length_um / sc.speed_um_s + plan.rotation_rad / sc.omega_rad_s, rel=1e-12)
+    w = plan.waypoints
+    turned = np.abs(np.diff(w[:, 2])) > 1e-9
+    moved = np.hypot(*np.diff(w[:, :2], axis=0).T) > 1e-9
+    assert not np.any(turned & moved)

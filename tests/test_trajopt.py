@@ -133,3 +133,10 @@ def test_given_warm_start_is_used():
     assert plan.stats.extra["warm_start_cost_s"] == pytest.approx(warm)
     # the middle knot may move trust_um = 3 µm per axis towards the straight line
     assert plan.cost_s == pytest.approx(2 * math.hypot(40, 12), rel=1e-6)
+
+
+def test_free_rotation_is_refused_with_a_clear_message():
+    sc = load_scenario("fig5-ellipse1.5")
+    with pytest.raises(OptionError) as exc:
+        planners.plan(sc, "G4", planner="trajopt")
+    assert "does not support free rotation" in str(exc.value)
