@@ -169,7 +169,8 @@ class Plan:
     waypoints
         ``(m, 3)`` array ``[x, y, θ]`` (µm, rad), start first, goal last. For G2/G3
         consecutive waypoints differ either in position (translation along the heading) or in
-        heading (in-place rotation), never both.
+        heading (in-place rotation), never both; with free rotation (G4/G6 gripping an oriented
+        cell) either in position (translation in any direction) or in heading, never both.
     cost_s
         Eq. 6 cost (transport time), s.
     length_um, rotation_rad

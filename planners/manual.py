@@ -66,7 +66,8 @@ class ManualWaypoints:
     positions_um
         ``(k, 2)`` waypoint positions, µm; ``None``: given as the option ``positions_um``.
     final_heading_rad
-        G2/G3 heading at the last waypoint, rad; ``None`` keeps the heading of the last translation.
+        G2/G3 (or free-rotation G4/G6) heading at the last waypoint, rad; ``None`` keeps the
+        heading of the last translation.
     """
 
     name = "manual"
