@@ -126,7 +126,7 @@ def is_integer(value: Any) -> bool:
 def option(default: Any, doc: str, *, kind: type | None = None, gt: float | None = None,
            ge: float | None = None, lt: float | None = None, le: float | None = None,
            choices: tuple | None = None, none_ok: bool = False, length: int | None = None,
-           test: Callable[[Any], bool] | None = None, valid: str | None = None):
+           test: Callable[[Any], bool] | None = None, valid: str | None = None, omit_default: bool = False):
     """A dataclass field declaring one option.
 
     Parameters
@@ -151,6 +151,10 @@ def option(default: Any, doc: str, *, kind: type | None = None, gt: float | None
         For values no kind above describes (``"astar"`` or a list of waypoints): a predicate
         replacing the kind and range checks, and the words for the valid values (``valid`` is
         required with ``test``). The value is kept as given.
+    omit_default
+        :meth:`Settings.to_dict` leaves the option out while it holds its default (an option
+        added later then leaves the records and hashes of everything that does not use it as
+        they were).
     """
     if test is not None and valid is None:
         raise TypeError("option(test=...) needs valid=, the valid values in words")
@@ -164,14 +168,15 @@ def option(default: Any, doc: str, *, kind: type | None = None, gt: float | None
         raise TypeError(f"option kind must be one of {_KINDS}; got {kind!r}")
     decl = Declaration(kind, doc, gt, ge, lt, le, tuple(choices) if choices is not None else None, none_ok, length,
                        test, valid)
+    meta = {"option": decl, "omit_default": bool(omit_default)}
     if default is dataclasses.MISSING:
-        return dataclasses.field(metadata={"option": decl})
+        return dataclasses.field(metadata=meta)
     if isinstance(default, (dict, list)):
         frozen = tuple(default) if isinstance(default, list) else None
         if frozen is not None:
-            return dataclasses.field(default=frozen, metadata={"option": decl})
-        return dataclasses.field(default_factory=lambda: dict(default), metadata={"option": decl})
-    return dataclasses.field(default=default, metadata={"option": decl})
+            return dataclasses.field(default=frozen, metadata=meta)
+        return dataclasses.field(default_factory=lambda: dict(default), metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
 
 
 @dataclass(frozen=True)
@@ -231,8 +236,16 @@ class Settings:
         return cls(**fixed, **options)
 
     def to_dict(self) -> dict[str, Any]:
-        """The declared options and their values (plain Python types)."""
-        return {name: getattr(self, name) for name in self.names()}
+        """The declared options and their values (plain Python types); an option declared with
+        ``omit_default`` only when it differs from its default."""
+        return {name: getattr(self, name) for name in self.names() if name not in self._omitted()}
+
+    def _omitted(self) -> set[str]:
+        out = set()
+        for f in dataclasses.fields(self):
+            if f.metadata.get("omit_default") and f.default is not dataclasses.MISSING and getattr(self, f.name) == f.default:
+                out.add(f.name)
+        return out
 
 
 @dataclass(frozen=True)

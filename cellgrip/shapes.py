@@ -339,6 +339,36 @@ class CellShape:
             return _polygon_area_centroid(self.vertices)[1]
         return _union_centroid(self.discs)
 
+    @cached_property
+    def axis_rad(self) -> float:
+        """Direction of the long axis in the cell frame (the principal axis of the cover's area,
+        with ``orientation_deg``), rad in ``[−π/2, π/2)``; 0 for a disc."""
+        if self.shape == "disc":
+            return 0.0
+        if self.shape == "ellipse":
+            t = math.radians(self.orientation_deg)
+        else:
+            pts, _ = _union_grid(np.array(self._cover))
+            d = pts - pts.mean(axis=0)
+            cxx, cyy, cxy = (d[:, 0] ** 2).mean(), (d[:, 1] ** 2).mean(), (d[:, 0] * d[:, 1]).mean()
+            t = 0.5 * math.atan2(2 * cxy, cxx - cyy)
+        return t - math.pi * math.floor(t / math.pi + 0.5)
+
+    def orientation_noise_rad(self, position_noise_um: float) -> float:
+        """Noise (rad) of the long axis measured as the direction between the centroids of the
+        outline's two halves, each located with ``position_noise_um`` per axis:
+        ``√2·σ/ℓ`` with ``ℓ`` the distance between the half-centroids (for an ellipse ``8a/3π``)."""
+        if self.shape == "disc":
+            return math.inf
+        if self.shape == "ellipse":
+            ell = 8.0 * self.a_um / (3.0 * math.pi)
+        else:
+            pts, _ = _union_grid(np.array(self._cover))
+            d = pts - pts.mean(axis=0)
+            t = d @ np.array([math.cos(self.axis_rad), math.sin(self.axis_rad)])
+            ell = float(t[t > 0].mean() - t[t < 0].mean())
+        return math.sqrt(2.0) * float(position_noise_um) / ell
+
     @property
     def equivalent_radius_um(self) -> float:
         """Radius of the disc of the same area, µm."""

@@ -431,3 +431,38 @@ def test_isotropic_estimate_is_the_constructed_one():
         lazy.cell_cov = np.eye(2)
     with pytest.raises(AttributeError, match="no attribute 'covs'"):
         lazy.covs
+
+
+def test_orientation_filter_matches_filterpy_on_unwrapped_measurements():
+    """The scalar orientation filter is filterpy's 1-D KalmanFilter once each axial measurement
+    is moved by a multiple of π next to the prediction (measurements given anywhere mod π)."""
+    from cellgrip.estimation.filters import OrientationFilter
+
+    rng = np.random.default_rng(5)
+    for trial in range(5):
+        th0, var, r2, axis = rng.uniform(-3, 3), rng.uniform(0.001, 0.1), rng.uniform(1e-4, 0.01), rng.uniform(-1.5, 1.5)
+        of = OrientationFilter(th0, var, r2, axis)
+        kf = KalmanFilter(dim_x=1, dim_z=1)
+        kf.x, kf.P, kf.F, kf.H, kf.B = np.array([th0]), np.array([[var]]), np.eye(1), np.eye(1), np.eye(1)
+        kf.R = np.array([[r2]])
+        truth = th0
+        for _ in range(300):
+            q, dth = rng.uniform(0, 0.002), rng.normal() * 0.05
+            truth += dth + rng.normal() * 0.02
+            of.predict(q, dth)
+            kf.predict(u=np.array([dth]), Q=np.array([[q]]))
+            z = truth + axis + rng.normal() * math.sqrt(r2) + math.pi * rng.integers(-3, 4)  # mod π
+            near = z - math.pi * round((z - (float(kf.x[0]) + axis)) / math.pi)  # the unwrapped axis
+            of.update(z)
+            kf.update(np.array([near - axis]))
+            assert of.theta == pytest.approx(float(kf.x[0]), abs=1e-12) and of.p == pytest.approx(float(kf.P[0, 0]), rel=1e-12)
+        assert abs(of.theta - truth) < 0.2  # it followed the truth through many turns, not mod π
+
+
+def test_orientation_filter_unwraps_across_zero_and_pi():
+    from cellgrip.estimation.filters import OrientationFilter
+
+    of = OrientationFilter(math.pi - 0.01, 0.01, 0.01)
+    assert of.innovation(0.01) == pytest.approx(0.02)  # π − 0.01 and 0.01 are 0.02 rad apart as axes
+    of = OrientationFilter(0.02, 0.01, 0.01)
+    assert of.innovation(math.pi - 0.02) == pytest.approx(-0.04)

@@ -88,8 +88,15 @@ class MPCController(RulesController):
         if settings is not None and options:
             raise OptionError("MPCController takes its options either as settings or as keywords, not both")
         settings = settings if settings is not None else MPCSettings.from_mapping(options)
+        f = context.formation
+        if f.oriented or f.heading_deg:
+            # its push-response gains (cellgrip/data/mpc_model.json) were identified for Table I's
+            # patterns around a round cell; a non-round cell or a turned pattern has none
+            what = f"a {f.cell.describe()}" if f.oriented else f"a pattern turned {f.heading_deg:g}°"
+            raise OptionError(f"controller mpc: no push-response model identified for {f.kind} with {what}; "
+                              "use the rules controller")
         super().__init__(context, settings=settings)  # an MPCSettings is a RulesSettings: the maneuver logic reads its fields
-        st, f = self.settings, context.formation
+        st = self.settings
         self._min_dose = st.mode == "min_dose"
         self._level = "low" if self._min_dose else "table2"
         self._phi = FITTED_LAG_PHI.get(f.kind, {}).get(self._level, 0.5)

@@ -161,6 +161,8 @@ class RulesController:
         self._step_rad = context.step_rad
         self._max_step_um = context.safe_step_um
         self._turns = formation.needs_rotation
+        # G4/G6 holding a non-round cell: translations at a fixed heading and in-place turns
+        self._free_turn = not formation.needs_rotation and formation.oriented
         self._can_back = formation.kind != "G2"  # G2's beads only push
         offsets = formation.body_offsets()
         self._reach = float(np.hypot(offsets[:, 0], offsets[:, 1]).max())
@@ -212,7 +214,7 @@ class RulesController:
 
     def set_waypoints(self, waypoints) -> None:
         """Replace the waypoint library (a replan from the current state); step (i) again."""
-        w = compress_waypoints(waypoints, self._turns)
+        w = compress_waypoints(waypoints, self._turns or self._free_turn)
         if w.ndim != 2 or w.shape[1] != 3 or len(w) == 0:
             raise OptionError(f"waypoints must be an (m, 3) array with m >= 1; got shape {np.shape(waypoints)}")
         self._waypoints = w
@@ -228,6 +230,8 @@ class RulesController:
         wx, wy, wth = wl[p]
         cx, cy = cell.tolist()
         dist = math.hypot(cx - wx, cy - wy)
+        if self._free_turn and p > 0 and math.hypot(wx - wl[p - 1][0], wy - wl[p - 1][1]) <= 1e-9:
+            return abs(_wrap(float(self._x[2]) - wth)) <= 0.5 * self._step_rad  # an in-place turn
         if not self._turns:
             return dist <= cfg.w_th_um
         last = p == len(wl) - 1
@@ -318,6 +322,11 @@ class RulesController:
     def _act(self, cell: np.ndarray, wp: np.ndarray) -> str:
         """(v) the action towards ``W_p``: rotate first when both are needed (G2/G3)."""
         cfg = self.settings
+        if self._free_turn:
+            p = self._p
+            if p > 0 and math.hypot(wp[0] - self._wl[p - 1][0], wp[1] - self._wl[p - 1][1]) <= 1e-9:
+                return self._rotate_towards(float(wp[2]))  # turn cage and cell together in place
+            return self._translate_towards(cell, wp)
         if not self._turns:
             return self._translate_towards(cell, wp)
         if self._rotating_to is not None:

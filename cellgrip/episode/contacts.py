@@ -90,7 +90,8 @@ class ContactBook:
 
     def update(self, t_s: float, commanded_grip_um: np.ndarray) -> None:
         """Book the contacts at ``t_s`` (s from the first frame); ``commanded_grip_um`` ``(k, 2)``
-        is where the command in force puts the cell (the formation centre) and each bead."""
+        is where the command in force puts the cell (the formation centre, or each disc of a
+        non-round cell's cover) and each bead, in the order of the truth's ``grip_index``."""
         tr = self.truth
         sim = tr.simulator
         pos, radii = sim.positions, sim.radii
@@ -126,7 +127,8 @@ class ContactBook:
         approach_f = float((grip1[i] - grip0[i]) @ n)
         approach_o = float(-(obs1[j] - obs0[j]) @ n)
         closer = "formation" if approach_f > 0.0 and approach_f >= approach_o else "obstacle"
-        return Contact(t_s, 0.0, depth, "cell" if i == 0 else f"bead:{i - 1}", j, closer, approach_f, approach_o)
+        k = getattr(self.truth, "n_cell", 1)
+        return Contact(t_s, 0.0, depth, "cell" if i < k else f"bead:{i - k}", j, closer, approach_f, approach_o)
 
     def contacts(self, t_end_s: float) -> list[Contact]:
         """Every contact, in order of start; those still open end at ``t_end_s``."""

@@ -131,9 +131,11 @@ class EpisodeRunner:
         self.workspace = scenario.workspace
         self.goal = np.asarray(scenario.goal[:2], float)
         self._goal_xy = tuple(self.goal.tolist())
-        self.grip_radii = np.concatenate([[formation.cell_radius], np.full(formation.n, formation.bead_radius)])
+        cover = formation.cell_discs  # the round cell, or a non-round cell's discs in its frame
+        self._cell_cover = cover if formation.oriented else None
+        self.grip_radii = np.concatenate([cover[:, 2], np.full(formation.n, formation.bead_radius)])
         self.grip_gap = DiscsGap(self.grip_radii, self.workspace)
-        self._grip_centres = np.empty((formation.n + 1, 2))  # estimated cell and beads, µm
+        self._grip_centres = np.empty((len(cover) + formation.n, 2))  # estimated cell and beads, µm
         self.bead_lost_um = cfg.bead_lost_um if cfg.bead_lost_um is not None else formation.bead_radius
         self.cell_escape_um = cfg.cell_escape_um if cfg.cell_escape_um is not None else formation.cell_radius
         self.truth = GroundTruth.of(rig, formation.n)
@@ -296,8 +298,9 @@ class EpisodeRunner:
         x0 = np.asarray(self.scenario.start, float)
         traps0 = f.beads(*x0)
         applied = rig.set_traps(traps0, np.full(f.n, self.context.power_per_trap_w))
-        self.estimator.reset(x0[:2], traps0, t_s=rig.time_s)
-        self.estimator.apply(traps0, applied, centre_um=x0[:2])
+        turn = {"cell_theta": float(x0[2])} if f.oriented else {}
+        self.estimator.reset(x0[:2], traps0, t_s=rig.time_s, **turn)
+        self.estimator.apply(traps0, applied, centre_um=x0[:2], **self._heading_of(x0))
         m = rig.read()
         if self.on_frame is not None:
             self.on_frame(m.t_s)
@@ -395,6 +398,25 @@ class EpisodeRunner:
             obs[:, 2] = np.maximum(obs[:, 2] - st.plan_shrink_um, 0.1)
         return obs
 
+    def _commanded_cell(self, state) -> np.ndarray:
+        """Where the command ``state`` puts the cell: the centre ``(1, 2)``, or each disc of a
+        non-round cell's cover ``(k, 2)``, µm."""
+        cover = self._cell_cover
+        if cover is None:
+            return np.asarray(state, float)[None, :2]
+        c, s = math.cos(float(state[2])), math.sin(float(state[2]))
+        return np.column_stack([state[0] + c * cover[:, 0] - s * cover[:, 1], state[1] + s * cover[:, 0] + c * cover[:, 1]])
+
+    def _heading_of(self, state) -> dict:
+        """The commanded heading for the estimator (a non-round cell's orientation follows it)."""
+        return {"heading_rad": float(state[2])} if self.formation.oriented else {}
+
+    def cell_orientation(self, estimate) -> float:
+        """The estimated orientation of a non-round cell (rad): the estimator's, else the commanded
+        heading."""
+        theta = getattr(estimate, "cell_orientation_rad", None)
+        return float(theta) if theta is not None else float(self.controller.state[2])
+
     def check_path(self) -> tuple[str | None, float | None]:
         """Why a replan is needed now (``None``: it is not), and the goal heading it should use."""
         st, cfg, ctrl = self.state, self.cfg, self.controller
@@ -412,8 +434,9 @@ class EpisodeRunner:
         if ctrl.finished and float(np.hypot(*(cell - self.goal))) > cfg.goal_tolerance_um:
             # the goal heading was reached once; the correction need not turn back to it: a G2/G3
             # arrives facing the way it pushes
+            # (a non-round cell must still arrive at the goal's orientation)
             heading = (float(math.atan2(self.goal[1] - cell[1], self.goal[0] - cell[0]))
-                       if self.formation.needs_rotation else None)
+                       if self.formation.needs_rotation and not self.formation.oriented else None)
             return "the path is done but the cell is not at the goal", heading
         if len(remaining):
             # a plan made with a reduced margin (a crowded start) is held to half of it
@@ -488,7 +511,7 @@ class EpisodeRunner:
     def actuate(self, cmd: TrapCommand) -> None:
         """Send the command to the rig and tell the estimator when it lands."""
         applied = self.rig.set_traps(cmd.positions_um, cmd.powers_w)
-        self.estimator.apply(cmd.positions_um, applied, centre_um=cmd.state[:2])
+        self.estimator.apply(cmd.positions_um, applied, centre_um=cmd.state[:2], **self._heading_of(cmd.state))
         self.state.remember_command(applied, cmd.positions_um, cmd.state)
 
     def book_keep(self, cmd: TrapCommand) -> None:
@@ -501,12 +524,21 @@ class EpisodeRunner:
         if books.cycles % self.cfg.log_every == 0:
             self._log_row(cmd)
         centres = self._grip_centres
-        centres[0] = est.cell
-        centres[1:] = est.beads
+        cover = self._cell_cover
+        if cover is None:
+            centres[0] = est.cell
+            centres[1:] = est.beads
+        else:
+            th = self.cell_orientation(est)
+            c, s = math.cos(th), math.sin(th)
+            k = len(cover)
+            centres[:k, 0] = est.cell[0] + c * cover[:, 0] - s * cover[:, 1]
+            centres[:k, 1] = est.cell[1] + s * cover[:, 0] + c * cover[:, 1]
+            centres[k:] = est.beads
         books.min_gap_um = min(books.min_gap_um, self.grip_gap(centres, est.obstacles))
         if self.truth is not None:
             books.true_min_gap_um = min(books.true_min_gap_um, self.truth.min_gap_um(self.workspace))
-            self.contacts.update(st.elapsed_s, np.vstack([cmd.state[None, :2], cmd.positions_um]))
+            self.contacts.update(st.elapsed_s, np.vstack([self._commanded_cell(cmd.state), cmd.positions_um]))
         books.cycles += 1
 
     def _log_row(self, cmd: TrapCommand) -> None:
@@ -611,6 +643,7 @@ class EpisodeRunner:
         states = np.asarray(self.log.state) if len(self.log.state) else np.zeros((0, 3))
         dose, peak = rig.cell_dose_j_um2, rig.cell_peak_intensity_w_um2
         true_err = float(np.hypot(*(self.truth.cell() - self.goal))) if self.truth is not None else None
+        turn_err, true_turn_err = self._orientation_errors_deg()
         planned = float(plan.cost_s) if plan is not None else 0.0
         true_gap = books.true_min_gap_um
         contacts = self.contacts.contacts(t_elapsed) if self.contacts is not None else None
@@ -646,7 +679,26 @@ class EpisodeRunner:
             guard_steps_aside=self.guard.steps_aside if self.guard is not None else 0,
             safety_events=[e.to_dict() for e in self.watchdog.events],
             backend_max_jump_um=float(rig.backend_max_jump_um), backend_max_power_w=float(rig.backend_max_power_w),
+            final_orientation_error_deg=turn_err, true_final_orientation_error_deg=true_turn_err,
         )
+
+    def _orientation_errors_deg(self) -> tuple[float | None, float | None]:
+        """A non-round cell's orientation at the end minus the goal heading (the plan's), degrees,
+        from the estimate and the ground truth, modulo the outline's symmetry; ``None`` for a
+        round cell."""
+        f = self.formation
+        if not f.oriented:
+            return None, None
+        period = 2 * math.pi / max(f.cell.symmetry, 1)
+        goal = float(self.scenario.goal[2])
+
+        def err(theta: float) -> float:
+            d = (theta - goal) % period
+            return math.degrees(min(d, period - d))
+
+        est = err(self.cell_orientation(self.state.estimate))
+        pose = self.truth.cell_pose() if self.truth is not None else None
+        return est, (None if pose is None else err(float(pose[2])))
 
 
 __all__ = ["EpisodeRunner", "controller_context", "run_episode"]

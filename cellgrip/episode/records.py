@@ -165,6 +165,10 @@ class EpisodeRecord:
     backend_max_jump_um, backend_max_power_w
         Largest jump of one trap between two commands, µm, and largest total laser power, W,
         that reached the rig's backend.
+    final_orientation_error_deg, true_final_orientation_error_deg
+        A non-round cell's orientation at the end against the goal heading, estimated and true
+        (a simulated rig), degrees, modulo the outline's symmetry (180° for an ellipse);
+        ``None`` (and left out of :meth:`to_dict`) for a round cell.
     config_hash
         SHA-256 of the full configuration (scenario, formation, planner and its options,
         controller and its options, episode config, rig limits and world), hex.
@@ -217,10 +221,19 @@ class EpisodeRecord:
     safety_events: list = field(default_factory=list)
     backend_max_jump_um: float = 0.0
     backend_max_power_w: float = 0.0
+    final_orientation_error_deg: float | None = None
+    true_final_orientation_error_deg: float | None = None
+
+    _OMITTED_WHEN_NONE = ("final_orientation_error_deg", "true_final_orientation_error_deg")
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict (plain numbers, strings, lists)."""
-        return json.loads(json.dumps(dataclasses.asdict(self), default=_json_default))
+        """JSON-ready dict (plain numbers, strings, lists); the orientation errors only for a
+        non-round cell."""
+        d = dataclasses.asdict(self)
+        for k in self._OMITTED_WHEN_NONE:
+            if d[k] is None:
+                del d[k]
+        return json.loads(json.dumps(d, default=_json_default))
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2)
@@ -233,6 +246,8 @@ class EpisodeRecord:
             f"×{self.time_ratio:4.2f})  replans {self.replans:2d}  retain/rotate/translate "
             f"{m.get('retain', 0)}/{m.get('rotate', 0)}/{m.get('translate', 0)}  min gap {self.min_clearance_um:5.2f} µm  "
             f"max dev {self.max_bead_deviation_um:4.2f} µm  laser {self.laser_energy_j:6.1f} J"
+            + (f"  orientation error {self.final_orientation_error_deg:4.1f}°"
+               if self.final_orientation_error_deg is not None else "")
         )
 
 

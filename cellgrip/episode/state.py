@@ -84,7 +84,13 @@ class GroundTruth:
     def __init__(self, simulator, layout: Mapping[str, int], n_beads: int):
         self.simulator = simulator
         self.cell_index = layout["cell"]
-        self.grip_index = np.array([self.cell_index] + [layout[f"bead:{i}"] for i in range(n_beads)])
+        members = [self.cell_index] + [layout[k] for k in sorted((k for k in layout if k.startswith("cell:")),
+                                                                  key=lambda k: int(k[5:]))]
+        self.grip_index = np.array(members + [layout[f"bead:{i}"] for i in range(n_beads)])
+        self.n_cell = len(members)  # the cell's particles (one, or a rigid body's members) lead grip_index
+        # a non-round cell is a rigid body of the simulator: the one whose first member is "cell"
+        self.cell_body = next((b for b in range(getattr(simulator, "n_bodies", 0))
+                               if int(simulator.body_members(b)[0]) == self.cell_index), None)
         self.obstacle_index = np.array([v for k, v in layout.items() if k.startswith("obstacle:")], dtype=int)
         self._gap = None  # (particles, DiscsGap of the grip, obstacle discs buffer [x, y, radius])
 
@@ -94,8 +100,14 @@ class GroundTruth:
         return None if truth is None else cls(truth.particles, truth.index, n_beads)
 
     def cell(self) -> np.ndarray:
-        """The true cell centre ``(2,)``, µm (a copy)."""
+        """The true cell centre ``(2,)`` (a non-round cell's reference point), µm (a copy)."""
+        if self.cell_body is not None:
+            return self.simulator.body_poses()[self.cell_body, :2]
         return self.simulator.positions[self.cell_index].copy()
+
+    def cell_pose(self) -> np.ndarray | None:
+        """A non-round cell's true pose ``(x, y, θ)`` (µm, rad), ``None`` for a round cell."""
+        return None if self.cell_body is None else self.simulator.body_poses()[self.cell_body]
 
     def min_gap_um(self, workspace) -> float:
         """The true gap of the cell and beads to the obstacles and walls now, µm."""

@@ -7,6 +7,7 @@ about the rig).
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Mapping, Sequence
 
@@ -165,6 +166,10 @@ class _EventHook:
             pos = sim.positions
             before = pos[i].copy()
             pos[i] = pos[i] + np.asarray(e.displacement_um, float) if e.displacement_um is not None else np.asarray(e.position_um, float)
+            for b in range(sim.n_bodies):  # a member of a rigid body moves the whole body
+                members = sim.body_members(b)
+                if i in members:
+                    pos[members] += pos[i] - before
             sim.set_positions(pos)
             self.applied.append({"t_s": float(sim.t), "target": e.target, "from_um": before.tolist(), "to_um": pos[i].tolist()})
 
@@ -196,7 +201,11 @@ def populate(sim, scenario: Scenario, formation: Formation, world: WorldConfig) 
     the index of each (``"cell"``, ``"bead:i"``, ``"obstacle:j"``). Checks the world's events'
     targets."""
     x, y, th = scenario.start
-    index = {"cell": sim.add_particle(x, y, radius=formation.cell_radius, kind="cell")}
+    if formation.oriented:  # a non-round cell: a rigid body of its cover's discs (cellgrip.sim.bodies)
+        members = sim.body_members(sim.add_body(cell_body(formation.cell, world.physics), x, y, th))
+        index = {"cell": int(members[0]), **{f"cell:{m}": int(i) for m, i in enumerate(members[1:], 1)}}
+    else:
+        index = {"cell": sim.add_particle(x, y, radius=formation.cell_radius, kind="cell")}
     for i, (bx, by) in enumerate(formation.beads(x, y, th)):
         index[f"bead:{i}"] = sim.add_particle(float(bx), float(by), radius=formation.bead_radius, kind="bead")
     for j, (ox, oy, r) in enumerate(scenario.obstacles):
@@ -205,6 +214,22 @@ def populate(sim, scenario: Scenario, formation: Formation, world: WorldConfig) 
         if e.target not in index:
             raise OptionError(f"ScriptedEvent target {e.target!r} does not exist (have {', '.join(index)})")
     return index
+
+
+def cell_body(shape, physics=None):
+    """The simulator's rigid body of a non-round cell (:class:`cellgrip.shapes.CellShape`): an
+    ellipse with Perrin's friction, any other outline as a cluster of its cover's spheres."""
+    from ..sim.bodies import RigidBody
+
+    if shape.shape != "ellipse":
+        return RigidBody.cluster(shape.cover(), physics)
+    body = RigidBody.ellipse(shape.a_um, shape.b_um, shape.cover(), physics)
+    t = math.radians(shape.orientation_deg)
+    if not t:
+        return body
+    turn = np.eye(3)
+    turn[:2, :2] = [[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]]
+    return RigidBody(body.discs, turn @ body.friction @ turn.T, body.kind, body.gap_um, body.model)
 
 
 def _vision(world: WorldConfig, radii_um: dict[str, float]):
@@ -238,6 +263,14 @@ def estimator_context(rig: TweezersRig, formation: Formation, power_per_trap_w: 
         Let the estimator model the gripper beads as held by their traps when the physics is known.
     """
     noise, flow = rig.measurement_noise_um(), rig.flow_um_s()
+    turn = {}
+    if formation.oriented:
+        physics = rig.physics()
+        if physics is not None:
+            mobility = cell_body(formation.cell, physics).mobility
+            turn["cell_rotational_diffusion_rad2_s"] = float(physics.kt_pn_um * mobility[2, 2])
+        if noise is not None:
+            turn["orientation_noise_rad"] = float(formation.cell.orientation_noise_rad(noise))
     return EstimatorContext.for_formation(
         formation,
         field_of_view_um=rig.limits.field_of_view_um,
@@ -246,4 +279,5 @@ def estimator_context(rig: TweezersRig, formation: Formation, power_per_trap_w: 
         flow_um_s=tuple(float(v) for v in flow) if flow is not None else None,
         power_per_trap_w=power_per_trap_w,
         trap_model=trap_model,
+        **turn,
     )

@@ -34,6 +34,13 @@ class EstimatorContext(Settings):
         Laser power of each gripper trap, W (with ``physics``, the trap stiffness).
     trap_model
         Model the gripper beads as held by their traps when the physics allows it.
+    cell_axis_rad
+        Direction of a non-round cell's long axis in its own frame, rad; ``None`` (a round
+        cell): the estimator tracks no orientation.
+    cell_rotational_diffusion_rad2_s
+        The gripped cell's rotational diffusion coefficient, rad²/s (``None``: unknown).
+    orientation_noise_rad
+        Noise of a measured long-axis direction, rad (``None``: unknown).
     """
 
     component: ClassVar[str] = "estimator context"
@@ -51,10 +58,19 @@ class EstimatorContext(Settings):
     power_per_trap_w: float | None = option(None, "laser power of each gripper trap, W", kind=float, gt=0,
                                             none_ok=True)
     trap_model: bool = option(True, "model the gripper beads as held by their traps when the physics allows it")
+    cell_axis_rad: float | None = option(None, "long axis of a non-round cell in its frame, rad (none: round)",
+                                         kind=float, none_ok=True, omit_default=True)
+    cell_rotational_diffusion_rad2_s: float | None = option(
+        None, "rotational diffusion coefficient of the gripped cell, rad²/s", kind=float, ge=0, none_ok=True,
+        omit_default=True)
+    orientation_noise_rad: float | None = option(None, "noise of a measured long-axis direction, rad", kind=float,
+                                                 ge=0, none_ok=True, omit_default=True)
 
     @classmethod
     def for_formation(cls, formation, **facts: Any) -> "EstimatorContext":
         """The context of a :class:`~cellgrip.formations.Formation` (beads and radii) plus ``facts``."""
+        if formation.cell is not None:
+            facts.setdefault("cell_axis_rad", formation.cell.axis_rad)
         return cls(n_beads=formation.n, cell_radius_um=formation.cell_radius, bead_radius_um=formation.bead_radius,
                    **facts)
 

@@ -40,6 +40,9 @@ class Estimate:
         ``(m,)`` track ids (stable while a track lives).
     births, deaths
         Number of obstacle tracks started and ended by this update.
+    cell_orientation_rad, cell_orientation_var
+        A non-round cell's orientation (the formation heading it is held at), rad, and its
+        variance, rad²; ``None`` for a round cell.
 
     Notes
     -----
@@ -60,12 +63,15 @@ class Estimate:
     obstacle_ids: np.ndarray
     births: int = 0
     deaths: int = 0
+    cell_orientation_rad: float | None = None
+    cell_orientation_var: float | None = None
 
     @classmethod
     def isotropic(cls, *, t_s: float, received_s: float, cell: np.ndarray, cell_var_um2: float, cell_missed: int,
                   beads: np.ndarray, bead_vars_um2: np.ndarray, bead_missed: np.ndarray, obstacles: np.ndarray,
                   obstacle_vars: np.ndarray, obstacle_ids: np.ndarray, births: int = 0,
-                  deaths: int = 0) -> "Estimate":
+                  deaths: int = 0, cell_orientation_rad: float | None = None,
+                  cell_orientation_var: float | None = None) -> "Estimate":
         """An estimate of isotropic covariances: ``cell_cov = cell_var_um2·I`` and
         ``bead_covs[i] = bead_vars_um2[i]·I`` (µm², ``bead_vars_um2`` ``(n,)``), built when first read.
 
@@ -77,6 +83,7 @@ class Estimate:
         e.__dict__.update(t_s=t_s, received_s=received_s, cell=cell, cell_missed=cell_missed, beads=beads,
                           bead_missed=bead_missed, obstacles=obstacles, obstacle_vars=obstacle_vars,
                           obstacle_ids=obstacle_ids, births=births, deaths=deaths,
+                          cell_orientation_rad=cell_orientation_rad, cell_orientation_var=cell_orientation_var,
                           _isotropic_vars=(cell_var_um2, bead_vars_um2))
         return e
 

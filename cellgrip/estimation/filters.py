@@ -8,6 +8,8 @@ Positions µm, variances µm².
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -65,6 +67,52 @@ class CellFilter:
         self.x1 = self.x1 + k * (z[1] - self.x1)
         i_k = 1.0 - k
         self.p = i_k * p * i_k + k * r2 * k
+
+
+class OrientationFilter:
+    """The gripped cell's orientation θ (rad): a scalar Kalman filter of an axial measurement.
+
+    The camera measures the direction of the cell's long axis, an angle known only modulo π.
+    Predict: ``θ ← θ + Δθ`` (the commanded turn of the formation since the last frame),
+    ``p ← p + q`` with ``q = 2·D_r·dt + (drive·Δθ)²``. Update with a measured axis ``z``: ``z`` is
+    first moved by a multiple of π to the nearest of ``θ``'s axis (``θ + axis``, ``axis`` the
+    long axis in the cell's frame), then the scalar Kalman update with variance ``r2`` (rad²).
+    The track therefore keeps which end is which from its prior, as long as its error stays
+    below π/2 — a rod's ends look alike, a budding pair's do not, and the filter treats both
+    alike.
+
+    Attributes
+    ----------
+    theta
+        State, rad (unwrapped: it counts whole turns).
+    p
+        Variance, rad².
+    """
+
+    __slots__ = ("theta", "p", "r2", "axis")
+
+    def __init__(self, theta: float, var: float, r2: float, axis_rad: float = 0.0):
+        self.theta = float(theta)
+        self.p = float(var)
+        self.r2 = float(r2)
+        self.axis = float(axis_rad)
+
+    def predict(self, q: float, dtheta: float = 0.0) -> None:
+        """``θ ← θ + dtheta`` (rad), ``p ← p + q`` (rad²)."""
+        self.theta = self.theta + dtheta
+        self.p = self.p + q
+
+    def innovation(self, z: float) -> float:
+        """The measured axis ``z`` (rad, any multiple of π) minus the predicted one, in ``[−π/2, π/2)``."""
+        d = z - (self.theta + self.axis)
+        return d - math.pi * math.floor(d / math.pi + 0.5)
+
+    def update(self, z: float) -> None:
+        """Correct with a measured long-axis direction ``z``, rad (modulo π)."""
+        p, r2 = self.p, self.r2
+        k = p / (p + r2)
+        self.theta = self.theta + k * self.innovation(z)
+        self.p = (1.0 - k) * p * (1.0 - k) + k * r2 * k
 
 
 # -- the bank's per-frame loops, compiled (the numpy expressions they replace, element by element, in
@@ -201,4 +249,4 @@ class FilterBank:
         return _alive_rows(self.disc, self.missed, first_obstacle, max_missed, box)
 
 
-__all__ = ["CellFilter", "FilterBank"]
+__all__ = ["CellFilter", "FilterBank", "OrientationFilter"]

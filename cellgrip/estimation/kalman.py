@@ -42,7 +42,7 @@ from ..options import Settings, option
 from .association import by_id, gated_assignment
 from .context import EstimatorContext
 from .estimate import Estimate
-from .filters import CellFilter, FilterBank
+from .filters import CellFilter, FilterBank, OrientationFilter
 
 _MAX_PLANS = 1024  # id patterns whose correction plans are kept (dropped all at once beyond)
 
@@ -83,6 +83,13 @@ class EstimatorConfig(Settings):
         at once. ``None``: no field-of-view test.
     initial_sigma_um
         Standard deviation of a new track (and of :meth:`KalmanEstimator.reset` priors), µm.
+    cell_axis_rad
+        Long axis of a non-round gripped cell in its own frame, rad: the estimator then tracks
+        the cell's orientation (:class:`OrientationFilter`); ``None``: a round cell.
+    orientation_noise_rad
+        Standard deviation of a measured long-axis direction, rad.
+    cell_rotational_diffusion_rad2_s
+        Rotational diffusion coefficient of the gripped cell, rad²/s.
 
     Raises
     ------
@@ -113,6 +120,12 @@ class EstimatorConfig(Settings):
         None, "camera field of view (xmin, ymin, xmax, ymax), µm; tracks leaving it end (none: no test)",
         kind=tuple, length=4, none_ok=True)
     initial_sigma_um: float = option(0.5, "standard deviation of a new track and of reset priors, µm", gt=0)
+    cell_axis_rad: float | None = option(None, "long axis of a non-round cell in its frame, rad (none: round, no "
+                                         "orientation)", kind=float, none_ok=True, omit_default=True)
+    orientation_noise_rad: float = option(0.05, "standard deviation of a measured long-axis direction, rad", gt=0,
+                                          omit_default=True)
+    cell_rotational_diffusion_rad2_s: float = option(0.003, "rotational diffusion coefficient of the gripped cell, "
+                                                     "rad²/s", ge=0, omit_default=True)
 
     def check(self) -> None:
         if (self.trap_relaxation_s is None) != (self.trap_variance_um2 is None):
@@ -133,12 +146,13 @@ class _Command:
     """A trap command as the estimator keeps it: when it lands (s), the traps ``(n, 2)`` µm and the
     commanded cell centre ``[x, y]`` µm (floats) or ``None``."""
 
-    __slots__ = ("applied_at_s", "traps", "centre")
+    __slots__ = ("applied_at_s", "traps", "centre", "heading")
 
-    def __init__(self, applied_at_s: float, traps: np.ndarray, centre: list[float] | None):
+    def __init__(self, applied_at_s: float, traps: np.ndarray, centre: list[float] | None, heading: float | None = None):
         self.applied_at_s = applied_at_s
         self.traps = traps
         self.centre = centre
+        self.heading = heading
 
 
 class _Plan(NamedTuple):
@@ -204,6 +218,10 @@ class KalmanEstimator:
         the beads' trap relaxation time γ/k and variance kT/k at the sample power of one trap.
         """
         kw: dict[str, Any] = {}
+        if context.cell_axis_rad is not None:
+            kw["cell_axis_rad"] = float(context.cell_axis_rad)
+            if context.orientation_noise_rad is not None:
+                kw["orientation_noise_rad"] = max(float(context.orientation_noise_rad), 1e-3)
         if context.field_of_view_um is not None:
             kw["field_of_view_um"] = context.field_of_view_um
         if context.measurement_noise_um is not None:
@@ -217,6 +235,8 @@ class KalmanEstimator:
                                              p.diffusion_um2_s(p.cell_radius_um, p.resting_gap_um("cell")))
         if context.flow_um_s is not None:
             kw["flow_um_s"] = tuple(float(v) for v in context.flow_um_s)
+        if context.cell_axis_rad is not None and context.cell_rotational_diffusion_rad2_s is not None:
+            kw["cell_rotational_diffusion_rad2_s"] = float(context.cell_rotational_diffusion_rad2_s)
         if context.trap_model and context.power_per_trap_w is not None:
             sample_w = float(p.sample_power_w(np.full(context.n_beads, context.power_per_trap_w))[0])
             k = p.trap_stiffness_pn_um(sample_w)
@@ -225,11 +245,14 @@ class KalmanEstimator:
         return kw
 
     # -- set-up ------------------------------------------------------------------------------
-    def reset(self, cell_xy, bead_xy, t_s: float = 0.0, sigma_um: float | None = None) -> None:
+    def reset(self, cell_xy, bead_xy, t_s: float = 0.0, sigma_um: float | None = None,
+              cell_theta: float | None = None) -> None:
         """Start tracking: the cell at ``cell_xy`` and beads at ``bead_xy`` ``(n, 2)`` µm.
 
         ``sigma_um`` (default ``config.initial_sigma_um``) is the prior standard deviation.
         Obstacle tracks are born from the first measurement's unassigned detections.
+        ``cell_theta`` (rad) is a non-round cell's orientation (the formation's heading); its
+        prior standard deviation is ``orientation_noise_rad``.
         """
         bead_xy = np.asarray(bead_xy, float).reshape(-1, 2)
         if len(bead_xy) != self.n_beads:
@@ -241,6 +264,10 @@ class KalmanEstimator:
         self._cell = CellFilter(cell_xy, var, self._r2)
         self._cell_missed = 0
         self._cell_ext = -1
+        self._orient = None
+        if cfg.cell_axis_rad is not None and cell_theta is not None:
+            r2 = cfg.orientation_noise_rad ** 2
+            self._orient = OrientationFilter(float(cell_theta), r2, r2, cfg.cell_axis_rad)
         self._bank = FilterBank()
         self._bank.add(np.arange(-self.n_beads, 0), bead_xy, var, self.bead_radius, -1)
         self._next_id = 0
@@ -252,7 +279,7 @@ class KalmanEstimator:
         self._fov_box = np.array((-np.inf, -np.inf, np.inf, np.inf) if fov is None else fov, float)
         self._ready = True
 
-    def apply(self, traps_um, applied_at_s: float, centre_um=None) -> None:
+    def apply(self, traps_um, applied_at_s: float, centre_um=None, heading_rad: float | None = None) -> None:
         """Tell the estimator a trap command takes effect at ``applied_at_s``.
 
         Parameters
@@ -263,6 +290,8 @@ class KalmanEstimator:
             Rig time at which the traps move, s.
         centre_um
             Commanded cell position (the formation state's centre), µm; drives the cell model.
+        heading_rad
+            Commanded heading of the formation, rad; drives a non-round cell's orientation.
         """
         traps = np.asarray(traps_um, float).reshape(-1, 2)
         centre = None if centre_um is None else np.asarray(centre_um, float).reshape(2).tolist()
@@ -270,7 +299,7 @@ class KalmanEstimator:
         commands = self._commands
         while commands and commands[-1].applied_at_s >= applied_at_s:
             commands.pop()  # a later command for the same tick replaces the earlier one
-        commands.append(_Command(applied_at_s, traps, centre))
+        commands.append(_Command(applied_at_s, traps, centre, None if heading_rad is None else float(heading_rad)))
 
     def _command_at(self, t_s: float) -> _Command | None:
         """The latest command that has landed by ``t_s`` (within 1e-12 s), else ``None``."""
@@ -293,6 +322,11 @@ class KalmanEstimator:
         z, zr, ids = measurement.positions, measurement.radii, measurement.ids
         plan, by_id = self._plan(z, zr, ids)
         deaths = self._correct(plan, z, zr, None if by_id else ids)
+        orient = self._orient
+        if orient is not None and plan.j_cell >= 0 and measurement.orientations_rad is not None:
+            a = float(measurement.orientations_rad[plan.j_cell])
+            if a == a:  # not NaN: measured
+                orient.update(a)
         births = self._start_tracks(plan.new, z, zr, ids)
         return self._estimate(measurement, births=births, deaths=deaths)
 
@@ -374,6 +408,13 @@ class KalmanEstimator:
             self._cell.predict(q, (ux, uy))
         else:
             self._cell.predict(q)
+        orient = self._orient
+        if orient is not None:
+            dth = 0.0
+            if cmd_now is not None and cmd_then is not None and cmd_now is not cmd_then \
+                    and cmd_now.heading is not None and cmd_then.heading is not None:
+                dth = cmd_now.heading - cmd_then.heading
+            orient.predict(2.0 * cfg.cell_rotational_diffusion_rad2_s * dt + (cfg.drive_noise * dth) ** 2, dth)
         # gripper beads: OU towards the trap in force (the obstacles diffuse in the same pass), or a
         # random walk driven by the trap displacement; obstacles: random walks with a known flow
         nb, bank = self.n_beads, self._bank
@@ -439,6 +480,7 @@ class KalmanEstimator:
             if not confirmed.all():
                 obstacles, ovar, oid = obstacles[confirmed], ovar[confirmed], oid[confirmed]
         cell = self._cell
+        orient = self._orient
         return Estimate.isotropic(
             t_s=float(measurement.t_s),
             received_s=float(measurement.received_s),
@@ -453,6 +495,8 @@ class KalmanEstimator:
             obstacle_ids=oid.copy(),
             births=births,
             deaths=deaths,
+            cell_orientation_rad=None if orient is None else orient.theta,
+            cell_orientation_var=None if orient is None else orient.p,
         )
 
 

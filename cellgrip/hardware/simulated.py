@@ -40,6 +40,15 @@ def _dose_tables(params, radii: np.ndarray) -> tuple[list[np.ndarray], np.ndarra
             np.array(peak), group_of)
 
 
+def _aspect_of(body) -> float:
+    """Long over short axis of an elliptical body (drawn as one ellipse), else 1."""
+    if body.model != "ellipse":
+        return 1.0
+    d = body.discs
+    reach = float((np.hypot(d[:, 0], d[:, 1]) + d[:, 2]).max())
+    return reach / float(d[:, 2].max())
+
+
 @njit(cache=True)
 def _interp_right0(x, xp, fp):
     """``np.interp(x, xp, fp, right=0.0)`` of one value, the same float operations (``xp``
@@ -264,9 +273,89 @@ class SimulatedRig(TweezersRig):
         pos = self._snapshots.pop(idx)
         self._next_frame = idx + 1
         self.last_frame_positions_um = pos
+        sim = self.simulator
+        if sim.n_bodies:
+            return self._observe_bodies(pos, t_f, deliver)
         if self.vision is not None:
-            return self.vision.observe(pos, self.simulator.radii, self.simulator.kinds, t_f, deliver, self._rng)
-        return self.camera.observe(pos, self.simulator.radii, t_f, self._rng, self.limits.field_of_view_um)
+            return self.vision.observe(pos, sim.radii, sim.kinds, t_f, deliver, self._rng)
+        return self.camera.observe(pos, sim.radii, t_f, self._rng, self.limits.field_of_view_um)
+
+    def _observe_bodies(self, pos: np.ndarray, t_f: float, deliver: float) -> Measurement:
+        """A frame of a scene with rigid bodies (non-round cells): each body is seen as one object
+        at its reference point, with the radius of its area and the direction of its long axis.
+
+        The position model measures that direction with the noise of
+        :meth:`cellgrip.shapes.CellShape.orientation_noise_rad` (drawn after the camera's own
+        draws) for each labelled detection (a camera ``with_ids``; unlabelled detections carry
+        none). An image detector sees an elliptical body rendered as one ellipse of its area and
+        aspect, and measures the direction itself, from the outline.
+        """
+        pos, rad, kinds, theta, aspect, keep = self._collapsed(pos)
+        if self.vision is not None:
+            return self.vision.observe(pos, rad, kinds, t_f, deliver, self._rng, orientations_rad=theta, aspects=aspect)
+        m = self.camera.observe(pos, rad, t_f, self._rng, self.limits.field_of_view_um)
+        body_rows = {int(r): j for j, r in enumerate(self._body_rows)}
+        ids = m.ids
+        if ids is None:
+            return m
+        ori = np.full(len(ids), np.nan)
+        noise = self._body_noise
+        seen = [(k, body_rows[int(i)]) for k, i in enumerate(ids) if int(i) in body_rows]
+        draws = self._rng.standard_normal(len(seen)) if seen else ()
+        for (k, b), xi in zip(seen, draws):
+            ori[k] = (theta[self._body_rows[b]] + noise[b] * xi) % math.pi
+        return Measurement(m.t_s, m.positions, m.radii, keep[ids] if len(ids) else ids, m.received_s,
+                           orientations_rad=ori)
+
+    def _collapsed(self, pos: np.ndarray):
+        """The scene with each body as one object: positions, radii, kinds, long-axis directions
+        (NaN for discs), aspects (long over short axis: 1 but for elliptical bodies) and the
+        simulator particle of each row."""
+        sim = self.simulator
+        if getattr(self, "_body_rows", None) is None:
+            self._prepare_bodies()
+        rows, n = self._keep, len(self._keep)
+        out_pos = pos[rows].copy()
+        rad = sim.radii[rows].copy()
+        kinds = tuple(sim.kinds[i] for i in rows)
+        theta = np.full(n, np.nan)
+        aspect = np.ones(n)
+        for b, row in enumerate(self._body_rows):
+            members = sim.body_members(b)
+            d = sim.bodies[b].discs[:, :2]
+            p = pos[members]
+            dc, pc = d - d.mean(axis=0), p - p.mean(axis=0)
+            th = math.atan2(float((dc[:, 0] * pc[:, 1] - dc[:, 1] * pc[:, 0]).sum()), float((dc * pc).sum()))
+            c, s = math.cos(th), math.sin(th)
+            mx, my = d.mean(axis=0)
+            out_pos[row] = p.mean(axis=0) - (c * mx - s * my, s * mx + c * my)  # the reference point
+            rad[row] = self._body_radius[b]
+            theta[row] = (th + self._body_axis[b]) % math.pi
+            aspect[row] = self._body_aspect[b]
+        return out_pos, rad, kinds, theta, aspect, np.asarray(rows)
+
+    def _prepare_bodies(self) -> None:
+        from ..shapes import CellShape
+
+        from ..errors import OptionError
+
+        sim = self.simulator
+        if self.vision is not None and any(b.model != "ellipse" for b in sim.bodies):
+            raise OptionError("an image detector sees a non-round cell only as an ellipse; a cluster or polygon "
+                              "cell needs the position model (--vision positions)")
+        members = [sim.body_members(b) for b in range(sim.n_bodies)]
+        drop = set()
+        for m in members:
+            drop.update(int(i) for i in m[1:])
+        self._keep = [i for i in range(sim.n_particles) if i not in drop]
+        row_of = {p: r for r, p in enumerate(self._keep)}
+        self._body_rows = [row_of[int(m[0])] for m in members]
+        shapes = [CellShape("discs", discs=body.discs) for body in sim.bodies]
+        noise = self.camera.noise_um
+        self._body_noise = [s.orientation_noise_rad(noise) for s in shapes]
+        self._body_axis = [s.axis_rad for s in shapes]
+        self._body_radius = [s.equivalent_radius_um for s in shapes]
+        self._body_aspect = [_aspect_of(b) for b in sim.bodies]
 
     # -- simulated time ------------------------------------------------------------------------
     def advance_to(self, t_s: float) -> None:

@@ -95,10 +95,12 @@ class FrameVision:
                            height_px=max(16, math.ceil((y1 - y0) / pixel_um)))
 
     def observe(self, positions_um, radii_um, kinds, t_s: float, received_s: float,
-                rng: np.random.Generator) -> Measurement:
+                rng: np.random.Generator, orientations_rad=None, aspects=None) -> Measurement:
         """Render the scene at ``t_s`` (s) and detect in the frame; an empty measurement when the
-        detector raises."""
-        frame = self.frames.render(positions_um, radii_um, kinds, rng)
+        detector raises. ``orientations_rad`` and ``aspects`` ``(N,)``: each cell's long axis (rad)
+        and long over short axis (see :meth:`~cellgrip.sim.frames.FrameCamera.render`)."""
+        turn = {} if aspects is None else {"orientations_rad": orientations_rad, "aspects": aspects}
+        frame = self.frames.render(positions_um, radii_um, kinds, rng, **turn)
         self.last_frame = frame
         m = self.detect(frame, t_s, received_s)
         if self.sink is not None:

@@ -201,7 +201,8 @@ class FrameCamera(Settings):
         s += self.ripple * np.sin(k2 * (x * math.cos(th2) + y * math.sin(th2)) + ph2)
         return (self.flux_e_per_s * self.exposure_s * s).astype(np.float32)
 
-    def transmission(self, positions_um, radii_um, kinds, velocities_um_s=None, orientations_rad=None) -> np.ndarray:
+    def transmission(self, positions_um, radii_um, kinds, velocities_um_s=None, orientations_rad=None,
+                     aspects=None) -> np.ndarray:
         """The scene's transmission ``(height_px, width_px)`` float32 (1 where nothing is), with blur.
 
         Parameters are those of :meth:`render`.
@@ -218,7 +219,8 @@ class FrameCamera(Settings):
         if bad:
             raise ValueError(f"kinds must be 'bead' or 'cell'; got {bad[0]!r}")
         vel = np.zeros((n, 2)) if velocities_um_s is None else np.asarray(velocities_um_s, float).reshape(n, 2)
-        ori = np.zeros(n) if orientations_rad is None else np.asarray(orientations_rad, float).reshape(n)
+        ori = np.zeros(n) if orientations_rad is None else np.nan_to_num(np.asarray(orientations_rad, float).reshape(n))
+        asp = None if aspects is None else np.asarray(aspects, float).reshape(n)
         p = self.pixel_um
         centre = self.grid.to_px(pos)
         travel = vel * self.exposure_s / p  # px over the exposure
@@ -226,7 +228,7 @@ class FrameCamera(Settings):
         luts = self.luts
         for i in range(n):
             cell = kinds[i] == "cell"
-            aspect = self.cell_aspect if cell else 1.0
+            aspect = (self.cell_aspect if asp is None else float(asp[i])) if cell else 1.0
             steps = max(1, min(32, int(math.ceil(math.hypot(*travel[i]) / 0.25))))
             _stamp(img, centre[i, 0], centre[i, 1], rad[i] / p, luts[kinds[i]], aspect, math.cos(ori[i]),
                    math.sin(ori[i]), travel[i, 0], travel[i, 1], steps)
@@ -237,7 +239,7 @@ class FrameCamera(Settings):
         return img
 
     def render(self, positions_um, radii_um, kinds, rng: np.random.Generator, velocities_um_s=None,
-               orientations_rad=None) -> np.ndarray:
+               orientations_rad=None, aspects=None) -> np.ndarray:
         """One frame of the scene, exposed around the given positions.
 
         Parameters
@@ -252,13 +254,17 @@ class FrameCamera(Settings):
             Optional ``(N, 2)`` velocities, µm/s, for motion blur over ``exposure_s``.
         orientations_rad
             Optional ``(N,)`` orientation of each cell's long axis, rad (with ``cell_aspect`` > 1).
+        aspects
+            Optional ``(N,)`` long over short axis of each cell instead of ``cell_aspect`` (each
+            drawn as an ellipse of the area of a disc of its radius).
 
         Returns
         -------
         numpy.ndarray
             ``(height_px, width_px)``, ``uint8`` for 8 bits, else ``uint16``, DN.
         """
-        mean_e = self.illumination_e * self.transmission(positions_um, radii_um, kinds, velocities_um_s, orientations_rad)
+        mean_e = self.illumination_e * self.transmission(positions_um, radii_um, kinds, velocities_um_s, orientations_rad,
+                                                         aspects)
         out = np.empty(self.grid.shape, np.uint8 if self.bit_depth == 8 else np.uint16)
         gain = self.max_dn / self.full_well_e
         if self.shot_noise == "poisson":

@@ -32,6 +32,10 @@ def add_parser(sub):
     )
     p.add_argument("scenario", help="scenario TOML file, or the name of a shipped scenario (fig5, open, cluttered, narrow)")
     p.add_argument("--formation", "-f", default="G3", choices=KINDS, help="gripper formation (default G3)")
+    p.add_argument("--formation-heading", type=float, default=0.0, metavar="DEG",
+                   help="turn of the bead pattern about the cell from the direction of motion, degrees (default 0)")
+    p.add_argument("--cell", metavar="SHAPE", help="the cell's outline instead of the scenario's: disc:R, ellipse:AxB "
+                   "(semi-axes, µm), discs:x,y,r;x,y,r or polygon:FILE, optionally @DEG (orientation)")
     p.add_argument("--planner", "-p", default="astar", help=f"global planner (default astar): {', '.join(planners.available())}")
     p.add_argument("--controller", "-c", default="rules", help=f"formation controller (default rules): {', '.join(controllers_available())}")
     p.add_argument("--seed", type=int, default=1, help="seed of the simulator and camera (default 1)")
@@ -119,7 +123,14 @@ def run(args) -> int:
 
     from cellgrip.hardware.faults import parse_fault
 
-    scenario, formation = episodes.resolve(args.scenario, args.formation)
+    from cellgrip.formations import Formation
+    from cellgrip.scenario import load_scenario
+    from cellgrip.shapes import CellShape
+
+    scenario = load_scenario(args.scenario)
+    if args.cell:
+        scenario = scenario.replace(cell=CellShape.parse(args.cell))
+    formation = Formation.for_scenario(args.formation, scenario, heading_deg=args.formation_heading)
     faults = [parse_fault(text) for text in args.inject]
     cfg = EpisodeConfig(controller=args.controller, planner_options=parse_options(args.option),
                         controller_options=parse_options(args.controller_option, flag="--controller-option"), laser_power_w=args.power,

@@ -71,6 +71,8 @@ def declared(kind: str) -> dict[str, Declaration]:
         "planner": Declaration(str, "planner registry name"),
         "scenario": Declaration(str, "shipped scenario name or TOML file (relative to the spec)"),
         "time_limit_s": Declaration(float, "time limit of the randomised planners (those with a seed), s", gt=0),
+        "formation_heading_deg": Declaration(float, "turn of the bead pattern about the cell from the direction of "
+                                                    "motion, degrees (default 0)"),
     }
     if kind == "plan":
         return {
@@ -187,12 +189,17 @@ def scenario_of(params: Mapping[str, Any], base_dir: str = ""):
     return dataclasses.replace(sc, **over) if over else sc
 
 
-def formation_of(params: Mapping[str, Any], physics=None):
+def formation_of(params: Mapping[str, Any], physics=None, scenario=None):
+    """The trial's formation (gripping ``scenario``'s cell when it has a non-round one)."""
     from cellgrip.formations import Formation
 
     kw = {}
     if physics is not None:
         kw = {"bead_radius": physics.bead_radius_um, "cell_radius": physics.cell_radius_um}
+    if "formation_heading_deg" in params:
+        kw["heading_deg"] = params["formation_heading_deg"]
+    if scenario is not None and scenario.cell is not None:
+        kw["cell"] = scenario.cell
     return Formation(params["formation"], spacing=params.get("spacing_um"), **kw)
 
 
@@ -208,7 +215,8 @@ def plan_problem(params: Mapping[str, Any], base_dir: str = ""):
     from cellgrip.planning import PlanningProblem
 
     kw = {k: params[k] for k in ("clearance_um", "rotation_cost") if k in params}
-    return PlanningProblem(scenario_of(params, base_dir), formation_of(params), options=planner_options(params), **kw)
+    sc = scenario_of(params, base_dir)
+    return PlanningProblem(sc, formation_of(params, scenario=sc), options=planner_options(params), **kw)
 
 
 def episode_inputs(params: Mapping[str, Any], base_dir: str = "") -> dict:
@@ -236,7 +244,7 @@ def episode_inputs(params: Mapping[str, Any], base_dir: str = "") -> dict:
     world = WorldConfig(physics=physics, limits=RigLimits(**limits) if limits else RigLimits(),
                         camera=Camera(**camera) if camera else None,
                         frames=_frames(frames, limits) if frames else None, **world_kw)
-    return dict(scenario=sc, formation=formation_of(params, physics), planner=params["planner"],
+    return dict(scenario=sc, formation=formation_of(params, physics, sc), planner=params["planner"],
                 controller=params["controller"], seed=int(params.get("seed", 0)), config=cfg, world=world)
 
 
