@@ -39,6 +39,7 @@ nav:
   - Getting started: getting-started.md
   - Scenarios: scenarios.md
   - Formations: formations.md
+  - Non-round cells: shapes.md
   - Planners: planners.md
   - Closed loop: closed-loop.md
   - Controllers:

@@ -166,9 +166,12 @@ class Formation:
 
     def grips(self, scenario) -> bool:
         """True when this formation holds ``scenario``'s cell (the same outline)."""
-        if scenario.cell is None:
+        cell = scenario.cell
+        if cell is None:
             return self.cell is None
-        return self.cell is not None and self.cell.to_dict() == scenario.cell.to_dict()
+        if cell.round:
+            return self.cell is None and self.cell_radius == cell.r_um
+        return self.cell is not None and self.cell.to_dict() == cell.to_dict()
 
     # -- derived geometry -------------------------------------------------------------------
     @property

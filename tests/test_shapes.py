@@ -104,3 +104,16 @@ def test_shipped_non_round_scenarios_round_trip_and_keep_fig5s_layout(name):
 
 def test_round_scenarios_keep_their_dict():
     assert "cell" not in load_scenario("fig5").to_dict()
+
+
+def test_a_round_cell_of_another_radius_plans_with_that_radius():
+    import planners
+    from cellgrip.errors import FormationError
+    from cellgrip.formations import Formation
+
+    sc = load_scenario("open").replace(cell=CellShape("disc", r_um=3.0))
+    f = Formation.for_scenario("G4", sc)
+    assert f.cell is None and f.cell_radius == 3.0 and f.grips(sc)
+    assert planners.plan(sc, "G4").cost_s == pytest.approx(80.0)
+    with pytest.raises(FormationError, match="build it with Formation.for_scenario"):
+        planners.plan(sc, Formation("G4"))  # the round cell of 2.5 µm is not this scenario's

@@ -401,11 +401,16 @@ class EpisodeRunner:
     def _commanded_cell(self, state) -> np.ndarray:
         """Where the command ``state`` puts the cell: the centre ``(1, 2)``, or each disc of a
         non-round cell's cover ``(k, 2)``, µm."""
-        cover = self._cell_cover
-        if cover is None:
+        if self._cell_cover is None:
             return np.asarray(state, float)[None, :2]
-        c, s = math.cos(float(state[2])), math.sin(float(state[2]))
-        return np.column_stack([state[0] + c * cover[:, 0] - s * cover[:, 1], state[1] + s * cover[:, 0] + c * cover[:, 1]])
+        return self._cover_at(state[0], state[1], float(state[2]))
+
+    def _cover_at(self, x: float, y: float, theta: float) -> np.ndarray:
+        """Centres ``(k, 2)`` µm of a non-round cell's cover discs for the cell at ``(x, y)``
+        turned ``theta`` rad."""
+        cover = self._cell_cover
+        c, s = math.cos(theta), math.sin(theta)
+        return np.column_stack([x + c * cover[:, 0] - s * cover[:, 1], y + s * cover[:, 0] + c * cover[:, 1]])
 
     def _heading_of(self, state) -> dict:
         """The commanded heading for the estimator (a non-round cell's orientation follows it)."""
@@ -529,11 +534,8 @@ class EpisodeRunner:
             centres[0] = est.cell
             centres[1:] = est.beads
         else:
-            th = self.cell_orientation(est)
-            c, s = math.cos(th), math.sin(th)
             k = len(cover)
-            centres[:k, 0] = est.cell[0] + c * cover[:, 0] - s * cover[:, 1]
-            centres[:k, 1] = est.cell[1] + s * cover[:, 0] + c * cover[:, 1]
+            centres[:k] = self._cover_at(est.cell[0], est.cell[1], self.cell_orientation(est))
             centres[k:] = est.beads
         books.min_gap_um = min(books.min_gap_um, self.grip_gap(centres, est.obstacles))
         if self.truth is not None:

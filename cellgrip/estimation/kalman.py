@@ -143,8 +143,9 @@ class EstimatorConfig(Settings):
 
 
 class _Command:
-    """A trap command as the estimator keeps it: when it lands (s), the traps ``(n, 2)`` µm and the
-    commanded cell centre ``[x, y]`` µm (floats) or ``None``."""
+    """A trap command as the estimator keeps it: when it lands (s), the traps ``(n, 2)`` µm, the
+    commanded cell centre ``[x, y]`` µm (floats) or ``None``, and the commanded heading (rad) or
+    ``None``."""
 
     __slots__ = ("applied_at_s", "traps", "centre", "heading")
 
