@@ -1,7 +1,9 @@
 """The footprint of a formation: its discs in the formation frame, and what it hits.
 
 A :class:`Footprint` is a set of discs fixed in the formation frame (the cell first, then the
-beads). :func:`colliding_discs` names what the footprint hits at a state (for error
+beads); :attr:`Footprint.symmetry_order` is the order of its rotational symmetry about the
+origin (the planners identify headings that differ by a multiple of ``2π/order`` for free
+rotation). :func:`colliding_discs` names what the footprint hits at a state (for error
 messages). The gaps of a footprint at a state and along motions are computed by
 :mod:`cellgrip.motion` from the arrays the compiled kernels take: :class:`KernelFootprint`,
 :func:`obstacle_array` and :func:`workspace_array`.
@@ -11,6 +13,7 @@ Obstacles are ``(m, 3)`` arrays ``[x, y, radius]``; workspaces ``(xmin, ymin, xm
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -92,6 +95,20 @@ class Footprint:
         return bool(np.all(np.hypot(self.discs[:, 0], self.discs[:, 1]) < 1e-12))
 
     @cached_property
+    def symmetry_order(self) -> int:
+        """Order ``m`` of the footprint's rotational symmetry about the origin: the largest ``m``
+        such that turning by ``2π/m`` maps the set of discs onto itself, each disc onto one
+        disc (a bijection) whose centre lies within :data:`SYMMETRY_TOL_UM` and whose radius
+        differs by at most that. 1: no symmetry; 0: rotation-invariant (every disc at the
+        origin, every angle maps it onto itself).
+
+        The rotations that map a finite set of discs onto itself form a cyclic group, so the
+        largest ``m`` that works is its order; ``m`` divides the number of discs off the origin
+        (each is moved, and they fall into orbits of ``m``), which limits the candidates.
+        """
+        return _symmetry_order(self.discs.tobytes(), self.discs.shape[0])
+
+    @cached_property
     def kernel(self) -> KernelFootprint:
         """The footprint as the compiled gap kernels take it (built once; the discs are fixed)."""
         return KernelFootprint.of(self)
@@ -102,6 +119,53 @@ class Footprint:
         c, s = np.cos(states[:, 2])[:, None], np.sin(states[:, 2])[:, None]
         ox, oy = self.discs[:, 0], self.discs[:, 1]
         return np.stack([states[:, :1] + c * ox - s * oy, states[:, 1:2] + s * ox + c * oy], axis=-1)
+
+
+SYMMETRY_TOL_UM = 1e-9
+"""Tolerance (µm) of :attr:`Footprint.symmetry_order`: centres and radii match within it."""
+
+
+@functools.lru_cache(maxsize=256)
+def _symmetry_order(key: bytes, k: int) -> int:
+    """:attr:`Footprint.symmetry_order` of the ``(k, 3)`` float64 discs ``key`` (their bytes:
+    formations build a new footprint per call, the answer is kept per disc set)."""
+    d = np.frombuffer(key, dtype=np.float64).reshape(k, 3)
+    rho = np.hypot(d[:, 0], d[:, 1])
+    off = int(np.count_nonzero(rho > SYMMETRY_TOL_UM))
+    if off == 0:
+        return 0
+    far = int(np.argmax(rho))  # a quick necessary test first: the farthest disc's image must be a disc
+    x0, y0, r0 = d[far]
+    for m in range(off, 1, -1):
+        if off % m:
+            continue
+        a = 2.0 * np.pi / m
+        c, s = np.cos(a), np.sin(a)
+        hit = (np.hypot(d[:, 0] - (c * x0 - s * y0), d[:, 1] - (s * x0 + c * y0)) <= SYMMETRY_TOL_UM) & (
+            np.abs(d[:, 2] - r0) <= SYMMETRY_TOL_UM)
+        if hit.any() and _maps_onto_itself(d, a, SYMMETRY_TOL_UM):
+            return m
+    return 1
+
+
+def _maps_onto_itself(discs: np.ndarray, angle: float, tol: float) -> bool:
+    """Whether turning ``discs`` ``(k, 3)`` by ``angle`` (rad) about the origin maps them onto
+    themselves: a one-to-one matching of turned and original discs, each pair within ``tol``
+    µm in centre (Euclidean) and radius."""
+    c, s = np.cos(angle), np.sin(angle)
+    x, y, r = discs[:, 0], discs[:, 1], discs[:, 2]
+    tx, ty = c * x - s * y, s * x + c * y
+    dist = np.hypot(tx[:, None] - x[None, :], ty[:, None] - y[None, :])
+    close = (dist <= tol) & (np.abs(r[:, None] - r[None, :]) <= tol)
+    if not (close.any(axis=1).all() and close.any(axis=0).all()):
+        return False
+    if (close.sum(axis=1) == 1).all() and (close.sum(axis=0) == 1).all():
+        return True  # each turned disc matches exactly one disc: a permutation
+    # coincident discs (several candidates): look for a perfect matching
+    from scipy.optimize import linear_sum_assignment
+
+    rows, cols = linear_sum_assignment(~close)
+    return bool(close[rows, cols].all())
 
 
 def colliding_discs(footprint: Footprint, state, obstacles, workspace, clearance_um: float = 0.0) -> list[str]:

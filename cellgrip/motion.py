@@ -21,7 +21,12 @@ The motion model (Section IV of the paper):
   ``(x0, y0, θ0)`` to ``(x1, y1, θ1)`` is executed as *translate* at ``θ0`` to ``(x1, y1)``,
   then *rotate in place* to ``θ1`` (the shortest way). Its Eq. 6 cost is
   ``L/v + |wrap(θ1 − θ0)|/ω`` (the rotation term when it counts). The state θ is then both the
-  formation heading and the cell's orientation.
+  formation heading and the cell's orientation. When the footprint (cell cover and beads) maps
+  onto itself under a turn by ``P = 2π/m`` (:attr:`cellgrip.geometry.Footprint.symmetry_order`
+  ``m``; a half turn for an ellipse in G4 or G6), headings that differ by a multiple of ``P`` are
+  the same configuration: the goal is reached at any heading ``θ_goal + k·P``, and the turn to
+  it counts the shortest way to the nearest of them (:func:`goal_turn_rad`,
+  :attr:`CostModel.heading_period_rad`; :attr:`cellgrip.planning.PlanningProblem.heading_period_rad`).
 
 Gaps are the smallest surface-to-surface distance in µm between any footprint disc and any
 obstacle disc or workspace wall, at a state or along a motion; a configuration is valid when
@@ -170,6 +175,26 @@ class DiscsGap:
 
 
 # -- moves and their cost ---------------------------------------------------------------------------------------
+TWO_PI = 2.0 * math.pi
+
+
+def goal_turn_rad(theta: float, goal_theta: float, period_rad: float = TWO_PI) -> float:
+    """The signed shortest turn (rad) from ``theta`` to any heading ``goal_theta + k·period_rad``,
+    in ``[−period/2, period/2)``. ``period_rad = 2π`` (no symmetry) is the plain shortest turn,
+    :func:`cellgrip.units.wrap_angle`."""
+    if period_rad >= TWO_PI:
+        return float(wrap(goal_theta - theta))
+    half = 0.5 * period_rad
+    return float((goal_theta - theta + half) % period_rad - half)
+
+
+def equivalent_goal_heading(theta: float, goal_theta: float, period_rad: float = TWO_PI) -> float:
+    """The heading ``goal_theta + k·period_rad`` nearest ``theta`` (rad): where a turn from
+    ``theta`` to the goal heading ends (``goal_theta`` itself when ``k = 0``)."""
+    k = round((theta + goal_turn_rad(theta, goal_theta, period_rad) - goal_theta) / period_rad)
+    return float(goal_theta + k * period_rad) if k else float(goal_theta)
+
+
 @dataclass(frozen=True)
 class CostModel:
     """Eq. 6 of one problem: speeds and which motion model applies.
@@ -185,6 +210,10 @@ class CostModel:
     free_rotation
         G4/G6 with an oriented cell: translate at the current heading, then rotate in place
         (ignored when ``heading_motion``).
+    heading_period_rad
+        Headings this far apart are the same configuration (free rotation with a symmetric
+        footprint: ``2π/m``; else ``2π``); :meth:`goal_turn_s` counts the turn to the nearest
+        equivalent goal heading.
     """
 
     speed_um_s: float
@@ -192,6 +221,7 @@ class CostModel:
     heading_motion: bool
     rotation_counts: bool
     free_rotation: bool = False
+    heading_period_rad: float = TWO_PI
 
     @classmethod
     def of(cls, problem) -> "CostModel":
@@ -199,7 +229,7 @@ class CostModel:
         speeds, its motion model and whether rotation counts)."""
         sc = problem.scenario
         return cls(sc.speed_um_s, sc.omega_rad_s, problem.heading_motion, problem.counts_rotation,
-                   problem.free_rotation)
+                   problem.free_rotation, problem.heading_period_rad)
 
     @property
     def turns(self) -> bool:
@@ -209,6 +239,14 @@ class CostModel:
     def turn_s(self, theta0: float, theta1: float) -> float:
         """Cost of an in-place rotation (shortest way), s."""
         return abs(wrap(theta1 - theta0)) / self.omega_rad_s if self.rotation_counts else 0.0
+
+    def goal_turn_s(self, theta: float, goal_theta: float) -> float:
+        """Cost (s) of the in-place turn from ``theta`` to the nearest heading equivalent to
+        ``goal_theta`` (modulo :attr:`heading_period_rad`; the plain shortest turn without
+        symmetry)."""
+        if not self.rotation_counts:
+            return 0.0
+        return abs(goal_turn_rad(theta, goal_theta, self.heading_period_rad)) / self.omega_rad_s
 
     def edge_s(self, s0, s1) -> float:
         """Eq. 6 cost of the executable move ``s0 → s1``, s."""
@@ -313,7 +351,9 @@ __all__ = [
     "DiscsGap",
     "KernelFootprint",
     "discs_gap",
+    "equivalent_goal_heading",
     "executable_waypoints",
+    "goal_turn_rad",
     "obstacle_array",
     "obstacle_gaps",
     "path_gap",

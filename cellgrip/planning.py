@@ -10,6 +10,15 @@ four beads and ``L/v`` otherwise, where L is the distance the cell travels (µm)
 heading change (rad). A path's cost is the sum over its motions: its transport time in s.
 G4/G6 gripping an oriented (non-round) cell turn it by rotating in place
 (:attr:`PlanningProblem.free_rotation`), and those rotations count as for G2/G3.
+
+Symmetric footprints: with free rotation, a footprint that maps onto itself under a turn by
+``P = 2π/m`` (:attr:`PlanningProblem.heading_symmetry` ``m``, from
+:attr:`cellgrip.geometry.Footprint.symmetry_order`; an ellipse in G4 or G6 has ``m = 2``) is the
+same configuration at θ and θ + P, so a plan may end at any goal heading ``θ_goal + k·P``
+(:func:`validate_plan` checks the goal heading modulo P), and Eq. 6 counts the turn actually
+made, which a planner makes the shortest way to the nearest of them. G2/G3 push along their
+heading and always end at ``θ_goal`` itself (modulo 2π), as do G4/G6 with an asymmetric cell
+(``m = 1``, e.g. the yeast); the start heading is always the scenario's.
 """
 
 from __future__ import annotations
@@ -25,7 +34,7 @@ from .errors import FormationError, NoPathError, PlanValidationError
 from .formations import Formation
 from .geometry import Footprint, colliding_discs
 from .options import Settings, option
-from .motion import path_gap, segment_gap, state_gap
+from .motion import goal_turn_rad, path_gap, segment_gap, state_gap
 from .scenario import Scenario
 from .units import wrap_angle
 
@@ -108,6 +117,23 @@ class PlanningProblem(Settings):
         at a fixed heading or rotate in place about the cell's reference point, and must reach
         the scenario's goal heading."""
         return self.formation.oriented and not self.heading_motion
+
+    @property
+    def heading_symmetry(self) -> int:
+        """Order ``m`` of the symmetry planning may use: with :attr:`free_rotation`, the
+        footprint's :attr:`~cellgrip.geometry.Footprint.symmetry_order` (1 when it has none,
+        and 1 for a rotation-invariant footprint, where the heading is not worth identifying);
+        1 otherwise (G2/G3 push along their heading; G4/G6 with a round cell keep theirs)."""
+        if not self.free_rotation:
+            return 1
+        return max(self.footprint.symmetry_order, 1)
+
+    @property
+    def heading_period_rad(self) -> float:
+        """``2π / heading_symmetry``: headings this far apart are the same configuration, and the
+        goal heading is reached modulo it (2π without symmetry)."""
+        m = self.heading_symmetry
+        return 2.0 * math.pi / m if m > 1 else 2.0 * math.pi
 
     @property
     def turns(self) -> bool:
@@ -251,7 +277,8 @@ def validate_plan(problem: PlanningProblem, plan: Plan, atol_um: float = 1e-6, t
     """Raise :class:`cellgrip.errors.PlanValidationError` unless ``plan`` is a valid solution of ``problem``.
 
     Checks: start and goal match (1e-6 µm), for G2/G3 and free rotation the start and goal
-    headings (``tol_rad``), every motion keeps ``clearance_um`` (up to ``atol_um``), the
+    headings (``tol_rad``; with free rotation the goal heading modulo
+    :attr:`PlanningProblem.heading_period_rad`, the footprint's symmetry), every motion keeps ``clearance_um`` (up to ``atol_um``), the
     reported cost equals Eq. 6 recomputed, and for G2/G3 that each motion is a pure rotation or
     a translation along the current heading (free rotation: a pure rotation or a pure
     translation; G4/G6 with a round cell: that the heading never changes). The error's
@@ -264,10 +291,14 @@ def validate_plan(problem: PlanningProblem, plan: Plan, atol_um: float = 1e-6, t
     if not np.allclose(w[-1, :2], sc.goal[:2], atol=1e-6):
         raise PlanValidationError("goal", f"plan ends at {w[-1]}, not at the scenario goal {sc.goal}")
     if problem.heading_motion or problem.free_rotation:
+        period = problem.heading_period_rad
         for which, a, b in (("start", w[0], sc.start), ("goal", w[-1], sc.goal)):
-            if not abs(wrap_angle(a[2] - b[2])) < tol_rad:
+            modular = which == "goal" and period < 2 * math.pi
+            off = goal_turn_rad(a[2], b[2], period) if modular else wrap_angle(a[2] - b[2])
+            if not abs(off) < tol_rad:
+                modulo = f" modulo the footprint's symmetry ({period:.6f} rad)" if modular else ""
                 raise PlanValidationError("heading", f"plan heading {a[2]:.6f} rad at the {which} differs from the "
-                                                     f"scenario's {b[2]:.6f} rad by more than {tol_rad:g} rad")
+                                                     f"scenario's {b[2]:.6f} rad by more than {tol_rad:g} rad{modulo}")
     gap = path_gap_for(problem, w)
     if not gap >= problem.clearance_um - atol_um:
         raise PlanValidationError("clearance", f"path gap {gap:.4f} µm < clearance {problem.clearance_um} µm")
