@@ -11,7 +11,15 @@ steps). The motion model follows the formation:
 * **G4/G6 gripping an oriented cell** (``problem.free_rotation``) translate along every
   lattice direction at their current lattice heading, or rotate in place to the neighbouring
   heading (the rotations of G2/G3, with the same arc checks). Cost ``L/v + |Δθ|/ω``; the goal
-  heading is the scenario's.
+  heading is the scenario's. When the footprint maps onto itself under a turn by
+  ``P = 2π/m`` (:attr:`cellgrip.planning.PlanningProblem.heading_symmetry` ``m > 1``: an ellipse
+  in G4 or G6, ``m = 2``) and the lattice headings repeat every ``P`` (``headings`` divisible by
+  ``m``, each heading step below ``P/2``; else the full lattice, as without symmetry), the
+  search identifies θ with θ + P: its heading states are the ``headings/m`` lattice headings in
+  ``[0, P)``, a rotation from the last of them reaches the first (turning by the small angle),
+  the goal is any heading ``θ_goal + k·P``, reached by the shortest turn, and the waypoints'
+  headings are unwrapped (``headings/m`` times fewer states to expand; the same optimum, as
+  every path of the full lattice has an equally costly image, and back).
 
 With ``rotation_cost=False`` rotations of G2/G3 cost nothing in Eq. 6 (path 1 of Fig. 5);
 the search then breaks ties between equally short paths by rotation with a weight of
@@ -29,7 +37,7 @@ is Euclidean distance / v plus an admissible lower bound of the remaining rotati
 :func:`planners.astar_kernels.heading_lower_bound`); because that bound is not consistent,
 nodes are re-opened when a cheaper way to them is found, which keeps the result optimal on
 the lattice. With free rotation the rotation bound is the circular distance to the goal
-heading (consistent).
+heading, modulo ``P`` with a symmetric footprint (consistent).
 
 Nothing is cached between calls: obstacles may move between replans. Within a call,
 collision checks are lazy (only for motions the search relaxes) and skipped when the point
@@ -128,8 +136,12 @@ class Lattice:
         Step lengths in lattice units and the counter-clockwise angle from each heading to the
         next (rad).
     hs
-        Heading states per position (the heading count for G2/G3 and free rotation, 1 for
-        G4/G6 with a round cell).
+        Heading states per position (the heading count for G2/G3 and free rotation, divided by
+        the symmetry order ``m`` for free rotation with a symmetric footprint; 1 for G4/G6
+        with a round cell).
+    period
+        Heading period (rad): ``2π/m`` when the lattice identifies headings that far apart
+        (its states are the headings ``theta[:hs]`` in ``[0, period)``), else ``2π``.
     """
 
     nx: int
@@ -145,6 +157,12 @@ class Lattice:
     dlen: np.ndarray
     rot_ccw: np.ndarray
     hs: int
+    period: float = 2 * math.pi
+
+    @property
+    def symmetry(self) -> int:
+        """The symmetry order the lattice uses (1: none)."""
+        return int(round(2 * math.pi / self.period))
 
     @classmethod
     def build(cls, problem: PlanningProblem, opts: AStarSettings) -> "Lattice":
@@ -159,12 +177,18 @@ class Lattice:
         nx, ny = i_hi - i_lo + 1, j_hi - j_lo + 1
         ddx, ddy, theta, dlen, rot_ccw = (a.copy() for a in _lattice_directions(opts.headings))
         hs = opts.headings if problem.turns else 1
+        period = 2 * math.pi
+        if problem.free_rotation:
+            m = heading_reduction(problem.heading_symmetry, opts.headings)
+            if m > 1:
+                hs, period = opts.headings // m, 2 * math.pi / m
         if nx * ny * hs > MAX_STATES:
             raise OptionError(
                 f"resolution_um={res:g} gives {nx * ny * hs:,} lattice states (max {MAX_STATES:,}); "
                 f"use resolution_um >= {res * math.sqrt(nx * ny * hs / MAX_STATES):.3g}"
             )
-        return cls(nx, ny, sx + i_lo * res, sy + j_lo * res, res, -i_lo, -j_lo, ddx, ddy, theta, dlen, rot_ccw, hs)
+        return cls(nx, ny, sx + i_lo * res, sy + j_lo * res, res, -i_lo, -j_lo, ddx, ddy, theta, dlen, rot_ccw, hs,
+                   period)
 
     def xy(self, pos: int) -> tuple[float, float]:
         """Position (µm) of lattice position index ``iy * nx + ix``."""
@@ -180,6 +204,24 @@ class Lattice:
             return [c for c in cand if 0 <= c < n]
 
         return [j * self.nx + i for j in around(y, self.y0, self.ny) for i in around(x, self.x0, self.nx)]
+
+
+def heading_reduction(symmetry: int, headings: int) -> int:
+    """The symmetry order the lattice of ``headings`` directions uses for a footprint of
+    ``symmetry`` order (free rotation): ``symmetry`` when the lattice headings repeat every
+    ``2π/symmetry`` (``headings`` divisible by it) and every heading step is below half that
+    period (so that a turn between neighbouring states is unambiguous, with at least three
+    states); else 1 (the full lattice)."""
+    if symmetry <= 1 or headings % symmetry:
+        return 1
+    hs = headings // symmetry
+    period = 2 * math.pi / symmetry
+    _, _, theta, _, rot_ccw = _lattice_directions(headings)
+    if hs < 3 or rot_ccw[:hs].max() >= 0.5 * period - _ANGLE_TOL:
+        return 1
+    if not np.allclose(theta[hs:], theta[:-hs] + period, rtol=0.0, atol=1e-12):
+        return 1
+    return symmetry
 
 
 class _Geometry:
@@ -261,16 +303,20 @@ def _weights(problem: PlanningProblem, res: float) -> tuple[float, float]:
     return inv_v, 1e-9 * res * inv_v  # tie-break only; see the module docstring
 
 
-def heuristic_s(problem: PlanningProblem, states, resolution_um: float = 1.0) -> np.ndarray:
+def heuristic_s(problem: PlanningProblem, states, resolution_um: float = 1.0, headings: int = 8) -> np.ndarray:
     """The search heuristic (s) at states ``(m, 3)`` for ``problem`` (for tests and plots).
 
-    ``resolution_um`` matters only for the tie-break weight when ``rotation_cost=False``.
+    ``resolution_um`` matters only for the tie-break weight when ``rotation_cost=False``;
+    ``headings`` only for free rotation with a symmetric footprint (whether the lattice of that
+    many headings identifies θ with θ + 2π/m, :func:`heading_reduction`).
     """
     inv_v, rot_w = _weights(problem, resolution_um)
     gx, gy, gth = problem.scenario.goal
     s = np.atleast_2d(np.asarray(states, float))
     free = problem.free_rotation
-    return np.array([K.heuristic(x, y, th, gx, gy, gth, inv_v, rot_w, free) for x, y, th in s])
+    m = heading_reduction(problem.heading_symmetry, headings) if free else 1
+    period = 2 * math.pi / m
+    return np.array([K.heuristic(x, y, th, gx, gy, gth, inv_v, rot_w, free, period) for x, y, th in s])
 
 
 def _check_endpoint(problem: PlanningProblem, geo: _Geometry, which: str, state) -> None:
@@ -330,19 +376,18 @@ class AStarPlanner:
         parent, goal_parent, goal_g, expansions = self._search(problem, lat, geo, opts, start, goal)
         states = K.trace(
             parent, goal_parent, lat.hs, lat.nx, lat.x0, lat.y0, lat.res, lat.theta, mode,
-            np.array(start), np.array(goal), _POS_TOL * lat.res,
+            np.array(start), np.array(goal), _POS_TOL * lat.res, lat.period,
         )
         plan = Plan.from_waypoints(problem, K.corners(states, mode != K.FIXED), self.name, PlanStats(0.0))
-        stats = PlanStats(
-            wall_time_s=time.perf_counter() - t0,
-            expansions=int(expansions),
-            extra={
-                "lattice_states": int(lat.nx * lat.ny * lat.hs),
-                "search_cost_s": float(goal_g),
-                "resolution_um": lat.res,
-                "headings": opts.headings,
-            },
-        )
+        extra = {
+            "lattice_states": int(lat.nx * lat.ny * lat.hs),
+            "search_cost_s": float(goal_g),
+            "resolution_um": lat.res,
+            "headings": opts.headings,
+        }
+        if lat.symmetry > 1:
+            extra["heading_symmetry"] = lat.symmetry  # θ and θ + 2π/m identified
+        stats = PlanStats(wall_time_s=time.perf_counter() - t0, expansions=int(expansions), extra=extra)
         return dataclasses.replace(plan, stats=stats)
 
     def _search(self, problem: PlanningProblem, lat: Lattice, geo: _Geometry, opts: AStarSettings, start, goal):
@@ -361,7 +406,12 @@ class AStarPlanner:
         mode = _mode(problem)
         inv_v, rot_w = _weights(problem, lat.res)
         hs = lat.hs
-        off = geo.offsets(start[2] if mode == K.FIXED else lat.theta)
+        if mode == K.FIXED:
+            off = geo.offsets(start[2])
+        elif lat.symmetry > 1:  # the states' headings and head_th[hs], where the last state turns to state 0
+            off = geo.offsets(lat.theta[: hs + 1])
+        else:
+            off = geo.offsets(lat.theta)
         seeds = self._seeds(lat, geo, start, rot_w, mode != K.FIXED)
         goal_pos, goal_cost = self._goal_edges(lat, geo, off, goal, inv_v, rot_w, mode)
         max_exp = opts.max_iterations if opts.max_iterations is not None else np.iinfo(np.int64).max
@@ -370,7 +420,7 @@ class AStarPlanner:
         status, goal_parent, goal_g, parent, expansions = K.search(
             lat.nx, lat.ny, hs, mode, lat.ddx, lat.ddy, lat.dlen, lat.theta, lat.rot_ccw,
             lat.res, lat.x0, lat.y0, off, geo.rho, geo.radii, geo.reach, geo.obs, geo.ws,
-            geo.clearance, inv_v, rot_w, goal[0], goal[1], goal[2],
+            geo.clearance, inv_v, rot_w, lat.period, goal[0], goal[1], goal[2],
             seed_nodes, seed_g, goal_pos, goal_cost, max_exp,
             *_SCRATCH.get(lat.nx * lat.ny * hs, lat.nx * lat.ny),
         )
@@ -396,21 +446,22 @@ class AStarPlanner:
 
         The start position is a lattice position. G2/G3 (and free rotation, ``turns``) whose
         start heading is not a lattice heading turn in place to either of the two lattice
-        headings around it.
+        headings around it (modulo the lattice's heading period).
         """
         pos = lat.jstart * lat.nx + lat.istart
         if not turns:
             return [(pos, 0.0)]
         th = start[2]
-        rel = np.mod(lat.theta - th, 2 * math.pi)  # counter-clockwise angle to each heading
-        rel = np.where(rel > 2 * math.pi - _ANGLE_TOL, rel - 2 * math.pi, rel)
+        period = lat.period
+        rel = np.mod(lat.theta[: lat.hs] - th, period)  # counter-clockwise angle to each heading state
+        rel = np.where(rel > period - _ANGLE_TOL, rel - period, rel)
         on = np.flatnonzero(np.abs(rel) < _ANGLE_TOL)
         if len(on):
             return [(pos * lat.hs + int(on[0]), 0.0)]
         k_hi = int(np.argmin(rel))  # first heading counter-clockwise
         k_lo = (k_hi - 1) % lat.hs
         d_hi = float(rel[k_hi])
-        d_lo = float(rel[k_lo]) - 2 * math.pi
+        d_lo = float(rel[k_lo]) - period
         return [
             (pos * lat.hs + k, abs(d) * rot_w)
             for k, d in ((k_hi, d_hi), (k_lo, d_lo))
@@ -422,9 +473,10 @@ class AStarPlanner:
         """Lattice positions next to the goal and the cost ``(npos, hs)`` of joining it (inf if blocked)."""
         cand = lat.near(goal[0], goal[1])
         xy = np.array([lat.xy(p) for p in cand], dtype=np.float64).reshape(-1, 2)
+        head_th = np.ascontiguousarray(lat.theta[: lat.hs]) if lat.symmetry > 1 else lat.theta
         cost = K.goal_costs(
-            np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1]), mode, lat.theta, off, geo.local,
+            np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1]), mode, head_th, off, geo.local,
             geo.rho, geo.radii, geo.reach, geo.obs, geo.ws, geo.clearance, goal[0], goal[1], goal[2], inv_v, rot_w,
-            _POS_TOL * lat.res,
+            _POS_TOL * lat.res, lat.period,
         )
         return np.array(cand, dtype=np.int64), cost

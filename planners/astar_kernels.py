@@ -19,6 +19,15 @@ The motion model is one of three modes (:data:`FIXED`, :data:`HEADING`, :data:`F
 with a round cell translate at a fixed heading; G2/G3 translate along their heading or rotate
 in place; G4/G6 gripping an oriented cell (free rotation) translate along every lattice
 direction at their current heading or rotate in place.
+
+Symmetric footprints (free rotation only): with a heading ``period`` ``P = 2π/m`` below 2π the
+heading states are the ``hs`` lattice headings in ``[0, P)`` (``head_th[:hs]``, with
+``head_th[hs] = head_th[0] + P``), the same configurations as the headings ``P`` further on. A
+rotation from the last state counter-clockwise reaches state 0 (the heading ``head_th[hs]``,
+turning by ``head_th[hs] − head_th[hs − 1]``), and back; the offsets ``off`` then have ``hs + 1``
+rows so that its arc is swept disc by disc to ``off[hs]``. The heuristic's turn and the goal
+connection's turn are to the nearest goal heading modulo ``P``; :func:`trace` writes the
+headings unwrapped (each turn by its small angle). ``period = 2π`` is the plain lattice.
 """
 
 from __future__ import annotations
@@ -103,6 +112,35 @@ def _circ(a, b):
 
 
 @njit(cache=True, inline="always")
+def _circ_mod(a, b, period):
+    """Distance (rad) of two angles modulo ``period``: the shortest turn between any of their
+    equivalents, in ``[0, period/2]``."""
+    d = (a - b) % period
+    return min(d, period - d)
+
+
+@njit(cache=True, inline="always")
+def _free_turn(th, gth, period):
+    """Free rotation's turn lower bound (rad): the circular distance to ``gth`` (``th`` and
+    ``gth`` in [0, 2π)), modulo ``period`` when it is below 2π."""
+    if period < TWO_PI:
+        return _circ_mod(th, gth, period)
+    return _circ(th, gth)
+
+
+@njit(cache=True, inline="always")
+def goal_turn(th, gth, period):
+    """Signed turn (rad) from ``th`` to the nearest heading ``gth + k·period``, in
+    ``[−period/2, period/2)``; 0 when below 1e-12 rad. The goal connection's turn of free
+    rotation (``period = 2π``: the plain shortest turn)."""
+    half = 0.5 * period
+    d = (gth - th + half) % period - half
+    if abs(d) < 1e-12:
+        d = 0.0
+    return d
+
+
+@njit(cache=True, inline="always")
 def _goal_direction(px, py, gx, gy):
     ex = gx - px
     ey = gy - py
@@ -136,24 +174,25 @@ def heading_lower_bound(px, py, th, gx, gy, gth):
 
 
 @njit(cache=True)
-def heuristic(px, py, th, gx, gy, gth, inv_v, rot_w, free=False):
+def heuristic(px, py, th, gx, gy, gth, inv_v, rot_w, free=False, period=TWO_PI):
     """Eq. 6 heuristic (s): Euclidean distance · ``inv_v`` + rotation lower bound · ``rot_w``.
 
     The rotation bound is :func:`heading_lower_bound` (G2/G3), or with ``free`` (free rotation,
-    where translations do not turn) the circular distance to the goal heading: then the
-    heuristic is consistent.
+    where translations do not turn) the circular distance to the goal heading, modulo
+    ``period`` for a symmetric footprint (any ``gth + k·period`` is the goal): then the
+    heuristic is consistent (a turn by Δ changes the distance by at most |Δ|).
     """
     h = norm(gx - px, gy - py) * inv_v
     if rot_w > 0.0:
         if free:
-            h += rot_w * _circ(th % TWO_PI, gth % TWO_PI)
+            h += rot_w * _free_turn(th % TWO_PI, gth % TWO_PI, period)
         else:
             h += rot_w * _rotation_bound(th % TWO_PI, _goal_direction(px, py, gx, gy), gth % TWO_PI)
     return h
 
 
 @njit(cache=True, inline="always")
-def _h_cached(pos, th, hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w, free):
+def _h_cached(pos, th, hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w, free, period):
     """:func:`heuristic` with the per-position part computed once per search (gth in [0, 2π))."""
     hd = hdist[pos]
     if hd < 0.0:
@@ -165,7 +204,7 @@ def _h_cached(pos, th, hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w, 
         hdir[pos] = _goal_direction(px, py, gx, gy)
     if rot_w > 0.0:
         if free:
-            return hd + rot_w * _circ(th, gth)
+            return hd + rot_w * _free_turn(th, gth, period)
         return hd + rot_w * _rotation_bound(th, hdir[pos], gth)
     return hd
 
@@ -193,14 +232,15 @@ def _grow(a):
 @njit(cache=True)
 def goal_costs(
     cand_x, cand_y, mode, head_th, off, local, rho, radii, reach, obs, ws, clearance,
-    gx, gy, gth, inv_v, rot_w, at_goal_tol,
+    gx, gy, gth, inv_v, rot_w, at_goal_tol, period=TWO_PI,
 ):
     """Cost (s) of joining the exact goal from lattice positions, ``(len(cand_x), hs)``.
 
     G2/G3 (``mode == HEADING``) at lattice heading ``h``: turn the shortest way to face the
     goal, translate, turn the shortest way to ``gth`` (just the last turn when the position is
     the goal, within ``at_goal_tol`` µm). Free rotation (``FREE``) at heading ``h``: translate
-    straight at ``h`` (``off[h]``), then turn the shortest way to ``gth``. G4/G6 with a round
+    straight at ``h`` (``off[h]``), then turn the shortest way to ``gth`` (to the nearest
+    ``gth + k·period``, :func:`goal_turn`; ``hs = len(head_th)`` headings). G4/G6 with a round
     cell (``FIXED``): translate straight at the fixed heading (``off[0]``). Every motion is
     checked along its sweep; ``inf`` where one collides.
     """
@@ -217,9 +257,7 @@ def goal_costs(
             for h in range(hs):
                 if not at_goal and translation_gap(x, y, ex, ey, off, h, radii, reach, obs, ws, clearance) < clearance:
                     continue
-                d = (gth - head_th[h] + math.pi) % TWO_PI - math.pi
-                if abs(d) < 1e-12:
-                    d = 0.0
+                d = goal_turn(head_th[h], gth, period)
                 if d != 0.0 and rotation_gap(gx, gy, head_th[h], d, local, rho, radii, reach, obs, ws, clearance) < clearance:
                     continue
                 out[q, h] = dist * inv_v + abs(d) * rot_w
@@ -254,7 +292,7 @@ def goal_costs(
 @njit(cache=True)
 def search(
     nx, ny, hs, mode, ddx, ddy, dlen, head_th, rot_ccw,
-    res, x0, y0, off, rho, radii, reach, obs, ws, clearance, inv_v, rot_w,
+    res, x0, y0, off, rho, radii, reach, obs, ws, clearance, inv_v, rot_w, period,
     gx, gy, gth, seed_nodes, seed_g, goal_pos, goal_cost, max_expansions,
     g, parent, arc, free_o, hdist, hdir,
 ):
@@ -277,13 +315,18 @@ def search(
     res, x0, y0
         Lattice spacing and the position of node ``(0, 0)``, µm.
     off
-        ``(hs, k, 2)`` disc offsets per heading state, µm.
+        ``(hs, k, 2)`` disc offsets per heading state, µm (``(hs + 1, k, 2)`` with a ``period``
+        below 2π: the last row at ``head_th[hs]``, where the rotation from the last state to
+        state 0 ends).
     rho, radii, reach
         Disc distances from the cell centre, radii and the footprint reach, µm.
     obs, ws, clearance
         Obstacles ``(m, 3)``, workspace ``(4,)`` and the clearance margin, µm.
     inv_v, rot_w
         Eq. 6 weights: s per µm and s per rad.
+    period
+        Heading period (rad): ``2π``, or ``2π/m`` for free rotation with an ``m``-fold symmetric
+        footprint (``hs`` states over ``[0, period)``, see the module docstring).
     gx, gy, gth
         The exact goal (µm, rad), for the heuristic.
     seed_nodes, seed_g
@@ -341,7 +384,7 @@ def search(
     h0 = 0.0
     for s in range(seed_nodes.shape[0]):
         pos = seed_nodes[s] // hs
-        h0 = max(h0, seed_g[s] + _h_cached(pos, head_th[seed_nodes[s] - pos * hs], hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w, free_rot))
+        h0 = max(h0, seed_g[s] + _h_cached(pos, head_th[seed_nodes[s] - pos * hs], hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w, free_rot, period))
     nbk = min(int(2.0 * h0 * inv_w) + 1024, 1 << 22)  # grows if f goes beyond
     bhead = np.full(nbk, -1, np.int32)
     cap = 4096
@@ -368,7 +411,7 @@ def search(
             g[node] = seed_g[s]
             parent[node] = -1
             pos = node // hs
-            h = _h_cached(pos, head_th[node - pos * hs], hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w, free_rot)
+            h = _h_cached(pos, head_th[node - pos * hs], hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w, free_rot, period)
             pf[npend] = g[node] + h
             ph[npend] = h
             pg[npend] = g[node]
@@ -486,7 +529,9 @@ def search(
                     continue
                 if fo < clearance or fw < clearance:
                     ka = k if mv == 1 else kk  # the counter-clockwise arc from ka to ka + 1
-                    kb = kk if mv == 1 else k
+                    kb = ka + 1  # its end's offsets: row hs of a symmetric lattice, else row 0 after the last
+                    if kb == off.shape[0]:
+                        kb = 0
                     ai = pos * hs + ka
                     state = arc[ai]
                     if state == 0:
@@ -525,7 +570,7 @@ def search(
                         continue
             g[nb] = ng
             parent[nb] = node
-            h = _h_cached(nb // hs, head_th[kk], hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w, free_rot)
+            h = _h_cached(nb // hs, head_th[kk], hdist, hdir, nx, res, x0, y0, gx, gy, gth, inv_v, rot_w, free_rot, period)
             pf[npend] = ng + h
             ph[npend] = h
             pg[npend] = ng
@@ -542,15 +587,22 @@ def _wrap(a):
 
 
 @njit(cache=True)
-def trace(parent, goal_parent, hs, nx, x0, y0, res, head_th, mode, start, goal, at_goal_tol):
+def trace(parent, goal_parent, hs, nx, x0, y0, res, head_th, mode, start, goal, at_goal_tol, period=TWO_PI):
     """States ``(m, 3)`` from the exact start through the lattice path to the exact goal.
 
     Each consecutive pair is one pure translation or one pure in-place rotation; for G2/G3
     (``mode == HEADING``) the goal connection (turn to face the goal, translate, turn to the
     goal heading) is spelled out, for free rotation (``FREE``) its translation at the last
     lattice heading and the turn to the goal heading. G4/G6 states with a round cell
-    (``FIXED``) all carry the start heading.
+    (``FIXED``) all carry the start heading. Free rotation with a ``period`` below 2π (a
+    symmetric footprint) writes the headings unwrapped: state ``h`` as
+    ``head_th[h] + n·period``, ``n`` counting the turns across the end of ``[0, period)``
+    (``n = 0`` at first but for a start heading outside it), so each turn is by its small
+    angle, and ends at the goal heading equivalent to where the last turn (:func:`goal_turn`,
+    as :func:`goal_costs` checked it) arrives (``goal[2]`` itself when that is ``n = 0``).
     """
+    if mode == FREE and period < TWO_PI:
+        return _trace_symmetric(parent, goal_parent, hs, nx, x0, y0, res, head_th, start, goal, at_goal_tol, period)
     heading_motion = mode == HEADING
     count = 0
     node = goal_parent
@@ -591,6 +643,59 @@ def trace(parent, goal_parent, hs, nx, x0, y0, res, head_th, mode, start, goal, 
     out[m, 0] = goal[0]
     out[m, 1] = goal[1]
     out[m, 2] = goal[2]
+    return out[: m + 1]
+
+
+@njit(cache=True)
+def _trace_symmetric(parent, goal_parent, hs, nx, x0, y0, res, head_th, start, goal, at_goal_tol, period):
+    """:func:`trace` of free rotation on the lattice of a symmetric footprint (``period < 2π``)."""
+    count = 0
+    node = goal_parent
+    while node >= 0:
+        count += 1
+        node = parent[node]
+    out = np.empty((count + 3, 3))
+    ks = np.empty(count + 1, np.int64)
+    out[0, 0] = start[0]
+    out[0, 1] = start[1]
+    out[0, 2] = start[2]
+    node = goal_parent
+    i = count
+    while node >= 0:
+        pos = node // hs
+        iy = pos // nx
+        out[i, 0] = x0 + (pos - iy * nx) * res
+        out[i, 1] = y0 + iy * res
+        ks[i] = node - pos * hs
+        i -= 1
+        node = parent[node]
+    # unwrap: the seed is within one lattice step (< period / 2) of the start heading
+    n = 0
+    if count > 0:
+        n = int(round((start[2] - head_th[ks[1]]) / period))
+    for i in range(1, count + 1):
+        if i > 1 and out[i, 0] == out[i - 1, 0] and out[i, 1] == out[i - 1, 1]:
+            a = ks[i - 1]
+            b = ks[i]
+            if a == hs - 1 and b == 0:
+                n += 1  # counter-clockwise across head_th[hs] = head_th[0] + period
+            elif a == 0 and b == hs - 1:
+                n -= 1
+        out[i, 2] = head_th[ks[i]] + n * period if n != 0 else head_th[ks[i]]
+    m = count + 1
+    lx = out[count, 0]
+    ly = out[count, 1]
+    lth = out[count, 2]
+    if norm(goal[0] - lx, goal[1] - ly) > at_goal_tol:
+        out[m, 0] = goal[0]
+        out[m, 1] = goal[1]
+        out[m, 2] = lth
+        m += 1
+    d = goal_turn(head_th[ks[count]], goal[2], period)  # as goal_costs computed it
+    k = int(round((lth + d - goal[2]) / period))
+    out[m, 0] = goal[0]
+    out[m, 1] = goal[1]
+    out[m, 2] = goal[2] + k * period if k != 0 else goal[2]
     return out[: m + 1]
 
 
