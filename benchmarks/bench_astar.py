@@ -25,7 +25,9 @@ g4_median_s, g4_mcp_median_s, g4_ratio_to_mcp, g4_length_um, g4_mcp_length_um``.
   runs; the runs go round-robin over the cases so that a change of load hits all alike. Keys:
   ``shapes_median_s`` (scenario → kind → s, ``null`` with no path), ``ratio_to_disc``
   (ellipse scenario → kind → its time / fig5's), ``no_path`` (scenario/kind → reason),
-  ``expansions``, ``repeats`` and ``load_avg`` (1, 5, 15 min at the end).
+  ``expansions``, ``heading_symmetry`` (scenario/kind → the symmetry order the lattice
+  identified headings by, for free rotation with a symmetric footprint: 2 for the ellipses in
+  G4/G6; absent: none), ``repeats`` and ``load_avg`` (1, 5, 15 min at the end).
 
 Details go to stderr. Usage: ``python benchmarks/bench_astar.py [--repeats N] [--shapes]``.
 """
@@ -103,7 +105,7 @@ SHAPE_KINDS = ("G2", "G3", "G4", "G6")
 def bench_shapes(repeats: int) -> dict:
     """The ``--shapes`` benchmark (see the module docstring)."""
     planner = AStarPlanner()
-    cases, no_path, expansions = {}, {}, {}
+    cases, no_path, expansions, symmetry = {}, {}, {}, {}
     for name in SHAPE_SCENARIOS:
         sc = load_scenario(name)
         for kind in SHAPE_KINDS:
@@ -113,6 +115,8 @@ def bench_shapes(repeats: int) -> dict:
                     p = planner.plan(problem)  # warm-up: numba compile / cache load
                 cases[(name, kind)] = problem
                 expansions[f"{name}/{kind}"] = p.stats.expansions
+                if "heading_symmetry" in p.stats.extra:
+                    symmetry[f"{name}/{kind}"] = p.stats.extra["heading_symmetry"]
             except NoPathError as exc:
                 no_path[f"{name}/{kind}"] = exc.reason
     times = {key: [] for key in cases}
@@ -127,7 +131,7 @@ def bench_shapes(repeats: int) -> dict:
     ratio = {name: {kind: (med[name][kind] / disc[kind] if med[name][kind] is not None and disc[kind] else None)
                     for kind in SHAPE_KINDS} for name in SHAPE_SCENARIOS[1:]}
     return {"shapes_median_s": med, "ratio_to_disc": ratio, "no_path": no_path, "expansions": expansions,
-            "repeats": repeats, "load_avg": [round(v, 2) for v in os.getloadavg()]}
+            "heading_symmetry": symmetry, "repeats": repeats, "load_avg": [round(v, 2) for v in os.getloadavg()]}
 
 
 def main(argv=None) -> int:

@@ -7,8 +7,11 @@ states), then a textbook A* with ``heapq``, the same Eq. 6 costs, the same heuri
 distance / v + the admissible "face the goal" rotation bound / ω) and the same start and goal
 connections, for the three motion models (G2/G3; G4/G6 with a round cell; free rotation, G4/G6
 gripping an oriented cell: every direction at the current heading plus the in-place turns, and
-the heuristic distance / v + the turn to the goal heading / ω). It must find the same cost as
-``planners.astar``; it does not build waypoints.
+the heuristic distance / v + the turn to the goal heading / ω; with a footprint symmetric under
+a turn by P = 2π/m, the headings in [0, P) only, the last turning to the first, the goal at any
+θ_goal + k·P and the turn in the heuristic modulo P, when the planner's rule allows it:
+``headings`` divisible by m, at least three states, every step below P/2). It must find the
+same cost as ``planners.astar``; it does not build waypoints.
 
 Collision checking is part of its time, as it is of the planner's: obstacles change between
 replans, so neither may reuse a C-space across calls.
@@ -43,6 +46,18 @@ def _directions(headings: int):
     return steps, theta
 
 
+def _symmetry(problem: PlanningProblem, theta, headings: int) -> int:
+    """The symmetry order the lattice identifies headings by (1: none), as documented in
+    :mod:`planners.astar`."""
+    m = problem.footprint.symmetry_order if problem.free_rotation else 1
+    if m <= 1 or headings % m or headings // m < 3:
+        return 1
+    hs = headings // m
+    ends = list(theta[1: hs + 1]) if hs < headings else []
+    steps = [b - a for a, b in zip(theta[:hs], ends)]
+    return m if max(steps) < math.pi / m - 1e-9 else 1
+
+
 def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headings: int = 8):
     """Optimal Eq. 6 cost (s) on the lattice, the number of expansions and the wall time (s).
 
@@ -71,6 +86,14 @@ def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headin
         rot_w = 1e-9 * res * inv_v  # the planner's tie-break weight
     steps, theta = _directions(headings)
     hs = headings if turns else 1
+    m = _symmetry(problem, theta, headings)
+    period = TWO_PI / m  # 2π without symmetry
+    if m > 1:
+        hs = headings // m  # states: the headings in [0, period); the last turns to theta[0] + period
+    theta_next = [theta[h + 1] if h + 1 < hs else theta[0] + period for h in range(hs)]
+
+    def wrap_p(a: float) -> float:
+        return _wrap(a) if m == 1 else (a + period / 2) % period - period / 2
 
     i_lo = math.ceil((ws[0] - sx) / res - 1e-9)
     i_hi = math.floor((ws[2] - sx) / res + 1e-9)
@@ -110,7 +133,7 @@ def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headin
         for h in range(hs):
             ok = np.ones(npos, dtype=bool)
             if len(near):
-                ok[near] = rotation_gap(fp, pts[near], theta[h], theta[(h + 1) % hs], obs, ws) >= clr
+                ok[near] = rotation_gap(fp, pts[near], theta[h], theta_next[h], obs, ws) >= clr
             rot_ok[h] = ok
 
     t_cspace = time.perf_counter() - t0
@@ -120,7 +143,7 @@ def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headin
         hval = math.hypot(ex, ey) * inv_v
         if rot_w > 0:
             if free:
-                lb = abs(_wrap(gth - th))
+                lb = abs(wrap_p(gth - th))
             elif ex * ex + ey * ey <= 1e-18:
                 lb = abs(_wrap(gth - th))
             else:
@@ -155,7 +178,7 @@ def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headin
                 for h in range(hs):
                     if not at_goal and not gap_ok(translation_gap(fp, theta[h], [[x, y]], [[gx, gy]], obs, ws)):
                         continue
-                    d = _wrap(gth - theta[h])
+                    d = wrap_p(gth - theta[h])
                     if abs(d) < 1e-12:
                         d = 0.0
                     if d != 0.0 and not gap_ok(rotation_gap(fp, [[gx, gy]], theta[h], theta[h] + d, obs, ws)):
@@ -185,14 +208,14 @@ def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headin
     if not turns:
         seeds.append((spos, 0.0))
     else:
-        rel = [(t - sth) % TWO_PI for t in theta]
-        on = [h for h in range(hs) if rel[h] < 1e-9 or rel[h] > TWO_PI - 1e-9]
+        rel = [(t - sth) % period for t in theta[:hs]]
+        on = [h for h in range(hs) if rel[h] < 1e-9 or rel[h] > period - 1e-9]
         if on:
             seeds.append((spos * hs + on[0], 0.0))
         else:
             k_hi = min(range(hs), key=lambda h: rel[h])
             k_lo = (k_hi - 1) % hs
-            for h, d in ((k_hi, rel[k_hi]), (k_lo, rel[k_lo] - TWO_PI)):
+            for h, d in ((k_hi, rel[k_hi]), (k_lo, rel[k_lo] - period)):
                 if gap_ok(rotation_gap(fp, [[sx, sy]], sth, sth + d, obs, ws)):
                     seeds.append((spos * hs + h, abs(d) * rot_w))
     if float(state_gap(fp, [[sx, sy, sth]], obs, ws)[0]) < clr:
@@ -229,9 +252,9 @@ def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headin
             hn = (h + 1) % hs
             hp = (h - 1) % hs
             if rot_ok[h][pos]:
-                succ.append((pos * hs + hn, ((theta[hn] - theta[h]) % TWO_PI) * rot_w, hn))
+                succ.append((pos * hs + hn, (theta_next[h] - theta[h]) * rot_w, hn))
             if rot_ok[hp][pos]:
-                succ.append((pos * hs + hp, ((theta[h] - theta[hp]) % TWO_PI) * rot_w, hp))
+                succ.append((pos * hs + hp, (theta_next[hp] - theta[hp]) * rot_w, hp))
         else:
             for d, (dx, dy) in enumerate(steps):
                 if 0 <= i + dx < nx and 0 <= j + dy < ny and move_ok[(0, d)][pos]:
@@ -242,4 +265,5 @@ def reference_astar(problem: PlanningProblem, resolution_um: float = 1.0, headin
                 g[nb] = ng
                 npos = nb // hs
                 heapq.heappush(heap, (ng + heuristic(px[npos], py[npos], theta[hb] if turns else sth), ng, nb))
-    return {"cost_s": best_goal, "expansions": expansions, "wall_time_s": time.perf_counter() - t0, "cspace_s": t_cspace}
+    return {"cost_s": best_goal, "expansions": expansions, "wall_time_s": time.perf_counter() - t0, "cspace_s": t_cspace,
+            "heading_symmetry": m}

@@ -6,7 +6,10 @@ heading or turning to a neighbouring heading, G4/G6 stepping in every direction,
 free rotation (G4/G6 gripping an oriented cell) stepping in every direction at their heading
 or turning to a neighbouring heading, the start and goal connections), with every motion
 checked by the vectorised numpy sweeps of the test oracle ``oracle_geometry``, and Dijkstra
-over it.
+over it. With free rotation and a footprint symmetric under a turn by P = 2π/m (an ellipse in
+G4/G6: m = 2) the lattice identifies θ with θ + P as documented (the headings in [0, P), the
+last turning to the first, the goal at any θ_goal + k·P); the oracle builds that graph, and
+also the full lattice with the goal at any equivalent heading, which must cost the same.
 """
 
 import math
@@ -57,8 +60,31 @@ def directions(headings):
     return steps, [math.atan2(dy, dx) % TWO_PI for dx, dy in steps]
 
 
-def lattice_graph(problem, res=1.0, headings=8):
-    """(graph, node -> state) of the planner's lattice with Eq. 6 weights, "S" and "G" virtual."""
+def symmetry_used(problem, headings):
+    """The symmetry order the lattice identifies headings by, from the documented rule: free
+    rotation, the footprint's order m dividing the heading count, at least three states and
+    every heading step below P/2; else 1."""
+    m = problem.footprint.symmetry_order if problem.free_rotation else 1
+    if m <= 1 or headings % m or headings // m < 3:
+        return 1
+    _, theta = directions(headings)
+    steps = np.diff(np.append(theta[: headings // m + 1], theta[0] + TWO_PI))[: headings // m]
+    return m if steps.max() < math.pi / m - 1e-9 else 1
+
+
+def wrap_p(a, period):
+    """Signed angle in [-period/2, period/2) equivalent to ``a`` modulo ``period``."""
+    return (a + period / 2) % period - period / 2
+
+
+def lattice_graph(problem, res=1.0, headings=8, identify=True, modular_goal=None):
+    """(graph, node -> state) of the planner's lattice with Eq. 6 weights, "S" and "G" virtual.
+
+    ``identify``: with a symmetric footprint (free rotation, :func:`symmetry_used` m > 1) the
+    heading states are the lattice headings in [0, P), P = 2π/m, as the planner's; ``False``
+    keeps all headings. ``modular_goal`` (default: when m > 1) joins the goal at the nearest
+    heading θ_goal + k·P.
+    """
     sc = problem.scenario
     fp, obs, ws, clr = problem.footprint, sc.obstacles, sc.workspace, problem.clearance_um
     v, w = sc.speed_um_s, sc.omega_rad_s
@@ -68,7 +94,14 @@ def lattice_graph(problem, res=1.0, headings=8):
     turns = problem.heading_motion or free
     gx, gy, gth = sc.goal if turns else (sc.goal[0], sc.goal[1], sth)
     steps, theta = directions(headings)
-    hs = headings if turns else 1
+    m = symmetry_used(problem, headings)
+    if modular_goal is None:
+        modular_goal = m > 1
+    period = TWO_PI / m if identify else TWO_PI
+    goal_period = TWO_PI / m if modular_goal else TWO_PI
+    hs = (headings // m if identify else headings) if turns else 1
+    # where the counter-clockwise turn from state h ends (the last state turns to theta[0] + P)
+    theta_next = [theta[h + 1] if h + 1 < hs else theta[0] + period for h in range(hs)] if turns else []
     i_vals = [i for i in range(-200, 201) if ws[0] <= sx + i * res <= ws[2]]
     j_vals = [j for j in range(-200, 201) if ws[1] <= sy + j * res <= ws[3]]
     I, J = np.meshgrid(i_vals, j_vals, indexing="ij")
@@ -92,8 +125,8 @@ def lattice_graph(problem, res=1.0, headings=8):
                     G.add_edge((i, j, h), (i + dx, j + dy, h), weight=math.hypot(dx, dy) * res / v)
         if turns:
             h2 = (h + 1) % hs
-            gap = rotation_gap(fp, pts, theta[h], theta[h2], obs, ws)
-            dth = (theta[h2] - theta[h]) % TWO_PI
+            gap = rotation_gap(fp, pts, theta[h], theta_next[h], obs, ws)
+            dth = theta_next[h] - theta[h]
             for n in np.flatnonzero(gap >= clr):
                 G.add_edge((I[n], J[n], h), (I[n], J[n], h2), weight=dth * rot_w)
                 G.add_edge((I[n], J[n], h2), (I[n], J[n], h), weight=dth * rot_w)
@@ -103,18 +136,18 @@ def lattice_graph(problem, res=1.0, headings=8):
 
     # start: the lattice is anchored there; off-lattice headings turn to the two neighbours
     if state_gap(fp, [[sx, sy, sth]], obs, ws)[0] >= clr:
-        rel = [(t - sth) % TWO_PI for t in theta]
+        rel = [(t - sth) % period for t in theta[:hs]]
         if not turns:
             G.add_edge("S", (0, 0, 0), weight=0.0)
-        elif min(min(r, TWO_PI - r) for r in rel) < 1e-9:
-            h = min(range(hs), key=lambda h: min(rel[h], TWO_PI - rel[h]))
+        elif min(min(r, period - r) for r in rel) < 1e-9:
+            h = min(range(hs), key=lambda h: min(rel[h], period - rel[h]))
             G.add_edge("S", (0, 0, h), weight=0.0)
         else:
             hi = min(range(hs), key=lambda h: rel[h])
             lo = (hi - 1) % hs
-            for h in (hi, lo):
-                if free_rot(sx, sy, sth, theta[h]):
-                    G.add_edge("S", (0, 0, h), weight=abs(wrap(theta[h] - sth)) * rot_w)
+            for h, d in ((hi, rel[hi]), (lo, rel[lo] - period)):
+                if free_rot(sx, sy, sth, sth + d):
+                    G.add_edge("S", (0, 0, h), weight=abs(d) * rot_w)
 
     # goal: from the lattice points around it
     def around(v0, v):
@@ -132,12 +165,13 @@ def lattice_graph(problem, res=1.0, headings=8):
                 if dist < 1e-9 or translation_gap(fp, sth, [[x, y]], [[gx, gy]], obs, ws)[0] >= clr:
                     G.add_edge((i, j, 0), "G", weight=dist / v)
                 continue
-            if free:  # translate at the lattice heading, then turn to the goal heading
+            if free:  # translate at the lattice heading, then turn to the (nearest equivalent) goal heading
                 for h in range(hs):
                     if dist >= 1e-9 and translation_gap(fp, theta[h], [[x, y]], [[gx, gy]], obs, ws)[0] < clr:
                         continue
-                    if free_rot(gx, gy, theta[h], gth):
-                        G.add_edge((i, j, h), "G", weight=dist / v + abs(wrap(gth - theta[h])) * rot_w)
+                    d = wrap_p(gth - theta[h], goal_period)
+                    if free_rot(gx, gy, theta[h], theta[h] + d):
+                        G.add_edge((i, j, h), "G", weight=dist / v + abs(d) * rot_w)
                 continue
             face = gth if dist < 1e-9 else math.atan2(e[1], e[0])
             if dist >= 1e-9:
@@ -206,6 +240,10 @@ CASES = [
     ("G4", False, with_cell(OFF_LATTICE, ELLIPSE), {"resolution_um": 2.0}),
     ("G4", True, with_cell(OFF_LATTICE, YEAST), {"resolution_um": 3.0, "headings": 16}),
     ("G3", True, with_cell(OFF_LATTICE, ELLIPSE), {"resolution_um": 2.0}),
+    # symmetric footprints with other lattices: 16 headings (8 states over [0, π)); 4 headings
+    # (two states would make a turn ambiguous: the full lattice)
+    ("G6", True, with_cell(OFF_LATTICE, ELLIPSE), {"resolution_um": 2.0, "headings": 16}),
+    ("G4", True, with_cell(OFF_LATTICE, ELLIPSE), {"resolution_um": 2.0, "headings": 4}),
 ]
 
 
@@ -216,6 +254,76 @@ def test_cost_equals_brute_force_dijkstra(kind, rotation_cost, scenario, options
     assert math.isfinite(expected)
     assert p.cost_s == pytest.approx(expected, rel=1e-9, abs=1e-9)
     validate_plan(problem, p)
+
+
+SYMMETRIC = [
+    ("G4", True, with_cell(ON_LATTICE, ELLIPSE), {"resolution_um": 2.0}),
+    ("G6", True, with_cell(OFF_LATTICE, ELLIPSE), {"resolution_um": 2.0}),
+    ("G4", False, with_cell(OFF_LATTICE, ELLIPSE), {"resolution_um": 2.0}),
+    ("G6", True, with_cell(OFF_LATTICE, ELLIPSE), {"resolution_um": 2.0, "headings": 16}),
+    # a goal heading half a turn from the start's, and one a quarter turn from it
+    ("G4", True, with_cell(OFF_LATTICE.replace(goal=(61.6, 44.45, 0.35 + math.pi)), ELLIPSE), {"resolution_um": 2.0}),
+    ("G6", True, with_cell(ON_LATTICE.replace(start=(10.0, 10.0, 0.3)), ELLIPSE), {"resolution_um": 2.0}),
+]
+
+
+@pytest.mark.parametrize("kind, rotation_cost, scenario, options", SYMMETRIC)
+def test_symmetric_footprint_identification_costs_as_the_full_lattice(kind, rotation_cost, scenario, options):
+    """An ellipse in G4/G6 (m = 2): the identified lattice (headings in [0, π)) and the full one
+    with the goal at θ_goal or θ_goal + π have the same optimum, A*'s; the plan validates, ends
+    at an equivalent goal heading and turns by small angles (unwrapped headings)."""
+    problem, p = plan(scenario, kind, rotation_cost, **options)
+    res, headings = options.get("resolution_um", 1.0), options.get("headings", 8)
+    assert problem.heading_symmetry == 2 and symmetry_used(problem, headings) == 2
+    assert p.stats.extra["heading_symmetry"] == 2
+    assert p.stats.extra["lattice_states"] % (headings // 2) == 0
+    reduced = dijkstra_cost(problem, res=res, headings=headings)
+    full = dijkstra_cost(problem, res=res, headings=headings, identify=False, modular_goal=True)
+    exact_goal = dijkstra_cost(problem, res=res, headings=headings, identify=False, modular_goal=False)
+    assert math.isfinite(reduced)
+    assert p.cost_s == pytest.approx(reduced, rel=1e-9, abs=1e-9)
+    assert full == pytest.approx(reduced, rel=1e-9, abs=1e-9)
+    assert reduced <= exact_goal + 1e-9
+    validate_plan(problem, p)
+    w = p.waypoints
+    assert abs(math.remainder(w[-1, 2] - scenario.goal[2], math.pi)) < 1e-9
+    assert np.all(np.abs(np.diff(w[:, 2])) < math.pi - 1e-9)  # each turn written as the small angle
+    assert dense_gap(problem, w) >= problem.clearance_um - 1e-9
+
+
+def test_an_asymmetric_cell_keeps_the_full_lattice_and_the_exact_goal_heading():
+    sc = with_cell(OFF_LATTICE.replace(goal=(61.6, 44.45, 0.35 + math.pi)), YEAST)
+    problem, p = plan(sc, "G4", resolution_um=2.0)
+    assert problem.footprint.symmetry_order == 1 and problem.heading_symmetry == 1
+    assert "heading_symmetry" not in p.stats.extra
+    assert p.cost_s == pytest.approx(dijkstra_cost(problem, res=2.0), rel=1e-9)
+    assert abs(wrap(p.waypoints[-1, 2] - sc.goal[2])) < 1e-9
+    assert p.rotation_rad >= math.pi - 1e-9  # it must turn half round; the ellipse need not
+    ell = with_cell(sc, ELLIPSE)
+    assert plan(ell, "G4", resolution_um=2.0)[1].rotation_rad < 1.0
+
+
+def test_trace_unwraps_turns_across_the_period():
+    """Hand-made parent chains on a 4-state lattice over [0, π): 3 → 0 → 1 turns
+    counter-clockwise through π; 0 → 3 clockwise through 0."""
+    headings = 8
+    _, theta = directions(headings)
+    theta = np.array(theta)
+    hs, nx = 4, 3  # one position (index 4 of a 3 × 3 grid), 4 heading states
+    pos = 4
+    for chain, want in (([3, 0, 1], [3 * math.pi / 4, math.pi, 5 * math.pi / 4]),
+                        ([0, 3], [0.0, -math.pi / 4])):
+        parent = np.full(nx * nx * hs, -2, np.int64)
+        prev = -1
+        for k in chain:
+            parent[pos * hs + k] = prev
+            prev = pos * hs + k
+        start = np.array([1.0, 1.0, want[0]])
+        goal = np.array([1.0, 1.0, want[-1] + math.pi])  # an equivalent goal heading: no turn needed
+        st = K.trace(parent, prev, hs, nx, 0.0, 0.0, 1.0, theta, K.FREE, start, goal, 1e-9, math.pi)
+        assert np.allclose(st[1:-1, 2], want, atol=1e-12)
+        assert st[-1, 2] == pytest.approx(want[-1])
+        assert np.allclose(st[:, :2], 1.0)
 
 
 def test_rotation_cost_changes_the_answer_as_eq6_says():
@@ -294,7 +402,9 @@ def test_paths_are_valid_and_collision_free_by_dense_sampling(kind, scenario):
     w = p.waypoints
     assert np.allclose(w[0, :2], scenario.start[:2]) and np.allclose(w[-1, :2], scenario.goal[:2])
     if problem.heading_motion or problem.free_rotation:
-        assert abs(wrap(w[-1, 2] - scenario.goal[2])) < 1e-9
+        assert abs(math.remainder(w[-1, 2] - scenario.goal[2], problem.heading_period_rad)) < 1e-9
+        if "heading_symmetry" in p.stats.extra:  # the identified lattice writes headings unwrapped
+            assert np.all(np.abs(np.diff(w[:, 2])) < math.pi)
     else:
         assert np.all(w[:, 2] == scenario.start[2])
     assert dense_gap(problem, w) >= problem.clearance_um - 1e-9
