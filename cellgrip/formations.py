@@ -282,7 +282,7 @@ class Formation:
         discs[: len(cell)] = cell
         discs[len(cell):, :2] = self._offsets
         discs[len(cell):, 2] = self.bead_radius
-        return Footprint(discs)
+        return Footprint(discs, cell_discs=len(cell))
 
     def describe(self) -> str:
         """One-line human description."""

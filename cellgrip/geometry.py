@@ -67,11 +67,13 @@ def workspace_array(workspace) -> np.ndarray:
 class Footprint:
     """Discs ``(k, 3)`` ``[dx, dy, radius]`` in the formation frame, in µm.
 
-    Row 0 is conventionally the gripped cell at the origin. The discs are fixed once made (the
-    derived radius and kernel arrays are computed once).
+    The first ``cell_discs`` rows are conventionally the gripped cell (one disc at the origin, or
+    a non-round cell's cover), the others its beads; the count only names the discs in messages.
+    The discs are fixed once made (the derived radius and kernel arrays are computed once).
     """
 
     discs: np.ndarray
+    cell_discs: int = 1
 
     def __post_init__(self) -> None:
         d = np.asarray(self.discs, dtype=float).reshape(-1, 3)
@@ -176,7 +178,8 @@ def colliding_discs(footprint: Footprint, state, obstacles, workspace, clearance
     obs = obstacle_array(obstacles)
     wx0, wy0, wx1, wy1 = workspace
     for i, ((x, y), ri) in enumerate(zip(centres, r)):
-        name = "cell" if i == 0 else f"bead {i}"
+        k = footprint.cell_discs
+        name = ("cell" if k == 1 else f"cell disc {i}") if i < k else f"bead {i - k + 1}"
         if min(x - ri - wx0, wx1 - x - ri, y - ri - wy0, wy1 - y - ri) < clearance_um:
             hits.append(f"{name} within {clearance_um:g} µm of a wall")
         for j, (ox, oy, orad) in enumerate(obs):

@@ -260,7 +260,8 @@ SYMMETRIC = [
     ("G4", True, with_cell(ON_LATTICE, ELLIPSE), {"resolution_um": 2.0}),
     ("G6", True, with_cell(OFF_LATTICE, ELLIPSE), {"resolution_um": 2.0}),
     ("G4", False, with_cell(OFF_LATTICE, ELLIPSE), {"resolution_um": 2.0}),
-    ("G6", True, with_cell(OFF_LATTICE, ELLIPSE), {"resolution_um": 2.0, "headings": 16}),
+    pytest.param("G6", True, with_cell(OFF_LATTICE, ELLIPSE), {"resolution_um": 2.0, "headings": 16},
+                 marks=pytest.mark.slow),  # 16 headings: the oracle's graph takes 14 s
     # a goal heading half a turn from the start's, and one a quarter turn from it
     ("G4", True, with_cell(OFF_LATTICE.replace(goal=(61.6, 44.45, 0.35 + math.pi)), ELLIPSE), {"resolution_um": 2.0}),
     ("G6", True, with_cell(ON_LATTICE.replace(start=(10.0, 10.0, 0.3)), ELLIPSE), {"resolution_um": 2.0}),

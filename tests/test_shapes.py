@@ -117,3 +117,15 @@ def test_a_round_cell_of_another_radius_plans_with_that_radius():
     assert planners.plan(sc, "G4").cost_s == pytest.approx(80.0)
     with pytest.raises(FormationError, match="build it with Formation.for_scenario"):
         planners.plan(sc, Formation("G4"))  # the round cell of 2.5 µm is not this scenario's
+
+
+def test_collision_messages_name_the_cells_discs_and_the_beads_of_a_non_round_cell():
+    from cellgrip.formations import Formation
+    from cellgrip.geometry import colliding_discs
+
+    f = Formation("G4", cell=CellShape("ellipse", a_um=3.75, b_um=2.5))
+    hits = colliding_discs(f.footprint(), (0.0, 0.0, 0.0), [[0.0, 0.0, 1.0], [20.0, 0.0, 1.0]], (-100, -100, 100, 100))
+    assert hits and all(h.startswith("cell disc") for h in hits)
+    far = f.body_offsets()[0]
+    hits = colliding_discs(f.footprint(), (0.0, 0.0, 0.0), [[far[0], far[1], 0.5]], (-100, -100, 100, 100))
+    assert hits == [f"bead 1 within 0 µm of obstacle 0 at ({far[0]:.1f}, {far[1]:.1f})"]

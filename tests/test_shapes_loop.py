@@ -93,14 +93,18 @@ def _cli(*args, timeout=300):
 
 def test_cli_runs_a_shipped_non_round_scenario_and_overrides_the_cell(tmp_path):
     out = tmp_path / "rec.json"
-    r = _cli("run", "fig5-ellipse1.5", "-f", "G6", "--seed", "0", "--json", str(out), "--quiet")
+    r = _cli("run", "open", "-f", "G6", "--cell", "ellipse:3.75x2.5", "--seed", "0", "--json", str(out), "--quiet")
     assert r.returncode == 0, r.stderr
     rec = json.loads(out.read_text())
     assert rec["success"] and rec["final_orientation_error_deg"] <= 10.0
+    r = _cli("plan", "fig5-ellipse1.5", "-f", "G4", "--json")  # a shipped name with a dot in it
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["scenario"] == "fig5-ellipse1.5"
     r = _cli("plan", "open", "-f", "G4", "--cell", "ellipse:4x2", "--json")
     assert r.returncode == 0, r.stderr
     plan = json.loads(r.stdout)
-    assert plan["waypoints"][-1][2] == pytest.approx(math.pi / 2)
+    # the goal heading, modulo the half turn that maps a rod in a G4 onto itself
+    assert math.cos(2 * (plan["waypoints"][-1][2] - math.pi / 2)) == pytest.approx(1.0)
     r = _cli("plan", "open", "-f", "G4", "--cell", "ellipse:2x4")
     assert r.returncode == 2 and "a_um must be the long semi-axis" in r.stderr and "Traceback" not in r.stderr
     r = _cli("run", "open", "-f", "G2", "--cell", "ellipse:3.75x2.5", "--formation-heading", "90")
