@@ -231,6 +231,15 @@ def shortcut_positions(points: np.ndarray, checker: MotionChecker, cost: CostMod
                              checker, cost, start_theta, goal_theta)
 
 
+def _chain(prev: np.ndarray, k: int) -> list[int]:
+    """Points 0 … k−1 of the cheapest chain found by a shortest-path pass, from its predecessors."""
+    chain = [k - 1]
+    while chain[-1] != 0:
+        chain.append(int(prev[chain[-1]]))
+    chain.reverse()
+    return chain
+
+
 def _shortcut_fixed_heading(p: np.ndarray, ii, jj, length, ok, v: float, theta: float):
     """G4/G6 part of :func:`shortcut_positions`: shortest path in the DAG of valid moves.
 
@@ -250,10 +259,7 @@ def _shortcut_fixed_heading(p: np.ndarray, ii, jj, length, ok, v: float, theta: 
                 prev[j] = i
     if not np.isfinite(best[-1]):
         return None
-    chain = [k - 1]
-    while chain[-1] != 0:
-        chain.append(int(prev[chain[-1]]))
-    chain.reverse()
+    chain = _chain(prev, k)
     states = np.column_stack([p[chain], np.full(len(chain), theta)])
     return states, float(best[-1])
 
@@ -379,10 +385,7 @@ def shortcut_free_rotation(states, checker: MotionChecker, cost: CostModel, max_
             prev[b] = a
     if not np.isfinite(best[-1]):
         return None
-    chain = [k - 1]
-    while chain[-1] != 0:
-        chain.append(int(prev[chain[-1]]))
-    chain.reverse()
+    chain = _chain(prev, k)
     out = np.column_stack([p[chain], th[chain]])
     return out, cost.path_s(out)
 

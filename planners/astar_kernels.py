@@ -587,6 +587,35 @@ def _wrap(a):
 
 
 @njit(cache=True)
+def _walk_back(parent, goal_parent, hs, nx, x0, y0, res, start, extra):
+    """The lattice path ending at ``goal_parent``, walked back through ``parent``: states
+    ``(count + 1 + extra, 3)`` with row 0 the exact start and rows ``1..count`` the path's
+    positions (headings left to the caller; ``extra`` rows free for the goal connection), the
+    heading index of each row ``(count + 1,)`` and ``count``."""
+    count = 0
+    node = goal_parent
+    while node >= 0:
+        count += 1
+        node = parent[node]
+    out = np.empty((count + 1 + extra, 3))
+    ks = np.empty(count + 1, np.int64)
+    out[0, 0] = start[0]
+    out[0, 1] = start[1]
+    out[0, 2] = start[2]
+    node = goal_parent
+    i = count
+    while node >= 0:
+        pos = node // hs
+        iy = pos // nx
+        out[i, 0] = x0 + (pos - iy * nx) * res
+        out[i, 1] = y0 + iy * res
+        ks[i] = node - pos * hs
+        i -= 1
+        node = parent[node]
+    return out, ks, count
+
+
+@njit(cache=True)
 def trace(parent, goal_parent, hs, nx, x0, y0, res, head_th, mode, start, goal, at_goal_tol, period=TWO_PI):
     """States ``(m, 3)`` from the exact start through the lattice path to the exact goal.
 
@@ -604,25 +633,9 @@ def trace(parent, goal_parent, hs, nx, x0, y0, res, head_th, mode, start, goal, 
     if mode == FREE and period < TWO_PI:
         return _trace_symmetric(parent, goal_parent, hs, nx, x0, y0, res, head_th, start, goal, at_goal_tol, period)
     heading_motion = mode == HEADING
-    count = 0
-    node = goal_parent
-    while node >= 0:
-        count += 1
-        node = parent[node]
-    out = np.empty((count + 4, 3))
-    out[0, 0] = start[0]
-    out[0, 1] = start[1]
-    out[0, 2] = start[2]
-    node = goal_parent
-    i = count
-    while node >= 0:
-        pos = node // hs
-        iy = pos // nx
-        out[i, 0] = x0 + (pos - iy * nx) * res
-        out[i, 1] = y0 + iy * res
-        out[i, 2] = start[2] if mode == FIXED else head_th[node - pos * hs]
-        i -= 1
-        node = parent[node]
+    out, ks, count = _walk_back(parent, goal_parent, hs, nx, x0, y0, res, start, 3)
+    for i in range(1, count + 1):
+        out[i, 2] = start[2] if mode == FIXED else head_th[ks[i]]
     m = count + 1
     lx = out[count, 0]
     ly = out[count, 1]
@@ -649,26 +662,7 @@ def trace(parent, goal_parent, hs, nx, x0, y0, res, head_th, mode, start, goal, 
 @njit(cache=True)
 def _trace_symmetric(parent, goal_parent, hs, nx, x0, y0, res, head_th, start, goal, at_goal_tol, period):
     """:func:`trace` of free rotation on the lattice of a symmetric footprint (``period < 2π``)."""
-    count = 0
-    node = goal_parent
-    while node >= 0:
-        count += 1
-        node = parent[node]
-    out = np.empty((count + 3, 3))
-    ks = np.empty(count + 1, np.int64)
-    out[0, 0] = start[0]
-    out[0, 1] = start[1]
-    out[0, 2] = start[2]
-    node = goal_parent
-    i = count
-    while node >= 0:
-        pos = node // hs
-        iy = pos // nx
-        out[i, 0] = x0 + (pos - iy * nx) * res
-        out[i, 1] = y0 + iy * res
-        ks[i] = node - pos * hs
-        i -= 1
-        node = parent[node]
+    out, ks, count = _walk_back(parent, goal_parent, hs, nx, x0, y0, res, start, 2)
     # unwrap: the seed is within one lattice step (< period / 2) of the start heading
     n = 0
     if count > 0:

@@ -17,12 +17,21 @@ from cellgrip.episode import EpisodeConfig, EpisodeResult, ScriptedEvent, WorldC
 from cellgrip.episode import simulated_rig
 from cellgrip.formations import Formation
 from cellgrip.scenario import Scenario, load_scenario
+from cellgrip.shapes import CellShape
 
 
-def resolve(scenario: Scenario | str, formation: Formation | str) -> tuple[Scenario, Formation]:
-    """A :class:`Scenario` (file or shipped name) and a :class:`Formation` (kind or object)."""
+def resolve(scenario: Scenario | str, formation: Formation | str, cell: CellShape | str | None = None,
+            heading_deg: float = 0.0) -> tuple[Scenario, Formation]:
+    """A :class:`Scenario` (file or shipped name) and a :class:`Formation` (kind or object).
+
+    ``cell`` replaces the scenario's cell (a :class:`~cellgrip.shapes.CellShape` or a ``--cell``
+    value such as ``"ellipse:3.75x2.5"``); a formation given as a kind grips the scenario's cell
+    with its bead pattern turned ``heading_deg`` degrees.
+    """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    f = formation if isinstance(formation, Formation) else Formation.for_scenario(formation, sc)
+    if cell is not None:
+        sc = sc.replace(cell=cell if isinstance(cell, CellShape) else CellShape.parse(cell))
+    f = formation if isinstance(formation, Formation) else Formation.for_scenario(formation, sc, heading_deg=heading_deg)
     return sc, f
 
 

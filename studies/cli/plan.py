@@ -7,9 +7,7 @@ from pathlib import Path
 
 import planners
 from cellgrip.files import save_figure, write_json
-from cellgrip.formations import KINDS, Formation
-from cellgrip.scenario import load_scenario
-from cellgrip.shapes import CellShape
+from cellgrip.formations import KINDS
 from studies.cli.options import parse_options
 
 
@@ -38,10 +36,9 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    scenario = load_scenario(args.scenario)
-    if args.cell:
-        scenario = scenario.replace(cell=CellShape.parse(args.cell))
-    formation = Formation.for_scenario(args.formation, scenario, heading_deg=args.formation_heading)
+    from studies.episodes import resolve
+
+    scenario, formation = resolve(args.scenario, args.formation, args.cell, args.formation_heading)
     options = parse_options(args.option)
     plan = planners.plan(scenario, formation, planner=args.planner, clearance_um=args.clearance,
                          rotation_cost=not args.no_rotation_cost, **options)

@@ -123,14 +123,7 @@ def run(args) -> int:
 
     from cellgrip.hardware.faults import parse_fault
 
-    from cellgrip.formations import Formation
-    from cellgrip.scenario import load_scenario
-    from cellgrip.shapes import CellShape
-
-    scenario = load_scenario(args.scenario)
-    if args.cell:
-        scenario = scenario.replace(cell=CellShape.parse(args.cell))
-    formation = Formation.for_scenario(args.formation, scenario, heading_deg=args.formation_heading)
+    scenario, formation = episodes.resolve(args.scenario, args.formation, args.cell, args.formation_heading)
     faults = [parse_fault(text) for text in args.inject]
     cfg = EpisodeConfig(controller=args.controller, planner_options=parse_options(args.option),
                         controller_options=parse_options(args.controller_option, flag="--controller-option"), laser_power_w=args.power,
