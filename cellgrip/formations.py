@@ -171,7 +171,7 @@ class Formation:
             return self.cell is None
         if cell.round:
             return self.cell is None and self.cell_radius == cell.r_um
-        return self.cell is not None and self.cell.to_dict() == cell.to_dict()
+        return self.cell == cell
 
     # -- derived geometry -------------------------------------------------------------------
     @property

@@ -191,6 +191,14 @@ class CellShape:
             object.__setattr__(self, "discs", d)
         object.__setattr__(self, "_outline", self._make_outline())
 
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, CellShape):
+            return NotImplemented
+        return self.to_dict() == other.to_dict()
+
+    def __hash__(self) -> int:
+        return hash(repr(sorted(self.to_dict().items())))
+
     # -- what a scenario file holds ------------------------------------------------------------
     @property
     def round(self) -> bool:

@@ -197,6 +197,7 @@ class SimulatedRig(TweezersRig):
         """Every hologram shown: ``(t_s it took effect in the simulator, positions, laser powers)``."""
         self.last_frame_positions_um: np.ndarray | None = None
         """True ``(N, 2)`` positions of every particle at the exposure of the last frame read, µm."""
+        self._bodies_seen: tuple[int, int] | None = None  # (particles, bodies) the body tables were made for
 
     @staticmethod
     def _checked_index(index: Mapping[str, int], simulator: Simulator) -> dict[str, int]:
@@ -312,7 +313,7 @@ class SimulatedRig(TweezersRig):
         (NaN for discs), aspects (long over short axis: 1 but for elliptical bodies) and the
         simulator particle of each row."""
         sim = self.simulator
-        if getattr(self, "_body_rows", None) is None:
+        if self._bodies_seen != (sim.n_particles, sim.n_bodies):  # (the scene's particles once added stay)
             self._prepare_bodies()
         rows, n = self._keep, len(self._keep)
         out_pos = pos[rows].copy()
@@ -335,9 +336,9 @@ class SimulatedRig(TweezersRig):
         return out_pos, rad, kinds, theta, aspect, np.asarray(rows)
 
     def _prepare_bodies(self) -> None:
-        from ..shapes import CellShape
-
+        """What a frame of bodies needs, per body: its rows, noise, long axis, radius and aspect."""
         from ..errors import OptionError
+        from ..shapes import CellShape
 
         sim = self.simulator
         if self.vision is not None and any(b.model != "ellipse" for b in sim.bodies):
@@ -356,6 +357,7 @@ class SimulatedRig(TweezersRig):
         self._body_axis = [s.axis_rad for s in shapes]
         self._body_radius = [s.equivalent_radius_um for s in shapes]
         self._body_aspect = [_aspect_of(b) for b in sim.bodies]
+        self._bodies_seen = (sim.n_particles, sim.n_bodies)
 
     # -- simulated time ------------------------------------------------------------------------
     def advance_to(self, t_s: float) -> None:
