@@ -336,7 +336,21 @@ class CellShape:
             return math.pi * self.a_um * self.b_um
         if self.shape == "polygon":
             return _polygon_area_centroid(self.vertices)[0]
-        return _union_area(self.discs)
+        pts, cell = self._discs_grid
+        return float(len(pts) * cell)
+
+    @cached_property
+    def _discs_grid(self) -> tuple[np.ndarray, float]:
+        """A cluster's union on a 0.01 µm grid (points inside, cell area), before ``orientation_deg``."""
+        return _union_grid(np.asarray(self.discs))
+
+    @cached_property
+    def _cover_points(self) -> np.ndarray:
+        """Grid points inside the cover's union, cell frame (the cluster's own grid when it is not
+        turned: then the cover is its discs)."""
+        if self.shape == "discs" and not self.orientation_deg:
+            return self._discs_grid[0]
+        return _union_grid(np.array(self._cover))[0]
 
     @cached_property
     def centroid_um(self) -> np.ndarray:
@@ -345,7 +359,9 @@ class CellShape:
             return np.zeros(2)
         if self.shape == "polygon":
             return _polygon_area_centroid(self.vertices)[1]
-        return _union_centroid(self.discs)
+        if len(self.discs) == 1:
+            return np.array(self.discs[0, :2])
+        return self._discs_grid[0].mean(axis=0)
 
     @cached_property
     def axis_rad(self) -> float:
@@ -356,7 +372,7 @@ class CellShape:
         if self.shape == "ellipse":
             t = math.radians(self.orientation_deg)
         else:
-            pts, _ = _union_grid(np.array(self._cover))
+            pts = self._cover_points
             d = pts - pts.mean(axis=0)
             cxx, cyy, cxy = (d[:, 0] ** 2).mean(), (d[:, 1] ** 2).mean(), (d[:, 0] * d[:, 1]).mean()
             t = 0.5 * math.atan2(2 * cxy, cxx - cyy)
@@ -371,7 +387,7 @@ class CellShape:
         if self.shape == "ellipse":
             ell = 8.0 * self.a_um / (3.0 * math.pi)
         else:
-            pts, _ = _union_grid(np.array(self._cover))
+            pts = self._cover_points
             d = pts - pts.mean(axis=0)
             t = d @ np.array([math.cos(self.axis_rad), math.sin(self.axis_rad)])
             ell = float(t[t > 0].mean() - t[t < 0].mean())
@@ -442,18 +458,6 @@ def _union_grid(d: np.ndarray, step: float = 0.01) -> tuple[np.ndarray, float]:
     for x, y, r in d:
         inside |= (gx - x) ** 2 + (gy - y) ** 2 <= r * r
     return np.column_stack([gx[inside], gy[inside]]), step * step
-
-
-def _union_area(d: np.ndarray) -> float:
-    pts, cell = _union_grid(d)
-    return float(len(pts) * cell)
-
-
-def _union_centroid(d: np.ndarray) -> np.ndarray:
-    if len(d) == 1:
-        return d[0, :2].copy()
-    pts, _ = _union_grid(d)
-    return pts.mean(axis=0)
 
 
 def _cluster_outline(d: np.ndarray, n: int) -> np.ndarray:
