@@ -68,12 +68,13 @@ class PlanValidationError(CellgripError):
     Parameters
     ----------
     check
-        Which check failed: one of :attr:`CHECKS`.
+        Which check failed: one of :attr:`CHECKS` (the last four are the multi-plan checks of
+        :func:`cellgrip.multicell.validate_multi_plan`).
     detail
         What was found against what was required (positions in µm, angles in rad, cost in s).
     """
 
-    CHECKS = ("start", "goal", "heading", "clearance", "cost", "motion_model")
+    CHECKS = ("start", "goal", "heading", "clearance", "cost", "motion_model", "cells", "assignment", "timing", "separation")
 
     def __init__(self, check: str, detail: str):
         if check not in self.CHECKS:

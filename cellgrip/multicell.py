@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar, Mapping, Sequence
 
@@ -185,6 +185,8 @@ class MultiScenario:
         raw = data["cells"]
         if not isinstance(raw, list) or not all(isinstance(c, dict) for c in raw):
             raise ScenarioError(f"{source}: cells must be an array of tables ([[cells]])")
+        if not raw:
+            raise ScenarioError(f"{source}: cells: a multi-cell scenario needs at least one [[cells]] table")
         cells = []
         for i, c in enumerate(raw):
             bad = sorted(set(c) - set(_CELL_KEYS))
@@ -370,7 +372,6 @@ class MultiProblem(Settings):
 
     def _check_layout(self) -> None:
         """Overlapping starts, overlapping goals or sites, a goal inside another cell's footprint."""
-        sep = self.separation_um
         starts = self.scenario.starts
         fps = [f.footprint() for f in self.formations]
         n = self.n
