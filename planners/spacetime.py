@@ -1,0 +1,308 @@
+"""Planning in space–time around other formations' reserved trajectories.
+
+* :class:`Reservations`: the reserved :class:`~cellgrip.multicell.TimedPath` of other formations
+  as piecewise-linear motions of their cell centres, each with the distance our centre must keep
+  from it: the two bounding-disc radii (:meth:`~cellgrip.multicell.MultiProblem.reach_um`) plus
+  the separation, which keeps the footprints that far apart. A reserved formation is at its first
+  waypoint before its path starts and parked at its last after it ends.
+* :func:`plan_on_lattice`: Safe Interval Path Planning (SIPP, Phillips & Likhachev 2011) on the
+  single A* lattice (:class:`planners.timed_lattice.TimedLattice`): each lattice position has the
+  safe intervals in which no reserved centre comes too close (computed exactly from the reserved
+  motions); a search state is a lattice state in one of them; waits are allowed anywhere; the
+  heuristic is the exact static cost-to-go on the lattice; the goal is reached in its last safe
+  interval, which never ends (the formation parks there).
+* :func:`schedule_along`: the same search along one fixed path (path–velocity decomposition):
+  the path sampled every ``sample_um`` µm and every rotation step, advancing at full speed or
+  waiting at a sample.
+
+The motion along a translation is checked conservatively: the centre stays within half the
+motion's length of its midpoint, so the disc of that much larger radius about the midpoint must
+be free of reserved centres for the whole motion. Rotations in place do not move the centre.
+Durations are Eq. 6's physical times ``L/v + |Δθ|/ω``. The compiled search is
+:mod:`planners.spacetime_kernels`.
+
+Units: µm, rad, s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from cellgrip.errors import NoPathError
+from cellgrip.multicell import MultiProblem, TimedPath, motion_durations_s
+from cellgrip.planning import PlanningProblem
+from cellgrip.units import wrap_angle
+
+from . import spacetime_kernels as SK
+from .timed_lattice import TimedLattice
+
+MARGIN_UM = 1e-4
+"""Added to every conflict distance: the bounding discs never touch closer than this, µm."""
+
+_SAME = 1e-12
+
+
+# -- reservations ---------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class Reservations:
+    """Reserved centre motions ``seg (m, 7)``, rows ``[t_a, t_b, x_a, y_a, u_x, u_y, r]`` (see
+    :mod:`planners.spacetime_kernels`)."""
+
+    seg: np.ndarray
+
+    @classmethod
+    def of(cls, problem: MultiProblem, i: int, reserved: Sequence[TimedPath | None]) -> "Reservations":
+        """What formation ``i`` must keep clear of: every ``reserved[j]`` that is not ``None``.
+
+        While formation ``j`` moves or turns, our centre keeps ``reach_um(i) + reach_um(j) +
+        separation_um`` from its centre; while it stands still (before it starts, waiting, parked
+        at its end), ``reach_um(i) + r + separation_um`` from each of its footprint discs (radius
+        ``r``) instead, which is as safe and lets formations park closer together.
+        """
+        sep = problem.separation_um + MARGIN_UM
+        rows = []
+        for j, path in enumerate(reserved):
+            if path is None or j == i:
+                continue
+            fp = problem.formations[j].footprint()
+            moving, still = _segments(path)
+            apart = problem.reach_um(i) + problem.reach_um(j) + sep
+            rows.append(np.column_stack([moving, np.full(len(moving), apart)]))
+            for ta, tb, x, y, th in still:
+                centres = fp.at(np.array([x, y, th]))[0]
+                k = len(centres)
+                rows.append(np.column_stack([np.full(k, ta), np.full(k, tb), centres, np.zeros((k, 2)),
+                                             problem.reach_um(i) + fp.discs[:, 2] + sep]))
+        seg = np.vstack(rows) if rows else np.zeros((0, 7))
+        return cls(np.ascontiguousarray(seg, float))
+
+
+def _segments(path: TimedPath) -> tuple[np.ndarray, list[tuple]]:
+    """One reserved path as centre motions ``(m, 6)`` (rows ``[t_a, t_b, x_a, y_a, u_x, u_y]``,
+    turns in place included with ``u = 0``) and the spans it stands still ``[(t_a, t_b, x, y,
+    θ)]``: before it starts, at every wait, and parked at its end for ever."""
+    w, t = path.waypoints, path.times
+    moving: list[list[float]] = []
+    still: list[list[float]] = [[-np.inf, t[0], *w[0]]]
+    for k in range(len(w) - 1):
+        span = t[k + 1] - t[k]
+        if span <= 0:
+            continue
+        d = w[k + 1] - w[k]
+        if np.all(np.abs(d) <= _SAME):
+            last = still[-1]
+            if last[1] == t[k] and np.all(np.abs(np.array(last[2:]) - w[k]) <= _SAME):
+                last[1] = t[k + 1]
+            else:
+                still.append([t[k], t[k + 1], *w[k]])
+            continue
+        moving.append([t[k], t[k + 1], w[k, 0], w[k, 1], d[0] / span, d[1] / span])
+    last = still[-1]
+    if last[1] == t[-1] and np.all(np.abs(np.array(last[2:]) - w[-1]) <= _SAME):
+        last[1] = np.inf
+    else:
+        still.append([t[-1], np.inf, *w[-1]])
+    return np.array(moving, float).reshape(-1, 6), [tuple(r) for r in still]
+
+
+# -- the search -------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class SearchGraph:
+    """A graph of timed motions for :func:`sipp` (the arrays of :func:`planners.spacetime_kernels.sipp`).
+
+    ``states`` are the states ``(S, 3)`` (µm, rad), ``goal`` the exact goal state, reached from
+    the states with a finite ``join_s`` (s) along the waypoints ``tail(state)``.
+    """
+
+    px: np.ndarray
+    py: np.ndarray
+    state_pos: np.ndarray
+    states: np.ndarray
+    indptr: np.ndarray
+    tgt: np.ndarray
+    dur: np.ndarray
+    cost_to_go_s: np.ndarray
+    join_s: np.ndarray
+    goal: tuple[float, float, float]
+    half_step_um: float
+    tail: Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """A timed path and what the search did."""
+
+    path: TimedPath
+    expansions: int
+    waits_s: float
+
+
+def sipp(graph: SearchGraph, start, seeds: tuple[np.ndarray, np.ndarray], reserved: Reservations, t0_s: float,
+         speed_um_s: float, omega_rad_s: float, max_expansions: int) -> SearchResult:
+    """The earliest arrival at ``graph.goal`` from the exact ``start`` state at ``t0_s``.
+
+    Raises
+    ------
+    NoPathError
+        ``start_in_collision`` (a reserved formation is too close at ``t0_s``),
+        ``goal_in_collision`` (one never leaves the goal), ``timeout`` (``max_expansions``) or
+        ``exhausted``.
+    """
+    seg = reserved.seg
+    ptr, lo, hi, clear = SK.point_intervals(graph.px, graph.py, seg, t0_s, 2.0 * graph.half_step_um)
+    gptr, glo, ghi, _ = SK.point_intervals(np.array([graph.goal[0]]), np.array([graph.goal[1]]), seg, t0_s, 0.0)
+    if gptr[1] == 0 or ghi[-1] < np.inf:
+        raise NoPathError("goal_in_collision", "another formation's reserved path ends within the separation of the goal")
+    counts = np.diff(ptr)[graph.state_pos]
+    sbase = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    sstate = np.repeat(np.arange(len(counts)), counts)
+    status, expansions, goal_t, goal_parent, goal_dep, g, parent, dep = SK.sipp(
+        graph.indptr, graph.tgt, graph.dur, graph.state_pos, graph.px, graph.py, graph.cost_to_go_s, ptr, lo, hi,
+        clear, sbase, sstate, seg, seeds[0], seeds[1], float(t0_s), graph.join_s, graph.goal[0], graph.goal[1],
+        float(glo[-1]), int(max_expansions))
+    if status == SK.START_BLOCKED:
+        raise NoPathError("start_in_collision", f"another formation's reserved path is within the separation of the start "
+                                                f"at t = {t0_s:.3f} s")
+    if status == SK.LIMIT:
+        raise NoPathError("timeout", f"max_expansions={max_expansions} space-time states expanded before the goal")
+    if status != SK.FOUND:
+        raise NoPathError("exhausted", f"no timed path around the reserved formations ({expansions:,} space-time states "
+                                       "expanded)")
+    chain = SK.walk_back(goal_parent, parent)
+    states = graph.states[sstate[chain]]
+    tail = graph.tail(states[-1]) if len(chain) else np.zeros((0, 3))
+    path = assemble(start, t0_s, states, g[chain], dep[chain], tail, goal_dep, speed_um_s, omega_rad_s)
+    return SearchResult(path, int(expansions), path.waits_s())
+
+
+# -- timed paths --------------------------------------------------------------------------------------
+def assemble(start, t0_s: float, states, arrive_s, leave_s, tail, tail_leave_s: float, speed_um_s: float,
+             omega_rad_s: float) -> TimedPath:
+    """The timed path from ``start`` at ``t0_s`` through ``states`` (arriving at ``arrive_s``,
+    having left the one before at ``leave_s``), then along ``tail`` from ``tail_leave_s`` at
+    full speed: a wait is a repeated waypoint, headings are unwrapped along the path,
+    collinear motions without a wait between are merged, and no motion is faster than Eq. 6."""
+    w = [np.asarray(start, float)]
+    t = [float(t0_s)]
+    for st, ta, td in zip(np.asarray(states, float), arrive_s, leave_s):
+        _append(w, t, st, ta, td)
+    for st in np.asarray(tail, float).reshape(-1, 3):
+        _append(w, t, st, None, tail_leave_s)
+        tail_leave_s = -np.inf
+    w = np.array(w)
+    times = np.array(t)
+    need = motion_durations_s(w, speed_um_s, omega_rad_s)
+    for k in range(len(need)):  # rounding: never faster than Eq. 6
+        times[k + 1] = max(times[k + 1], times[k] + need[k])
+    return merge_collinear(TimedPath(w, times), speed_um_s, omega_rad_s)
+
+
+def _append(w: list, t: list, state, arrive_s, leave_s) -> None:
+    """Wait at the last waypoint until ``leave_s``, then move to ``state`` (heading unwrapped),
+    arriving at ``arrive_s`` (``None``: at full speed)."""
+    prev = w[-1]
+    if leave_s > t[-1] + _SAME:
+        w.append(prev)
+        t.append(float(leave_s))
+    st = np.array([state[0], state[1], prev[2] + float(wrap_angle(state[2] - prev[2]))])
+    if np.all(np.abs(st - prev) <= _SAME):
+        if arrive_s is not None:
+            t[-1] = max(t[-1], float(arrive_s))
+        return
+    w.append(st)
+    t.append(float(arrive_s) if arrive_s is not None else t[-1])
+
+
+def merge_collinear(path: TimedPath, speed_um_s: float, omega_rad_s: float) -> TimedPath:
+    """``path`` without the waypoints inside a straight translation at full speed (none at a wait,
+    and none where a motion is slower than full speed, so every instant keeps its state)."""
+    w, t = path.waypoints, path.times
+    if len(w) < 3:
+        return path
+    d = np.diff(w, axis=0)
+    full = np.abs(np.diff(t) - motion_durations_s(w, speed_um_s, omega_rad_s)) <= 1e-9
+    length = np.hypot(d[:, 0], d[:, 1])
+    pure = (length > _SAME) & (np.abs(d[:, 2]) <= _SAME) & full
+    a, b = d[:-1], d[1:]
+    cross = np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+    ahead = a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] > 0
+    straight = pure[:-1] & pure[1:] & (cross <= 1e-9 * length[:-1] * length[1:]) & ahead
+    if not straight.any():
+        return path
+    keep = np.ones(len(w), bool)
+    keep[1:-1] = ~straight
+    return TimedPath(w[keep], t[keep])
+
+
+# -- on the lattice -------------------------------------------------------------------------------
+def lattice_graph(single: PlanningProblem, resolution_um: float = 1.0,
+                  headings: int = 8) -> tuple[SearchGraph, TimedLattice]:
+    """The :class:`SearchGraph` of ``single``'s lattice, joined to its goal."""
+    lat = TimedLattice.of(single, resolution_um, headings)
+    conn = lat.goal(single)
+    graph = SearchGraph(lat.px, lat.py, lat.state_pos, lat.states_xyth(np.arange(lat.n_states)), lat.indptr, lat.tgt,
+                        lat.dur, conn.cost_to_go_s, conn.join_s, conn.goal, lat.half_step_um,
+                        lambda s: lat.goal_tail(s, conn.goal))
+    return graph, lat
+
+
+def plan_on_lattice(problem: MultiProblem, i: int, single: PlanningProblem, t0_s: float,
+                    reserved: Sequence[TimedPath | None], resolution_um: float = 1.0, headings: int = 8,
+                    max_expansions: int = 2_000_000) -> SearchResult:
+    """Formation ``i``'s earliest timed path from ``single``'s start at ``t0_s`` to its goal on the
+    lattice, around ``single``'s obstacles and ``reserved`` (see :func:`sipp`)."""
+    graph, lat = lattice_graph(single, resolution_um, headings)
+    seeds = lat.seeds(single)
+    if not len(seeds[0]):
+        raise NoPathError("exhausted", "no in-place rotation from the start heading to a lattice heading is "
+                                       "collision-free")
+    if not np.isfinite(graph.cost_to_go_s[seeds[0]]).any():
+        raise NoPathError("exhausted", "the goal cannot be reached on the lattice even without the other formations")
+    sc = single.scenario
+    return sipp(graph, sc.start, seeds, Reservations.of(problem, i, reserved), t0_s, sc.speed_um_s, sc.omega_rad_s,
+                max_expansions)
+
+
+# -- along a fixed path ----------------------------------------------------------------------------
+def sample_path(waypoints, sample_um: float, turn_step_rad: float) -> np.ndarray:
+    """States along ``waypoints`` ``(m, 3)``: every motion cut into equal pieces of at most
+    ``sample_um`` µm of translation and ``turn_step_rad`` of rotation (the waypoints kept)."""
+    w = np.asarray(waypoints, float).reshape(-1, 3)
+    out = [w[:1]]
+    for a, b in zip(w[:-1], w[1:]):
+        d = b - a
+        d[2] = float(wrap_angle(d[2]))
+        n = max(1, math.ceil(math.hypot(d[0], d[1]) / sample_um - 1e-9), math.ceil(abs(d[2]) / turn_step_rad - 1e-9))
+        f = np.arange(1, n + 1)[:, None] / n
+        out.append(a + f * d)
+    return np.vstack(out)
+
+
+def schedule_along(problem: MultiProblem, i: int, waypoints, t0_s: float, reserved: Sequence[TimedPath | None],
+                   sample_um: float = 0.5, turn_step_rad: float = math.pi / 4,
+                   max_expansions: int = 2_000_000) -> SearchResult:
+    """The earliest timing of formation ``i`` along the fixed ``waypoints`` from ``t0_s``: full
+    speed or a wait at a sample, around ``reserved`` (a 1-D :func:`sipp`)."""
+    base = problem.scenario.base
+    v, w = base.speed_um_s, base.omega_rad_s
+    s = sample_path(waypoints, sample_um, turn_step_rad)
+    m = len(s)
+    dur = motion_durations_s(s, v, w)
+    indptr = np.concatenate([np.arange(m), [m - 1]]).astype(np.int64)
+    to_go = np.concatenate([np.cumsum(dur[::-1])[::-1], [0.0]])
+    join = np.full(m, np.inf)
+    join[-1] = 0.0
+    steps = np.hypot(*np.diff(s[:, :2], axis=0).T)
+    graph = SearchGraph(np.ascontiguousarray(s[:, 0]), np.ascontiguousarray(s[:, 1]), np.arange(m), s, indptr,
+                        np.arange(1, m, dtype=np.int64), np.ascontiguousarray(dur), to_go, join, tuple(s[-1]),
+                        0.5 * float(steps.max()) if len(steps) else 0.0, lambda st: np.zeros((0, 3)))
+    return sipp(graph, s[0], (np.array([0], np.int64), np.array([0.0])), Reservations.of(problem, i, reserved), t0_s,
+                v, w, max_expansions)
+
+
+__all__ = ["MARGIN_UM", "Reservations", "SearchGraph", "SearchResult", "assemble", "lattice_graph", "merge_collinear",
+           "plan_on_lattice", "sample_path", "schedule_along", "sipp"]
