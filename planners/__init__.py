@@ -5,6 +5,10 @@
 entry-point group for plug-ins). Each planner class declares its options as the class attribute
 ``Settings`` (:mod:`cellgrip.options`); ``REGISTRY.settings(name)`` returns it, and
 ``cellgrip options planner NAME`` prints it. Imports cellgrip only.
+
+Several cells at once: :data:`MULTI` holds the multi-formation planners (``sequential``,
+``prioritised``, ``pvd``, plus the ``cellgrip.multi_planners`` entry-point group), each built on
+the single planners above; :func:`plan_multi` is the short way in (see :mod:`planners.multi`).
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from __future__ import annotations
 from typing import Any
 
 from cellgrip.formations import Formation
+from cellgrip.multicell import MultiPlan, MultiProblem
 from cellgrip.planning import Plan, Planner, PlanningProblem
 from cellgrip.registry import Registry
 from cellgrip.scenario import Scenario
@@ -23,6 +28,11 @@ REGISTRY.register("prmstar", "planners.ompl_planners:PRMStarPlanner")
 REGISTRY.register("prm", "planners.ompl_planners:PRMPlanner")
 REGISTRY.register("trajopt", "planners.trajopt:TrajOptPlanner")
 REGISTRY.register("manual", "planners.manual:ManualWaypoints")
+
+MULTI = Registry("multi planner", "cellgrip.multi_planners")
+MULTI.register("sequential", "planners.multi:SequentialPlanner")
+MULTI.register("prioritised", "planners.multi:PrioritisedPlanner")
+MULTI.register("pvd", "planners.multi:PVDPlanner")
 
 _PROBLEM_FIELDS = ("clearance_um", "rotation_cost", "footprint_override")
 
@@ -69,4 +79,30 @@ def plan(scenario: Scenario, formation: Formation | str, planner: str = "astar",
     return solve(problem, planner)
 
 
-__all__ = ["REGISTRY", "available", "get_planner", "plan", "solve"]
+def multi_available() -> list[str]:
+    """Names of the registered multi-formation planners."""
+    return MULTI.names()
+
+
+def plan_multi(problem: MultiProblem, method: str = "prioritised", **options: Any) -> MultiPlan:
+    """Plan every cell of a :class:`~cellgrip.multicell.MultiProblem` at once.
+
+    Parameters
+    ----------
+    problem
+        The cells, their formations, goals or sites, and the single planner to build on.
+    method
+        Registry name in :data:`MULTI` (see :func:`multi_available`).
+    **options
+        The multi planner's own options (its ``Settings``); unknown keys raise
+        :class:`~cellgrip.errors.OptionError`.
+
+    Raises
+    ------
+    NoPathError
+        When the method finds no plan, with the reason.
+    """
+    return MULTI.create(method, **options).plan(problem)
+
+
+__all__ = ["MULTI", "REGISTRY", "available", "get_planner", "multi_available", "plan", "plan_multi", "solve"]
