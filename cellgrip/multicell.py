@@ -167,7 +167,7 @@ class MultiScenario:
     def first(self, n: int) -> "MultiScenario":
         """The scenario with only its first ``n`` cells (every site kept)."""
         if not (isinstance(n, int) and 1 <= n <= self.n_cells):
-            raise ScenarioError(f"cells must be an integer in [1, {self.n_cells}] for scenario {self.name!r}; got {n!r}")
+            raise ScenarioError(f"cells must be an integer in [1, {self.n_cells}] ({self.name!r} has {self.n_cells}); got {n!r}")
         return dataclasses.replace(self, cells=self.cells[:n])
 
     # -- files ------------------------------------------------------------------------------------

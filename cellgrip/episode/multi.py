@@ -150,7 +150,7 @@ class MultiRecord:
     assignment: list | None
     config_hash: str
     detail: str
-    cells: list
+    per_cell: list
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -164,7 +164,7 @@ class MultiRecord:
                 f"{self.makespan_s:.1f} s{ratio} (plan {self.planned_makespan_s:.1f} s, sequential plan {seq}); "
                 f"formation contacts {self.inter_formation_collisions}, closest {gap}; planned in {self.planning_s:.2f} s; "
                 f"laser {self.total_power_w:.2f} W")
-        lines = [head] + [f"  cell {k}: " + EpisodeRecord(**c).summary() for k, c in enumerate(self.cells)]
+        lines = [head] + [f"  cell {k}: " + EpisodeRecord(**c).summary() for k, c in enumerate(self.per_cell)]
         return "\n".join(lines)
 
 
@@ -335,6 +335,12 @@ class MultiEpisodeRunner:
                 r.control_phase()
         for r in active:
             r.frame_phase()
+        off = next((r for r in self.runners if r.state.outcome not in (None, "goal_reached")), None)
+        if self.rig.stopped and off is not None:  # one laser: a formation that switched it off ends every episode
+            for r in self.runners:
+                if r.active:
+                    r.state.end(off.state.outcome, f"the shared laser went off: cell {off.index} {off.state.detail}")
+        for r in active:
             if not r.active and r.t_done_s is None:
                 r.t_done_s = r.state.elapsed_s
         if active:
@@ -368,7 +374,7 @@ class MultiEpisodeRunner:
             total_power_w=float(sum(self.powers_w)), laser_energy_j=float(self.rig.laser_energy_j),
             assignment=None if plan.assignment is None else list(plan.assignment),
             config_hash=config_hash(self.payload()), detail="; ".join(failed) or "every cell delivered",
-            cells=[c.to_dict() for c in cells])
+            per_cell=[c.to_dict() for c in cells])
 
     def _no_plan(self, planning_s: float, detail: str) -> "MultiResult":
         self.rig.emergency_stop()
@@ -378,7 +384,7 @@ class MultiEpisodeRunner:
                           delivered=0, inter_formation_collisions=0, min_formation_gap_um=None,
                           planned_min_separation_um=None, planning_s=float(planning_s), replans=0,
                           total_power_w=float(sum(self.powers_w)), laser_energy_j=float(self.rig.laser_energy_j),
-                          assignment=None, config_hash=config_hash(self.payload()), detail=detail, cells=[])
+                          assignment=None, config_hash=config_hash(self.payload()), detail=detail, per_cell=[])
         return MultiResult(rec, None, [], [])
 
 

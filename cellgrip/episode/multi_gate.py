@@ -183,8 +183,12 @@ class GatedController:
         return self.inner.step(estimate, t_s)
 
     def progress_s(self) -> float | None:
-        """The plan time reached (``None``: waiting at a stop or parked)."""
-        return None if self.schedule is None else self.schedule.progress_s(self.inner.state)
+        """The plan time reached (``None``: waiting at a stop or parked, which includes having
+        finished the released chunk: a controller takes a waypoint as reached within its
+        tolerance, short of the vertex)."""
+        if self.schedule is None or self.inner.finished:
+            return None
+        return self.schedule.progress_s(self.inner.state)
 
 
 __all__ = ["GatedController", "PlanClock", "Schedule"]

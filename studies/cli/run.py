@@ -30,8 +30,17 @@ def add_parser(sub):
                     "replanning check → formation controller → traps) on the simulated rig, with the "
                     "scenario's obstacles diffusing freely.",
     )
-    p.add_argument("scenario", help="scenario TOML file, or the name of a shipped scenario (fig5, open, cluttered, narrow)")
-    p.add_argument("--formation", "-f", default="G3", choices=KINDS, help="gripper formation (default G3)")
+    p.add_argument("scenario", help="scenario TOML file, or the name of a shipped scenario (fig5, open, cluttered, narrow; "
+                                    "multi3, multi6: several cells)")
+    p.add_argument("--formation", "-f", default=None, choices=KINDS,
+                   help="gripper formation (default G3; several cells: every cell's, default the scenario's or "
+                        "chosen under the shared laser budget)")
+    p.add_argument("--multi", metavar="METHOD", default=None,
+                   help="several cells at once (a scenario with [[cells]]): coordination method "
+                        f"(default prioritised): {', '.join(planners.MULTI.names())}")
+    p.add_argument("--cells", type=int, default=None, metavar="N", help="several cells: carry the scenario's first N cells")
+    p.add_argument("--objective", choices=("makespan", "total"), default="makespan",
+                   help="several cells with goal sites: assign sites for the smallest makespan (default) or total time")
     p.add_argument("--formation-heading", type=float, default=0.0, metavar="DEG",
                    help="turn of the bead pattern about the cell from the direction of motion, degrees (default 0)")
     p.add_argument("--cell", metavar="SHAPE", help="the cell's outline instead of the scenario's: disc:R, ellipse:AxB "
@@ -122,8 +131,17 @@ def run(args) -> int:
     from studies import episodes
 
     from cellgrip.hardware.faults import parse_fault
+    from cellgrip.multicell import is_multi_file
 
-    scenario, formation = episodes.resolve(args.scenario, args.formation, args.cell, args.formation_heading)
+    if is_multi_file(args.scenario):
+        from studies.cli.run_multi import run_multi
+
+        return run_multi(args)
+    for flag, value in (("--multi", args.multi), ("--cells", args.cells)):
+        if value is not None:
+            raise OptionError(f"{flag} needs a multi-cell scenario (one with [[cells]], e.g. multi3); "
+                              f"{args.scenario!r} has one cell")
+    scenario, formation = episodes.resolve(args.scenario, args.formation or "G3", args.cell, args.formation_heading)
     faults = [parse_fault(text) for text in args.inject]
     cfg = EpisodeConfig(controller=args.controller, planner_options=parse_options(args.option),
                         controller_options=parse_options(args.controller_option, flag="--controller-option"), laser_power_w=args.power,

@@ -14,8 +14,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-KINDS = ("plan", "episode", "transport")
-"""The kinds of trial: one planner call, one closed-loop episode, one open-loop straight push."""
+KINDS = ("plan", "episode", "transport", "multi")
+"""The kinds of trial: one planner call, one closed-loop episode, one open-loop straight push, one
+closed-loop episode carrying several cells at once."""
 
 KEY_HEX = 20
 """Hex digits of a trial key (80 bits: no collision in any study one can run)."""

@@ -109,13 +109,32 @@ def declared(kind: str) -> dict[str, Declaration]:
             **_declared(TransportSpec, skip=("kind",)),
             **physics,
         }
-    raise SpecError(f"study.kind must be one of plan, episode, transport; got {kind!r}")
+    if kind == "multi":
+        from cellgrip.episode import EpisodeConfig
+        from cellgrip.episode.multi import MultiConfig
+        from cellgrip.sim import Camera
+
+        return {
+            "scenario": Declaration(str, "shipped multi-cell scenario name or TOML file (relative to the spec)"),
+            "cells": Declaration(int, "carry the scenario's first N cells (default: all)", ge=1),
+            "formation": Declaration(str, "formation of every cell: G2, G3, G4, G6, or auto (the scenario's, else "
+                                          "chosen under the shared laser budget)"),
+            "controller": Declaration(str, "controller registry name (every formation its own instance)"),
+            "seed": _COMMON["seed"],
+            **_declared(MultiConfig, skip=("planner_options",)),
+            **_declared(EpisodeConfig, skip=("controller", "controller_options", "planner_options", "estimator_options")),
+            **_declared(Camera, "camera."),
+            **_declared(RigLimits, "limits."),
+            **physics,
+        }
+    raise SpecError(f"study.kind must be one of plan, episode, transport, multi; got {kind!r}")
 
 
 REQUIRED = {
     "plan": ("planner", "formation", "scenario"),
     "episode": ("planner", "controller", "formation", "scenario"),
     "transport": ("formation", "speed_um_s"),
+    "multi": ("method", "scenario"),
 }
 """Parameters every trial of a kind must have (``seed`` defaults to 0, the transport's power
 comes from the grid or the bisection)."""
@@ -246,6 +265,43 @@ def episode_inputs(params: Mapping[str, Any], base_dir: str = "") -> dict:
                         frames=_frames(frames, limits) if frames else None, **world_kw)
     return dict(scenario=sc, formation=formation_of(params, physics, sc), planner=params["planner"],
                 controller=params["controller"], seed=int(params.get("seed", 0)), config=cfg, world=world)
+
+
+@functools.lru_cache(maxsize=64)
+def _multi_scenario(name: str, base_dir: str):
+    from cellgrip.multicell import load_multi_scenario
+
+    candidate = Path(base_dir) / name if base_dir else None
+    if candidate is not None and candidate.suffix == ".toml" and candidate.exists():
+        return load_multi_scenario(candidate)
+    return load_multi_scenario(name)
+
+
+def multi_inputs(params: Mapping[str, Any], base_dir: str = "") -> dict:
+    """Keyword arguments of :func:`cellgrip.episode.multi.run_multi_episode` for a multi trial
+    (the formations chosen, and the budget checked, as :func:`cellgrip.multicell.choose_formations` does)."""
+    from cellgrip.episode import EpisodeConfig, WorldConfig
+    from cellgrip.episode.multi import MultiConfig
+    from cellgrip.hardware.base import RigLimits
+    from cellgrip.multicell import choose_formations
+    from cellgrip.sim import Camera
+
+    sc = _multi_scenario(params["scenario"], base_dir)
+    if "cells" in params:
+        sc = sc.first(int(params["cells"]))
+    fields = set(EpisodeConfig.names()) - {"controller", "controller_options", "planner_options", "estimator_options"}
+    cfg = EpisodeConfig(controller=params.get("controller", "rules"),
+                        controller_options=dict(params.get("controller_options", {})),
+                        **{k: (tuple(v) if isinstance(v, list) else v) for k, v in params.items() if k in fields})
+    multi = MultiConfig(**{k: params[k] for k in MultiConfig.names() if k in params})
+    camera, limits = _nested(params, "camera."), _nested(params, "limits.")
+    lim = RigLimits(**limits) if limits else RigLimits()
+    world = WorldConfig(physics=physics_of(params), limits=lim, camera=Camera(**camera) if camera else None,
+                        flow_um_s=sc.base.flow_um_s, obstacle_kind=sc.base.obstacle_kind)
+    kind = params.get("formation", "auto")
+    powers = {k: cfg.laser_power_w for k in ("G2", "G3", "G4", "G6")} if cfg.laser_power_w is not None else None
+    kinds = choose_formations(sc, lim.max_traps, lim.max_total_power_w, None if kind == "auto" else kind, powers)
+    return dict(scenario=sc, kinds=kinds, config=cfg, multi=multi, seed=int(params.get("seed", 0)), world=world)
 
 
 def _frames(frames: Mapping[str, Any], limits: Mapping[str, Any]):

@@ -22,7 +22,7 @@ from .export import records
 from .stats import median_ci, paired, wilson
 from .store import Store
 
-SUCCESS = {"plan": "solved", "episode": "success", "transport": "success"}
+SUCCESS = {"plan": "solved", "episode": "success", "transport": "success", "multi": "success"}
 MEDIANS = {
     # (column, label, unit, successful runs only)
     "plan": [("time_s", "planning time", "s", False), ("cost_s", "Eq. 6 cost", "s", True),
@@ -30,13 +30,17 @@ MEDIANS = {
     "episode": [("transport_time_s", "transport time", "s", True), ("time_ratio", "time ratio", "", True),
                 ("laser_energy_j", "laser energy", "J", False), ("replans", "replans", "", False)],
     "transport": [("time_s", "time", "s", False), ("max_bead_lag_um", "max bead lag", "µm", False)],
+    "multi": [("makespan_s", "makespan", "s", True), ("makespan_ratio", "makespan / sequential plan", "", True),
+              ("planning_s", "planning time", "s", False), ("min_formation_gap_um", "closest formations", "µm", False),
+              ("inter_formation_collisions", "formation contacts", "", False)],
 }
 PAIRED = {
     "plan": [("cost_s", "s", True), ("time_s", "s", False)],
     "episode": [("transport_time_s", "s", True), ("laser_energy_j", "J", False)],
     "transport": [],
+    "multi": [("makespan_s", "s", True), ("planning_s", "s", False)],
 }
-COMPARED = ("planner", "controller")
+COMPARED = ("planner", "controller", "method")
 
 
 def status_text(store: Store) -> str:

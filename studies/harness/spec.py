@@ -401,7 +401,7 @@ def check_trial_params(kind: str, params: Mapping[str, Any], base_dir: str = "",
 
     from cellgrip.formations import KINDS as FORMATIONS
 
-    if params.get("formation") not in FORMATIONS:
+    if params.get("formation", "auto" if kind == "multi" else None) not in (*FORMATIONS, *(("auto",) if kind == "multi" else ())):
         raise SpecError(f"{where('formation')}: unknown formation {params.get('formation')!r}; choose from {', '.join(FORMATIONS)}")
     for role in ("planner", "controller"):
         if role in params:
@@ -413,7 +413,10 @@ def check_trial_params(kind: str, params: Mapping[str, Any], base_dir: str = "",
                 raise SpecError(f"{key}: {exc}") from None
     if "scenario" in params:
         try:
-            P.scenario_of({"scenario": params["scenario"]}, base_dir)
+            if kind == "multi":
+                P._multi_scenario(params["scenario"], base_dir)
+            else:
+                P.scenario_of({"scenario": params["scenario"]}, base_dir)
         except CellgripError as exc:
             raise SpecError(f"{where('scenario')}: {exc}") from None
     try:
@@ -422,6 +425,11 @@ def check_trial_params(kind: str, params: Mapping[str, Any], base_dir: str = "",
         elif kind == "episode":
             P.episode_inputs(params, base_dir)
             P.serial_only(params)
+        elif kind == "multi":
+            import planners
+
+            planners.MULTI.get(params["method"])
+            P.multi_inputs(params, base_dir)
         else:
             P.transport_inputs(params)
     except (CellgripError, ValueError, TypeError) as exc:

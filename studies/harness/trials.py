@@ -135,6 +135,17 @@ def _run_on_rig(params: Mapping[str, Any], inputs: Mapping[str, Any]):
         rig.close()
 
 
+def run_multi(params: Mapping[str, Any], base_dir: str = "") -> dict:
+    """One closed-loop episode carrying several cells at once; the flat multi record (each cell's
+    record as JSON text in ``per_cell``)."""
+    from cellgrip.episode.multi import run_multi_episode
+
+    from .params import multi_inputs
+
+    rec = run_multi_episode(**multi_inputs(params, base_dir)).record.to_dict()
+    return flatten({k: v for k, v in rec.items() if k not in ("method", "seed", "scenario")})
+
+
 def run_transport(params: Mapping[str, Any]) -> dict:
     """One open-loop straight-line transport."""
     import dataclasses
@@ -177,6 +188,8 @@ def execute(kind: str, params: Mapping[str, Any], context: Mapping[str, Any] | N
                 result, log = run_episode(params, ctx.get("base_dir", ""), bool(ctx.get("save_log")))
             elif kind == "transport":
                 result = run_transport(params)
+            elif kind == "multi":
+                result = run_multi(params, ctx.get("base_dir", ""))
             else:
                 raise ValueError(f"unknown trial kind {kind!r}")
     except Exception as exc:  # noqa: BLE001 - a failing trial is a row, not a crash of the study
