@@ -268,14 +268,18 @@ class SequentialPlanner(_MultiPlanner):
 
     def replan_one(self, problem: MultiProblem, i: int, single: PlanningProblem, t0_s: float,
                    reserved: Sequence[TimedPath | None]) -> TimedPath:
-        """A static plan from ``single`` around the others where they are at ``t0_s``, driven at
-        full speed from ``t0_s`` (with waits where a reserved path would come too close)."""
+        """A static plan from ``single`` around the others where they are at ``t0_s`` (or, when
+        they block every way, around ``single``'s obstacles only), driven at full speed from
+        ``t0_s`` with waits where a reserved path would come too close."""
         import planners
 
         states = [None if r is None else r.state_at(t0_s) for r in others(reserved, i)]
         obs = footprint_obstacles(problem, i, single, states)
-        plan = planners.solve(dataclasses.replace(single, scenario=single.scenario.replace(obstacles=obs)),
-                              problem.planner)
+        try:
+            plan = planners.solve(dataclasses.replace(single, scenario=single.scenario.replace(obstacles=obs)),
+                                  problem.planner)
+        except NoPathError:
+            plan = planners.solve(single, problem.planner)
         return schedule_along(problem, i, plan.waypoints, t0_s, others(reserved, i)).path
 
 

@@ -43,6 +43,9 @@ from .timed_lattice import TimedLattice
 MARGIN_UM = 1e-4
 """Added to every conflict distance: the bounding discs never touch closer than this, µm."""
 
+GRID_CELL_UM = 4.0
+"""Cell of the grid that finds the reserved segments near a point, µm."""
+
 _SAME = 1e-12
 
 
@@ -153,8 +156,11 @@ def sipp(graph: SearchGraph, start, seeds: tuple[np.ndarray, np.ndarray], reserv
         ``exhausted``.
     """
     seg = reserved.seg
-    ptr, lo, hi, clear = SK.point_intervals(graph.px, graph.py, seg, t0_s, 2.0 * graph.half_step_um)
-    gptr, glo, ghi, _ = SK.point_intervals(np.array([graph.goal[0]]), np.array([graph.goal[1]]), seg, t0_s, 0.0)
+    grid, cells, rows = segment_grid(seg, graph.px, graph.py, 2.0 * graph.half_step_um, t0_s)
+    ptr, lo, hi, clear = SK.point_intervals(graph.px, graph.py, seg, t0_s, 2.0 * graph.half_step_um, *grid, cells, rows)
+    gx, gy = graph.goal[0], graph.goal[1]
+    one = (gx - 0.5, gy - 0.5, 1.0, 1, 1, np.array([0, len(seg)]), np.arange(len(seg)))  # a cell with every segment
+    gptr, glo, ghi, _ = SK.point_intervals(np.array([gx]), np.array([gy]), seg, t0_s, 0.0, *one)
     if gptr[1] == 0 or ghi[-1] < np.inf:
         raise NoPathError("goal_in_collision", "another formation's reserved path ends within the separation of the goal")
     counts = np.diff(ptr)[graph.state_pos]
@@ -162,7 +168,8 @@ def sipp(graph: SearchGraph, start, seeds: tuple[np.ndarray, np.ndarray], reserv
     sstate = np.repeat(np.arange(len(counts)), counts)
     status, expansions, goal_t, goal_parent, goal_dep, g, parent, dep = SK.sipp(
         graph.indptr, graph.tgt, graph.dur, graph.state_pos, graph.px, graph.py, graph.cost_to_go_s, ptr, lo, hi,
-        clear, sbase, sstate, seg, seeds[0], seeds[1], float(t0_s), graph.join_s, graph.goal[0], graph.goal[1],
+        clear, sbase, sstate, seg, np.array(grid[:3] + (float(grid[3]), float(grid[4]))), cells, rows, seeds[0],
+        seeds[1], float(t0_s), graph.join_s, graph.goal[0], graph.goal[1],
         float(glo[-1]), int(max_expansions))
     if status == SK.START_BLOCKED:
         raise NoPathError("start_in_collision", f"another formation's reserved path is within the separation of the start "
@@ -179,6 +186,17 @@ def sipp(graph: SearchGraph, start, seeds: tuple[np.ndarray, np.ndarray], reserv
     return SearchResult(path, int(expansions), path.waits_s())
 
 
+def segment_grid(seg: np.ndarray, px: np.ndarray, py: np.ndarray, extra_um: float, t_min: float):
+    """The :func:`planners.spacetime_kernels.segment_grid` over the points ``(px, py)``: its
+    ``(x0, y0, cell, nx, ny)`` and the cells' segment lists."""
+    cell = GRID_CELL_UM
+    x0, y0 = float(px.min()) - cell, float(py.min()) - cell
+    nx = int((px.max() - x0) // cell) + 2
+    ny = int((py.max() - y0) // cell) + 2
+    cells, rows = SK.segment_grid(seg, extra_um, t_min, x0, y0, cell, nx, ny)
+    return (x0, y0, cell, nx, ny), cells, rows
+
+
 # -- timed paths --------------------------------------------------------------------------------------
 def assemble(start, t0_s: float, states, arrive_s, leave_s, tail, tail_leave_s: float, speed_um_s: float,
              omega_rad_s: float) -> TimedPath:
@@ -186,35 +204,21 @@ def assemble(start, t0_s: float, states, arrive_s, leave_s, tail, tail_leave_s: 
     having left the one before at ``leave_s``), then along ``tail`` from ``tail_leave_s`` at
     full speed: a wait is a repeated waypoint, headings are unwrapped along the path,
     collinear motions without a wait between are merged, and no motion is faster than Eq. 6."""
-    w = [np.asarray(start, float)]
-    t = [float(t0_s)]
-    for st, ta, td in zip(np.asarray(states, float), arrive_s, leave_s):
-        _append(w, t, st, ta, td)
-    for st in np.asarray(tail, float).reshape(-1, 3):
-        _append(w, t, st, None, tail_leave_s)
-        tail_leave_s = -np.inf
-    w = np.array(w)
-    times = np.array(t)
-    need = motion_durations_s(w, speed_um_s, omega_rad_s)
-    for k in range(len(need)):  # rounding: never faster than Eq. 6
-        times[k + 1] = max(times[k + 1], times[k] + need[k])
-    return merge_collinear(TimedPath(w, times), speed_um_s, omega_rad_s)
-
-
-def _append(w: list, t: list, state, arrive_s, leave_s) -> None:
-    """Wait at the last waypoint until ``leave_s``, then move to ``state`` (heading unwrapped),
-    arriving at ``arrive_s`` (``None``: at full speed)."""
-    prev = w[-1]
-    if leave_s > t[-1] + _SAME:
-        w.append(prev)
-        t.append(float(leave_s))
-    st = np.array([state[0], state[1], prev[2] + float(wrap_angle(state[2] - prev[2]))])
-    if np.all(np.abs(st - prev) <= _SAME):
-        if arrive_s is not None:
-            t[-1] = max(t[-1], float(arrive_s))
-        return
-    w.append(st)
-    t.append(float(arrive_s) if arrive_s is not None else t[-1])
+    tail = np.asarray(tail, float).reshape(-1, 3)
+    pts = np.vstack([np.reshape(start, (1, 3)), np.reshape(states, (-1, 3)), tail]).astype(float)
+    pts[:, 2] = pts[0, 2] + np.concatenate([[0.0], np.cumsum(wrap_angle(np.diff(pts[:, 2])))])
+    k, m = len(arrive_s), len(tail)
+    # motion j into pts[j + 1]: a wait at pts[j] until it leaves, then the move (the tail's at full speed)
+    leave = np.concatenate([np.asarray(leave_s, float), [tail_leave_s] * min(m, 1), np.full(max(m - 1, 0), -np.inf)])
+    arrive = np.concatenate([np.asarray(arrive_s, float), np.full(m, -np.inf)])
+    idx = np.concatenate([[0], np.column_stack([np.arange(k + m), np.arange(1, k + m + 1)]).ravel()])
+    w = pts[idx]
+    times = np.concatenate([[float(t0_s)], np.column_stack([leave, arrive]).ravel()])
+    done = np.concatenate([[0.0], np.cumsum(motion_durations_s(w, speed_um_s, omega_rad_s))])
+    times = np.maximum.accumulate(times - done) + done  # never faster than Eq. 6 (and the tail at full speed)
+    same = np.all(np.abs(np.diff(w, axis=0)) <= _SAME, axis=1) & (np.diff(times) <= _SAME)
+    keep = np.concatenate([[True], ~same])
+    return merge_collinear(TimedPath(w[keep], times[keep]), speed_um_s, omega_rad_s)
 
 
 def merge_collinear(path: TimedPath, speed_um_s: float, omega_rad_s: float) -> TimedPath:
@@ -272,14 +276,14 @@ def sample_path(waypoints, sample_um: float, turn_step_rad: float) -> np.ndarray
     """States along ``waypoints`` ``(m, 3)``: every motion cut into equal pieces of at most
     ``sample_um`` µm of translation and ``turn_step_rad`` of rotation (the waypoints kept)."""
     w = np.asarray(waypoints, float).reshape(-1, 3)
-    out = [w[:1]]
-    for a, b in zip(w[:-1], w[1:]):
-        d = b - a
-        d[2] = float(wrap_angle(d[2]))
-        n = max(1, math.ceil(math.hypot(d[0], d[1]) / sample_um - 1e-9), math.ceil(abs(d[2]) / turn_step_rad - 1e-9))
-        f = np.arange(1, n + 1)[:, None] / n
-        out.append(a + f * d)
-    return np.vstack(out)
+    d = np.diff(w, axis=0)
+    d[:, 2] = wrap_angle(d[:, 2])
+    n = np.maximum(np.ceil(np.hypot(d[:, 0], d[:, 1]) / sample_um - 1e-9),
+                   np.ceil(np.abs(d[:, 2]) / turn_step_rad - 1e-9)).clip(min=1).astype(np.int64)
+    motion = np.repeat(np.arange(len(d)), n)
+    step = np.arange(len(motion)) - np.repeat(np.cumsum(n) - n, n) + 1  # 1 .. n within each motion
+    f = (step / n[motion])[:, None]
+    return np.vstack([w[:1], w[motion] + f * d[motion]])
 
 
 def schedule_along(problem: MultiProblem, i: int, waypoints, t0_s: float, reserved: Sequence[TimedPath | None],

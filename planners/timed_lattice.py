@@ -37,17 +37,17 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from cellgrip import motion_kernels as MK
 from cellgrip.errors import OptionError
 from cellgrip.planning import PlanningProblem
 
 from . import astar_kernels as AK
+from . import spacetime_kernels as SK
 from ._motion import MotionChecker
 from .astar import _POS_TOL, AStarPlanner, AStarSettings, Lattice, _check_endpoint, _Geometry
 
 CACHE_SIZE = 8
 """Lattice graphs kept between calls (each a few MB)."""
-
-_CHUNK = 4096
 
 
 @dataclass(frozen=True, eq=False)
@@ -159,12 +159,14 @@ class TimedLattice:
         v, w = sc.speed_um_s, sc.omega_rad_s
         step = lat.res * float(lat.dlen.max())
         rho = float(np.hypot(*problem.footprint.discs[:, :2].T).max())
-        turn = rho * float(lat.rot_ccw.max()) if heading else 0.0
-        gap = _state_gaps(problem, checker, px, py, theta, max(step, turn))
+        gap, lower = _state_gaps(problem, checker, px, py, theta, step)
+        tgt, size, status = SK.lattice_motions(lat.nx, lat.ny, len(theta), heading, lat.ddx, lat.ddy, lat.dlen,
+                                               lat.rot_ccw, lat.res, gap, lower, checker.clearance, rho)
+        ok = _settle(checker, px, py, theta, tgt, status, heading)
         if heading:
-            tgt, dur, ok = _heading_edges(lat, checker, px, py, theta, gap, v, w, rho)
+            dur = np.column_stack([size[:, 0] / v, size[:, 1:] / w])
         else:
-            tgt, dur, ok = _fixed_edges(lat, checker, px, py, theta[0], gap, v)
+            dur = size / v
         indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=1))]).astype(np.int64)
         return cls(lat, heading, theta, px, py, indptr, np.ascontiguousarray(tgt[ok], np.int64),
                    np.ascontiguousarray(dur[ok], float), 0.5 * step, v, w)
@@ -252,99 +254,49 @@ def clear_cache() -> None:
 
 
 # -- static checks ----------------------------------------------------------------------------------
-def _centre_clearance(problem: PlanningProblem, px: np.ndarray, py: np.ndarray) -> np.ndarray:
-    """Distance (µm) from each point to the nearest obstacle surface or wall."""
-    sc = problem.scenario
-    x0, y0, x1, y1 = sc.workspace
-    c = np.minimum(np.minimum(px - x0, x1 - px), np.minimum(py - y0, y1 - py))
-    obs = np.asarray(sc.obstacles, float).reshape(-1, 3)
-    for a in range(0, len(px), _CHUNK):
-        b = a + _CHUNK
-        if len(obs):
-            d = np.hypot(px[a:b, None] - obs[None, :, 0], py[a:b, None] - obs[None, :, 1]) - obs[None, :, 2]
-            c[a:b] = np.minimum(c[a:b], d.min(axis=1))
-    return c
-
-
-def _state_gaps(problem: PlanningProblem, checker: MotionChecker, px, py, theta, step_um: float) -> np.ndarray:
-    """Footprint gap (µm) of every lattice state ``(npos, hs)``: exact where it decides a motion,
-    else a bound that does (at least ``clearance + step_um`` where every motion from the state
-    is free, below the clearance where the state collides)."""
+def _state_gaps(problem: PlanningProblem, checker: MotionChecker, px, py, theta,
+                step_um: float) -> tuple[np.ndarray, np.ndarray]:
+    """Footprint gap (µm) of every lattice state ``(npos, hs)``: exact where it decides a
+    translation, else a bound that does (at least ``clearance + step_um`` where every
+    translation from the state is free, below the clearance where the state collides); and the
+    lower bound of every position's gap at any heading (its centre's clearance less the
+    footprint's reach), which alone frees the turns in place there when it exceeds the clearance."""
     cl = checker.clearance
-    c = _centre_clearance(problem, px, py)
+    c = SK.centre_clearances(px, py, checker.obstacles, np.array(checker.workspace, float))
     lower = c - checker.reach
     upper = c - checker.core if checker.core > 0 else np.full_like(c, np.inf)
     gap = np.repeat(np.where(upper < cl, upper, lower)[:, None], len(theta), axis=1)
     near = np.flatnonzero((lower < cl + step_um) & (upper >= cl))
     if len(near):
-        states = np.column_stack([np.repeat(px[near], len(theta)), np.repeat(py[near], len(theta)),
-                                  np.tile(theta, len(near))])
-        gap[near] = problem.state_gap(states).reshape(len(near), len(theta))
-    return gap
+        kf = problem.footprint.kernel
+        off = MK.offsets_many(kf.local, np.asarray(theta, float))
+        gap[near] = SK.state_gaps_at(px[near], py[near], off, kf.radii, kf.reach, checker.obstacles,
+                                     np.array(checker.workspace, float))
+    return gap, lower
 
 
-def _translations(checker: MotionChecker, p0, p1, theta, g0, g1, length) -> np.ndarray:
-    """Which translations ``p0 → p1`` (at headings ``theta``) keep the clearance, given the gaps
-    at their ends: free when a gap exceeds the clearance by the length, blocked when an end
-    collides, else the exact sweep."""
-    cl = checker.clearance
-    ok = (g0 >= cl) & (g1 >= cl)
-    exact = ok & (g0 < cl + length) & (g1 < cl + length)
-    idx = np.flatnonzero(exact)
-    if len(idx):
-        th = np.broadcast_to(theta, ok.shape)[idx]
-        ok[idx] = checker.translations_ok(p0[idx], p1[idx], th)
-    return ok
-
-
-def _fixed_edges(lat: Lattice, checker: MotionChecker, px, py, theta: float, gap, v: float):
-    """G4/G6: ``(npos, ndir)`` targets, durations and validity of the translations."""
-    n = len(px)
-    ix, iy = np.arange(n) % lat.nx, np.arange(n) // lat.nx
-    jx, jy = ix[:, None] + lat.ddx[None, :], iy[:, None] + lat.ddy[None, :]
-    inside = (jx >= 0) & (jx < lat.nx) & (jy >= 0) & (jy < lat.ny)
-    tgt = np.where(inside, jy * lat.nx + jx, 0)
-    length = np.broadcast_to(lat.res * lat.dlen[None, :], tgt.shape)
-    g0 = np.broadcast_to(gap[:, :1], tgt.shape)
-    p0 = np.column_stack([np.repeat(px, tgt.shape[1]), np.repeat(py, tgt.shape[1])])
-    p1 = np.column_stack([px[tgt].ravel(), py[tgt].ravel()])
-    ok = inside.ravel() & _translations(checker, p0, p1, theta, g0.ravel(), gap[tgt.ravel(), 0], length.ravel())
-    return tgt, length / v, ok.reshape(tgt.shape)
-
-
-def _heading_edges(lat: Lattice, checker: MotionChecker, px, py, theta, gap, v: float, w: float, rho: float):
-    """G2/G3: ``(npos·hs, 3)`` targets, durations and validity of (translate along the heading,
-    turn counter-clockwise, turn clockwise) from every state."""
-    n, hs = len(px), len(theta)
-    pos, h = np.divmod(np.arange(n * hs), hs)
-    ix, iy = pos % lat.nx, pos // lat.nx
-    jx, jy = ix + lat.ddx[h], iy + lat.ddy[h]
-    inside = (jx >= 0) & (jx < lat.nx) & (jy >= 0) & (jy < lat.ny)
-    q = np.where(inside, jy * lat.nx + jx, 0)
-    length = lat.res * lat.dlen[h]
-    g = gap.ravel()
-    ok_t = inside & _translations(checker, np.column_stack([px[pos], py[pos]]), np.column_stack([px[q], py[q]]),
-                                  theta[h], g, gap[q, h], length)
-    ccw = (h + 1) % hs
-    ok_r = _rotations(checker, px[pos], py[pos], theta[h], theta[ccw], g, gap[pos, ccw], rho * lat.rot_ccw[h])
-    # the clockwise turn from h + 1 to h sweeps what the counter-clockwise one from h to h + 1 does
-    cw_src = pos * hs + ccw
-    ok_cw = np.empty_like(ok_r)
-    ok_cw[cw_src] = ok_r
-    tgt = np.column_stack([q * hs + h, pos * hs + ccw, pos * hs + (h - 1) % hs])
-    dur = np.column_stack([length / v, lat.rot_ccw[h] / w, lat.rot_ccw[(h - 1) % hs] / w])
-    return tgt, dur, np.column_stack([ok_t, ok_r, ok_cw])
-
-
-def _rotations(checker: MotionChecker, x, y, th0, th1, g0, g1, sweep_um) -> np.ndarray:
-    """Which in-place turns ``th0 → th1`` at ``(x, y)`` keep the clearance (as :func:`_translations`,
-    ``sweep_um`` the longest arc a disc centre travels)."""
-    cl = checker.clearance
-    ok = (g0 >= cl) & (g1 >= cl)
-    exact = ok & (g0 < cl + sweep_um) & (g1 < cl + sweep_um)
-    idx = np.flatnonzero(exact)
-    if len(idx):
-        ok[idx] = checker.rotations_ok(np.column_stack([x[idx], y[idx]]), th0[idx], th1[idx])
+def _settle(checker: MotionChecker, px, py, theta, tgt, status, heading: bool) -> np.ndarray:
+    """Which motions keep the clearance: the free ones, and the unsettled ones checked by the
+    exact sweeps in two batches (a clockwise turn is the counter-clockwise one from the heading
+    before it, swept the other way)."""
+    hs = len(theta)
+    ok = status == SK.FREE
+    s, e = np.nonzero(status == SK.UNKNOWN)
+    if heading:
+        s, e = s[e != 2], e[e != 2]
+    pos, h = np.divmod(s, hs)
+    move = e == 0 if heading else np.ones(len(e), bool)
+    a, b = pos[move], tgt[s[move], e[move]] // hs
+    th = theta[h[move]] if heading else np.full(len(a), theta[0])
+    ok[s[move], e[move]] = checker.translations_ok(np.column_stack([px[a], py[a]]), np.column_stack([px[b], py[b]]),
+                                                   th)
+    if heading:
+        c, hc = pos[~move], h[~move]
+        ok[s[~move], 1] = checker.rotations_ok(np.column_stack([px[c], py[c]]), theta[hc], theta[(hc + 1) % hs])
+        ns = len(ok)
+        states = np.arange(ns)
+        before = (states // hs) * hs + (states % hs - 1) % hs  # the state one heading clockwise
+        ok[:, 2] = ok[before, 1] & (status[:, 2] != SK.BLOCKED)
     return ok
 
 
