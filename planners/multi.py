@@ -213,11 +213,12 @@ class _MultiPlanner:
 
 
 # -- sequential ---------------------------------------------------------------------------------------
-def footprint_obstacles(problem: MultiProblem, i: int, single: PlanningProblem, states: Sequence) -> np.ndarray:
+def footprint_obstacles(problem: MultiProblem, i: int, single: PlanningProblem, states: Sequence,
+                        extra_um: float = 0.0) -> np.ndarray:
     """``single``'s obstacles and the footprint discs of every other formation ``j`` at
     ``states[j]`` (``None``: left out), enlarged so that a plan keeping ``single``'s clearance
-    from them keeps the separation, ``(m, 3)``."""
-    grow = max(problem.separation_um - single.clearance_um, 0.0) + MARGIN_UM
+    from them keeps the separation (and ``extra_um`` more), ``(m, 3)``."""
+    grow = max(problem.separation_um - single.clearance_um, 0.0) + MARGIN_UM + extra_um
     rows = [np.asarray(single.scenario.obstacles, float).reshape(-1, 3)]
     for j, state in enumerate(states):
         if j == i or state is None:
@@ -326,13 +327,40 @@ class PVDPlanner(_MultiPlanner):
                               o.max_expansions)
 
     def plan(self, problem: MultiProblem) -> MultiPlan:
-        """The assignment's static paths, each timed around those timed before it."""
+        """The assignment's static paths, each timed around those timed before it; a formation
+        whose path cannot be timed (it runs through where another waits for ever in this order:
+        at its start, not yet timed, or parked at its goal) takes a static path round those
+        places instead."""
         t_start = time.perf_counter()
         asg = assign_goals(problem)
-        paths, extra = plan_in_orders(
-            problem, asg, self.settings, lambda i, reserved: self._schedule(problem, i, asg.plans[i].waypoints, 0.0,
-                                                                            reserved))
-        return finish(problem, self.name, asg, paths, t_start, sum(extra["expansions"]), extra)
+        rerouted: dict[int, bool] = {}
+
+        def one(i: int, reserved: list[TimedPath]) -> SearchResult:
+            try:
+                rerouted[i] = False
+                return self._schedule(problem, i, asg.plans[i].waypoints, 0.0, reserved)
+            except NoPathError:
+                path = self._round_the_parked(problem, i, asg.goals[i], reserved, self.settings.sample_um)
+                rerouted[i] = True
+                return self._schedule(problem, i, path, 0.0, reserved)
+
+        timed, extra = plan_in_orders(problem, asg, self.settings, one)
+        extra["rerouted"] = sorted(i for i, r in rerouted.items() if r)
+        return finish(problem, self.name, asg, timed, t_start, sum(extra["expansions"]), extra)
+
+    @staticmethod
+    def _round_the_parked(problem: MultiProblem, i: int, goal, reserved: Sequence[TimedPath],
+                          sample_um: float) -> np.ndarray:
+        """Formation ``i``'s static path round the other formations where their reserved paths
+        end (they stay there for ever), with the margin the schedule's check of a motion between
+        samples ``sample_um`` apart needs."""
+        import planners
+
+        single = problem.single(i, goal)
+        ends = [None if j == i else r.waypoints[-1] for j, r in enumerate(reserved)]
+        obs = footprint_obstacles(problem, i, single, ends, 0.5 * sample_um + 1e-3)
+        return planners.solve(dataclasses.replace(single, scenario=single.scenario.replace(obstacles=obs)),
+                              problem.planner).waypoints
 
     def replan_one(self, problem: MultiProblem, i: int, single: PlanningProblem, t0_s: float,
                    reserved: Sequence[TimedPath | None]) -> TimedPath:

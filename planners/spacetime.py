@@ -52,64 +52,86 @@ _SAME = 1e-12
 # -- reservations ---------------------------------------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class Reservations:
-    """Reserved centre motions ``seg (m, 7)``, rows ``[t_a, t_b, x_a, y_a, u_x, u_y, r]`` (see
-    :mod:`planners.spacetime_kernels`)."""
+    """Reserved disc motions ``seg (m, 7)``, rows ``[t_a, t_b, x_a, y_a, u_x, u_y, r]`` (see
+    :mod:`planners.spacetime_kernels`): where our centre must not come within ``r``."""
 
     seg: np.ndarray
 
     @classmethod
-    def of(cls, problem: MultiProblem, i: int, reserved: Sequence[TimedPath | None]) -> "Reservations":
+    def of(cls, problem: MultiProblem, i: int, reserved: Sequence[TimedPath | None],
+           heading: float | None = None) -> "Reservations":
         """What formation ``i`` must keep clear of: every ``reserved[j]`` that is not ``None``.
 
-        While formation ``j`` moves or turns, our centre keeps ``reach_um(i) + reach_um(j) +
-        separation_um`` from its centre; while it stands still (before it starts, waiting, parked
-        at its end), ``reach_um(i) + r + separation_um`` from each of its footprint discs (radius
-        ``r``) instead, which is as safe and lets formations park closer together.
+        Each disc of theirs (radius ``r``) keeps ``separation_um`` from each disc of ours (offset
+        ``o_k`` from our centre, radius ``r_k``) when our centre keeps ``r + r_k +
+        separation_um`` from their disc's centre less ``o_k``. Their discs are their footprint's
+        while they stand still or translate (the footprint moves rigidly), their bounding disc
+        (``reach_um(j)``) while they turn; ours are our footprint's when our ``heading`` (rad) is
+        fixed (G4/G6), else our bounding disc (``reach_um(i)``, at our centre).
         """
         sep = problem.separation_um + MARGIN_UM
-        rows = []
+        ours = problem.formations[i].footprint()
+        if heading is not None:
+            our_off, our_r = ours.at(np.array([0.0, 0.0, heading]))[0], ours.discs[:, 2]
+        else:
+            our_off, our_r = np.zeros((1, 2)), np.array([problem.reach_um(i)])
+        rows = [np.zeros((0, 7))]
         for j, path in enumerate(reserved):
             if path is None or j == i:
                 continue
             fp = problem.formations[j].footprint()
-            moving, still = _segments(path)
-            apart = problem.reach_um(i) + problem.reach_um(j) + sep
-            rows.append(np.column_stack([moving, np.full(len(moving), apart)]))
-            for ta, tb, x, y, th in still:
-                centres = fp.at(np.array([x, y, th]))[0]
-                k = len(centres)
-                rows.append(np.column_stack([np.full(k, ta), np.full(k, tb), centres, np.zeros((k, 2)),
-                                             problem.reach_um(i) + fp.discs[:, 2] + sep]))
-        seg = np.vstack(rows) if rows else np.zeros((0, 7))
-        return cls(np.ascontiguousarray(seg, float))
+            rigid, turning = _pieces(path)
+            c, sn = np.cos(rigid[:, 4]), np.sin(rigid[:, 4])
+            loc = fp.discs[:, :2]
+            their = np.stack([c[:, None] * loc[None, :, 0] - sn[:, None] * loc[None, :, 1],
+                              sn[:, None] * loc[None, :, 0] + c[:, None] * loc[None, :, 1]], axis=-1)
+            rows.append(_pair_rows(rigid, their, fp.discs[:, 2], our_off, our_r, sep))
+            rows.append(_pair_rows(turning, np.zeros((len(turning), 1, 2)), np.array([problem.reach_um(j)]), our_off,
+                                   our_r, sep))
+        return cls(np.ascontiguousarray(np.vstack(rows), float))
 
 
-def _segments(path: TimedPath) -> tuple[np.ndarray, list[tuple]]:
-    """One reserved path as centre motions ``(m, 6)`` (rows ``[t_a, t_b, x_a, y_a, u_x, u_y]``,
-    turns in place included with ``u = 0``) and the spans it stands still ``[(t_a, t_b, x, y,
-    θ)]``: before it starts, at every wait, and parked at its end for ever."""
+def _pair_rows(pieces: np.ndarray, their_off: np.ndarray, their_r: np.ndarray, our_off: np.ndarray,
+               our_r: np.ndarray, sep: float) -> np.ndarray:
+    """Rows for every piece ``[t_a, t_b, x, y, θ, u_x, u_y]`` ``(m, 7)``, their disc (offsets
+    ``(m, d, 2)`` at the piece's heading, radii ``(d,)``) and our disc (``(k, 2)``, ``(k,)``)."""
+    m, d, k = len(pieces), len(their_r), len(our_r)
+    if m == 0:
+        return np.zeros((0, 7))
+    centre = pieces[:, None, None, 2:4] + their_off[:, :, None, :] - our_off[None, None, :, :]
+    r = np.broadcast_to(their_r[None, :, None] + our_r[None, None, :] + sep, (m, d, k))
+    t = np.broadcast_to(pieces[:, None, None, :2], (m, d, k, 2))
+    u = np.broadcast_to(pieces[:, None, None, 5:7], (m, d, k, 2))
+    return np.concatenate([t, centre, u, r[..., None]], axis=-1).reshape(-1, 7)
+
+
+def _pieces(path: TimedPath) -> tuple[np.ndarray, np.ndarray]:
+    """One reserved path as the pieces in which its footprint moves rigidly (standing still:
+    before it starts, at every wait, parked at its end for ever; or translating at a fixed
+    heading) and those in which it turns, rows ``[t_a, t_b, x_a, y_a, θ, u_x, u_y]``."""
     w, t = path.waypoints, path.times
-    moving: list[list[float]] = []
-    still: list[list[float]] = [[-np.inf, t[0], *w[0]]]
+    rigid: list[list[float]] = [[-np.inf, t[0], *w[0], 0.0, 0.0]]
+    turning: list[list[float]] = []
     for k in range(len(w) - 1):
         span = t[k + 1] - t[k]
         if span <= 0:
             continue
         d = w[k + 1] - w[k]
         if np.all(np.abs(d) <= _SAME):
-            last = still[-1]
-            if last[1] == t[k] and np.all(np.abs(np.array(last[2:]) - w[k]) <= _SAME):
-                last[1] = t[k + 1]
+            last = rigid[-1]
+            if last[1] == t[k] and last[5] == last[6] == 0.0 and np.all(np.abs(np.array(last[2:5]) - w[k]) <= _SAME):
+                last[1] = t[k + 1]  # one still piece
             else:
-                still.append([t[k], t[k + 1], *w[k]])
+                rigid.append([t[k], t[k + 1], *w[k], 0.0, 0.0])
             continue
-        moving.append([t[k], t[k + 1], w[k, 0], w[k, 1], d[0] / span, d[1] / span])
-    last = still[-1]
-    if last[1] == t[-1] and np.all(np.abs(np.array(last[2:]) - w[-1]) <= _SAME):
+        row = [t[k], t[k + 1], *w[k], d[0] / span, d[1] / span]
+        (rigid if abs(float(wrap_angle(d[2]))) <= _SAME else turning).append(row)
+    last = rigid[-1]
+    if last[1] == t[-1] and last[5] == last[6] == 0.0 and np.all(np.abs(np.array(last[2:5]) - w[-1]) <= _SAME):
         last[1] = np.inf
     else:
-        still.append([t[-1], np.inf, *w[-1]])
-    return np.array(moving, float).reshape(-1, 6), [tuple(r) for r in still]
+        rigid.append([t[-1], np.inf, *w[-1], 0.0, 0.0])
+    return np.array(rigid, float).reshape(-1, 7), np.array(turning, float).reshape(-1, 7)
 
 
 # -- the search -------------------------------------------------------------------------------------
@@ -267,8 +289,9 @@ def plan_on_lattice(problem: MultiProblem, i: int, single: PlanningProblem, t0_s
     if not np.isfinite(graph.cost_to_go_s[seeds[0]]).any():
         raise NoPathError("exhausted", "the goal cannot be reached on the lattice even without the other formations")
     sc = single.scenario
-    return sipp(graph, sc.start, seeds, Reservations.of(problem, i, reserved), t0_s, sc.speed_um_s, sc.omega_rad_s,
-                max_expansions)
+    heading = None if single.turns else float(sc.start[2])
+    return sipp(graph, sc.start, seeds, Reservations.of(problem, i, reserved, heading), t0_s, sc.speed_um_s,
+                sc.omega_rad_s, max_expansions)
 
 
 # -- along a fixed path ----------------------------------------------------------------------------
@@ -304,8 +327,9 @@ def schedule_along(problem: MultiProblem, i: int, waypoints, t0_s: float, reserv
     graph = SearchGraph(np.ascontiguousarray(s[:, 0]), np.ascontiguousarray(s[:, 1]), np.arange(m), s, indptr,
                         np.arange(1, m, dtype=np.int64), np.ascontiguousarray(dur), to_go, join, tuple(s[-1]),
                         0.5 * float(steps.max()) if len(steps) else 0.0, lambda st: np.zeros((0, 3)))
-    return sipp(graph, s[0], (np.array([0], np.int64), np.array([0.0])), Reservations.of(problem, i, reserved), t0_s,
-                v, w, max_expansions)
+    heading = float(s[0, 2]) if np.all(np.abs(s[:, 2] - s[0, 2]) <= _SAME) else None
+    return sipp(graph, s[0], (np.array([0], np.int64), np.array([0.0])), Reservations.of(problem, i, reserved, heading),
+                t0_s, v, w, max_expansions)
 
 
 __all__ = ["MARGIN_UM", "Reservations", "SearchGraph", "SearchResult", "assemble", "lattice_graph", "merge_collinear",

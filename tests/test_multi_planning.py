@@ -184,7 +184,7 @@ def test_replan_one_from_mid_plan(method):
 
 def test_replan_one_start_too_close_to_a_reservation():
     problem = _crossing()
-    reserved = [TimedPath.parked((50.0, 25.0, 0.0)), None]
+    reserved = [TimedPath.parked((50.0, 23.5, 0.0)), None]  # the facing beads 1.4 µm apart
     single = problem.single(1, start=(50.0, 10.0, math.pi / 2))
     for method in ("prioritised", "pvd"):
         with pytest.raises(NoPathError) as exc:
@@ -229,18 +229,25 @@ def test_checker_rejects_a_plan_through_an_obstacle():
 
 
 # -- reservations -------------------------------------------------------------------------------------
-def test_reservations_park_before_and_after():
-    problem = _crossing()
-    path = TimedPath(np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [10.0, 0.0, 0.0]]), [5.0, 15.0, 20.0])
-    seg = Reservations.of(problem, 1, [path, None]).seg
-    moving = seg[np.isfinite(seg[:, 0]) & np.isfinite(seg[:, 1])]
-    assert len(moving) == 1 and np.allclose(moving[0, :6], [5.0, 15.0, 0.0, 0.0, 1.0, 0.0])
-    assert moving[0, 6] == pytest.approx(7.5 + 7.5 + 2.0, abs=1e-3)  # the two bounding discs
+def test_reservations_rows():
+    problem = _crossing()  # two G4: five discs of 2.5 µm, bounding discs of 7.5 µm
+    path = TimedPath(np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [10.0, 0.0, 0.0], [10.0, 0.0, 1.0]]),
+                     [5.0, 15.0, 20.0, 24.0])
+    theirs = problem.formations[0].footprint()
+    seg = Reservations.of(problem, 1, [path, None]).seg  # our bounding disc: one row per disc of theirs
     before, after = seg[seg[:, 0] == -np.inf], seg[seg[:, 1] == np.inf]
-    assert len(before) == len(after) == 5  # standing still: each footprint disc (the wait joins the parked end)
-    assert np.all(after[:, 0] == 15.0) and np.allclose(after[:, 6], 7.5 + 2.5 + 2.0, atol=1e-3)
-    fp = problem.formations[0].footprint()
-    assert np.allclose(np.sort(after[:, 2]), np.sort(fp.at(np.array([10.0, 0.0, 0.0]))[0][:, 0]))
+    moving = seg[(seg[:, 4] != 0) & np.isfinite(seg[:, 0])]
+    turning = seg[seg[:, 0] == 20.0]
+    waiting = seg[seg[:, 0] == 15.0]
+    assert len(before) == len(after) == len(moving) == len(waiting) == 5 and len(turning) == 1 and len(seg) == 21
+    assert np.allclose(np.sort(moving[:, 2]), np.sort(theirs.at(np.zeros(3))[0][:, 0]))  # the footprint, rigid
+    assert np.allclose(moving[:, 4:6], [1.0, 0.0]) and np.all(moving[:, 1] == 15.0)
+    assert np.allclose(moving[:, 6], 2.5 + 7.5 + 2.0, atol=1e-3)
+    assert np.all(before[:, 1] == 5.0) and np.all(after[:, 0] == 24.0)  # the wait and the turn then parked
+    assert np.allclose(turning[0, [1, 2, 3, 6]], [24.0, 10.0, 0.0, 7.5 + 7.5 + 2.0], atol=1e-3)  # turning: bounding
+    exact = Reservations.of(problem, 1, [path, None], heading=0.0).seg  # ours fixed: every pair of discs
+    assert len(exact) == 4 * 25 + 5
+    assert np.allclose(exact[np.isfinite(exact[:, 0]) & (exact[:, 4] != 0), 6], 2.5 + 2.5 + 2.0, atol=1e-3)
 
 
 def test_sample_path_keeps_waypoints_and_steps():
