@@ -1,13 +1,15 @@
 """Planning in space–time around other formations' reserved trajectories.
 
 * :class:`Reservations`: the reserved :class:`~cellgrip.multicell.TimedPath` of other formations
-  as piecewise-linear motions of their cell centres, each with the distance our centre must keep
-  from it: the two bounding-disc radii (:meth:`~cellgrip.multicell.MultiProblem.reach_um`) plus
-  the separation, which keeps the footprints that far apart. A reserved formation is at its first
-  waypoint before its path starts and parked at its last after it ends.
+  as piecewise-linear motions of discs, each with the distance our centre must keep from it so
+  that the footprints keep the separation: their footprint's discs while they stand still or
+  translate, their bounding disc (:meth:`~cellgrip.multicell.MultiProblem.reach_um`) while they
+  turn, against our footprint's discs when our heading is fixed (G4/G6), else against our
+  bounding disc. A reserved formation is at its first waypoint before its path starts and parked
+  at its last after it ends.
 * :func:`plan_on_lattice`: Safe Interval Path Planning (SIPP, Phillips & Likhachev 2011) on the
   single A* lattice (:class:`planners.timed_lattice.TimedLattice`): each lattice position has the
-  safe intervals in which no reserved centre comes too close (computed exactly from the reserved
+  safe intervals in which no reserved disc comes too close (computed exactly from the reserved
   motions); a search state is a lattice state in one of them; waits are allowed anywhere; the
   heuristic is the exact static cost-to-go on the lattice; the goal is reached in its last safe
   interval, which never ends (the formation parks there).
@@ -17,7 +19,7 @@
 
 The motion along a translation is checked conservatively: the centre stays within half the
 motion's length of its midpoint, so the disc of that much larger radius about the midpoint must
-be free of reserved centres for the whole motion. Rotations in place do not move the centre.
+be free of reserved discs for the whole motion. Rotations in place do not move the centre.
 Durations are Eq. 6's physical times ``L/v + |Δθ|/ω``. The compiled search is
 :mod:`planners.spacetime_kernels`.
 
@@ -41,7 +43,7 @@ from . import spacetime_kernels as SK
 from .timed_lattice import TimedLattice
 
 MARGIN_UM = 1e-4
-"""Added to every conflict distance: the bounding discs never touch closer than this, µm."""
+"""Added to every conflict distance, µm: rounding never brings two footprints below the separation."""
 
 GRID_CELL_UM = 4.0
 """Cell of the grid that finds the reserved segments near a point, µm."""
@@ -190,9 +192,8 @@ def sipp(graph: SearchGraph, start, seeds: tuple[np.ndarray, np.ndarray], reserv
     sstate = np.repeat(np.arange(len(counts)), counts)
     status, expansions, goal_t, goal_parent, goal_dep, g, parent, dep = SK.sipp(
         graph.indptr, graph.tgt, graph.dur, graph.state_pos, graph.px, graph.py, graph.cost_to_go_s, ptr, lo, hi,
-        clear, sbase, sstate, seg, np.array(grid[:3] + (float(grid[3]), float(grid[4]))), cells, rows, seeds[0],
-        seeds[1], float(t0_s), graph.join_s, graph.goal[0], graph.goal[1],
-        float(glo[-1]), int(max_expansions))
+        clear, sbase, sstate, seg, np.array(grid, float), cells, rows, seeds[0], seeds[1], float(t0_s), graph.join_s,
+        gx, gy, float(glo[-1]), int(max_expansions))
     if status == SK.START_BLOCKED:
         raise NoPathError("start_in_collision", f"another formation's reserved path is within the separation of the start "
                                                 f"at t = {t0_s:.3f} s")

@@ -44,39 +44,44 @@ _GOAL = -2
 
 
 # -- unsafe and safe times of a point ------------------------------------------------------------
+@njit(cache=True, inline="always")
+def _hit(seg, k, x, y, extra, t_min):
+    """The open interval ``(a0, a1)`` of ``t ≥ t_min`` in which segment ``k``'s disc is closer
+    than ``r + extra`` to the point ``(x, y)``; ``a1 <= a0`` when there is none."""
+    ta = seg[k, 0]
+    tb = seg[k, 1]
+    if tb <= t_min:
+        return 0.0, 0.0
+    r = seg[k, 6] + extra
+    wx = seg[k, 2] - x
+    wy = seg[k, 3] - y
+    ux = seg[k, 4]
+    uy = seg[k, 5]
+    c = wx * wx + wy * wy - r * r
+    uu = ux * ux + uy * uy
+    if uu == 0.0:
+        return (ta, tb) if c < 0.0 else (0.0, 0.0)
+    half_b = wx * ux + wy * uy
+    disc = half_b * half_b - uu * c
+    if disc <= 0.0:
+        return 0.0, 0.0
+    sq = math.sqrt(disc)
+    a0 = max(ta + (-half_b - sq) / uu, ta)
+    a1 = min(ta + (-half_b + sq) / uu, tb)
+    if a1 <= t_min:
+        return 0.0, 0.0
+    return a0, a1
+
+
 @njit(cache=True)
-def unsafe_times(x, y, extra, seg, rows, a, b, t_min, lo, hi):
-    """Unsafe times of the point ``(x, y)`` (µm): for each segment ``rows[a:b]``, the open
-    interval of ``t ≥ t_min`` in which its reserved centre is closer than ``r + extra``. Writes
-    ``lo``/``hi`` (unsorted, possibly overlapping) and returns their count."""
+def unsafe_times(x, y, extra, seg, rows, first, last, t_min, lo, hi):
+    """Unsafe times of the point ``(x, y)`` (µm): for each segment ``rows[first:last]``, the open
+    interval of ``t ≥ t_min`` in which its disc is closer than ``r + extra``. Writes ``lo``/``hi``
+    (unsorted, possibly overlapping) and returns their count."""
     n = 0
-    for i in range(a, b):
-        k = rows[i]
-        ta = seg[k, 0]
-        tb = seg[k, 1]
-        if tb <= t_min:
-            continue
-        r = seg[k, 6] + extra
-        wx = seg[k, 2] - x
-        wy = seg[k, 3] - y
-        ux = seg[k, 4]
-        uy = seg[k, 5]
-        c = wx * wx + wy * wy - r * r
-        uu = ux * ux + uy * uy
-        if uu == 0.0:
-            if c < 0.0:
-                lo[n] = ta
-                hi[n] = tb
-                n += 1
-            continue
-        b = wx * ux + wy * uy
-        disc = b * b - uu * c
-        if disc <= 0.0:
-            continue
-        sq = math.sqrt(disc)
-        a0 = max(ta + (-b - sq) / uu, ta)
-        a1 = min(ta + (-b + sq) / uu, tb)
-        if a1 > a0 and a1 > t_min:
+    for i in range(first, last):
+        a0, a1 = _hit(seg, rows[i], x, y, extra, t_min)
+        if a1 > a0:
             lo[n] = a0
             hi[n] = a1
             n += 1
@@ -179,15 +184,22 @@ def point_intervals(px, py, seg, t_min, extra_clear, x0, y0, cell, nx, ny, gptr,
             out_lo = _grown(out_lo, cap)
             out_hi = _grown(out_hi, cap)
         c = grid_cell(px[q], py[q], x0, y0, cell, nx, ny)
-        a, b = gptr[c], gptr[c + 1]
-        if unsafe_times(px[q], py[q], extra_clear, seg, grows, a, b, t_min, ulo, uhi) == 0:
+        near = False
+        n = 0
+        for i in range(gptr[c], gptr[c + 1]):
+            k = grows[i]
+            a0, a1 = _hit(seg, k, px[q], py[q], extra_clear, t_min)
+            if a1 <= a0:
+                continue
+            near = True
+            a0, a1 = _hit(seg, k, px[q], py[q], 0.0, t_min)
+            if a1 > a0:
+                ulo[n] = a0
+                uhi[n] = a1
+                n += 1
+        if not near:
             clear[q] = True
-            out_lo[m] = t_min
-            out_hi[m] = np.inf
-            m += 1
-        else:
-            n = merge_intervals(ulo, uhi, unsafe_times(px[q], py[q], 0.0, seg, grows, a, b, t_min, ulo, uhi))
-            m = _complement(ulo, uhi, n, t_min, out_lo, out_hi, m)
+        m = _complement(ulo, uhi, merge_intervals(ulo, uhi, n), t_min, out_lo, out_hi, m)
         ptr[q + 1] = m
     return ptr, out_lo[:m], out_hi[:m], clear
 
