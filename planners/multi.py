@@ -9,14 +9,18 @@ closed loop around the others' reserved trajectories.
 * :class:`SequentialPlanner` (the baseline): the cells move one after another, cell 0 first;
   each plans statically with the single planner around the others' footprints where they are
   parked (enlarged so that the plan keeps the separation), waits until the one before arrived,
-  then drives at full speed.
+  then drives at full speed. When a cell finds no such plan, other orders are tried.
 * :class:`PrioritisedPlanner`: the formations plan one after another in space–time (SIPP on the
   A* lattice, :func:`planners.spacetime.plan_on_lattice`) around the trajectories of those
-  before them; those not yet planned are parked at their starts. Longest static plan first;
-  when a formation finds no path, it goes first in the next order tried (a bounded number).
+  before them; those not yet planned are parked at their starts.
 * :class:`PVDPlanner` (path–velocity decomposition): the static paths of the assignment, each
   timed along its path (:func:`planners.spacetime.schedule_along`: full speed or waits) around
-  the formations timed before it, in priority order as above.
+  the formations timed before it; a path that cannot be timed (it runs through where another
+  formation stays for ever in that order) is replaced by one round those places.
+
+Priority orders (prioritised, pvd): the longest static plan first, within the precedences the
+static paths suggest (:func:`first_order`); when a formation fails, it goes first in the next
+order tried (:func:`in_orders`; a bounded number, ``max_orders``).
 
 Units: µm, rad, s.
 """

@@ -103,17 +103,23 @@ def test_plans_pass_the_checker(method, which):
         assert p.start_s == 0.0
 
 
-def test_multi3_targets():
-    problem = _problem(load_multi_scenario("multi3"))
+@pytest.mark.parametrize("clearance", [0.5, 2.0])
+def test_multi3_targets(clearance):
+    problem = _problem(load_multi_scenario("multi3"), clearance_um=clearance)
     seq = planners.plan_multi(problem, "sequential")
     assert seq.sequential_makespan_s == seq.makespan_s
     for method in ("prioritised", "pvd"):
         plan = planners.plan_multi(problem, method)
         assert plan.makespan_s <= 0.6 * seq.makespan_s
         assert plan.assignment == seq.assignment
+        if clearance == 2.0:  # the independent static paths meet near the sites: someone waits
+            validate_multi_plan(problem, plan)
+            base = problem.scenario.base
+            naive = [TimedPath.at_full_speed(p.waypoints, base.speed_um_s, base.omega_rad_s) for p in plan.plans]
+            assert method == "prioritised" or min_separation_um(problem, naive)[0] < problem.separation_um
+            assert sum(plan.stats.extra["waits_s"]) > 0
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("method", ["prioritised", "pvd"])
 def test_multi6_all_cells(method):
     problem = _problem(load_multi_scenario("multi6"))
