@@ -12,7 +12,7 @@ import pytest
 
 import planners
 from cellgrip.errors import NoPathError, OptionError, PlanValidationError
-from cellgrip.multicell import (MultiPlan, MultiProblem, MultiScenario, TimedPath, choose_formations,
+from cellgrip.multicell import (MultiProblem, MultiScenario, TimedPath, choose_formations,
                                 load_multi_scenario, min_separation_um, motion_durations_s,
                                 validate_multi_plan)
 from cellgrip.planning import Plan, PlanStats, validate_plan
