@@ -237,6 +237,9 @@ class SequentialPlanner(_MultiPlanner):
 
     name = "sequential"
     Settings = SequentialSettings
+    one_at_a_time = True
+    """Moves one cell at a time: in closed loop a formation that will arrive late delays those
+    waiting to follow it (:class:`cellgrip.episode.multi.MultiEpisodeRunner`)."""
 
     def plan(self, problem: MultiProblem) -> MultiPlan:
         """Every cell in turn: a static plan around the others parked, at full speed once the one

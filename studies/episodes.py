@@ -177,4 +177,27 @@ def _merged_config(cfg: EpisodeConfig, controller, planner_options, controller_o
     return dataclasses.replace(cfg, **changes) if changes else cfg
 
 
-__all__ = ["resolve", "run_episode"]
+def run_multi(scenario, kinds: Sequence[str] | None = None, method: str = "prioritised", *,
+              config: EpisodeConfig | None = None, multi=None, seed: int = 0, world: WorldConfig | None = None,
+              progress: Callable[[float, float], None] | None = None, planner_options: Mapping[str, Any] | None = None):
+    """Carry every cell of a multi-cell scenario at once (:func:`cellgrip.episode.multi.run_multi_episode`)
+    with the multi-formation planner ``method`` of :data:`planners.MULTI` (its ``planner_options``)
+    and the sequential planner as the record's baseline.
+
+    ``scenario`` is a :class:`~cellgrip.multicell.MultiScenario` or its file / shipped name;
+    ``kinds`` the formation of each cell (default: :func:`~cellgrip.multicell.choose_formations`
+    on the world's rig limits)."""
+    from cellgrip.episode.multi import run_multi_episode
+    from cellgrip.multicell import MultiScenario, choose_formations, load_multi_scenario
+
+    sc = scenario if isinstance(scenario, MultiScenario) else load_multi_scenario(scenario)
+    world = world or WorldConfig(flow_um_s=sc.base.flow_um_s, obstacle_kind=sc.base.obstacle_kind)
+    if kinds is None:
+        kinds = choose_formations(sc, world.limits.max_traps, world.limits.max_total_power_w)
+    planner = planners.MULTI.create(method, **dict(planner_options or {}))
+    baseline = None if getattr(planner, "one_at_a_time", False) else planners.MULTI.create("sequential")
+    return run_multi_episode(sc, kinds, planner, config, multi, baseline=baseline, seed=seed, world=world,
+                             progress=progress)
+
+
+__all__ = ["resolve", "run_episode", "run_multi"]

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cellgrip.episode.multi import MultiConfig, run_multi_episode
+from studies.episodes import run_multi
 from cellgrip.episode.multi_world import RigHub, simulated_multi_rig
 from cellgrip.errors import ScenarioError
 from cellgrip.formations import Formation
@@ -52,7 +52,7 @@ def test_the_hub_sends_every_formation_in_one_command_and_hides_the_others():
 
 @pytest.mark.parametrize("method", ["prioritised", "pvd"])
 def test_two_crossing_cells_are_carried_at_once_without_touching(method):
-    res = run_multi_episode(_crossing(), ["G4", "G4"], multi=MultiConfig(method=method), seed=2)
+    res = run_multi(_crossing(), ["G4", "G4"], method, seed=2)
     rec = res.record
     assert rec.success, rec.detail
     assert rec.delivered == 2 and len(rec.per_cell) == 2
@@ -66,7 +66,7 @@ def test_two_crossing_cells_are_carried_at_once_without_touching(method):
 
 
 def test_sequential_moves_one_cell_after_the_other():
-    res = run_multi_episode(_crossing(), ["G4", "G4"], multi=MultiConfig(method="sequential"), seed=2)
+    res = run_multi(_crossing(), ["G4", "G4"], "sequential", seed=2)
     rec = res.record
     assert rec.success, rec.detail
     t0, t1 = (c["transport_time_s"] for c in rec.per_cell)
@@ -79,12 +79,14 @@ def test_sequential_moves_one_cell_after_the_other():
 
 
 def test_a_budget_the_laser_cannot_give_is_refused():
+    import planners
     from cellgrip.episode import EpisodeConfig
     from cellgrip.episode.multi import MultiEpisodeRunner
 
-    MultiEpisodeRunner(_crossing(), ["G6", "G6"], seed=0)  # 2 × 1.0 W: the 2 W cap exactly
+    planner = planners.MULTI.create("pvd")
+    MultiEpisodeRunner(_crossing(), ["G6", "G6"], planner, seed=0)  # 2 × 1.0 W: the 2 W cap exactly
     with pytest.raises(ScenarioError, match="laser budget: formations G4\\+G4 need 3 W"):
-        MultiEpisodeRunner(_crossing(), ["G4", "G4"], EpisodeConfig(laser_power_w=1.5), seed=0)
+        MultiEpisodeRunner(_crossing(), ["G4", "G4"], planner, EpisodeConfig(laser_power_w=1.5), seed=0)
 
 
 def _cli(*args, cwd):

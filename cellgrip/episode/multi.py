@@ -6,7 +6,7 @@ One rig, one camera, one laser: every formation's traps go out in one command pe
 episode (:class:`FormationRunner`, an :class:`~cellgrip.episode.loop.EpisodeRunner` on its
 :class:`~cellgrip.episode.multi_world.FormationView`): its own estimator, controller (rules or
 mpc), path check and replanning ladder, among the free obstacles it estimates. The first plan is
-the multi-formation planner's (``planners.MULTI``) on the obstacles of the first frame; each
+the multi-formation planner's (given to the episode, e.g. from ``planners.MULTI``) on the obstacles of the first frame; each
 formation follows its timed path under the shared :class:`~cellgrip.episode.multi_gate.PlanClock`
 (it waits at the plan's stops until the clock lets it go). A formation whose path becomes
 invalid replans with the multi planner's ``replan_one`` around the other formations' current
@@ -21,7 +21,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
-from typing import Any, Callable, ClassVar, Mapping, Sequence
+from typing import Any, Callable, ClassVar, Sequence
 
 import numpy as np
 
@@ -45,8 +45,6 @@ class MultiConfig(Settings):
 
     component: ClassVar[str] = "multi-cell episode"
 
-    method: str = option("prioritised", "multi-formation planner (planners.MULTI): prioritised, pvd or sequential",
-                         kind=str)
     objective: str = option("makespan", "goal assignment with sites: makespan or total", choices=("makespan", "total"))
     planner: str = option("astar", "the single-formation planner the multi planner builds on", kind=str)
     separation_um: float | None = option(None, "gap between formations in every plan, µm (none: the scenario's)",
@@ -54,7 +52,6 @@ class MultiConfig(Settings):
     clock_slack_s: float = option(0.5, "how far the plan clock may run ahead of the formation furthest behind, s", gt=0)
     attribution_um: float = option(1.0, "a detection this close to another formation's cell or bead is not an obstacle, µm",
                                    gt=0)
-    planner_options: Mapping[str, Any] = option({}, "the multi planner's own options")
 
 
 class ReservedPlanner:
@@ -178,6 +175,13 @@ class MultiEpisodeRunner:
         The cells, goals or sites, obstacles.
     kinds
         The formation of each cell (e.g. from :func:`~cellgrip.multicell.choose_formations`).
+    planner
+        The multi-formation planner: ``plan(MultiProblem) -> MultiPlan`` and ``replan_one``
+        (e.g. ``planners.MULTI.create("prioritised")``); its ``name`` is the record's method.
+    baseline
+        The planner of the baseline whose planned makespan the record compares with (the
+        sequential one), or ``None``: the record has none (unless the planner itself moves one
+        cell at a time: its attribute ``one_at_a_time``).
     config
         Each formation's :class:`EpisodeConfig` (controller, tolerances, budgets), shared.
     multi
@@ -195,15 +199,14 @@ class MultiEpisodeRunner:
         When the formations do not fit the rig's traps or laser (:func:`~cellgrip.multicell.check_budget`).
     """
 
-    def __init__(self, scenario: MultiScenario, kinds: Sequence[str], config: EpisodeConfig | None = None,
-                 multi: MultiConfig | None = None, *, seed: int = 0, world: WorldConfig | None = None,
+    def __init__(self, scenario: MultiScenario, kinds: Sequence[str], planner, config: EpisodeConfig | None = None,
+                 multi: MultiConfig | None = None, *, baseline=None, seed: int = 0, world: WorldConfig | None = None,
                  progress: Callable[[float, float], None] | None = None):
-        import planners
-
         self.scenario, self.cfg, self.mcfg = scenario, config or EpisodeConfig(), multi or MultiConfig()
         self.seed, self.world, self.progress = seed, world or WorldConfig(), progress
-        self.method = self.mcfg.method
-        self.planner = planners.MULTI.create(self.method)
+        self.planner, self.baseline = planner, baseline
+        self.method = getattr(planner, "name", type(planner).__name__)
+        self.one_at_a_time = bool(getattr(planner, "one_at_a_time", False))
         self.formations = tuple(Formation.for_scenario(k, scenario.base) for k in kinds)
         limits = self.world.limits
         powers = {k: self.cfg.laser_power_w for k in kinds} if self.cfg.laser_power_w is not None else None
@@ -249,11 +252,11 @@ class MultiEpisodeRunner:
 
     def reserve(self, i: int, timed: TimedPath) -> None:
         """Formation ``i``'s reservation is now ``timed``. Moving the cells one after another
-        (``sequential``), a formation that will arrive later than planned delays the ones still
-        waiting to follow it by as much."""
+        (a planner with ``one_at_a_time``), a formation that will arrive later than planned delays
+        the ones still waiting to follow it by as much."""
         late = timed.end_s - self.reserved[i].end_s
         self.reserved[i] = timed
-        if self.method != "sequential" or late <= 1e-9 or not self.runners:
+        if not self.one_at_a_time or late <= 1e-9 or not self.runners:
             return
         for r in self.runners:
             s = r.controller.schedule
@@ -280,12 +283,12 @@ class MultiEpisodeRunner:
         return plan
 
     def _sequential_makespan_s(self, problem: MultiProblem) -> float | None:
-        if self.method == "sequential":
+        if self.one_at_a_time:
             return self.plan.makespan_s
-        import planners
-
+        if self.baseline is None:
+            return None
         try:
-            return planners.MULTI.create("sequential").plan(problem).makespan_s
+            return self.baseline.plan(problem).makespan_s
         except NoPathError:
             return None
 
@@ -351,7 +354,9 @@ class MultiEpisodeRunner:
     # -- the record -----------------------------------------------------------------------------------
     def payload(self) -> dict:
         """What configures the episode (hashed into ``config_hash``)."""
+        settings = getattr(self.planner, "settings", None)
         return {"scenario": self.scenario.to_dict(), "formations": [f.kind for f in self.formations],
+                "method": self.method, "planner": settings.to_dict() if hasattr(settings, "to_dict") else None,
                 "episode": self.cfg.to_dict(), "multi": self.mcfg.to_dict(),
                 "world": self.world.to_dict(), "seed": self.seed}
 
@@ -399,11 +404,13 @@ class MultiResult:
     gap_series: list
 
 
-def run_multi_episode(scenario: MultiScenario, kinds: Sequence[str], config: EpisodeConfig | None = None,
-                      multi: MultiConfig | None = None, *, seed: int = 0, world: WorldConfig | None = None,
-                      progress=None) -> MultiResult:
-    """Carry every cell of ``scenario`` at once in closed loop (see :class:`MultiEpisodeRunner`)."""
-    return MultiEpisodeRunner(scenario, kinds, config, multi, seed=seed, world=world, progress=progress).run()
+def run_multi_episode(scenario: MultiScenario, kinds: Sequence[str], planner, config: EpisodeConfig | None = None,
+                      multi: MultiConfig | None = None, *, baseline=None, seed: int = 0,
+                      world: WorldConfig | None = None, progress=None) -> MultiResult:
+    """Carry every cell of ``scenario`` at once in closed loop (see :class:`MultiEpisodeRunner`;
+    ``studies.episodes.run_multi`` finds the planners by name)."""
+    return MultiEpisodeRunner(scenario, kinds, planner, config, multi, baseline=baseline, seed=seed, world=world,
+                              progress=progress).run()
 
 
 __all__ = ["FormationRunner", "MultiConfig", "MultiEpisodeRunner", "MultiRecord", "MultiResult", "ReservedPlanner",

@@ -20,6 +20,7 @@ from cellgrip.errors import OptionError
 from cellgrip.files import write_json
 from cellgrip.formations import KINDS
 from studies.cli.options import parse_options
+from studies.cli.progress import EpisodeProgress
 
 
 def add_parser(sub):
@@ -88,32 +89,6 @@ def add_parser(sub):
     return p
 
 
-class _Progress:
-    """The progress bar of an episode on stderr: simulated seconds against the time budget.
-
-    Silent with ``quiet`` or when stderr is not a terminal (no carriage returns in log files).
-    """
-
-    def __init__(self, desc: str, quiet: bool):
-        from tqdm import tqdm
-
-        enabled = not quiet and sys.stderr.isatty()
-        self.bar = tqdm(total=1.0, unit="s", desc=desc, leave=False, file=sys.stderr,
-                        bar_format="{desc}: {n:.0f}/{total:.0f} s simulated |{bar}| {elapsed}") if enabled else None
-        self.calls = 0
-
-    def __call__(self, t: float, budget: float) -> None:
-        self.calls += 1
-        if self.bar is not None and self.calls % 15 == 0:  # about once per simulated second
-            self.bar.total = round(budget, 1)
-            self.bar.n = min(round(t, 1), self.bar.total)
-            self.bar.refresh()
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
 def _stop_handler(stop: threading.Event):
     """Ctrl-C (or SIGTERM) asks the episode to stop at its next step (traps parked, laser off,
     record written); a second one interrupts at once."""
@@ -169,7 +144,7 @@ def run(args) -> int:
         from studies.overlay import FrameCollector
 
         collector = FrameCollector(every=3)
-    progress = _Progress(f"{formation.kind} on {scenario.name}", args.quiet)
+    progress = EpisodeProgress(f"{formation.kind} on {scenario.name}", args.quiet)
     stop = threading.Event()
     previous = {sig: signal.signal(sig, _stop_handler(stop)) for sig in (signal.SIGINT, signal.SIGTERM)}
     print(f"cellgrip run: {formation.kind} on {scenario.name} (Ctrl-C stops it: traps parked, laser off)", file=sys.stderr,

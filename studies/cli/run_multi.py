@@ -33,10 +33,11 @@ def run_multi(args) -> int:
     """``cellgrip run`` for a multi-cell scenario."""
     import planners
     from cellgrip.episode import EpisodeConfig, WorldConfig
-    from cellgrip.episode.multi import MultiConfig, run_multi_episode
+    from cellgrip.episode.multi import MultiConfig
     from cellgrip.multicell import choose_formations, load_multi_scenario
     from studies.cli.options import parse_options
-    from studies.cli.run import _Progress
+    from studies.cli.progress import EpisodeProgress
+    from studies.episodes import run_multi as run_multi_episode
 
     _refuse_single_only(args)
     method = args.multi or "prioritised"
@@ -51,17 +52,18 @@ def run_multi(args) -> int:
                         obstacle_kind=sc.base.obstacle_kind)
     powers = {k: args.power for k in ("G2", "G3", "G4", "G6")} if args.power is not None else None
     kinds = choose_formations(sc, world.limits.max_traps, world.limits.max_total_power_w, args.formation, powers)
-    multi = MultiConfig(method=method, objective=args.objective, planner=args.planner)
+    multi = MultiConfig(objective=args.objective, planner=args.planner)
     for path in (args.json if args.json not in (None, "-") else None, args.plot):
         if path:
             from pathlib import Path
 
             if not Path(path).resolve().parent.is_dir():
                 raise OptionError(f"folder {Path(path).parent} does not exist (for {path})")
-    progress = _Progress(f"{len(kinds)} cells on {sc.name}", args.quiet)
+    progress = EpisodeProgress(f"{len(kinds)} cells on {sc.name}", args.quiet)
     print(f"cellgrip run: {'+'.join(kinds)} on {sc.name}, {method} coordination", file=sys.stderr, flush=True)
     try:
-        result = run_multi_episode(sc, kinds, cfg, multi, seed=args.seed, world=world, progress=progress)
+        result = run_multi_episode(sc, kinds, method, config=cfg, multi=multi, seed=args.seed, world=world,
+                                   progress=progress)
     finally:
         progress.close()
     rec = result.record

@@ -116,6 +116,7 @@ def declared(kind: str) -> dict[str, Declaration]:
 
         return {
             "scenario": Declaration(str, "shipped multi-cell scenario name or TOML file (relative to the spec)"),
+            "method": Declaration(str, "multi-formation planner (planners.MULTI): sequential, prioritised, pvd"),
             "cells": Declaration(int, "carry the scenario's first N cells (default: all)", ge=1),
             "formation": Declaration(str, "formation of every cell: G2, G3, G4, G6, or auto (the scenario's, else "
                                           "chosen under the shared laser budget)"),
@@ -278,7 +279,7 @@ def _multi_scenario(name: str, base_dir: str):
 
 
 def multi_inputs(params: Mapping[str, Any], base_dir: str = "") -> dict:
-    """Keyword arguments of :func:`cellgrip.episode.multi.run_multi_episode` for a multi trial
+    """Keyword arguments of :func:`studies.episodes.run_multi` for a multi trial
     (the formations chosen, and the budget checked, as :func:`cellgrip.multicell.choose_formations` does)."""
     from cellgrip.episode import EpisodeConfig, WorldConfig
     from cellgrip.episode.multi import MultiConfig
@@ -301,7 +302,8 @@ def multi_inputs(params: Mapping[str, Any], base_dir: str = "") -> dict:
     kind = params.get("formation", "auto")
     powers = {k: cfg.laser_power_w for k in ("G2", "G3", "G4", "G6")} if cfg.laser_power_w is not None else None
     kinds = choose_formations(sc, lim.max_traps, lim.max_total_power_w, None if kind == "auto" else kind, powers)
-    return dict(scenario=sc, kinds=kinds, config=cfg, multi=multi, seed=int(params.get("seed", 0)), world=world)
+    return dict(scenario=sc, kinds=kinds, method=params["method"], config=cfg, multi=multi,
+                seed=int(params.get("seed", 0)), world=world)
 
 
 def _frames(frames: Mapping[str, Any], limits: Mapping[str, Any]):

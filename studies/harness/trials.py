@@ -138,11 +138,11 @@ def _run_on_rig(params: Mapping[str, Any], inputs: Mapping[str, Any]):
 def run_multi(params: Mapping[str, Any], base_dir: str = "") -> dict:
     """One closed-loop episode carrying several cells at once; the flat multi record (each cell's
     record as JSON text in ``per_cell``)."""
-    from cellgrip.episode.multi import run_multi_episode
+    from studies.episodes import run_multi as run
 
     from .params import multi_inputs
 
-    rec = run_multi_episode(**multi_inputs(params, base_dir)).record.to_dict()
+    rec = run(**multi_inputs(params, base_dir)).record.to_dict()
     return flatten({k: v for k, v in rec.items() if k not in ("method", "seed", "scenario")})
 
 
