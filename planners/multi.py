@@ -6,10 +6,11 @@ scenario has sites) and returns a :class:`~cellgrip.multicell.MultiPlan` that pa
 :func:`~cellgrip.multicell.validate_multi_plan`; ``replan_one`` replans one formation in the
 closed loop around the others' reserved trajectories.
 
-* :class:`SequentialPlanner` (the baseline): the cells move one after another, cell 0 first;
-  each plans statically with the single planner around the others' footprints where they are
-  parked (enlarged so that the plan keeps the separation), waits until the one before arrived,
-  then drives at full speed. When a cell finds no such plan, other orders are tried.
+* :class:`SequentialPlanner` (the baseline): the cells move one after another; each plans
+  statically with the single planner around the others' footprints where they are parked
+  (enlarged so that the plan keeps the separation), waits until the one before arrived, then
+  drives at full speed. Of up to ``compare_orders`` orders (all of them for up to 4 cells) the
+  one with the smallest makespan is kept. When a cell finds no such plan, other orders are tried.
 * :class:`PrioritisedPlanner`: the formations plan one after another in space–time (SIPP on the
   A* lattice, :func:`planners.spacetime.plan_on_lattice`) around the trajectories of those
   before them; those not yet planned are parked at their starts.
@@ -28,6 +29,7 @@ Units: µm, rad, s.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import time
 from dataclasses import dataclass
@@ -58,6 +60,7 @@ class SequentialSettings(_OrderSettings):
     """Declared options of :class:`SequentialPlanner`."""
 
     component: ClassVar[str] = "multi planner sequential"
+    compare_orders: int = option(24, "orders whose makespans are compared (every order when there are no more)", ge=1)
 
 
 @dataclass(frozen=True)
@@ -158,6 +161,23 @@ def first_order(problem: MultiProblem, asg: Assignment) -> list[int]:
     return order
 
 
+def candidate_orders(problem: MultiProblem, asg: Assignment, settings: SequentialSettings) -> list[list[int]]:
+    """The orders the sequential baseline compares: every order when there are at most
+    ``compare_orders``, else :func:`first_order`, the cells' own order, their reverses and seeded
+    shuffles up to ``compare_orders``."""
+    n = problem.n
+    if math.factorial(n) <= settings.compare_orders:
+        return [list(p) for p in itertools.permutations(range(n))]
+    first = first_order(problem, asg)
+    seen = {}
+    for order in (first, list(range(n)), first[::-1], list(range(n))[::-1]):
+        seen.setdefault(tuple(order), None)
+    rng = np.random.default_rng(settings.seed)
+    while len(seen) < settings.compare_orders:
+        seen.setdefault(tuple(int(j) for j in rng.permutation(n)), None)
+    return [list(o) for o in list(seen)[:settings.compare_orders]]
+
+
 def finish(problem: MultiProblem, method: str, asg: Assignment, paths: Sequence[TimedPath], t_start: float,
            expansions: int = 0, extra: dict | None = None, sequential: bool = False) -> MultiPlan:
     """The :class:`MultiPlan` of ``paths``: a geometric plan per cell (its path without waits),
@@ -233,7 +253,7 @@ def footprint_obstacles(problem: MultiProblem, i: int, single: PlanningProblem, 
 
 
 class SequentialPlanner(_MultiPlanner):
-    """The cells one after another, cell 0 first (see the module docstring)."""
+    """The cells one after another, in the best of several orders (see the module docstring)."""
 
     name = "sequential"
     Settings = SequentialSettings
@@ -243,13 +263,27 @@ class SequentialPlanner(_MultiPlanner):
 
     def plan(self, problem: MultiProblem) -> MultiPlan:
         """Every cell in turn: a static plan around the others parked, at full speed once the one
-        before arrived (cell 0 first; when a cell has no such plan, other orders, the failed cell
-        first). Raises :class:`NoPathError` when no order tried works."""
+        before arrived; of the orders :func:`candidate_orders` gives, the one with the smallest
+        makespan (a fair baseline: which cell goes first changes the detours around the others).
+        Raises :class:`NoPathError` when no order tried works."""
         t_start = time.perf_counter()
         asg = assign_goals(problem)
-        paths, tried = in_orders(range(problem.n), self.settings, lambda order: self._in_order(problem, asg, order))
-        return finish(problem, self.name, asg, paths, t_start, extra={"order": list(tried[-1]),
-                                                                      "orders_tried": len(tried)}, sequential=True)
+        best, tried, failed = None, 0, None
+        for order in candidate_orders(problem, asg, self.settings):
+            tried += 1
+            try:
+                paths = self._in_order(problem, asg, order)
+            except _Failed as f:
+                failed = f
+                continue
+            makespan = max(p.end_s for p in paths)
+            if best is None or makespan < best[0] - 1e-9:
+                best = (makespan, paths, order)
+        if best is None:
+            raise NoPathError(failed.error.reason, f"{tried} orders tried; in the last formation {failed.i} failed: "
+                                                   f"{failed.error.detail}")
+        return finish(problem, self.name, asg, best[1], t_start, extra={"order": list(best[2]), "orders_tried": tried},
+                      sequential=True)
 
     @staticmethod
     def _in_order(problem: MultiProblem, asg: Assignment, order: Sequence[int]) -> list[TimedPath]:

@@ -311,3 +311,20 @@ def test_registry_and_options():
         planners.plan_multi(_crossing(), "nope")
     plan = planners.plan_multi(_crossing(), "prioritised", headings=16, resolution_um=2.0)
     validate_multi_plan(_crossing(), plan)
+
+
+def test_sequential_baseline_keeps_the_best_order_of_all():
+    """For up to four cells every order is compared: the baseline's makespan is the smallest over
+    all of them (brute force over the permutations of three cells)."""
+    from cellgrip.multicell import load_multi_scenario
+    from planners.assignment import assign_goals
+    from planners.multi import SequentialPlanner
+
+    sc = load_multi_scenario("multi6").first(3)
+    problem = MultiProblem.of(sc, choose_formations(sc, 200, 2.0), clearance_um=2.0)
+    plan = SequentialPlanner().plan(problem)
+    asg = assign_goals(problem)
+    every = [max(p.end_s for p in SequentialPlanner._in_order(problem, asg, list(o)))
+             for o in itertools.permutations(range(3))]
+    assert plan.makespan_s == pytest.approx(min(every)) and plan.stats.extra["orders_tried"] == 6
+    assert max(every) > 1.2 * min(every)  # the order matters here
