@@ -4,16 +4,19 @@ Prints one JSON line per method and cell count::
 
     {"scenario", "method", "cells", "closed_loop", "runs", "success_rate", "median_makespan_ratio",
      "median_makespan_s", "median_ratio_to_sequential_run", "inter_formation_collisions",
-     "min_formation_gap_um", "planning_median_s", "plan_only_median_s", "planned_makespan_s",
-     "planned_makespan_ratio", "sequential_planned_makespan_s", "formations", "load_1min"}
+     "min_formation_gap_um", "planning_median_s", "plan_only_median_s", "plan_cached_median_s",
+     "planned_makespan_s", "planned_makespan_ratio", "sequential_planned_makespan_s", "formations",
+     "load_1min"}
 
-* **Plans** (in this process, warm): each method plans ``--plan-repeats`` times on multi3 (3
-  cells) and on the first 2, 3, 4 and 6 cells of multi6 (formations chosen under the 2 W laser
-  budget); ``plan_only_median_s`` is the median wall time of the whole plan (goal assignment
-  included), ``planned_makespan_ratio`` the plan's makespan over the sequential baseline's plan.
+* **Plans** (in this process, numba kernels loaded): each method plans ``--plan-repeats`` times on
+  multi3 (3 cells) and on the first 2, 3, 4 and 6 cells of multi6 (formations chosen under the
+  2 W laser budget); ``plan_only_median_s`` is the median wall time of the whole plan (goal
+  assignment included) with the lattice graphs built afresh (as for the new obstacle estimates of
+  an episode), ``plan_cached_median_s`` the same plan again with them cached;
+  ``planned_makespan_ratio`` the plan's makespan over the sequential baseline's plan.
   Every plan is checked with :func:`cellgrip.multicell.validate_multi_plan`.
 * **Closed loop** (the studies ``studies/specs/multicell.toml``: multi3, seeds 0–19, and with
-  ``--scale`` ``studies/specs/multicell-scale.toml``: multi6's first 2, 4, 6 cells, seeds 0–4;
+  ``--scale`` ``studies/specs/multicell-scale.toml``: multi6's first 2, 4, 6 cells, seeds 0–2;
   process engine, ``--workers``; stores under ``--out``, so an interrupted run resumes):
   ``success_rate`` every cell delivered; ``median_makespan_ratio`` the episode's makespan over
   the sequential baseline's planned makespan of the same first frame; ``median_ratio_to_sequential_run``
@@ -49,6 +52,7 @@ def plan_lines(repeats: int) -> list[dict]:
     import planners
     from cellgrip.errors import NoPathError
     from cellgrip.multicell import MultiProblem, choose_formations, load_multi_scenario, validate_multi_plan
+    from planners.timed_lattice import clear_cache
 
     cases = [("multi3", load_multi_scenario("multi3"))]
     six = load_multi_scenario("multi6")
@@ -60,13 +64,17 @@ def plan_lines(repeats: int) -> list[dict]:
         planned = {}
         for method in METHODS:
             planner = planners.MULTI.create(method)
-            walls, plan = [], None
+            walls, warm, plan = [], [], None
             try:
-                planner.plan(problem)  # warm: numba kernels, caches of the first call
+                planner.plan(problem)  # numba kernels loaded, scipy imported
                 for _ in range(repeats):
+                    clear_cache()  # the lattice graph of new obstacles: built again, as in an episode
                     t0 = time.perf_counter()
                     plan = planner.plan(problem)
                     walls.append(time.perf_counter() - t0)
+                    t0 = time.perf_counter()
+                    planner.plan(problem)
+                    warm.append(time.perf_counter() - t0)
                 validate_multi_plan(problem, plan)
             except NoPathError as exc:
                 planned[method] = None
@@ -75,7 +83,8 @@ def plan_lines(repeats: int) -> list[dict]:
                 continue
             planned[method] = plan.makespan_s
             out.append({"scenario": name, "method": method, "cells": sc.n_cells, "closed_loop": False,
-                        "plan_only_median_s": round(statistics.median(walls), 4), "planned_makespan_s": round(plan.makespan_s, 2),
+                        "plan_only_median_s": round(statistics.median(walls), 4),
+                        "plan_cached_median_s": round(statistics.median(warm), 4), "planned_makespan_s": round(plan.makespan_s, 2),
                         "formations": "+".join(kinds), "load_1min": _load()})
         seq = planned.get("sequential")
         for line in out[-len(METHODS):]:

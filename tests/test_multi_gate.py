@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from cellgrip.control import TrapCommand
 from cellgrip.episode.multi_gate import GatedController, PlanClock, Schedule
 from cellgrip.multicell import TimedPath
 
@@ -46,7 +47,8 @@ def test_clock_waits_for_the_formation_furthest_behind():
 
 
 class _Inner:
-    """A controller that drives its waypoints exactly, one per step."""
+    """A controller that drives its waypoints exactly, one per step (or ``stride`` µm per step
+    along them, faster than the plan when ``stride`` is large)."""
 
     def __init__(self):
         self.state = np.zeros(3)
@@ -65,11 +67,15 @@ class _Inner:
     def finished(self):
         return self.k >= len(self.waypoints) - 1
 
+    def hold_at(self, state):
+        self.state = np.asarray(state, float).copy()
+        self.k = max(self.k - 1, 0)
+
     def step(self, estimate, t_s):
         if not self.finished:
             self.k += 1
             self.state = self.waypoints[self.k].copy()
-        return self.state
+        return TrapCommand(self.state[None, :2].copy(), np.ones(1), "translate", self.state.copy())
 
 
 def test_gated_controller_waits_at_a_stop_until_the_clock_releases_it():
@@ -83,9 +89,12 @@ def test_gated_controller_waits_at_a_stop_until_the_clock_releases_it():
     clock.tau_s = 14.0
     g.step(None, 0.0)
     assert np.allclose(g.state, [10, 0, 0])  # still waiting: departure at 15 s
-    clock.tau_s = 15.0
+    clock.tau_s = 15.0  # released; but 10 µm in one step would be 10 s ahead of the clock
+    assert g.step(None, 0.0).maneuver == "schedule_hold" and np.allclose(g.state, [10, 0, 0])
+    clock.tau_s = 24.6
     g.step(None, 0.0)
     assert np.allclose(g.state, [20, 0, 0])
+    clock.tau_s = 29.0
     g.step(None, 0.0)
     assert np.allclose(g.state, [20, 0, 1.0]) and g.finished
 
@@ -100,8 +109,22 @@ def test_reschedule_only_before_leaving():
     clock.tau_s = 8.0
     g.step(None, 0.0)
     assert np.allclose(g.state, [0, 0, 0])  # now due at 10 s
-    clock.tau_s = 10.0
+    clock.tau_s = 14.6  # due since 10 s; arriving at 15 s is within the slack
     g.step(None, 0.0)
     assert np.allclose(g.state, [5, 0, 0])
     with pytest.raises(ValueError, match="already left"):
         g.reschedule(late)
+
+
+def test_a_formation_ahead_of_the_clock_is_held():
+    # a 10 µm straight path planned over 10 s, driven by a controller that jumps 5 µm a step
+    timed = TimedPath([[0, 0, 0], [5, 0, 0], [10, 0, 0]], [0.0, 5.0, 10.0])
+    clock = PlanClock(0.5)
+    g = GatedController(_Inner(), clock, lambda w: timed, lambda s: None)
+    g.reset(timed.geometric(), [0, 0, 0])
+    first = g.step(None, 0.0)  # (nothing to hold against yet)
+    clock.tau_s = 1.0
+    cmd = g.step(None, 0.0)  # would reach 10 µm (plan time 10 s) at τ = 1 s: held at 5 µm
+    assert cmd.maneuver == "schedule_hold" and np.allclose(cmd.state, first.state) and g.holds == 1
+    clock.tau_s = 9.6
+    assert g.step(None, 0.0).maneuver == "translate" and np.allclose(g.state, [10, 0, 0])

@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from ..control import TrapCommand
 from ..multicell import TimedPath
 from ..units import wrap_angle_scalar
 
@@ -83,10 +84,11 @@ class Schedule:
         self._seg = max(self._seg, a)
         return self.timed.waypoints[a:b + 1]
 
-    def progress_s(self, state) -> float | None:
+    def progress_s(self, state, commit: bool = True, at_end: bool = False) -> float | None:
         """The plan time the formation at commanded ``state`` has reached on the released chunk,
         or ``None`` while it waits at the chunk's end (or is parked): the clock need not wait for
-        it."""
+        it. ``commit=False``: a look only (the segment found is not remembered); ``at_end``: the
+        plan time of the chunk's end there too (when the formation is due to get there)."""
         if self.chunk < 0:
             return None
         a, b = self.chunks[self.chunk]
@@ -108,16 +110,18 @@ class Schedule:
                 d = math.hypot(x - x0, y - y0)
             if d < best_d - 1e-6 or (d <= best_d + 1e-6 and k > best):
                 best, best_d, best_f = k, d, f
-        self._seg = best
-        if best == b - 1 and best_f >= 1.0 - 1e-9:
+        if commit:
+            self._seg = best
+        if best == b - 1 and best_f >= 1.0 - 1e-9 and not at_end:
             return None  # at the stop: waiting is on plan
         return float(t[best] + best_f * (t[best + 1] - t[best]))
 
 
 class GatedController:
     """A formation controller held to a :class:`Schedule`: it sees only the released chunk of its
-    path, the next chunk once the plan clock reaches its departure; it is ``finished`` only at
-    the end of the last chunk. Everything else is the wrapped controller's.
+    path, the next chunk once the plan clock reaches its departure; a step that would take it
+    more than the clock's slack ahead of its plan is held; it is ``finished`` only at the end of
+    the last chunk. Everything else is the wrapped controller's.
 
     Parameters
     ----------
@@ -139,6 +143,9 @@ class GatedController:
         self._timed_for = timed_for
         self._on_schedule = on_schedule
         self.schedule: Schedule | None = None
+        self._last = None  # the latest command returned
+        self.holds = 0
+        """Ticks the formation was held back because it was ahead of the plan clock."""
 
     def __getattr__(self, name):
         return getattr(self.inner, name)
@@ -179,8 +186,21 @@ class GatedController:
             self.inner.set_waypoints(np.vstack([self.inner.state[None, :], chunk[1:]]) if len(chunk) > 1 else chunk)
 
     def step(self, estimate, t_s: float):
+        """The inner controller's command, or, when it would take the formation further along
+        its path than the plan clock allows (``slack_s`` ahead: a controller that cuts corners
+        arrives early), the previous command again (maneuver ``schedule_hold``)."""
         self.release_due()
-        return self.inner.step(estimate, t_s)
+        cmd = self.inner.step(estimate, t_s)
+        s, last = self.schedule, self._last
+        if s is not None and last is not None:
+            ahead = s.progress_s(cmd.state, commit=False, at_end=True)
+            if ahead is not None and ahead > self.clock.tau_s + self.clock.slack_s:
+                self.inner.hold_at(last.state)
+                self.holds += 1
+                cmd = TrapCommand(last.positions_um, cmd.powers_w, "schedule_hold", last.state, cmd.waypoint_index,
+                                  False, cmd.bead_deviation_um, cmd.prediction_um)
+        self._last = cmd
+        return cmd
 
     def progress_s(self) -> float | None:
         """The plan time reached (``None``: waiting at a stop or parked, which includes having
