@@ -136,3 +136,41 @@ def test_harness_kind_multi_checks_its_parameters():
         parse_spec(base.replace('"pvd"', '"nosuch"'))
     with pytest.raises(SpecError, match="method"):
         parse_spec(base.replace('method = ["pvd", "prioritised"]\n', ""))
+
+
+def test_a_replan_too_close_to_a_reservation_lowers_the_separation():
+    """A formation that drifted within the separation of another's reservation cannot start a
+    plan with it: the replan tries half of it, then none."""
+    from cellgrip.episode.multi import MultiEpisodeRunner
+    from cellgrip.errors import NoPathError
+    from cellgrip.multicell import MultiProblem, TimedPath
+
+    class Picky:
+        name = "picky"
+
+        def __init__(self):
+            self.seen = []
+
+        def replan_one(self, problem, i, single, t0_s, reserved):
+            self.seen.append(problem.separation_um)
+            if problem.separation_um > 0.0:
+                raise NoPathError("start_in_collision", "too close")
+            return TimedPath.parked(single.scenario.start, t0_s)
+
+    sc = _crossing()
+    picky = Picky()
+    runner = MultiEpisodeRunner(sc, ["G4", "G4"], picky, seed=0)
+    runner.problem = MultiProblem(sc, runner.formations, clearance_um=2.0)
+    single = runner.problem.single(0)
+    timed = runner._replan_with_ladder(0, single, [None, TimedPath.parked(sc.starts[1])])
+    assert picky.seen == [2.0, 1.0, 0.0] and timed.end_s == 0.0
+
+    class Blocked(Picky):
+        def replan_one(self, problem, i, single, t0_s, reserved):
+            self.seen.append(problem.separation_um)
+            raise NoPathError("exhausted", "no way")
+
+    runner.planner = blocked = Blocked()
+    with pytest.raises(NoPathError, match="no way"):
+        runner._replan_with_ladder(0, single, [None, TimedPath.parked(sc.starts[1])])
+    assert blocked.seen == [2.0]  # only a start too close is retried

@@ -276,11 +276,24 @@ class MultiEpisodeRunner:
         """Formation ``i``'s new path from ``single`` (its estimates) around the others' reservations."""
         t0 = time.perf_counter()
         reserved = [None if j == i else self._reservation(j) for j in range(len(self.formations))]
-        timed = self.planner.replan_one(self.problem, i, single, self.clock.tau_s, reserved)
+        timed = self._replan_with_ladder(i, single, reserved)
         stats = PlanStats(time.perf_counter() - t0, extra={"waits_s": timed.waits_s(), "t0_s": self.clock.tau_s})
         plan = Plan.from_waypoints(single, timed.geometric(), f"multi:{self.method}", stats)
         self._made[i][plan.waypoints.tobytes()] = timed
         return plan
+
+    def _replan_with_ladder(self, i: int, single: PlanningProblem, reserved) -> TimedPath:
+        """``replan_one`` with the plan's separation, then (a formation that drifted that close to
+        another's reservation cannot start with it) half of it, then none."""
+        sep = self.problem.separation_um
+        for k, s in enumerate((sep, 0.5 * sep, 0.0)):
+            problem = self.problem if k == 0 else dataclasses.replace(self.problem, separation_um=s)
+            try:
+                return self.planner.replan_one(problem, i, single, self.clock.tau_s, reserved)
+            except NoPathError as exc:
+                if exc.reason != "start_in_collision" or s == 0.0:
+                    raise
+        raise AssertionError("unreachable")
 
     def _sequential_makespan_s(self, problem: MultiProblem) -> float | None:
         if self.one_at_a_time:
