@@ -16,6 +16,7 @@ from cellgrip.errors import OptionError
 
 REGISTRIES = {
     "planner": ("planners", "REGISTRY"),
+    "multi": ("planners", "MULTI"),
     "controller": ("cellgrip.control", "REGISTRY"),
     "estimator": ("cellgrip.estimation", "REGISTRY"),
     "rig": ("cellgrip.hardware", "REGISTRY"),

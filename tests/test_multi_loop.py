@@ -114,6 +114,7 @@ def test_cli_runs_a_multi_cell_scenario(tmp_path):
     (["fig5", "--multi", "pvd"], "--multi needs a multi-cell scenario"),
     (["multi3", "--formation", "G6"], "laser budget"),
     (["multi3", "--cell", "ellipse:3x2"], "--cell is for single-cell episodes"),
+    (["multi3", "--multi", "pvd", "-M", "bogus=1"], "multi planner pvd: unknown option 'bogus'"),
 ])
 def test_cli_bad_multi_input_exits_2_and_writes_nothing(tmp_path, args, message):
     out = _cli("run", *args, "--json", "rec.json", "-q", cwd=tmp_path)

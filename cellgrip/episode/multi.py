@@ -41,7 +41,8 @@ from .world import WorldConfig
 
 @dataclass(frozen=True)
 class MultiConfig(Settings):
-    """How a multi-cell episode coordinates its formations (``cellgrip options multi``)."""
+    """How a multi-cell episode coordinates its formations (its multi planner's own options:
+    ``cellgrip options multi NAME``)."""
 
     component: ClassVar[str] = "multi-cell episode"
 

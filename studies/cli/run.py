@@ -42,6 +42,8 @@ def add_parser(sub):
     p.add_argument("--cells", type=int, default=None, metavar="N", help="several cells: carry the scenario's first N cells")
     p.add_argument("--objective", choices=("makespan", "total"), default="makespan",
                    help="several cells with goal sites: assign sites for the smallest makespan (default) or total time")
+    p.add_argument("--multi-option", "-M", action="append", metavar="KEY=VALUE",
+                   help="several cells: option of the --multi method, repeatable (`cellgrip options multi METHOD`)")
     p.add_argument("--formation-heading", type=float, default=0.0, metavar="DEG",
                    help="turn of the bead pattern about the cell from the direction of motion, degrees (default 0)")
     p.add_argument("--cell", metavar="SHAPE", help="the cell's outline instead of the scenario's: disc:R, ellipse:AxB "
@@ -112,7 +114,7 @@ def run(args) -> int:
         from studies.cli.run_multi import run_multi
 
         return run_multi(args)
-    for flag, value in (("--multi", args.multi), ("--cells", args.cells)):
+    for flag, value in (("--multi", args.multi), ("--cells", args.cells), ("--multi-option", args.multi_option)):
         if value is not None:
             raise OptionError(f"{flag} needs a multi-cell scenario (one with [[cells]], e.g. multi3); "
                               f"{args.scenario!r} has one cell")

@@ -41,7 +41,8 @@ def run_multi(args) -> int:
 
     _refuse_single_only(args)
     method = args.multi or "prioritised"
-    planners.MULTI.get(method)  # an unknown method: its message lists the valid ones
+    planners.MULTI.settings(method).from_mapping(parse_options(args.multi_option, flag="--multi-option"))
+    # (an unknown method or option: the message lists the valid ones, before anything runs)
     sc = load_multi_scenario(args.scenario)
     if args.cells is not None:
         sc = sc.first(args.cells)
@@ -63,7 +64,8 @@ def run_multi(args) -> int:
     print(f"cellgrip run: {'+'.join(kinds)} on {sc.name}, {method} coordination", file=sys.stderr, flush=True)
     try:
         result = run_multi_episode(sc, kinds, method, config=cfg, multi=multi, seed=args.seed, world=world,
-                                   progress=progress)
+                                   progress=progress,
+                                   planner_options=parse_options(args.multi_option, flag="--multi-option"))
     finally:
         progress.close()
     rec = result.record
