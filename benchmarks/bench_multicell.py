@@ -16,7 +16,7 @@ Prints one JSON line per method and cell count::
   ``planned_makespan_ratio`` the plan's makespan over the sequential baseline's plan.
   Every plan is checked with :func:`cellgrip.multicell.validate_multi_plan`.
 * **Closed loop** (the studies ``studies/specs/multicell.toml``: multi3, seeds 0–19, and with
-  ``--scale`` ``studies/specs/multicell-scale.toml``: multi6's first 2, 4, 6 cells, seeds 0–2;
+  ``--scale`` ``studies/specs/multicell-scale.toml``: multi6's first 2, 4, 6 cells, seed 0;
   process engine, ``--workers``; stores under ``--out``, so an interrupted run resumes):
   ``success_rate`` every cell delivered; ``median_makespan_ratio`` the episode's makespan over
   the sequential baseline's planned makespan of the same first frame; ``median_ratio_to_sequential_run``
