@@ -550,6 +550,24 @@ SAMPLE_STEP_UM = 0.05
 """Largest motion of any footprint disc between two instants :func:`min_separation_um` samples."""
 
 
+def pair_gaps_um(fa, pa: TimedPath, fb, pb: TimedPath, t_s: np.ndarray) -> np.ndarray:
+    """The gap (µm) between footprint ``fa`` on timed path ``pa`` and ``fb`` on ``pb`` at the times ``t_s``."""
+    ca, cb = fa.at(pa.states_at(t_s)), fb.at(pb.states_at(t_s))  # (T, k, 2)
+    d = np.linalg.norm(ca[:, :, None, :] - cb[:, None, :, :], axis=-1)
+    return (d - fa.discs[None, :, None, 2] - fb.discs[None, None, :, 2]).min(axis=(1, 2))
+
+
+def sample_times_s(problem: MultiProblem, paths: Sequence[TimedPath], t0_s: float = 0.0) -> np.ndarray:
+    """The instants :func:`min_separation_um` looks at from ``t0_s`` on: every waypoint time, and so
+    densely between that no footprint disc moves more than :data:`SAMPLE_STEP_UM`."""
+    sc = problem.scenario.base
+    reach = max(max(float(np.hypot(*f.footprint().discs[:, :2].T).max()), 1e-9) for f in problem.formations)
+    dt = SAMPLE_STEP_UM / (sc.speed_um_s + sc.omega_rad_s * reach)  # the fastest any disc moves
+    end = max(p.end_s for p in paths)
+    t = np.union1d(np.concatenate([p.times for p in paths]), np.arange(t0_s, max(end, t0_s) + dt, dt))
+    return t[t >= t0_s]
+
+
 def min_separation_um(problem: MultiProblem, paths: Sequence[TimedPath]) -> tuple[float, float, int, int]:
     """The smallest gap between the footprints of two formations over the whole plan, µm, with
     the time (s) and the pair: sampled at every waypoint time and so densely between that no
@@ -557,19 +575,12 @@ def min_separation_um(problem: MultiProblem, paths: Sequence[TimedPath]) -> tupl
     n = len(paths)
     if n < 2:
         return math.inf, 0.0, -1, -1
-    sc = problem.scenario.base
     fps = [f.footprint() for f in problem.formations]
-    reach = max(max(float(np.hypot(*f.discs[:, :2].T).max()), 1e-9) for f in fps)
-    rate = sc.speed_um_s + sc.omega_rad_s * reach  # fastest any disc moves, µm/s
-    end = max(p.end_s for p in paths)
-    dt = SAMPLE_STEP_UM / rate
-    t = np.union1d(np.concatenate([p.times for p in paths]), np.arange(0.0, end + dt, dt))
-    centres = [fps[i].at(paths[i].states_at(t)) for i in range(n)]  # (T, k_i, 2)
+    t = sample_times_s(problem, paths)
     best = (math.inf, 0.0, -1, -1)
     for i in range(n):
         for j in range(i + 1, n):
-            d = np.linalg.norm(centres[i][:, :, None, :] - centres[j][:, None, :, :], axis=-1)
-            gap = (d - fps[i].discs[None, :, None, 2] - fps[j].discs[None, None, :, 2]).min(axis=(1, 2))
+            gap = pair_gaps_um(fps[i], paths[i], fps[j], paths[j], t)
             k = int(gap.argmin())
             if gap[k] < best[0]:
                 best = (float(gap[k]), float(t[k]), i, j)
@@ -627,4 +638,4 @@ def validate_multi_plan(problem: MultiProblem, plan: MultiPlan, atol_um: float =
 
 __all__ = ["CellTask", "MultiPlan", "MultiProblem", "MultiScenario", "TimedPath", "check_budget",
            "choose_formations", "footprint_gap", "is_multi_file", "load_multi_scenario", "min_separation_um",
-           "motion_durations_s", "validate_multi_plan"]
+           "motion_durations_s", "pair_gaps_um", "sample_times_s", "validate_multi_plan"]

@@ -405,11 +405,20 @@ class PVDPlanner(_MultiPlanner):
 
     def replan_one(self, problem: MultiProblem, i: int, single: PlanningProblem, t0_s: float,
                    reserved: Sequence[TimedPath | None]) -> TimedPath:
-        """A static plan from ``single``, timed from ``t0_s`` around the ``reserved`` paths."""
+        """A static plan from ``single``, timed from ``t0_s`` around the ``reserved`` paths; when it
+        cannot be timed (it runs through where another formation stays for ever), a static plan
+        round the places where the reserved paths end, timed so."""
         import planners
 
         plan = planners.solve(single, problem.planner)
-        return self._schedule(problem, i, plan.waypoints, t0_s, reserved).path
+        try:
+            return self._schedule(problem, i, plan.waypoints, t0_s, reserved).path
+        except NoPathError:
+            ends = [None if j == i or r is None else r.waypoints[-1] for j, r in enumerate(reserved)]
+            obs = footprint_obstacles(problem, i, single, ends, 0.5 * self.settings.sample_um + 1e-3)
+            path = planners.solve(dataclasses.replace(single, scenario=single.scenario.replace(obstacles=obs)),
+                                  problem.planner).waypoints
+            return self._schedule(problem, i, path, t0_s, reserved).path
 
 
 __all__ = ["PVDPlanner", "PVDSettings", "PrioritisedPlanner", "PrioritisedSettings", "SequentialPlanner",

@@ -175,3 +175,28 @@ def test_a_replan_too_close_to_a_reservation_lowers_the_separation():
     with pytest.raises(NoPathError, match="no way"):
         runner._replan_with_ladder(0, single, [None, TimedPath.parked(sc.starts[1])])
     assert blocked.seen == [2.0]  # only a start too close is retried
+
+
+def test_a_changed_reservation_that_meets_another_path_asks_it_to_replan():
+    """A formation that stops (blocked, or its episode ended) where another's timed path still
+    runs: that other one is asked to replan; one that stops out of the way changes nothing."""
+    from types import SimpleNamespace
+
+    import planners
+    from cellgrip.episode.multi import MultiEpisodeRunner
+    from cellgrip.multicell import MultiProblem, TimedPath
+
+    sc = _crossing()
+    coord = MultiEpisodeRunner(sc, ["G4", "G4"], planners.MULTI.create("pvd"), seed=0)
+    coord.problem = MultiProblem(sc, coord.formations, clearance_um=2.0)
+    coord.runners = [SimpleNamespace(index=k, active=True, replan_request=None) for k in range(2)]
+    straight = TimedPath.at_full_speed([[12.0, 14.0, 0.0], [88.0, 14.0, 0.0]], 1.0, 0.25)
+    for stop, asked in (([50.0, 45.0, 0.0], False), ([50.0, 24.0, 0.0], True)):
+        coord.runners[0].replan_request = None
+        coord.reserved = [straight, TimedPath.parked(stop, 0.0)]
+        coord.clock.tau_s = 10.0
+        coord._changed = {1}
+        coord.check_reservations()
+        assert (coord.runners[0].replan_request is not None) is asked, stop
+    assert "from cell 1's new one" in coord.runners[0].replan_request
+    assert coord.runners[1].replan_request is None  # (the one that changed is not asked)

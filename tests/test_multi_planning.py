@@ -328,3 +328,22 @@ def test_sequential_baseline_keeps_the_best_order_of_all():
              for o in itertools.permutations(range(3))]
     assert plan.makespan_s == pytest.approx(min(every)) and plan.stats.extra["orders_tried"] == 6
     assert max(every) > 1.2 * min(every)  # the order matters here
+
+
+def test_pvd_replan_goes_round_a_formation_parked_on_its_static_path():
+    """In closed loop a formation may stop for good on another's shortest path: pvd's replan then
+    takes a static path round it instead of failing to time the blocked one."""
+    from planners.multi import PVDPlanner
+
+    sc = MultiScenario.from_dict({"workspace": [0.0, 0.0, 100.0, 60.0],
+                                  "cells": [{"start": [12.0, 14.0, 0.0], "goal": [88.0, 46.0, 0.0]},
+                                            {"start": [12.0, 46.0, 0.0], "goal": [88.0, 14.0, 0.0]}]})
+    problem = MultiProblem.of(sc, ["G4", "G4"], clearance_um=0.5)
+    parked = TimedPath.parked([50.0, 30.0, 0.0], 0.0)  # on cell 0's straight line, for ever
+    path = PVDPlanner().replan_one(problem, 0, problem.single(0), 0.0, [None, parked])
+    assert np.allclose(path.waypoints[-1][:2], [88.0, 46.0])
+    fp = problem.formations[0].footprint()
+    t = np.linspace(0.0, path.end_s + 5.0, 4000)
+    from cellgrip.multicell import pair_gaps_um
+
+    assert pair_gaps_um(fp, path, fp, parked, t).min() >= problem.separation_um - 0.05

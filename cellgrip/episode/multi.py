@@ -27,7 +27,8 @@ import numpy as np
 
 from ..errors import NoPathError
 from ..formations import Formation
-from ..multicell import MultiPlan, MultiProblem, MultiScenario, TimedPath, check_budget, formation_power_w
+from ..multicell import (MultiPlan, MultiProblem, MultiScenario, TimedPath, check_budget, formation_power_w,
+                         pair_gaps_um, sample_times_s)
 from ..options import Settings, option
 from ..planning import Plan, PlanningProblem, PlanStats
 from .config import EpisodeConfig
@@ -78,10 +79,19 @@ class FormationRunner(EpisodeRunner):
         self.controller = GatedController(self.controller, coordinator.clock, lambda w: coordinator.timed_for(i, w),
                                           lambda s: coordinator.reserve(i, s.timed))
         self.t_done_s: float | None = None
+        self.replan_request: str | None = None
 
     @property
     def active(self) -> bool:
         return self.state is not None and self.state.outcome is None
+
+    def check_path(self) -> tuple[str | None, float | None]:
+        """A replan the coordinator asked for (another formation's reservation changed and now
+        meets this formation's path), else the single episode's checks."""
+        why, self.replan_request = self.replan_request, None
+        if why is not None and self.state.blocked_since_s is None:
+            return why, None
+        return super().check_path()
 
     def adopt_first(self, plan: Plan, timed: TimedPath) -> None:
         """The multi plan's path as the first plan (in place of :meth:`first_plan`)."""
@@ -220,6 +230,8 @@ class MultiEpisodeRunner:
         self.gaps = FormationGaps(self.rig.simulator, self.index, [f.n for f in self.formations])
         self.reserved: list[TimedPath] = [TimedPath.parked(s) for s in scenario.starts]
         self._made: list[dict[bytes, TimedPath]] = [{} for _ in self.formations]
+        self._changed: set[int] = set()  # formations whose reservation changed since the last check
+        self._ended: set[int] = set()  # formations whose episode ended (parked where they stopped)
         self.runners: list[FormationRunner] = []
         self.problem: MultiProblem | None = None
         self.plan: MultiPlan | None = None
@@ -257,6 +269,7 @@ class MultiEpisodeRunner:
         the ones still waiting to follow it by as much."""
         late = timed.end_s - self.reserved[i].end_s
         self.reserved[i] = timed
+        self._changed.add(i)
         if not self.one_at_a_time or late <= 1e-9 or not self.runners:
             return
         for r in self.runners:
@@ -266,6 +279,34 @@ class MultiEpisodeRunner:
                 shifted = TimedPath(s.timed.waypoints, np.where(t > self.clock.tau_s, t + late, t))
                 r.controller.reschedule(shifted)
                 self.reserved[r.index] = shifted
+
+    def check_reservations(self) -> None:
+        """After reservations changed (a replan, a formation blocked or ended): every other active
+        formation whose remaining timed path now comes closer than half the separation to a
+        changed one is asked to replan (around them all)."""
+        for r in self.runners:
+            if not r.active and r.index not in self._ended:
+                self._ended.add(r.index)
+                self._changed.add(r.index)
+        if not self._changed or not self.runners:
+            return
+        changed, self._changed = self._changed, set()
+        tau, sep = self.clock.tau_s, self.problem.separation_um
+        fps = [f.footprint() for f in self.formations]
+        for r in self.runners:
+            i = r.index
+            if not r.active or i in changed or r.replan_request is not None:
+                continue
+            mine = self.reserved[i]
+            for k in changed:
+                theirs = self._reservation(k)
+                t = sample_times_s(self.problem, [mine, theirs], tau)
+                gap = pair_gaps_um(fps[i], mine, fps[k], theirs, t)
+                if len(gap) and gap.min() < 0.5 * sep:
+                    at = float(t[int(gap.argmin())])
+                    r.replan_request = (f"its timed path comes {gap.min():.2f} µm from cell {k}'s new one at plan time "
+                                        f"{at:.1f} s")
+                    break
 
     def _reservation(self, j: int) -> TimedPath:
         r = self.runners[j] if j < len(self.runners) else None
@@ -346,6 +387,7 @@ class MultiEpisodeRunner:
         for r in self.runners:
             self.hub.believe(r.index, r.believed())
         if any(r.control_due() for r in active):
+            self.check_reservations()
             progress = [p for r in active if (p := r.controller.progress_s()) is not None]
             self.clock.advance(self.rig.limits.tick_period_s, progress)
             for r in active:
