@@ -200,3 +200,16 @@ def test_a_changed_reservation_that_meets_another_path_asks_it_to_replan():
         assert (coord.runners[0].replan_request is not None) is asked, stop
     assert "from cell 1's new one" in coord.runners[0].replan_request
     assert coord.runners[1].replan_request is None  # (the one that changed is not asked)
+
+
+def test_cli_plans_a_multi_cell_scenario(tmp_path):
+    out = _cli("plan", "multi3", "--multi", "pvd", "--clearance", "2", "--out", "plan.json", "--plot", "plan.png",
+               cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    plan = json.loads((tmp_path / "plan.json").read_text())
+    assert plan["method"] == "pvd" and len(plan["paths"]) == 3
+    assert plan["makespan_s"] <= 0.6 * plan["sequential_makespan_s"]
+    assert "valid" in out.stdout and "sequential baseline" in out.stdout
+    assert (tmp_path / "plan.png").stat().st_size > 10_000
+    bad = _cli("plan", "fig5", "--multi", "pvd", cwd=tmp_path)
+    assert bad.returncode == 2 and "--multi needs a multi-cell scenario" in bad.stderr

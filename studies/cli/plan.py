@@ -18,7 +18,17 @@ def add_parser(sub):
         description="Plan a collision-free transport path for one formation on a scenario (TOML file or shipped name).",
     )
     p.add_argument("scenario", help="scenario TOML file, or the name of a shipped scenario (fig5, open, cluttered, narrow, blocked)")
-    p.add_argument("--formation", "-f", default="G3", choices=KINDS, help="gripper formation (default G3)")
+    p.add_argument("--formation", "-f", default=None, choices=KINDS,
+                   help="gripper formation (default G3; several cells: every cell's, default the scenario's or chosen "
+                        "under the shared laser budget)")
+    p.add_argument("--multi", metavar="METHOD", default=None,
+                   help="several cells at once (a scenario with [[cells]]): the multi planner (default prioritised): "
+                        f"{', '.join(planners.MULTI.names())}")
+    p.add_argument("--cells", type=int, default=None, metavar="N", help="several cells: plan the scenario's first N")
+    p.add_argument("--objective", choices=("makespan", "total"), default="makespan",
+                   help="several cells with goal sites: assign sites for the smallest makespan (default) or total time")
+    p.add_argument("--multi-option", "-M", action="append", metavar="KEY=VALUE",
+                   help="several cells: option of the --multi method, repeatable (`cellgrip options multi METHOD`)")
     p.add_argument("--formation-heading", type=float, default=0.0, metavar="DEG",
                    help="turn of the bead pattern about the cell from the direction of motion, degrees (default 0)")
     p.add_argument("--cell", metavar="SHAPE", help="the cell's outline instead of the scenario's: disc:R, ellipse:AxB "
@@ -36,9 +46,20 @@ def add_parser(sub):
 
 
 def run(args) -> int:
+    from cellgrip.errors import OptionError
+    from cellgrip.multicell import is_multi_file
     from studies.episodes import resolve
 
-    scenario, formation = resolve(args.scenario, args.formation, args.cell, args.formation_heading)
+    if is_multi_file(args.scenario):
+        from studies.cli.plan_multi import run_multi
+
+        args.formation_given = args.formation
+        return run_multi(args)
+    for flag, value in (("--multi", args.multi), ("--cells", args.cells), ("--multi-option", args.multi_option)):
+        if value is not None:
+            raise OptionError(f"{flag} needs a multi-cell scenario (one with [[cells]], e.g. multi3); "
+                              f"{args.scenario!r} has one cell")
+    scenario, formation = resolve(args.scenario, args.formation or "G3", args.cell, args.formation_heading)
     options = parse_options(args.option)
     plan = planners.plan(scenario, formation, planner=args.planner, clearance_um=args.clearance,
                          rotation_cost=not args.no_rotation_cost, **options)
