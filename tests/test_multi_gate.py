@@ -126,5 +126,6 @@ def test_a_formation_ahead_of_the_clock_is_held():
     clock.tau_s = 1.0
     cmd = g.step(None, 0.0)  # would reach 10 µm (plan time 10 s) at τ = 1 s: held at 5 µm
     assert cmd.maneuver == "schedule_hold" and np.allclose(cmd.state, first.state) and g.holds == 1
+    assert g.progress_s() is None  # held back, it waits for the clock and must not hold the clock too
     clock.tau_s = 9.6
     assert g.step(None, 0.0).maneuver == "translate" and np.allclose(g.state, [10, 0, 0])

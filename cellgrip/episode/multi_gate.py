@@ -144,6 +144,7 @@ class GatedController:
         self._on_schedule = on_schedule
         self.schedule: Schedule | None = None
         self._last = None  # the latest command returned
+        self.held = False  # the latest step was held back (ahead of the clock)
         self.holds = 0
         """Ticks the formation was held back because it was ahead of the plan clock."""
 
@@ -194,7 +195,8 @@ class GatedController:
         s, last = self.schedule, self._last
         if s is not None and last is not None:
             ahead = s.progress_s(cmd.state, commit=False, at_end=True)
-            if ahead is not None and ahead > self.clock.tau_s + self.clock.slack_s:
+            self.held = ahead is not None and ahead > self.clock.tau_s + self.clock.slack_s
+            if self.held:
                 self.inner.hold_at(last.state)
                 self.holds += 1
                 cmd = TrapCommand(last.positions_um, cmd.powers_w, "schedule_hold", last.state, cmd.waypoint_index,
@@ -205,9 +207,10 @@ class GatedController:
     def progress_s(self) -> float | None:
         """The plan time reached (``None``: waiting at a stop or parked, which includes having
         finished the released chunk: a controller takes a waypoint as reached within its
-        tolerance, short of the vertex)."""
-        if self.schedule is None or self.inner.finished:
-            return None
+        tolerance, short of the vertex; or held back, ahead of the clock: its controller's next
+        state lies further along the path, e.g. a G2/G3 turning where the plan does not)."""
+        if self.schedule is None or self.inner.finished or self.held:
+            return None  # (one held back waits for the clock: it must not hold the clock too)
         return self.schedule.progress_s(self.inner.state)
 
 
