@@ -40,6 +40,7 @@ nav:
   - Scenarios: scenarios.md
   - Formations: formations.md
   - Non-round cells: shapes.md
+  - Several cells at once: multicell.md
   - Planners: planners.md
   - Closed loop: closed-loop.md
   - Controllers:
