@@ -228,12 +228,17 @@ class EpisodeRunner:
             self.control_cycle()
             if st.outcome is not None or self.watchdog.frozen:
                 return
+        self.frame_cycle()
+
+    def frame_cycle(self) -> None:
+        """The next frame and its estimate (a failure trips the watchdog), the dose check and the
+        outcome."""
         why = self.measure() or self.estimate()
         if why is not None:
             self.trip(why, self._why)
             return
         self.check_dose()
-        if st.outcome is None:
+        if self.state.outcome is None:
             self.decide_outcome()
 
     def frozen_cycle(self) -> None:

@@ -116,14 +116,8 @@ class FormationRunner(EpisodeRunner):
             return
         if self.watchdog.frozen:
             self.frozen_cycle()
-            return
-        why = self.measure() or self.estimate()
-        if why is not None:
-            self.trip(why, self._why)
-            return
-        self.check_dose()
-        if self.state.outcome is None:
-            self.decide_outcome()
+        else:
+            self.frame_cycle()
 
     def believed(self) -> np.ndarray:
         """Where this formation's cell and beads are estimated to be ``(1 + n, 2)`` µm."""

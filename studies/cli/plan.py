@@ -8,6 +8,7 @@ from pathlib import Path
 import planners
 from cellgrip.files import save_figure, write_json
 from cellgrip.formations import KINDS
+from studies.cli.multi_args import add_multi_arguments, refuse_multi_flags
 from studies.cli.options import parse_options
 
 
@@ -21,14 +22,7 @@ def add_parser(sub):
     p.add_argument("--formation", "-f", default=None, choices=KINDS,
                    help="gripper formation (default G3; several cells: every cell's, default the scenario's or chosen "
                         "under the shared laser budget)")
-    p.add_argument("--multi", metavar="METHOD", default=None,
-                   help="several cells at once (a scenario with [[cells]]): the multi planner (default prioritised): "
-                        f"{', '.join(planners.MULTI.names())}")
-    p.add_argument("--cells", type=int, default=None, metavar="N", help="several cells: plan the scenario's first N")
-    p.add_argument("--objective", choices=("makespan", "total"), default="makespan",
-                   help="several cells with goal sites: assign sites for the smallest makespan (default) or total time")
-    p.add_argument("--multi-option", "-M", action="append", metavar="KEY=VALUE",
-                   help="several cells: option of the --multi method, repeatable (`cellgrip options multi METHOD`)")
+    add_multi_arguments(p, "plan")
     p.add_argument("--formation-heading", type=float, default=0.0, metavar="DEG",
                    help="turn of the bead pattern about the cell from the direction of motion, degrees (default 0)")
     p.add_argument("--cell", metavar="SHAPE", help="the cell's outline instead of the scenario's: disc:R, ellipse:AxB "
@@ -46,7 +40,6 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    from cellgrip.errors import OptionError
     from cellgrip.multicell import is_multi_file
     from studies.episodes import resolve
 
@@ -55,10 +48,7 @@ def run(args) -> int:
 
         args.formation_given = args.formation
         return run_multi(args)
-    for flag, value in (("--multi", args.multi), ("--cells", args.cells), ("--multi-option", args.multi_option)):
-        if value is not None:
-            raise OptionError(f"{flag} needs a multi-cell scenario (one with [[cells]], e.g. multi3); "
-                              f"{args.scenario!r} has one cell")
+    refuse_multi_flags(args)
     scenario, formation = resolve(args.scenario, args.formation or "G3", args.cell, args.formation_heading)
     options = parse_options(args.option)
     plan = planners.plan(scenario, formation, planner=args.planner, clearance_um=args.clearance,

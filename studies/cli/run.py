@@ -19,6 +19,7 @@ from cellgrip.episode import EpisodeConfig, WorldConfig
 from cellgrip.errors import OptionError
 from cellgrip.files import write_json
 from cellgrip.formations import KINDS
+from studies.cli.multi_args import add_multi_arguments, refuse_multi_flags
 from studies.cli.options import parse_options
 from studies.cli.progress import EpisodeProgress
 
@@ -36,14 +37,7 @@ def add_parser(sub):
     p.add_argument("--formation", "-f", default=None, choices=KINDS,
                    help="gripper formation (default G3; several cells: every cell's, default the scenario's or "
                         "chosen under the shared laser budget)")
-    p.add_argument("--multi", metavar="METHOD", default=None,
-                   help="several cells at once (a scenario with [[cells]]): coordination method "
-                        f"(default prioritised): {', '.join(planners.MULTI.names())}")
-    p.add_argument("--cells", type=int, default=None, metavar="N", help="several cells: carry the scenario's first N cells")
-    p.add_argument("--objective", choices=("makespan", "total"), default="makespan",
-                   help="several cells with goal sites: assign sites for the smallest makespan (default) or total time")
-    p.add_argument("--multi-option", "-M", action="append", metavar="KEY=VALUE",
-                   help="several cells: option of the --multi method, repeatable (`cellgrip options multi METHOD`)")
+    add_multi_arguments(p, "carry")
     p.add_argument("--formation-heading", type=float, default=0.0, metavar="DEG",
                    help="turn of the bead pattern about the cell from the direction of motion, degrees (default 0)")
     p.add_argument("--cell", metavar="SHAPE", help="the cell's outline instead of the scenario's: disc:R, ellipse:AxB "
@@ -104,28 +98,9 @@ def _stop_handler(stop: threading.Event):
     return handler
 
 
-def run(args) -> int:
-    from studies import episodes
-
-    from cellgrip.hardware.faults import parse_fault
-    from cellgrip.multicell import is_multi_file
-
-    if is_multi_file(args.scenario):
-        from studies.cli.run_multi import run_multi
-
-        return run_multi(args)
-    for flag, value in (("--multi", args.multi), ("--cells", args.cells), ("--multi-option", args.multi_option)):
-        if value is not None:
-            raise OptionError(f"{flag} needs a multi-cell scenario (one with [[cells]], e.g. multi3); "
-                              f"{args.scenario!r} has one cell")
-    scenario, formation = episodes.resolve(args.scenario, args.formation or "G3", args.cell, args.formation_heading)
-    faults = [parse_fault(text) for text in args.inject]
-    cfg = EpisodeConfig(controller=args.controller, planner_options=parse_options(args.option),
-                        controller_options=parse_options(args.controller_option, flag="--controller-option"), laser_power_w=args.power,
-                        timeout_s=args.timeout, max_dose_j_um2=args.max_dose)
-    flow = scenario.flow_um_s if args.flow is None else tuple(args.flow)
-    world = WorldConfig(flow_um_s=flow, obstacle_kind=scenario.obstacle_kind, detector=args.vision,
-                        detector_options=parse_options(args.detector_option, flag="--detector-option"))
+def _check_outputs(args, world: WorldConfig) -> None:
+    """:class:`OptionError` for a flag the rig or the detector cannot serve, or an output that
+    could not be written (before anything runs)."""
     if args.realtime and args.rig != "slmsuite-sim":
         raise OptionError("--realtime needs --rig slmsuite-sim")
     if args.overlay and args.rig != "simulated":
@@ -141,6 +116,28 @@ def run(args) -> int:
             raise OptionError(f"--record: the recording must be .h5 or .hdf5; got {args.record!r}")
         if not Path(args.record).resolve().parent.is_dir():
             raise OptionError(f"--record: folder {Path(args.record).parent} does not exist")
+
+
+def run(args) -> int:
+    from studies import episodes
+
+    from cellgrip.hardware.faults import parse_fault
+    from cellgrip.multicell import is_multi_file
+
+    if is_multi_file(args.scenario):
+        from studies.cli.run_multi import run_multi
+
+        return run_multi(args)
+    refuse_multi_flags(args)
+    scenario, formation = episodes.resolve(args.scenario, args.formation or "G3", args.cell, args.formation_heading)
+    faults = [parse_fault(text) for text in args.inject]
+    cfg = EpisodeConfig(controller=args.controller, planner_options=parse_options(args.option),
+                        controller_options=parse_options(args.controller_option, flag="--controller-option"), laser_power_w=args.power,
+                        timeout_s=args.timeout, max_dose_j_um2=args.max_dose)
+    flow = scenario.flow_um_s if args.flow is None else tuple(args.flow)
+    world = WorldConfig(flow_um_s=flow, obstacle_kind=scenario.obstacle_kind, detector=args.vision,
+                        detector_options=parse_options(args.detector_option, flag="--detector-option"))
+    _check_outputs(args, world)
     collector = None
     if args.overlay:
         from studies.overlay import FrameCollector
