@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar, Mapping, Sequence
@@ -36,8 +35,8 @@ from .formations import KINDS as FORMATION_KINDS, Formation
 from .options import Settings, is_number, option
 from .physics import PAPER_TABLE2_MIN_POWER_W
 from .planning import Plan, PlanningProblem, PlanStats, validate_plan
-from .scenario import (_OPTIONAL as _SINGLE_OPTIONAL, Scenario, _as_vector, _dynamics_spec, _random_spec,
-                       random_obstacles, resolve_scenario_path)
+from .scenario import (_OPTIONAL as _SINGLE_OPTIONAL, Scenario, _as_vector, _dynamics_spec, read_scenario_toml,
+                       with_random_obstacles)
 from .units import wrap_angle
 
 _MULTI_KEYS = ("name", "description", "workspace", "obstacles", "speed_um_s", "omega_rad_s", "dynamics",
@@ -66,13 +65,10 @@ class CellTask:
 def is_multi_file(path: str | Path) -> bool:
     """True when ``path`` (a file or a shipped name) is a multi-cell scenario (has ``[[cells]]``)."""
     try:
-        p = resolve_scenario_path(path)
+        _, data = read_scenario_toml(path)
     except ScenarioError:
         return False
-    try:
-        return "cells" in tomllib.loads(p.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError:
-        return False
+    return "cells" in data
 
 
 @dataclass(frozen=True, eq=False)
@@ -204,12 +200,8 @@ class MultiScenario:
         single.setdefault("obstacles", [])
         base = Scenario(workspace=ws, start=first, goal=first, **single, **_dynamics_spec(data.get("dynamics", {})))
         if "random_obstacles" in data:
-            spec = _random_spec(data["random_obstacles"])
             clear = [c.start[:2] for c in cells] + [tuple(t[:2]) for t in targets]
-            extra = random_obstacles(ws, spec["count"], spec["seed"], radius=spec.get("radius", 2.5), keep_clear=clear,
-                                     keep_clear_um=spec.get("keep_clear_um", 10.0),
-                                     min_gap_um=spec.get("min_gap_um", 1.0), existing=base.obstacles)
-            base = base.replace(obstacles=np.vstack([base.obstacles, extra]))
+            base = with_random_obstacles(base, data["random_obstacles"], clear)
         return cls(base, tuple(cells), data.get("sites"), data.get("separation_um", 2.0))
 
     def to_dict(self) -> dict[str, Any]:
@@ -232,11 +224,7 @@ def load_multi_scenario(path: str | Path) -> MultiScenario:
     ScenarioError
         For a missing file, invalid TOML or any invalid key (the message names it).
     """
-    p = resolve_scenario_path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+    p, data = read_scenario_toml(path)
     ms = MultiScenario.from_dict(data, source=str(p))
     if not ms.name:
         ms = dataclasses.replace(ms, base=ms.base.replace(name=Path(p.name).stem))

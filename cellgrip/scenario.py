@@ -265,19 +265,27 @@ class Scenario:
         kwargs.update(_dynamics_spec(data.get("dynamics", {})))
         scenario = cls(**kwargs)  # validates everything but the random table
         if "random_obstacles" in data:
-            spec = _random_spec(data["random_obstacles"])
-            extra = random_obstacles(
-                scenario.workspace,
-                spec["count"],
-                spec["seed"],
-                radius=spec.get("radius", 2.5),
-                keep_clear=[scenario.start[:2], scenario.goal[:2]],
-                keep_clear_um=spec.get("keep_clear_um", 10.0),
-                min_gap_um=spec.get("min_gap_um", 1.0),
-                existing=scenario.obstacles,
-            )
-            scenario = scenario.replace(obstacles=np.vstack([scenario.obstacles, extra]))
+            scenario = with_random_obstacles(scenario, data["random_obstacles"],
+                                             [scenario.start[:2], scenario.goal[:2]])
         return scenario
+
+
+def with_random_obstacles(scenario: "Scenario", table: Any, keep_clear) -> "Scenario":
+    """``scenario`` with the obstacles of a ``[random_obstacles]`` table added, their centres
+    kept clear of the points ``keep_clear`` (start and goal; every start and site of several
+    cells)."""
+    spec = _random_spec(table)
+    extra = random_obstacles(
+        scenario.workspace,
+        spec["count"],
+        spec["seed"],
+        radius=spec.get("radius", 2.5),
+        keep_clear=list(keep_clear),
+        keep_clear_um=spec.get("keep_clear_um", 10.0),
+        min_gap_um=spec.get("min_gap_um", 1.0),
+        existing=scenario.obstacles,
+    )
+    return scenario.replace(obstacles=np.vstack([scenario.obstacles, extra]))
 
 
 def _dynamics_spec(spec: Any) -> dict[str, Any]:
@@ -311,6 +319,16 @@ def _random_spec(spec: Any) -> dict[str, Any]:
     return out
 
 
+def read_scenario_toml(path: str | Path) -> tuple[Path | Traversable, dict[str, Any]]:
+    """The file of ``path`` (a file or a shipped name) and its TOML keys; :class:`ScenarioError`
+    for a missing file or invalid TOML."""
+    p = resolve_scenario_path(path)
+    try:
+        return p, tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read a scenario TOML file.
 
@@ -322,11 +340,7 @@ def load_scenario(path: str | Path) -> Scenario:
     ScenarioError
         For a missing file, invalid TOML, or any invalid key (the message names it).
     """
-    p = resolve_scenario_path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+    p, data = read_scenario_toml(path)
     scenario = Scenario.from_dict(data, source=str(p))
     if not scenario.name:
         scenario = scenario.replace(name=Path(p.name).stem)

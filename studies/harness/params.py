@@ -188,14 +188,19 @@ def serial_only(params: Mapping[str, Any]) -> bool:
 
 
 # -- builders ---------------------------------------------------------------------------------
+def _scenario_source(name: str, base_dir: str) -> str | Path:
+    """A spec's scenario: the TOML file relative to the spec's folder, else the name as given."""
+    candidate = Path(base_dir) / name if base_dir else None
+    if candidate is not None and candidate.suffix == ".toml" and candidate.exists():
+        return candidate
+    return name
+
+
 @functools.lru_cache(maxsize=64)
 def _scenario(name: str, base_dir: str):
     from cellgrip.scenario import load_scenario
 
-    candidate = Path(base_dir) / name if base_dir else None
-    if candidate is not None and candidate.suffix == ".toml" and candidate.exists():
-        return load_scenario(candidate)
-    return load_scenario(name)
+    return load_scenario(_scenario_source(name, base_dir))
 
 
 def _nested(params: Mapping[str, Any], prefix: str) -> dict:
@@ -272,10 +277,7 @@ def episode_inputs(params: Mapping[str, Any], base_dir: str = "") -> dict:
 def _multi_scenario(name: str, base_dir: str):
     from cellgrip.multicell import load_multi_scenario
 
-    candidate = Path(base_dir) / name if base_dir else None
-    if candidate is not None and candidate.suffix == ".toml" and candidate.exists():
-        return load_multi_scenario(candidate)
-    return load_multi_scenario(name)
+    return load_multi_scenario(_scenario_source(name, base_dir))
 
 
 def multi_inputs(params: Mapping[str, Any], base_dir: str = "") -> dict:
